@@ -1,0 +1,67 @@
+//! The paper's adaptive robust law (eqs. 4-9); with the fast term it is the
+//! proposed composite controller, without it the baseline of ref. 20.
+
+use super::{ControlOutput, Controller, Measurement, ModelTerms};
+use crate::geometry::Pose;
+use crate::params::{Gains, RobotParams};
+use crate::trajectory::Reference;
+
+#[derive(Debug, Clone)]
+pub struct AdaptiveRobust {
+    model: RobotParams,
+    gains: Gains,
+    fast_term: bool,
+    rho: Pose,
+}
+
+impl AdaptiveRobust {
+    pub fn new(model: RobotParams, gains: Gains, fast_term: bool) -> Self {
+        AdaptiveRobust {
+            model,
+            gains,
+            fast_term,
+            rho: gains.rho0,
+        }
+    }
+}
+
+impl Controller for AdaptiveRobust {
+    #[inline]
+    fn update(&mut self, m: &Measurement, r: &Reference, dt: f64) -> ControlOutput {
+        let g = &self.gains;
+        let terms = ModelTerms::new(&self.model, m);
+        let xt = m.x - r.pos;
+        let xtd = m.xd - r.vel;
+        let s = xtd + g.lambda.component_mul(&xt);
+        let xrd = r.vel - g.lambda.component_mul(&xt);
+        let xrdd = r.acc - g.lambda.component_mul(&xtd);
+        let kd = g.k + self.rho;
+        let robust = Pose::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
+        let f = terms.meq * xrdd + terms.ceq * xrd + terms.neq - robust;
+        let out = terms.torques(&f, &self.model, g, m, self.fast_term, s);
+        // Law (9), forward Euler over one period, projected onto [rho_min, rho_max].
+        for i in 0..3 {
+            let a = s[i].abs();
+            let sgn = if a > g.eps[i] {
+                1.0
+            } else if a < g.eps[i] {
+                -1.0
+            } else {
+                0.0
+            };
+            let rate = a * sgn * self.rho[i] / g.gamma[i];
+            self.rho[i] = (self.rho[i] + dt * rate).clamp(g.rho_min[i], g.rho_max[i]);
+        }
+        out
+    }
+
+    fn rho(&self) -> Option<Pose> {
+        Some(self.rho)
+    }
+    fn set_gains(&mut self, gains: Gains) {
+        self.gains = gains;
+    }
+    fn gains(&self) -> &Gains {
+        &self.gains
+    }
+}

@@ -1,0 +1,117 @@
+//! Model terms shared by the controllers, and the internal-force step.
+
+use super::{ControlOutput, Measurement};
+use crate::geometry::{null_vector, Cables, Jacobian, Pose};
+use crate::params::{Gains, RobotParams};
+use nalgebra::{Matrix3, Matrix4x3};
+
+/// The nominal model evaluated at the measured pose (eq. 10).
+pub struct ModelTerms {
+    /// Nominal Jacobian `Jhat`.
+    pub jac: Jacobian,
+    /// `Jhat_dagger = Jhat (Jhat^T Jhat)^-1`, the pseudo-inverse of `Jhat^T`.
+    pub jdag: Matrix4x3<f64>,
+    /// `Meq = r M + r^-1 J^T Im J`.
+    pub meq: Matrix3<f64>,
+    /// `Ceq = r C + r^-1 J^T Im Jdot` (`C = 0` for the planar robot).
+    pub ceq: Matrix3<f64>,
+    /// `Neq = r (G + Fd xd)`.
+    pub neq: Pose,
+    /// Unit positive null vector of `Jhat^T` (zero when none exists).
+    pub null: Cables,
+}
+
+impl ModelTerms {
+    #[inline]
+    pub fn new(model: &RobotParams, m: &Measurement) -> Self {
+        let k = model.geometry.kinematics(&m.x);
+        let jac = k.jac;
+        let jdot = k.jac_dot(&m.xd);
+        let jt = jac.transpose();
+        let r = model.r;
+        // Outside wrench closure the Gram matrix can still be invertible; if it is
+        // not, the pose is singular and no Cartesian force can be realised: use
+        // zero rather than NaN so the divergence check, not a NaN, ends the run.
+        let jdag = (jt * jac)
+            .try_inverse()
+            .map(|inv| jac * inv)
+            .unwrap_or_else(Matrix4x3::zeros);
+        let jt_im = jt * Matrix4x3::from_fn(|i, j| model.im[i] * jac[(i, j)]);
+        let jt_im_dot = jt * Matrix4x3::from_fn(|i, j| model.im[i] * jdot[(i, j)]);
+        let mass = Matrix3::from_diagonal(&Pose::new(model.m, model.m, model.iz));
+        ModelTerms {
+            jac,
+            jdag,
+            meq: mass * r + jt_im / r,
+            ceq: jt_im_dot / r,
+            neq: (model.gravity() + model.fd.component_mul(&m.xd)) * r,
+            null: null_vector(&jac).unwrap_or_else(Cables::zeros),
+        }
+    }
+
+    /// `u = Jhat_dagger F + r Q (+ Kv (L1dot - L2dot))`, the common tail of every
+    /// composite law.
+    #[inline]
+    pub fn torques(
+        &self,
+        f: &Pose,
+        model: &RobotParams,
+        gains: &Gains,
+        m: &Measurement,
+        fast_term: bool,
+        s: Pose,
+    ) -> ControlOutput {
+        let r = model.r;
+        let u_f = self.jdag * f;
+        let (u_r, commanded) = internal_force(&u_f, &self.null, r, gains.t_min);
+        let mut u = u_r;
+        if fast_term {
+            let stretch_rate = self.jac * m.xd - m.qd * r;
+            u += gains.kv.component_mul(&stretch_rate);
+        }
+        ControlOutput {
+            u,
+            commanded_tension: commanded,
+            s,
+        }
+    }
+}
+
+/// Internal-force step: given the torques `u_f = Jhat_dagger F`, add
+/// `r Q = -r alpha n` with the smallest `alpha >= 0` that makes every commanded
+/// tension `tc = -u / r` at least `t_min`. Entries of `n` that are not positive
+/// (outside wrench closure) cannot raise their cable and are skipped. Returns
+/// `(u_r, commanded tensions)`.
+#[inline]
+pub fn internal_force(u_f: &Cables, null: &Cables, r: f64, t_min: f64) -> (Cables, Cables) {
+    let tc = -u_f / r;
+    let mut alpha: f64 = 0.0;
+    for i in 0..4 {
+        if null[i] > 1e-12 {
+            alpha = alpha.max((t_min - tc[i]) / null[i]);
+        }
+    }
+    let tension = tc + null * alpha;
+    (-tension * r, tension)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Pose;
+
+    #[test]
+    fn internal_force_lifts_the_lowest_tension_to_t_min() {
+        let g = crate::geometry::Geometry::rectangle(2.0, 2.0, 0.15);
+        let k = g.kinematics(&Pose::new(0.3, -0.2, 0.1));
+        let n = null_vector(&k.jac).unwrap();
+        let u_f = Cables::new(-0.5, 0.7, -0.1, 0.2);
+        let (u, t) = internal_force(&u_f, &n, 0.035, 5.0);
+        assert!((t.min() - 5.0).abs() < 1e-9, "{t}");
+        // The added torques lie in the null space: the wrench is unchanged.
+        assert!((k.jac.transpose() * (u - u_f)).norm() < 1e-12);
+        // Already high tensions are left alone.
+        let (u2, _) = internal_force(&(-Cables::repeat(50.0) * 0.035), &n, 0.035, 5.0);
+        assert!((u2 + Cables::repeat(50.0 * 0.035)).norm() < 1e-12);
+    }
+}

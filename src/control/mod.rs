@@ -1,0 +1,157 @@
+//! Controllers of the paper's section 5, behind one trait.
+//!
+//! All of them compute a Cartesian drum-side force `F` (N m: the units of
+//! `r * force`), map it to motor torques through `Jhat_dagger`, add the internal
+//! force that keeps every commanded tension at or above `t_min`, and (all but
+//! `adaptive_robust`) add the fast term `Kv (L1dot - L2dot)`.
+
+mod adaptive_robust;
+mod ctc;
+mod internal_force;
+mod pid;
+
+pub use adaptive_robust::AdaptiveRobust;
+pub use ctc::CompositeCtc;
+pub use internal_force::{internal_force, ModelTerms};
+pub use pid::CompositePid;
+
+use crate::error::{CdprError, Result};
+use crate::geometry::{Cables, Pose};
+use crate::params::{Gains, RobotParams};
+use crate::trajectory::Reference;
+
+/// What the controller measures each control period: the exact pose, its rate
+/// and the drum angles and rates (encoders).
+#[derive(Debug, Clone, Copy)]
+pub struct Measurement {
+    pub x: Pose,
+    pub xd: Pose,
+    pub q: Cables,
+    pub qd: Cables,
+}
+
+/// One control update.
+#[derive(Debug, Clone, Copy)]
+pub struct ControlOutput {
+    /// Motor torques to hold over the next period (N m).
+    pub u: Cables,
+    /// Commanded tensions `-u_r / r`, after the internal-force step (N).
+    pub commanded_tension: Cables,
+    /// Sliding surface `S` (adaptive law) or `xtdot + Lambda xt` (others).
+    pub s: Pose,
+}
+
+/// A sampled-data controller running once per control period.
+pub trait Controller {
+    /// Compute the torques for measurement `m` against reference `r`, then
+    /// advance the controller's own state by one period `dt` (s).
+    fn update(&mut self, m: &Measurement, r: &Reference, dt: f64) -> ControlOutput;
+    /// The adaptive gains `rho` in force, for controllers that have them.
+    fn rho(&self) -> Option<Pose> {
+        None
+    }
+    /// Replace the gains (takes effect at the next update; internal state kept).
+    fn set_gains(&mut self, gains: Gains);
+    fn gains(&self) -> &Gains;
+}
+
+/// The four controllers by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    Composite,
+    AdaptiveRobust,
+    CompositePid,
+    CompositeCtc,
+}
+
+pub const CONTROLLER_NAMES: &str = "composite, adaptive_robust, composite_pid, composite_ctc";
+
+impl ControllerKind {
+    pub fn from_name(name: &str) -> Result<Self> {
+        Ok(match name {
+            "composite" => ControllerKind::Composite,
+            "adaptive_robust" => ControllerKind::AdaptiveRobust,
+            "composite_pid" => ControllerKind::CompositePid,
+            "composite_ctc" => ControllerKind::CompositeCtc,
+            _ => {
+                return Err(CdprError::UnknownChoice {
+                    what: "controller".into(),
+                    name: name.into(),
+                    expected: CONTROLLER_NAMES.into(),
+                })
+            }
+        })
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            ControllerKind::Composite => "composite",
+            ControllerKind::AdaptiveRobust => "adaptive_robust",
+            ControllerKind::CompositePid => "composite_pid",
+            ControllerKind::CompositeCtc => "composite_ctc",
+        }
+    }
+
+    pub fn is_adaptive(&self) -> bool {
+        matches!(
+            self,
+            ControllerKind::Composite | ControllerKind::AdaptiveRobust
+        )
+    }
+}
+
+/// Enum dispatch over the concrete controllers (cheap to clone and copy into
+/// batched environments).
+#[derive(Debug, Clone)]
+pub enum AnyController {
+    Adaptive(AdaptiveRobust),
+    Pid(CompositePid),
+    Ctc(CompositeCtc),
+}
+
+impl AnyController {
+    pub fn new(kind: ControllerKind, model: RobotParams, gains: Gains) -> Self {
+        match kind {
+            ControllerKind::Composite => {
+                AnyController::Adaptive(AdaptiveRobust::new(model, gains, true))
+            }
+            ControllerKind::AdaptiveRobust => {
+                AnyController::Adaptive(AdaptiveRobust::new(model, gains, false))
+            }
+            ControllerKind::CompositePid => AnyController::Pid(CompositePid::new(model, gains)),
+            ControllerKind::CompositeCtc => AnyController::Ctc(CompositeCtc::new(model, gains)),
+        }
+    }
+
+    fn inner(&self) -> &dyn Controller {
+        match self {
+            AnyController::Adaptive(c) => c,
+            AnyController::Pid(c) => c,
+            AnyController::Ctc(c) => c,
+        }
+    }
+}
+
+impl Controller for AnyController {
+    #[inline]
+    fn update(&mut self, m: &Measurement, r: &Reference, dt: f64) -> ControlOutput {
+        match self {
+            AnyController::Adaptive(c) => c.update(m, r, dt),
+            AnyController::Pid(c) => c.update(m, r, dt),
+            AnyController::Ctc(c) => c.update(m, r, dt),
+        }
+    }
+    fn rho(&self) -> Option<Pose> {
+        self.inner().rho()
+    }
+    fn set_gains(&mut self, gains: Gains) {
+        match self {
+            AnyController::Adaptive(c) => c.set_gains(gains),
+            AnyController::Pid(c) => c.set_gains(gains),
+            AnyController::Ctc(c) => c.set_gains(gains),
+        }
+    }
+    fn gains(&self) -> &Gains {
+        self.inner().gains()
+    }
+}

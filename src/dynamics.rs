@@ -1,0 +1,124 @@
+//! Rigid platform on elastic cables wound on motor drums (the paper's eqs. 1-2):
+//!
+//! `M xdd + G + Fd xd + Fs(xd) + Td = J^T z`, `Im qdd + r z = u`, with
+//! `z = -t`, `t` the cable tensions and `L2 = r q + L0`.
+
+use crate::cables::CableModel;
+use crate::geometry::{Cables, Kinematics, Pose};
+use crate::params::{PlantExtras, RobotParams};
+
+/// Mechanical state: pose `x`, its rate `xd`, drum angles `q` (rad) and rates `qd`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct State {
+    pub x: Pose,
+    pub xd: Pose,
+    pub q: Cables,
+    pub qd: Cables,
+}
+
+impl State {
+    /// `self + h * d`, the RK4 stage update.
+    #[inline]
+    pub fn add_scaled(&self, d: &State, h: f64) -> State {
+        State {
+            x: self.x + d.x * h,
+            xd: self.xd + d.xd * h,
+            q: self.q + d.q * h,
+            qd: self.qd + d.qd * h,
+        }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.x
+            .iter()
+            .chain(self.xd.iter())
+            .chain(self.q.iter())
+            .chain(self.qd.iter())
+            .all(|v| v.is_finite())
+    }
+
+    /// Flat `[x, y, phi, xd, yd, phid, q1..q4, qd1..qd4]`.
+    pub fn to_array(&self) -> [f64; 14] {
+        let mut a = [0.0; 14];
+        a[0..3].copy_from_slice(self.x.as_slice());
+        a[3..6].copy_from_slice(self.xd.as_slice());
+        a[6..10].copy_from_slice(self.q.as_slice());
+        a[10..14].copy_from_slice(self.qd.as_slice());
+        a
+    }
+}
+
+/// The simulated (true) robot.
+#[derive(Debug, Clone, Copy)]
+pub struct Plant {
+    pub robot: RobotParams,
+    pub cable: CableModel,
+    pub extras: PlantExtras,
+    /// Geometric lengths at `x = 0` (m): the zero of the drum angle.
+    pub l0: Cables,
+}
+
+impl Plant {
+    pub fn new(robot: RobotParams, cable: CableModel, extras: PlantExtras) -> Self {
+        let l0 = robot.geometry.kinematics(&Pose::zeros()).lengths;
+        Plant {
+            robot,
+            cable,
+            extras,
+            l0,
+        }
+    }
+
+    /// Cable stretch `L1 - L2` (m) and its rate (m/s).
+    #[inline]
+    pub fn stretch(&self, k: &Kinematics, s: &State) -> (Cables, Cables) {
+        let r = self.robot.r;
+        let e = k.lengths - (s.q * r + self.l0);
+        let ed = k.jac * s.xd - s.qd * r;
+        (e, ed)
+    }
+
+    /// Tensions (N) in state `s`.
+    pub fn tensions(&self, s: &State) -> Cables {
+        let k = self.robot.geometry.kinematics(&s.x);
+        let (e, ed) = self.stretch(&k, s);
+        self.cable.tensions(&e, &ed)
+    }
+
+    /// Time derivative of the state at time `t` under motor torques `u` (N m).
+    #[inline]
+    pub fn derivative(&self, t: f64, s: &State, u: &Cables) -> State {
+        let p = &self.robot;
+        let k = p.geometry.kinematics(&s.x);
+        let (e, ed) = self.stretch(&k, s);
+        let tension = self.cable.tensions(&e, &ed);
+        let ex = &self.extras;
+        let coulomb = Pose::from_fn(|i, _| ex.fs[i] * (s.xd[i] / ex.fs_vel).tanh());
+        let wrench = -(k.jac.transpose() * tension)
+            - p.gravity()
+            - p.fd.component_mul(&s.xd)
+            - coulomb
+            - ex.disturbance(t);
+        let xdd = Pose::new(wrench[0] / p.m, wrench[1] / p.m, wrench[2] / p.iz);
+        let qdd = (u + tension * p.r).component_div(&p.im);
+        State {
+            x: s.xd,
+            xd: xdd,
+            q: s.qd,
+            qd: qdd,
+        }
+    }
+
+    /// Total mechanical energy minus the work potential of constant torques
+    /// `u` (J): platform kinetic + gravity potential + drum kinetic + cable
+    /// spring energy `- u.q`. Constant for a frictionless, undamped plant under
+    /// constant `u` and no disturbance.
+    pub fn energy(&self, s: &State, u: &Cables) -> f64 {
+        let p = &self.robot;
+        let k = p.geometry.kinematics(&s.x);
+        let (e, _) = self.stretch(&k, s);
+        let kin = 0.5 * p.m * (s.xd[0].powi(2) + s.xd[1].powi(2)) + 0.5 * p.iz * s.xd[2].powi(2);
+        let drum = 0.5 * p.im.component_mul(&s.qd).dot(&s.qd);
+        kin + p.m * p.g * s.x[1] + drum + self.cable.energy(&e) - u.dot(&s.q)
+    }
+}

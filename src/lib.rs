@@ -1,0 +1,22 @@
+//! Simulator of a fully constrained planar cable-driven parallel robot with
+//! elastic cables and motor drums, with the composite adaptive robust controller
+//! of Babaghasabha, Khosravi and Taghirad (Nonlinear Dynamics, 2016) and the
+//! baselines of its section 5.
+//!
+//! The physics, control and integration modules are plain Rust; only
+//! [`python`] (behind the `python` feature) touches pyo3.
+
+pub mod cables;
+pub mod control;
+pub mod dynamics;
+pub mod error;
+pub mod geometry;
+pub mod integrate;
+pub mod params;
+pub mod sim;
+pub mod trajectory;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::{CdprError, Result};

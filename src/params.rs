@@ -1,0 +1,544 @@
+//! Every number of a run as data, with the paper-mode defaults of SPEC.md, and a
+//! flat name registry (`plant.m`, `ctrl.Kv`, ...) shared by the command line, the
+//! Python API and the RL environment.
+
+use crate::cables::CableModel;
+use crate::error::{CdprError, Result};
+use crate::geometry::{wrench_closure, Cables, Geometry, Pose};
+use nalgebra::Vector2;
+
+/// Inertial and kinematic description of a planar 4-cable robot. Used twice: for
+/// the true plant and for the controller's nominal model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotParams {
+    /// Platform mass `m` (kg).
+    pub m: f64,
+    /// Platform inertia about its centre of mass `Iz` (kg m^2).
+    pub iz: f64,
+    /// Motor and drum inertia `Im_i` (kg m^2).
+    pub im: Cables,
+    /// Drum radius `r` (m).
+    pub r: f64,
+    /// Anchors and attachment points (m).
+    pub geometry: Geometry,
+    /// Viscous friction `Fd` on `[x, y, phi]` (N s/m, N m s).
+    pub fd: Pose,
+    /// Gravity (m/s^2), acting along `-y`.
+    pub g: f64,
+    // Rectangle parameters kept so that `xA`, `yA` and `R_B` can be set one at a time.
+    xa: f64,
+    ya: f64,
+    rb: f64,
+}
+
+impl RobotParams {
+    /// Table 1 nominal values (the controller's model in paper mode).
+    pub fn nominal() -> Self {
+        Self::with(2.5, 0.03, 0.6, 2.0, 2.0)
+    }
+
+    /// SPEC.md paper-mode true plant: inside Table 1's uncertainty ranges.
+    pub fn paper_plant() -> Self {
+        Self::with(3.0, 0.04, 0.7, 2.2, 2.2)
+    }
+
+    fn with(m: f64, iz: f64, im: f64, xa: f64, ya: f64) -> Self {
+        let rb = 0.15;
+        RobotParams {
+            m,
+            iz,
+            im: Cables::repeat(im),
+            r: 0.035,
+            geometry: Geometry::rectangle(xa, ya, rb),
+            fd: Pose::zeros(),
+            g: 9.81,
+            xa,
+            ya,
+            rb,
+        }
+    }
+
+    /// Gravity wrench `G = [0, m g, 0]` (the paper's sign: it sits on the left).
+    pub fn gravity(&self) -> Pose {
+        Pose::new(0.0, self.m * self.g, 0.0)
+    }
+}
+
+/// Effects that only the true plant has.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantExtras {
+    /// Coulomb friction level `Fs` on `[x, y, phi]`, smoothed as `Fs tanh(xd / v_s)`.
+    pub fs: Pose,
+    /// Smoothing speed `v_s` of the Coulomb friction (m/s or rad/s).
+    pub fs_vel: f64,
+    /// Constant part of the external wrench `Td` (N, N, N m).
+    pub td: Pose,
+    /// Amplitude of the sinusoidal part of `Td`.
+    pub td_amp: Pose,
+    /// Frequency of the sinusoidal part of `Td` (Hz).
+    pub td_freq: f64,
+}
+
+impl PlantExtras {
+    /// `Td(t) = td + td_amp sin(2 pi td_freq t)`.
+    pub fn disturbance(&self, t: f64) -> Pose {
+        self.td + self.td_amp * (2.0 * std::f64::consts::PI * self.td_freq * t).sin()
+    }
+}
+
+/// Controller gains. Every entry is a runtime parameter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    /// Fast-term gain `Kv` (N m s/m), one per motor.
+    pub kv: Cables,
+    /// Sliding surface slope `Lambda` (1/s).
+    pub lambda: Pose,
+    /// Fixed part `k` of `K_D = diag(k + rho)`.
+    pub k: Pose,
+    /// Adaptation constant `Gamma` of law (9).
+    pub gamma: Pose,
+    /// Boundary-layer width `eps` of `tanh(S / eps)`.
+    pub eps: Pose,
+    /// Initial adaptive gain `rho(0)`.
+    pub rho0: Pose,
+    /// Projection bounds of `rho` (unbounded in paper mode).
+    pub rho_min: Pose,
+    pub rho_max: Pose,
+    /// Smallest commanded tension kept by the internal-force step (N).
+    pub t_min: f64,
+    /// Robust PID gains of `composite_pid`.
+    pub pid_kp: Pose,
+    pub pid_ki: Pose,
+    pub pid_kd: Pose,
+    /// Outer-loop gains of `composite_ctc` (1/s^2 and 1/s).
+    pub ctc_kp: Pose,
+    pub ctc_kd: Pose,
+}
+
+impl Default for Gains {
+    fn default() -> Self {
+        Gains {
+            kv: Cables::repeat(600.0),
+            lambda: Pose::repeat(10.0),
+            k: Pose::new(2.0, 2.0, 1.0),
+            gamma: Pose::new(25e-2, 25e-2, 5e-2),
+            eps: Pose::new(5e-2, 5e-2, 10e-2),
+            rho0: Pose::new(0.1, 0.1, 0.01),
+            rho_min: Pose::zeros(),
+            rho_max: Pose::repeat(f64::INFINITY),
+            t_min: 5.0,
+            // F is a drum-side force (N m): the equivalent mass is about 35 on x/y
+            // and 0.8 on phi, so these put the PD poles near 8 rad/s with a slow
+            // integrator (Ki/Kp = 0.5 1/s), without model feedforward (ref. 26).
+            pid_kp: Pose::new(2000.0, 2000.0, 50.0),
+            pid_ki: Pose::new(1000.0, 1000.0, 25.0),
+            pid_kd: Pose::new(500.0, 500.0, 12.0),
+            // Critically damped outer loop at 10 rad/s, the same bandwidth as Lambda.
+            ctc_kp: Pose::repeat(100.0),
+            ctc_kd: Pose::repeat(20.0),
+        }
+    }
+}
+
+/// A complete run description.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    pub plant: RobotParams,
+    pub model: RobotParams,
+    pub cable: CableModel,
+    pub extras: PlantExtras,
+    pub gains: Gains,
+    /// Integration step (s).
+    pub dt: f64,
+    /// Control period, a whole multiple of `dt` (s).
+    pub control_dt: f64,
+    /// Smallest cable tension of the initial pretensioned state (N).
+    pub init_min_tension: f64,
+}
+
+/// Paper-mode defaults with stiffness `k` (N/m) on every cable.
+impl SimConfig {
+    pub fn paper(k: f64) -> Self {
+        SimConfig {
+            plant: RobotParams::paper_plant(),
+            model: RobotParams::nominal(),
+            cable: CableModel {
+                stiffness: Cables::repeat(k),
+                damping: Cables::zeros(),
+                bilateral: false,
+            },
+            extras: PlantExtras {
+                fs: Pose::zeros(),
+                fs_vel: 1e-3,
+                td: Pose::zeros(),
+                td_amp: Pose::zeros(),
+                td_freq: 0.0,
+            },
+            gains: Gains::default(),
+            dt: 1e-4,
+            control_dt: 1e-3,
+            init_min_tension: 20.0,
+        }
+    }
+
+    /// Integration substeps per control period.
+    pub fn substeps(&self) -> usize {
+        (self.control_dt / self.dt).round() as usize
+    }
+}
+
+/// Every name `SimConfig::set` accepts.
+pub const PARAMETER_NAMES: &[&str] = &[
+    "plant.m",
+    "plant.Iz",
+    "plant.Im",
+    "plant.r",
+    "plant.xA",
+    "plant.yA",
+    "plant.R_B",
+    "plant.anchors",
+    "plant.attach",
+    "plant.Fd",
+    "plant.g",
+    "plant.K",
+    "plant.damping",
+    "plant.bilateral",
+    "plant.Fs",
+    "plant.Fs_vel",
+    "plant.Td",
+    "plant.Td_amp",
+    "plant.Td_freq",
+    "model.m",
+    "model.Iz",
+    "model.Im",
+    "model.r",
+    "model.xA",
+    "model.yA",
+    "model.R_B",
+    "model.anchors",
+    "model.attach",
+    "model.Fd",
+    "model.g",
+    "ctrl.Kv",
+    "ctrl.Lambda",
+    "ctrl.k",
+    "ctrl.Gamma",
+    "ctrl.eps",
+    "ctrl.rho0",
+    "ctrl.rho_min",
+    "ctrl.rho_max",
+    "ctrl.t_min",
+    "pid.Kp",
+    "pid.Ki",
+    "pid.Kd",
+    "ctc.Kp",
+    "ctc.Kd",
+    "sim.dt",
+    "sim.control_dt",
+    "init.min_tension",
+];
+
+fn scalar(name: &str, v: &[f64]) -> Result<f64> {
+    match v {
+        [x] => Ok(*x),
+        _ => Err(CdprError::WrongLength {
+            name: name.into(),
+            expected: "1".into(),
+            got: v.len(),
+        }),
+    }
+}
+
+fn pose(name: &str, v: &[f64]) -> Result<Pose> {
+    match v {
+        [x] => Ok(Pose::repeat(*x)),
+        [a, b, c] => Ok(Pose::new(*a, *b, *c)),
+        _ => Err(CdprError::WrongLength {
+            name: name.into(),
+            expected: "1 or 3".into(),
+            got: v.len(),
+        }),
+    }
+}
+
+fn cables(name: &str, v: &[f64]) -> Result<Cables> {
+    match v {
+        [x] => Ok(Cables::repeat(*x)),
+        [a, b, c, d] => Ok(Cables::new(*a, *b, *c, *d)),
+        _ => Err(CdprError::WrongLength {
+            name: name.into(),
+            expected: "1 or 4".into(),
+            got: v.len(),
+        }),
+    }
+}
+
+fn points(name: &str, v: &[f64]) -> Result<[Vector2<f64>; 4]> {
+    if v.len() != 8 {
+        return Err(CdprError::WrongLength {
+            name: name.into(),
+            expected: "8 (x1,y1,...,x4,y4)".into(),
+            got: v.len(),
+        });
+    }
+    Ok(std::array::from_fn(|i| {
+        Vector2::new(v[2 * i], v[2 * i + 1])
+    }))
+}
+
+fn set_robot(p: &mut RobotParams, name: &str, field: &str, v: &[f64]) -> Result<bool> {
+    match field {
+        "m" => p.m = scalar(name, v)?,
+        "Iz" => p.iz = scalar(name, v)?,
+        "Im" => p.im = cables(name, v)?,
+        "r" => p.r = scalar(name, v)?,
+        "xA" | "yA" | "R_B" => {
+            let x = scalar(name, v)?;
+            match field {
+                "xA" => p.xa = x,
+                "yA" => p.ya = x,
+                _ => p.rb = x,
+            }
+            let rect = Geometry::rectangle(p.xa, p.ya, p.rb);
+            if field == "R_B" {
+                p.geometry.attach = rect.attach;
+            } else {
+                p.geometry.anchors = rect.anchors;
+            }
+        }
+        "anchors" => p.geometry.anchors = points(name, v)?,
+        "attach" => p.geometry.attach = points(name, v)?,
+        "Fd" => p.fd = pose(name, v)?,
+        "g" => p.g = scalar(name, v)?,
+        _ => return Ok(false),
+    }
+    Ok(true)
+}
+
+impl SimConfig {
+    /// Set one parameter by its registry name. Scalars broadcast to every axis or
+    /// cable. Values are checked for finiteness here and for range in
+    /// [`SimConfig::validate`].
+    pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        // Infinity is meaningful only as an upper projection bound.
+        let allow_inf = name == "ctrl.rho_max";
+        if let Some(bad) = v
+            .iter()
+            .find(|x| x.is_nan() || (!allow_inf && x.is_infinite()))
+        {
+            return Err(CdprError::invalid(name, format!("{bad} is not finite")));
+        }
+        let (group, field) = name.split_once('.').unwrap_or(("", name));
+        let known = match group {
+            "plant" => {
+                if set_robot(&mut self.plant, name, field, v)? {
+                    true
+                } else {
+                    match field {
+                        "K" => self.cable.stiffness = cables(name, v)?,
+                        "damping" => self.cable.damping = cables(name, v)?,
+                        "bilateral" => self.cable.bilateral = scalar(name, v)? != 0.0,
+                        "Fs" => self.extras.fs = pose(name, v)?,
+                        "Fs_vel" => self.extras.fs_vel = scalar(name, v)?,
+                        "Td" => self.extras.td = pose(name, v)?,
+                        "Td_amp" => self.extras.td_amp = pose(name, v)?,
+                        "Td_freq" => self.extras.td_freq = scalar(name, v)?,
+                        _ => return Err(unknown(name)),
+                    }
+                    true
+                }
+            }
+            "model" => set_robot(&mut self.model, name, field, v)?,
+            "ctrl" | "pid" | "ctc" => {
+                let g = &mut self.gains;
+                match name {
+                    "ctrl.Kv" => g.kv = cables(name, v)?,
+                    "ctrl.Lambda" => g.lambda = pose(name, v)?,
+                    "ctrl.k" => g.k = pose(name, v)?,
+                    "ctrl.Gamma" => g.gamma = pose(name, v)?,
+                    "ctrl.eps" => g.eps = pose(name, v)?,
+                    "ctrl.rho0" => g.rho0 = pose(name, v)?,
+                    "ctrl.rho_min" => g.rho_min = pose(name, v)?,
+                    "ctrl.rho_max" => g.rho_max = pose(name, v)?,
+                    "ctrl.t_min" => g.t_min = scalar(name, v)?,
+                    "pid.Kp" => g.pid_kp = pose(name, v)?,
+                    "pid.Ki" => g.pid_ki = pose(name, v)?,
+                    "pid.Kd" => g.pid_kd = pose(name, v)?,
+                    "ctc.Kp" => g.ctc_kp = pose(name, v)?,
+                    "ctc.Kd" => g.ctc_kd = pose(name, v)?,
+                    _ => return Err(unknown(name)),
+                }
+                true
+            }
+            "sim" => {
+                match field {
+                    "dt" => self.dt = scalar(name, v)?,
+                    "control_dt" => self.control_dt = scalar(name, v)?,
+                    _ => return Err(unknown(name)),
+                }
+                true
+            }
+            "init" if field == "min_tension" => {
+                self.init_min_tension = scalar(name, v)?;
+                true
+            }
+            _ => false,
+        };
+        if known {
+            Ok(())
+        } else {
+            Err(unknown(name))
+        }
+    }
+
+    /// Check every range; the first violation names its parameter.
+    pub fn validate(&self) -> Result<()> {
+        for (pre, p) in [("plant", &self.plant), ("model", &self.model)] {
+            positive(&format!("{pre}.m"), &[p.m])?;
+            positive(&format!("{pre}.Iz"), &[p.iz])?;
+            positive(&format!("{pre}.Im"), p.im.as_slice())?;
+            positive(&format!("{pre}.r"), &[p.r])?;
+            non_negative(&format!("{pre}.Fd"), p.fd.as_slice())?;
+            let (x0, x1, y0, y1) = p.geometry.anchor_box();
+            if !(x1 - x0 > 0.0 && y1 - y0 > 0.0) {
+                return Err(CdprError::SingularGeometry {
+                    name: format!("{pre}.anchors"),
+                    detail: "the anchors are collinear (they span no area)".into(),
+                });
+            }
+            let k = p.geometry.kinematics(&Pose::zeros());
+            if k.lengths.iter().any(|&l| !(l > 1e-9)) {
+                return Err(CdprError::SingularGeometry {
+                    name: format!("{pre}.anchors"),
+                    detail: "a cable has zero length at x = 0".into(),
+                });
+            }
+            if !wrench_closure(&k.jac, 1e-9) {
+                return Err(CdprError::SingularGeometry {
+                    name: format!("{pre}.anchors"),
+                    detail: "no wrench closure at x = 0: the Jacobian is rank-deficient \
+                             or no strictly positive internal force exists"
+                        .into(),
+                });
+            }
+        }
+        positive("plant.K", self.cable.stiffness.as_slice())?;
+        non_negative("plant.damping", self.cable.damping.as_slice())?;
+        non_negative("plant.Fs", self.extras.fs.as_slice())?;
+        positive("plant.Fs_vel", &[self.extras.fs_vel])?;
+        non_negative("plant.Td_freq", &[self.extras.td_freq])?;
+        let g = &self.gains;
+        non_negative("ctrl.Kv", g.kv.as_slice())?;
+        positive("ctrl.Lambda", g.lambda.as_slice())?;
+        non_negative("ctrl.k", g.k.as_slice())?;
+        positive("ctrl.Gamma", g.gamma.as_slice())?;
+        positive("ctrl.eps", g.eps.as_slice())?;
+        non_negative("ctrl.rho0", g.rho0.as_slice())?;
+        non_negative("ctrl.rho_min", g.rho_min.as_slice())?;
+        if (0..3).any(|i| g.rho_max[i] < g.rho_min[i]) {
+            return Err(CdprError::invalid(
+                "ctrl.rho_max",
+                "must be >= ctrl.rho_min",
+            ));
+        }
+        non_negative("ctrl.t_min", &[g.t_min])?;
+        non_negative("pid.Kp", g.pid_kp.as_slice())?;
+        non_negative("pid.Ki", g.pid_ki.as_slice())?;
+        non_negative("pid.Kd", g.pid_kd.as_slice())?;
+        non_negative("ctc.Kp", g.ctc_kp.as_slice())?;
+        non_negative("ctc.Kd", g.ctc_kd.as_slice())?;
+        positive("sim.dt", &[self.dt])?;
+        positive("sim.control_dt", &[self.control_dt])?;
+        let ratio = self.control_dt / self.dt;
+        if ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+            return Err(CdprError::invalid(
+                "sim.control_dt",
+                format!(
+                    "must be a whole multiple of sim.dt ({} / {} = {ratio})",
+                    self.control_dt, self.dt
+                ),
+            ));
+        }
+        positive("init.min_tension", &[self.init_min_tension])?;
+        Ok(())
+    }
+}
+
+fn unknown(name: &str) -> CdprError {
+    CdprError::UnknownParameter {
+        name: name.into(),
+        known: PARAMETER_NAMES.join(", "),
+    }
+}
+
+fn positive(name: &str, v: &[f64]) -> Result<()> {
+    match v.iter().find(|&&x| !(x > 0.0 && x.is_finite())) {
+        Some(x) => Err(CdprError::invalid(name, format!("must be > 0, got {x}"))),
+        None => Ok(()),
+    }
+}
+
+fn non_negative(name: &str, v: &[f64]) -> Result<()> {
+    match v.iter().find(|&&x| !(x >= 0.0 && x.is_finite())) {
+        Some(x) => Err(CdprError::invalid(name, format!("must be >= 0, got {x}"))),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_registered_name_is_settable() {
+        for name in PARAMETER_NAMES {
+            let mut c = SimConfig::paper(1000.0);
+            let v: Vec<f64> = match *name {
+                "plant.anchors" | "model.anchors" => {
+                    vec![-1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0]
+                }
+                "plant.attach" | "model.attach" => vec![-0.1, 0.0, 0.1, 0.0, 0.1, 0.0, -0.1, 0.0],
+                "sim.dt" => vec![1e-4],
+                "sim.control_dt" => vec![1e-3],
+                _ => vec![1.0],
+            };
+            c.set(name, &v).unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+    }
+
+    #[test]
+    fn bad_values_name_their_parameter() {
+        let mut c = SimConfig::paper(1000.0);
+        c.set("plant.m", &[-1.0]).unwrap();
+        let e = c.validate().unwrap_err();
+        assert!(e.to_string().contains("plant.m"), "{e}");
+        let mut c = SimConfig::paper(1000.0);
+        let e = c.set("plant.K", &[f64::NAN]).unwrap_err();
+        assert!(e.to_string().contains("plant.K"));
+        let e = c.set("plant.nope", &[1.0]).unwrap_err();
+        assert!(matches!(e, CdprError::UnknownParameter { .. }));
+        let e = c.set("ctrl.Lambda", &[1.0, 2.0]).unwrap_err();
+        assert!(matches!(e, CdprError::WrongLength { .. }));
+    }
+
+    #[test]
+    fn collinear_anchors_are_rejected() {
+        let mut c = SimConfig::paper(1000.0);
+        c.set("plant.yA", &[0.0]).unwrap();
+        let e = c.validate().unwrap_err();
+        assert!(
+            matches!(e, CdprError::SingularGeometry { ref name, .. } if name == "plant.anchors")
+        );
+    }
+
+    #[test]
+    fn control_period_must_be_a_multiple_of_the_step() {
+        let mut c = SimConfig::paper(1000.0);
+        c.set("sim.dt", &[3e-4]).unwrap();
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("sim.control_dt"));
+    }
+}

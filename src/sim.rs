@@ -1,0 +1,310 @@
+//! Closed-loop simulation: zero-order-hold control every `control_dt`, RK4
+//! substeps of `dt`, divergence detection, and a per-period recording.
+
+use crate::control::{AnyController, Controller, ControllerKind, Measurement};
+use crate::dynamics::{Plant, State};
+use crate::error::{CdprError, Result};
+use crate::geometry::{min_norm_tensions, null_vector, Cables, Pose};
+use crate::integrate::rk4_step;
+use crate::params::SimConfig;
+use crate::trajectory::Trajectory;
+
+/// Why a run stopped early.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Divergence {
+    /// A state entry became NaN or infinite.
+    NonFinite,
+    /// The platform centre left the anchors' bounding box.
+    LeftWorkspace,
+    /// `|phi| > pi/2`.
+    Overturned,
+}
+
+impl Divergence {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Divergence::NonFinite => "non_finite_state",
+            Divergence::LeftWorkspace => "left_workspace",
+            Divergence::Overturned => "phi_beyond_pi_over_2",
+        }
+    }
+}
+
+/// SPEC.md initial state on plant `p`: platform at rest at `x = 0`, tensions
+/// `t_p + alpha n` with the smallest `alpha` giving `min(t) = min_tension`, drums
+/// at `q0 = -t / (K r)`. Returns the state and the holding torques `u = -r t`.
+pub fn initial_state(p: &Plant, min_tension: f64) -> Result<(State, Cables)> {
+    let k = p.robot.geometry.kinematics(&Pose::zeros());
+    let singular = || CdprError::SingularGeometry {
+        name: "plant.anchors".into(),
+        detail: "cannot pretension the platform at x = 0".into(),
+    };
+    // Static balance J^T z = G with z = -t: t_p = -pinv(J^T) G.
+    let tp = -min_norm_tensions(&k.jac, &p.robot.gravity()).ok_or_else(singular)?;
+    let n = null_vector(&k.jac).ok_or_else(singular)?;
+    let alpha = (0..4)
+        .map(|i| (min_tension - tp[i]) / n[i])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let t = tp + n * alpha;
+    // Bilateral or unilateral, the cable is stretched by t / K at rest.
+    let q = -t.component_div(&(p.cable.stiffness * p.robot.r));
+    let state = State {
+        x: Pose::zeros(),
+        xd: Pose::zeros(),
+        q,
+        qd: Cables::zeros(),
+    };
+    Ok((state, -t * p.robot.r))
+}
+
+/// One control period's sample, taken at its start.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample {
+    pub t: f64,
+    pub state: State,
+    pub reference: Pose,
+    pub tension: Cables,
+    /// Adaptive gains used for this sample (NaN for non-adaptive controllers).
+    pub rho: Pose,
+    pub u: Cables,
+}
+
+/// A whole run, one sample per control period from `t = 0` to the end.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    pub samples: Vec<Sample>,
+    pub diverged: Option<Divergence>,
+    /// Time reached (s): the duration, or when divergence was detected.
+    pub t_end: f64,
+}
+
+/// A closed-loop simulation that can be stepped one control period at a time.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    pub config: SimConfig,
+    pub plant: Plant,
+    pub controller: AnyController,
+    pub kind: ControllerKind,
+    pub trajectory: Trajectory,
+    pub state: State,
+    /// Control periods completed.
+    pub period: u64,
+    substeps: usize,
+    bounds: (f64, f64, f64, f64),
+    diverged: Option<(Divergence, f64)>,
+}
+
+impl Simulation {
+    pub fn new(config: SimConfig, kind: ControllerKind, trajectory: Trajectory) -> Result<Self> {
+        config.validate()?;
+        let plant = Plant::new(config.plant, config.cable, config.extras);
+        let (state, _) = initial_state(&plant, config.init_min_tension)?;
+        Ok(Simulation {
+            controller: AnyController::new(kind, config.model, config.gains),
+            kind,
+            trajectory,
+            state,
+            period: 0,
+            substeps: config.substeps(),
+            bounds: config.plant.geometry.anchor_box(),
+            diverged: None,
+            plant,
+            config,
+        })
+    }
+
+    /// Current time (s), counted in whole periods so that it never drifts.
+    pub fn time(&self) -> f64 {
+        self.period as f64 * self.config.control_dt
+    }
+
+    pub fn diverged(&self) -> Option<(Divergence, f64)> {
+        self.diverged
+    }
+
+    fn measurement(&self) -> Measurement {
+        Measurement {
+            x: self.state.x,
+            xd: self.state.xd,
+            q: self.state.q,
+            qd: self.state.qd,
+        }
+    }
+
+    fn check(&self, s: &State) -> Option<Divergence> {
+        let (x0, x1, y0, y1) = self.bounds;
+        if !s.is_finite() {
+            Some(Divergence::NonFinite)
+        } else if s.x[0] <= x0 || s.x[0] >= x1 || s.x[1] <= y0 || s.x[1] >= y1 {
+            Some(Divergence::LeftWorkspace)
+        } else if s.x[2].abs() > std::f64::consts::FRAC_PI_2 {
+            Some(Divergence::Overturned)
+        } else {
+            None
+        }
+    }
+
+    /// Sample, compute the control, and integrate one period. Returns the sample
+    /// taken at the start of the period. After divergence the state is frozen at
+    /// its last finite value and further calls do nothing but sample.
+    pub fn step(&mut self) -> Sample {
+        let t = self.time();
+        let reference = self.trajectory.eval(t);
+        let rho = self.controller.rho().unwrap_or(Pose::repeat(f64::NAN));
+        let out = self
+            .controller
+            .update(&self.measurement(), &reference, self.config.control_dt);
+        let sample = Sample {
+            t,
+            state: self.state,
+            reference: reference.pos,
+            tension: self.plant.tensions(&self.state),
+            rho,
+            u: out.u,
+        };
+        if self.diverged.is_some() {
+            return sample;
+        }
+        let h = self.config.dt;
+        let mut s = self.state;
+        for j in 0..self.substeps {
+            let next = rk4_step(&self.plant, t + j as f64 * h, &s, &out.u, h);
+            if let Some(why) = self.check(&next) {
+                self.diverged = Some((why, t + (j + 1) as f64 * h));
+                self.state = s;
+                return sample;
+            }
+            s = next;
+        }
+        self.state = s;
+        self.period += 1;
+        sample
+    }
+
+    /// Run for `duration` seconds (a whole number of control periods) and record
+    /// every period, plus a final sample at the end time.
+    pub fn run(&mut self, duration: f64) -> Result<Recording> {
+        let periods = periods_in(duration, self.config.control_dt)?;
+        let mut rec = Recording {
+            samples: Vec::with_capacity(periods + 1),
+            ..Default::default()
+        };
+        for _ in 0..periods {
+            rec.samples.push(self.step());
+            if let Some((why, when)) = self.diverged {
+                rec.diverged = Some(why);
+                rec.t_end = when;
+                return Ok(rec);
+            }
+        }
+        // The last sample only reports; its control is never applied.
+        let mut probe = self.clone();
+        rec.samples.push(probe.step());
+        rec.t_end = self.time();
+        Ok(rec)
+    }
+}
+
+/// Number of control periods in `duration`, which must be positive and finite.
+pub fn periods_in(duration: f64, control_dt: f64) -> Result<usize> {
+    if !(duration > 0.0 && duration.is_finite()) {
+        return Err(CdprError::invalid(
+            "duration",
+            format!("must be > 0 and finite, got {duration}"),
+        ));
+    }
+    let n = (duration / control_dt).round();
+    if n < 1.0 || n > 1e9 {
+        return Err(CdprError::invalid(
+            "duration",
+            format!("{duration} s is not between 1 and 1e9 control periods of {control_dt} s"),
+        ));
+    }
+    Ok(n as usize)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frictionless_plant(k: f64) -> Plant {
+        let c = SimConfig::paper(k);
+        Plant::new(c.plant, c.cable, c.extras)
+    }
+
+    #[test]
+    fn platform_stays_at_rest_under_holding_torques() {
+        let p = frictionless_plant(1000.0);
+        let (mut s, u) = initial_state(&p, 20.0).unwrap();
+        assert!((p.tensions(&s).min() - 20.0).abs() < 1e-9);
+        let d = p.derivative(0.0, &s, &u);
+        assert!(d.xd.norm() < 1e-10 && d.qd.norm() < 1e-10, "{d:?}");
+        for i in 0..10_000 {
+            s = rk4_step(&p, i as f64 * 1e-4, &s, &u, 1e-4);
+        }
+        assert!(s.x.norm() < 1e-10 && s.xd.norm() < 1e-9, "{:?}", s.x);
+    }
+
+    #[test]
+    fn energy_is_conserved_under_constant_torques() {
+        for k in [1000.0, 10000.0] {
+            let p = frictionless_plant(k);
+            let (mut s, u) = initial_state(&p, 20.0).unwrap();
+            // Perturb away from equilibrium, keeping every cable taut.
+            // (Constant torques hold constant tensions only at equilibrium; the
+            // platform then drifts slowly, so the kick is kept small.)
+            // The static stretch is 20 N / K: scale the kick with it.
+            let a = 1000.0 / k;
+            s.x += Pose::new(0.002, -0.001, 0.005) * a;
+            s.xd += Pose::new(0.01, 0.005, -0.02) * a;
+            s.qd += Cables::new(0.002, -0.004, 0.0, 0.003) * a;
+            let e0 = p.energy(&s, &u);
+            let scale = e0.abs().max(1.0);
+            let mut worst: f64 = 0.0;
+            for i in 0..10_000 {
+                s = rk4_step(&p, i as f64 * 1e-4, &s, &u, 1e-4);
+                let tmin = p.tensions(&s).min();
+                assert!(tmin > 0.0, "K = {k}: a cable went slack at step {i}");
+                worst = worst.max((p.energy(&s, &u) - e0).abs() / scale);
+            }
+            assert!(worst < 1e-6, "K = {k}: relative energy drift {worst}");
+        }
+    }
+
+    #[test]
+    fn damping_dissipates_energy() {
+        let mut c = SimConfig::paper(1000.0);
+        c.cable.damping = Cables::repeat(20.0);
+        let p = Plant::new(c.plant, c.cable, c.extras);
+        let (mut s, u) = initial_state(&p, 20.0).unwrap();
+        s.xd += Pose::new(0.05, 0.0, 0.0);
+        let e0 = p.energy(&s, &u);
+        for i in 0..5000 {
+            s = rk4_step(&p, i as f64 * 1e-4, &s, &u, 1e-4);
+        }
+        assert!(p.energy(&s, &u) < e0 - 1e-6);
+    }
+
+    #[test]
+    fn same_inputs_give_bit_identical_runs() {
+        let c = SimConfig::paper(1000.0);
+        let run = || {
+            let mut sim = Simulation::new(c, ControllerKind::Composite, Trajectory::CaseA).unwrap();
+            sim.run(1.0).unwrap()
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a.samples.len(), b.samples.len());
+        for (x, y) in a.samples.iter().zip(&b.samples) {
+            assert_eq!(x.state.to_array(), y.state.to_array());
+            assert_eq!(x.u, y.u);
+        }
+    }
+
+    #[test]
+    fn zero_duration_is_rejected_by_name() {
+        let c = SimConfig::paper(1000.0);
+        let mut sim = Simulation::new(c, ControllerKind::Composite, Trajectory::CaseA).unwrap();
+        let e = sim.run(0.0).unwrap_err();
+        assert!(e.to_string().contains("duration"));
+    }
+}
