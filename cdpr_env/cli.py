@@ -1,0 +1,96 @@
+"""``cdpr-sim``: command line of the simulator.
+
+Errors are reported as one line on stderr with a non-zero exit status.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from cdpr_env._core import CdprError, InvalidParameterError
+from cdpr_env.simulation import CONTROLLERS
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, no usage dump
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _parse_set(items: list[str]) -> list[tuple[str, list[float]]]:
+    pairs = []
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise InvalidParameterError(f"--set expects NAME=VALUE[,VALUE...], got '{item}'")
+        try:
+            values = [float(v) for v in value.split(",")]
+        except ValueError:
+            raise InvalidParameterError(
+                f"invalid value for parameter '{name}': '{value}' is not a number list"
+            ) from None
+        pairs.append((name, values))
+    return pairs
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="cdpr-sim", description="Elastic-cable CDPR simulator (paper mode by default).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("simulate", help="run one controller on one case")
+    s.add_argument("--case", choices=["A", "B"], default="A")
+    s.add_argument("--controller", choices=CONTROLLERS, default="composite")
+    s.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
+    s.add_argument("--stiffness", type=float, default=None, help="cable stiffness K in N/m")
+    s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a parameter, e.g. ctrl.Kv=300 or ctrl.Lambda=10,10,5 (repeatable)")
+    s.add_argument("--csv", type=Path, help="write one row per control period")
+    s.add_argument("--json", type=Path, help="write the run's metrics")
+    r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
+    r.add_argument("--out", type=Path, default=Path("results"))
+    r.add_argument("--case", choices=["A", "B", "all"], default="all")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _build_parser().parse_args(argv)
+    try:
+        if args.command == "simulate":
+            return _simulate(args)
+        return _reproduce(args)
+    except CdprError as e:
+        print(f"cdpr-sim: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"cdpr-sim: error: {e}", file=sys.stderr)
+        return 1
+
+
+def _simulate(args) -> int:
+    from cdpr_env.io import write_csv, write_json
+    from cdpr_env.simulation import simulate
+
+    r = simulate(args.case, args.controller, duration=args.duration,
+                 stiffness=args.stiffness, settings=_parse_set(args.set))
+    metrics = r.metrics()
+    if args.csv:
+        write_csv(args.csv, *r.csv_rows())
+    if args.json:
+        write_json(args.json, metrics)
+    print(json.dumps(metrics, indent=2))
+    return 0
+
+
+def _reproduce(args) -> int:
+    from cdpr_env.reproduce import progress_bar, run_all, summary_markdown, write_outputs
+
+    cases = ("A", "B") if args.case == "all" else (args.case,)
+    results = run_all(cases, progress=progress_bar)
+    write_outputs(results, args.out)
+    print(summary_markdown(results))
+    print(f"results written to {args.out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""Figures of the paper reproduction (Figs. 3-12 of the seed paper)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from cdpr_env.simulation import SimResult  # noqa: E402
+
+AXES = ("x (m)", "y (m)", "phi (rad)")
+
+
+def _title(fig, r: SimResult, what: str) -> None:
+    tail = f", diverged at t = {r.t_end:.2f} s ({r.reason})" if r.diverged else ""
+    fig.suptitle(f"Case {r.case}, {r.controller}: {what}{tail}", fontsize=11)
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def pose(r: SimResult, path: Path) -> Path:
+    """Pose against the reference (dashed), one panel per axis."""
+    fig, axs = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for i, ax in enumerate(axs):
+        ax.plot(r.t, r.x_ref[:, i], "k--", lw=1.2, label="reference")
+        ax.plot(r.t, r.x[:, i], lw=1.2, label="simulated")
+        ax.set_ylabel(AXES[i])
+        ax.grid(alpha=0.3)
+        if r.diverged:
+            lo, hi = np.percentile(r.x[:, i], [1, 99])
+            span = max(hi - lo, 0.05)
+            ax.set_ylim(min(lo, r.x_ref[:, i].min()) - 0.2 * span, max(hi, r.x_ref[:, i].max()) + 0.2 * span)
+    axs[0].legend(loc="best", fontsize=8)
+    axs[-1].set_xlabel("t (s)")
+    _title(fig, r, "pose vs reference")
+    return _save(fig, path)
+
+
+def errors(r: SimResult, path: Path) -> Path:
+    fig, axs = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    e = r.error
+    for i, ax in enumerate(axs):
+        ax.plot(r.t, e[:, i], lw=1.0)
+        ax.set_ylabel("error " + AXES[i])
+        ax.grid(alpha=0.3)
+        late = r.window(2.0)
+        if late.any():
+            m = np.abs(e[late, i]).max()
+            ax.set_ylim(-1.3 * m, 1.3 * m)
+    axs[-1].set_xlabel("t (s)")
+    _title(fig, r, "tracking errors (y-range from t = 2 s)")
+    return _save(fig, path)
+
+
+def rho(r: SimResult, path: Path) -> Path:
+    fig, axs = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for i, ax in enumerate(axs):
+        ax.plot(r.t, r.rho[:, i], lw=1.2)
+        ax.set_ylabel(f"rho_{('x', 'y', 'phi')[i]}")
+        ax.grid(alpha=0.3)
+    axs[-1].set_xlabel("t (s)")
+    _title(fig, r, "adaptation of the gains rho")
+    return _save(fig, path)
+
+
+def tensions(r: SimResult, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for i in range(4):
+        ax.plot(r.t, r.tension[:, i], lw=1.0, label=f"cable {i + 1}")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("tension (N)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=4)
+    _title(fig, r, "cable tensions")
+    return _save(fig, path)
+
+
+def xy(r: SimResult, path: Path) -> Path:
+    """Planar path (a) and orientation (b), as the paper's Case B figures."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.2))
+    a.plot(r.x_ref[:, 0], r.x_ref[:, 1], "k--", lw=1.2, label="reference")
+    a.plot(r.x[:, 0], r.x[:, 1], lw=1.0, label="simulated")
+    a.set_xlabel("x (m)")
+    a.set_ylabel("y (m)")
+    a.set_aspect("equal", adjustable="datalim")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=8)
+    b.plot(r.t, r.x_ref[:, 2], "k--", lw=1.2)
+    b.plot(r.t, r.x[:, 2], lw=1.0)
+    b.set_xlabel("t (s)")
+    b.set_ylabel(AXES[2])
+    b.grid(alpha=0.3)
+    _title(fig, r, "(a) XY path, (b) orientation")
+    return _save(fig, path)
+
+
+def errors_and_tensions(r: SimResult, path: Path) -> Path:
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
+    for i, name in enumerate(("x", "y")):
+        a.plot(r.t, r.error[:, i], lw=1.0, label=f"error {name}")
+    late = r.window(2.0)
+    if late.any():
+        m = np.abs(r.error[late, :2]).max()
+        a.set_ylim(-1.3 * m, 1.3 * m)
+    a.set_ylabel("error (m)")
+    a.legend(fontsize=8)
+    a.grid(alpha=0.3)
+    for i in range(4):
+        b.plot(r.t, r.tension[:, i], lw=1.0, label=f"cable {i + 1}")
+    b.set_ylabel("tension (N)")
+    b.set_xlabel("t (s)")
+    b.legend(fontsize=8, ncol=4)
+    b.grid(alpha=0.3)
+    _title(fig, r, "(a) tracking errors, (b) cable tensions")
+    return _save(fig, path)
+
+
+#: (file name, run key, plot) for the paper's Figures 3 to 12.
+PAPER_FIGURES = [
+    ("fig03_A_adaptive_robust_pose.png", "A/adaptive_robust", pose),
+    ("fig04_A_composite_pid_pose.png", "A/composite_pid", pose),
+    ("fig05_A_composite_pose.png", "A/composite", pose),
+    ("fig06_A_composite_errors.png", "A/composite", errors),
+    ("fig07_A_composite_rho.png", "A/composite", rho),
+    ("fig08_A_composite_tensions.png", "A/composite", tensions),
+    ("fig09_B_adaptive_robust_xy.png", "B/adaptive_robust", xy),
+    ("fig10_B_composite_ctc_xy.png", "B/composite_ctc", xy),
+    ("fig11_B_composite_xy.png", "B/composite", xy),
+    ("fig12_B_composite_errors_tensions.png", "B/composite", errors_and_tensions),
+]

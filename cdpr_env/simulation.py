@@ -1,0 +1,199 @@
+"""Python API over the Rust core: run one closed-loop simulation, get arrays and
+the paper's metrics back.
+
+Paper mode (``../shared/SPEC.md`` of the project) is the default of every
+argument: the true plant differs from the controller's nominal model by the
+paper's uncertainty, ``K = 1000 N/m`` for Case A and ``10000 N/m`` for Case B,
+RK4 at 0.1 ms under a 1 kHz zero-order-hold controller.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence, Union
+
+import numpy as np
+
+from cdpr_env import _core
+from cdpr_env._core import InvalidParameterError, UnknownParameterError
+
+CONTROLLERS = ("composite", "adaptive_robust", "composite_pid", "composite_ctc")
+CASES = {"A": ("case_a", 1000.0), "B": ("case_b", 10000.0)}
+#: Metrics that look at the tracking error skip the first 5 s of transient.
+TRANSIENT_S = 5.0
+
+Values = Union[float, Sequence[float], np.ndarray]
+Settings = Union[Mapping[str, Values], Sequence[tuple[str, Values]]]
+
+
+def _as_pairs(settings: Settings | None) -> list[tuple[str, list[float]]]:
+    if settings is None:
+        return []
+    items = settings.items() if isinstance(settings, Mapping) else settings
+    pairs = []
+    for name, value in items:
+        arr = np.atleast_1d(np.asarray(value, dtype=np.float64))
+        if arr.ndim != 1:
+            raise InvalidParameterError(
+                f"invalid value for parameter '{name}': expected a scalar or a flat list"
+            )
+        pairs.append((str(name), arr.tolist()))
+    return pairs
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """One run, sampled once per control period from ``t = 0`` to :attr:`t_end`.
+
+    Arrays have one row per sample. ``x``, ``x_ref``: pose ``[x (m), y (m),
+    phi (rad)]``; ``tension``: cable tensions (N, positive pulling); ``u``: motor
+    torques (N m, negative while holding a cable in tension); ``rho``: adaptive
+    gains in force (``None`` for non-adaptive controllers).
+    """
+
+    case: str | None
+    controller: str
+    stiffness: float
+    t: np.ndarray
+    state: np.ndarray
+    x_ref: np.ndarray
+    tension: np.ndarray
+    u: np.ndarray
+    rho: np.ndarray | None
+    diverged: bool
+    reason: str | None
+    t_end: float
+    wall_s: float
+    settings: list[tuple[str, list[float]]] = field(default_factory=list)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.state[:, 0:3]
+
+    @property
+    def xd(self) -> np.ndarray:
+        return self.state[:, 3:6]
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.state[:, 6:10]
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.state[:, 10:14]
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error ``x - x_d``."""
+        return self.x - self.x_ref
+
+    def window(self, start: float, stop: float = math.inf) -> np.ndarray:
+        """Boolean mask of the samples with ``start <= t <= stop``."""
+        return (self.t >= start - 1e-12) & (self.t <= stop + 1e-12)
+
+    def metrics(self) -> dict[str, Any]:
+        """The command line's JSON metrics. Error metrics are over ``t >= 5 s``
+        and ``null`` when the run diverged or never got there."""
+        after = self.window(TRANSIENT_S)
+        ok = not self.diverged and bool(after.any())
+        e = self.error[after] if ok else None
+        return {
+            "diverged": self.diverged,
+            "reason": self.reason,
+            "t_end": self.t_end,
+            "rms_error_after_5s": np.sqrt(np.mean(e**2, axis=0)).tolist() if ok else None,
+            "max_abs_error_after_5s": np.max(np.abs(e), axis=0).tolist() if ok else None,
+            "min_tension": float(self.tension.min()),
+            "max_tension": float(self.tension.max()),
+            "final_rho": self.rho[-1].tolist() if self.rho is not None else None,
+            "wall_s": self.wall_s,
+        }
+
+    def csv_rows(self) -> tuple[list[str], np.ndarray]:
+        """Header and rows of the CSV export (rho columns NaN when absent)."""
+        rho = self.rho if self.rho is not None else np.full((len(self.t), 3), np.nan)
+        data = np.column_stack([self.t, self.x, self.x_ref, self.tension, rho, self.u])
+        return CSV_COLUMNS, data
+
+
+CSV_COLUMNS = [
+    "t", "x", "y", "phi", "x_d", "y_d", "phi_d", "t1", "t2", "t3", "t4",
+    "rho_x", "rho_y", "rho_phi", "u1", "u2", "u3", "u4",
+]  # fmt: skip
+
+
+def simulate(
+    case: str | None = "A",
+    controller: str = "composite",
+    *,
+    duration: float = 20.0,
+    stiffness: float | None = None,
+    settings: Settings | None = None,
+    trajectory: str | None = None,
+    trajectory_params: Mapping[str, Values] | None = None,
+) -> SimResult:
+    """Run one closed-loop simulation in paper mode unless told otherwise.
+
+    Args:
+        case: ``"A"`` or ``"B"`` (the paper's trajectory and stiffness), or ``None``
+            together with ``trajectory``.
+        controller: one of :data:`CONTROLLERS`.
+        duration: simulated time (s), > 0.
+        stiffness: cable stiffness ``K`` (N/m); defaults to the case's value.
+        settings: ``{name: value}`` overrides applied in order; names from
+            :func:`cdpr_env.parameter_names` (e.g. ``"ctrl.Kv"``, ``"plant.m"``).
+            Scalars broadcast to every axis or cable.
+        trajectory: ``case_a``, ``case_b``, ``setpoint``, ``circle``, ``lissajous``
+            or ``minjerk``; overrides the case's trajectory.
+        trajectory_params: e.g. ``{"centre": [0, 0, 0], "radius": 0.2,
+            "period": 10}`` for ``circle``.
+
+    Raises:
+        CdprError: a subclass of ``ValueError`` naming the bad parameter.
+    """
+    if case is not None:
+        if case not in CASES:
+            raise UnknownParameterError(
+                f"unknown case '{case}' (expected one of: {', '.join(CASES)})"
+            )
+        traj_name, k_default = CASES[case]
+    elif trajectory is None:
+        raise InvalidParameterError(
+            "invalid value for parameter 'trajectory': needed when case is None"
+        )
+    else:
+        traj_name, k_default = trajectory, 1000.0
+    traj_name = trajectory or traj_name
+    k = float(k_default if stiffness is None else stiffness)
+    pairs = _as_pairs(settings)
+    tparams = {
+        str(key): np.atleast_1d(np.asarray(v, dtype=np.float64)).tolist()
+        for key, v in (trajectory_params or {}).items()
+    }
+    try:
+        duration = float(duration)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'duration': {duration!r} is not a number"
+        ) from None
+    start = time.perf_counter()
+    out = _core.simulate(controller, traj_name, duration, k, pairs, tparams)
+    wall = time.perf_counter() - start
+    adaptive = controller in ("composite", "adaptive_robust")
+    return SimResult(
+        case=case,
+        controller=controller,
+        stiffness=k,
+        t=out["t"],
+        state=out["state"],
+        x_ref=out["x_ref"],
+        tension=out["tension"],
+        u=out["u"],
+        rho=out["rho"] if adaptive else None,
+        diverged=bool(out["diverged"]),
+        reason=out["reason"],
+        t_end=float(out["t_end"]),
+        wall_s=wall,
+        settings=pairs,
+    )
