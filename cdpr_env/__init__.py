@@ -1,4 +1,8 @@
-"""cdpr_env: elastic-cable cable-driven parallel robot simulator."""
+"""cdpr_env: a simulator of cable-driven parallel robots with elastic cables.
+
+The physics and the controllers live in the Rust extension ``cdpr_env._core``;
+this package re-exports what users need.
+"""
 from cdpr_env._core import (
     CdprError,
     InvalidParameterError,
@@ -7,12 +11,19 @@ from cdpr_env._core import (
     initial_condition,
     parameter_names,
 )
+from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
+
+__version__ = "0.1.0"
 
 __all__ = [
+    "CASES",
+    "CONTROLLERS",
     "CdprError",
     "InvalidParameterError",
+    "SimResult",
     "SingularGeometryError",
     "UnknownParameterError",
     "initial_condition",
     "parameter_names",
+    "simulate",
 ]

@@ -56,6 +56,9 @@ pub struct Plant {
     pub extras: PlantExtras,
     /// Geometric lengths at `x = 0` (m): the zero of the drum angle.
     pub l0: Cables,
+    damped: bool,
+    coulomb: bool,
+    disturbed: bool,
 }
 
 impl Plant {
@@ -66,6 +69,9 @@ impl Plant {
             cable,
             extras,
             l0,
+            damped: cable.damping.iter().any(|&c| c != 0.0),
+            coulomb: extras.fs.iter().any(|&f| f != 0.0),
+            disturbed: extras.td.iter().chain(extras.td_amp.iter()).any(|&v| v != 0.0),
         }
     }
 
@@ -90,17 +96,25 @@ impl Plant {
     pub fn derivative(&self, t: f64, s: &State, u: &Cables) -> State {
         let p = &self.robot;
         let k = p.geometry.kinematics(&s.x);
-        let (e, ed) = self.stretch(&k, s);
-        let tension = self.cable.tensions(&e, &ed);
+        let r = p.r;
+        let stretch = k.lengths - (s.q * r + self.l0);
+        // The stretch rate only matters to damped cables; skipping it (and the
+        // friction and disturbance terms when they are zero) is most of the cost.
+        let tension = if self.damped {
+            self.cable.tensions(&stretch, &(k.jac * s.xd - s.qd * r))
+        } else {
+            self.cable.tensions(&stretch, &Cables::zeros())
+        };
+        let mut wrench = -(k.jac.transpose() * tension) - p.gravity() - p.fd.component_mul(&s.xd);
         let ex = &self.extras;
-        let coulomb = Pose::from_fn(|i, _| ex.fs[i] * (s.xd[i] / ex.fs_vel).tanh());
-        let wrench = -(k.jac.transpose() * tension)
-            - p.gravity()
-            - p.fd.component_mul(&s.xd)
-            - coulomb
-            - ex.disturbance(t);
+        if self.coulomb {
+            wrench -= Pose::from_fn(|i, _| ex.fs[i] * (s.xd[i] / ex.fs_vel).tanh());
+        }
+        if self.disturbed {
+            wrench -= ex.disturbance(t);
+        }
         let xdd = Pose::new(wrench[0] / p.m, wrench[1] / p.m, wrench[2] / p.iz);
-        let qdd = (u + tension * p.r).component_div(&p.im);
+        let qdd = (u + tension * r).component_div(&p.im);
         State {
             x: s.xd,
             xd: xdd,

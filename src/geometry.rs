@@ -148,7 +148,7 @@ pub fn null_vector(jac: &Jacobian) -> Option<Cables> {
         n[i] = sign * m.determinant();
     }
     let norm = n.norm();
-    if !(norm > 1e-12) {
+    if norm.is_nan() || norm <= 1e-12 {
         return None;
     }
     n /= norm;

@@ -407,7 +407,7 @@ impl SimConfig {
                 });
             }
             let k = p.geometry.kinematics(&Pose::zeros());
-            if k.lengths.iter().any(|&l| !(l > 1e-9)) {
+            if k.lengths.iter().any(|&l| l.is_nan() || l <= 1e-9) {
                 return Err(CdprError::SingularGeometry {
                     name: format!("{pre}.anchors"),
                     detail: "a cable has zero length at x = 0".into(),

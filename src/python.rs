@@ -114,6 +114,8 @@ fn simulate<'py>(
     Ok(d)
 }
 
+type Array1Py<'py> = Bound<'py, PyArray1<f64>>;
+
 /// Initial state `[x, y, phi, xd, yd, phid, q1..q4, qd1..qd4]` and holding torques.
 #[pyfunction]
 #[pyo3(signature = (stiffness, settings=Vec::new()))]
@@ -121,7 +123,7 @@ fn initial_condition<'py>(
     py: Python<'py>,
     stiffness: f64,
     settings: Vec<(String, Vec<f64>)>,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+) -> PyResult<(Array1Py<'py>, Array1Py<'py>)> {
     let c = build_config(stiffness, &settings)?;
     let plant = Plant::new(c.plant, c.cable, c.extras);
     let (s, u) = initial_state(&plant, c.init_min_tension).map_err(to_py)?;

@@ -214,7 +214,7 @@ pub fn periods_in(duration: f64, control_dt: f64) -> Result<usize> {
         ));
     }
     let n = (duration / control_dt).round();
-    if n < 1.0 || n > 1e9 {
+    if !(1.0..=1e9).contains(&n) {
         return Err(CdprError::invalid(
             "duration",
             format!("{duration} s is not between 1 and 1e9 control periods of {control_dt} s"),

@@ -1,0 +1,44 @@
+# Two entry points, each doing all of its own set-up on a fresh machine:
+#   make demo   - the paper reproduction into results/
+#   make test   - cargo test + pytest
+# .venv is created when missing and refreshed when pyproject.toml or the Rust
+# sources change, so a warm machine stays quick.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+RUST_SRC := $(shell find src -name '*.rs') Cargo.toml $(wildcard Cargo.lock)
+
+.PHONY: demo test test-rust test-python lint bench clean
+
+demo: $(STAMP)
+	$(VENV)/bin/cdpr-sim reproduce --out results
+
+test: test-rust test-python
+
+test-rust:
+	cargo test --release
+
+test-python: $(STAMP)
+	$(PY) -m pytest -q
+
+lint:
+	cargo fmt --check
+	cargo clippy --release --all-targets -- -D warnings
+	cargo clippy --release --features python -- -D warnings
+
+bench: $(STAMP)
+	$(VENV)/bin/cdpr-sim bench
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --upgrade pip
+
+# Editable install: the built extension lands beside cdpr_env/ (release build).
+$(STAMP): pyproject.toml $(RUST_SRC) | $(PY)
+	$(PY) -m pip install -e ".[test,train]"
+	touch $@
+
+clean:
+	rm -rf $(VENV) target results cdpr_env/_core*.so

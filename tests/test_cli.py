@@ -1,0 +1,67 @@
+"""cdpr-sim simulate and reproduce write what they promise."""
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+
+from cdpr_env.cli import main
+from cdpr_env.simulation import CSV_COLUMNS
+
+
+def test_simulate_writes_csv_and_json(tmp_path, capsys):
+    csv_path, json_path = tmp_path / "run.csv", tmp_path / "run.json"
+    rc = main(["simulate", "--case", "B", "--controller", "composite", "--duration", "6",
+               "--csv", str(csv_path), "--json", str(json_path)])
+    assert rc == 0
+    printed = json.loads(capsys.readouterr().out)
+    data = json.loads(json_path.read_text())
+    assert data == printed
+    for key in ("diverged", "t_end", "rms_error_after_5s", "max_abs_error_after_5s",
+                "min_tension", "max_tension", "final_rho", "wall_s"):
+        assert key in data
+    assert data["diverged"] is False and len(data["rms_error_after_5s"]) == 3
+    rows = list(csv.reader(csv_path.read_text().splitlines()))
+    assert rows[0] == CSV_COLUMNS
+    assert len(rows) == 6001 + 1
+    assert float(rows[1][0]) == 0.0
+    # The JSON's minimum tension is the minimum of the CSV's tension columns.
+    t = np.array([[float(v) for v in r[7:11]] for r in rows[1:]])
+    assert math.isclose(t.min(), data["min_tension"], rel_tol=1e-12)
+
+
+def test_non_adaptive_run_has_empty_rho_columns(tmp_path):
+    path = tmp_path / "pid.csv"
+    assert main(["simulate", "--controller", "composite_pid", "--duration", "0.05",
+                 "--csv", str(path)]) == 0
+    rows = list(csv.reader(path.read_text().splitlines()))
+    assert rows[1][11:14] == ["", "", ""]
+
+
+def test_diverged_run_reports_nulls(tmp_path, capsys):
+    rc = main(["simulate", "--case", "A", "--controller", "adaptive_robust", "--duration", "10"])
+    assert rc == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["diverged"] is True and m["t_end"] < 10
+    assert m["rms_error_after_5s"] is None
+
+
+def test_reproduce_case_a(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "reproduce", "--case", "A",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(metrics) == {"A/composite", "A/adaptive_robust", "A/composite_pid", "A/composite_ctc"}
+    assert metrics["A/adaptive_robust"]["diverged"] is True
+    for name in ("fig03_A_adaptive_robust_pose.png", "fig05_A_composite_pose.png",
+                 "fig07_A_composite_rho.png", "fig08_A_composite_tensions.png",
+                 "A_composite.csv", "summary.md"):
+        f = tmp_path / name
+        assert f.exists() and f.stat().st_size > 0, name
+    assert (tmp_path / "fig07_A_composite_rho.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = (tmp_path / "summary.md").read_text()
+    assert "| A/composite |" in summary and "claims" in summary
+    # No temporary files left behind.
+    assert not list(tmp_path.glob(".*.tmp"))
