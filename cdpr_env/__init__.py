@@ -15,6 +15,22 @@ from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
 
 __version__ = "0.1.0"
 
+
+def _register() -> None:
+    import gymnasium
+
+    from cdpr_env.env import ENV_ID
+
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(
+            id=ENV_ID,
+            entry_point="cdpr_env.env:CableRobotEnv",
+            vector_entry_point="cdpr_env.vector:CableRobotVectorEnv",
+        )
+
+
+_register()
+
 __all__ = [
     "CASES",
     "CONTROLLERS",

@@ -4,7 +4,7 @@
 use crate::geometry::Cables;
 
 /// Axial cable law. Tensions are forces in newtons, positive when pulling.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CableModel {
     /// Axial stiffness `K_i` (N/m), one per cable.
     pub stiffness: Cables,

@@ -8,7 +8,7 @@ use crate::geometry::{Cables, Kinematics, Pose};
 use crate::params::{PlantExtras, RobotParams};
 
 /// Mechanical state: pose `x`, its rate `xd`, drum angles `q` (rad) and rates `qd`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct State {
     pub x: Pose,
     pub xd: Pose,
@@ -49,7 +49,7 @@ impl State {
 }
 
 /// The simulated (true) robot.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Plant {
     pub robot: RobotParams,
     pub cable: CableModel,
@@ -71,7 +71,11 @@ impl Plant {
             l0,
             damped: cable.damping.iter().any(|&c| c != 0.0),
             coulomb: extras.fs.iter().any(|&f| f != 0.0),
-            disturbed: extras.td.iter().chain(extras.td_amp.iter()).any(|&v| v != 0.0),
+            disturbed: extras
+                .td
+                .iter()
+                .chain(extras.td_amp.iter())
+                .any(|&v| v != 0.0),
         }
     }
 

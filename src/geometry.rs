@@ -17,7 +17,7 @@ pub type Cables = Vector4<f64>;
 pub type Jacobian = Matrix4x3<f64>;
 
 /// Anchor and attachment points, the robot's kinematic description.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Geometry {
     /// Fixed anchors `A_i` in the world frame (m).
     pub anchors: [Vector2<f64>; 4],

@@ -6,13 +6,16 @@
 //! The physics, control and integration modules are plain Rust; only
 //! [`python`] (behind the `python` feature) touches pyo3.
 
+pub mod batch;
 pub mod cables;
 pub mod control;
 pub mod dynamics;
+pub mod env;
 pub mod error;
 pub mod geometry;
 pub mod integrate;
 pub mod params;
+pub mod rng;
 pub mod sim;
 pub mod trajectory;
 

@@ -9,7 +9,7 @@ use nalgebra::Vector2;
 
 /// Inertial and kinematic description of a planar 4-cable robot. Used twice: for
 /// the true plant and for the controller's nominal model.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RobotParams {
     /// Platform mass `m` (kg).
     pub m: f64,
@@ -65,7 +65,7 @@ impl RobotParams {
 }
 
 /// Effects that only the true plant has.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PlantExtras {
     /// Coulomb friction level `Fs` on `[x, y, phi]`, smoothed as `Fs tanh(xd / v_s)`.
     pub fs: Pose,
@@ -87,7 +87,7 @@ impl PlantExtras {
 }
 
 /// Controller gains. Every entry is a runtime parameter.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Gains {
     /// Fast-term gain `Kv` (N m s/m), one per motor.
     pub kv: Cables,
@@ -113,6 +113,9 @@ pub struct Gains {
     /// Outer-loop gains of `composite_ctc` (1/s^2 and 1/s).
     pub ctc_kp: Pose,
     pub ctc_kd: Pose,
+    /// Cartesian correction added to `F` before the internal-force step (drum-side
+    /// units, N m); zero except when an RL agent drives it.
+    pub residual: Pose,
 }
 
 impl Default for Gains {
@@ -136,12 +139,13 @@ impl Default for Gains {
             // Critically damped outer loop at 10 rad/s, the same bandwidth as Lambda.
             ctc_kp: Pose::repeat(100.0),
             ctc_kd: Pose::repeat(20.0),
+            residual: Pose::zeros(),
         }
     }
 }
 
 /// A complete run description.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SimConfig {
     pub plant: RobotParams,
     pub model: RobotParams,

@@ -1,17 +1,22 @@
 //! Thin PyO3 binding: extract inputs, release the GIL for the work, wrap outputs.
 
-use crate::control::ControllerKind;
+use crate::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
+use crate::control::{Controller, ControllerKind};
 use crate::dynamics::Plant;
+use crate::env::{obs_dim, ActionMode, CableEnv, EnvConfig, ResetOptions, Task, GAIN_NAMES};
 use crate::error::CdprError as CoreError;
 use crate::params::{SimConfig, PARAMETER_NAMES};
 use crate::sim::{initial_state, Recording, Simulation};
 use crate::trajectory::Trajectory;
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1,
+    PyReadwriteArray2,
+};
 use pyo3::create_exception;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyBytes, PyDict};
 use std::collections::HashMap;
 
 create_exception!(
@@ -139,12 +144,463 @@ fn parameter_names() -> Vec<&'static str> {
     PARAMETER_NAMES.to_vec()
 }
 
+fn not_contiguous(name: &str) -> PyErr {
+    InvalidParameterError::new_err(format!(
+        "invalid value for parameter '{name}': the array must be C-contiguous"
+    ))
+}
+
+/// Constructor arguments of the RL env, shared by the single and batched cores.
+#[allow(clippy::too_many_arguments)]
+fn env_config(
+    action_mode: &str,
+    task: &str,
+    randomize_plant: bool,
+    stiffness: Option<f64>,
+    agent_dt: f64,
+    episode_seconds: f64,
+    obs_noise: f64,
+    disturbance: f64,
+    settings: &[(String, Vec<f64>)],
+) -> PyResult<EnvConfig> {
+    let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
+    let task = Task::from_name(task).map_err(to_py)?;
+    let mut cfg = EnvConfig::paper(mode, task);
+    for (name, v) in settings {
+        cfg.base.set(name, v).map_err(to_py)?;
+    }
+    cfg.base.validate().map_err(to_py)?;
+    let cdt = cfg.base.control_dt;
+    let whole = |name: &str, x: f64, unit: f64| -> PyResult<u32> {
+        let ratio = x / unit;
+        if !(x > 0.0 && x.is_finite())
+            || (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0)
+            || ratio.round() < 1.0
+            || ratio > 1e9
+        {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter '{name}': must be a positive whole multiple of {unit} s, got {x}"
+            )));
+        }
+        Ok(ratio.round() as u32)
+    };
+    cfg.periods_per_step = whole("agent_dt", agent_dt, cdt)?;
+    cfg.max_steps = whole(
+        "episode_seconds",
+        episode_seconds,
+        cfg.periods_per_step as f64 * cdt,
+    )?;
+    cfg.randomize_plant = randomize_plant;
+    cfg.stiffness = stiffness;
+    cfg.obs_noise = obs_noise;
+    cfg.disturbance = disturbance;
+    cfg.validate().map_err(to_py)?;
+    Ok(cfg)
+}
+
+fn reset_options(
+    task: Option<&str>,
+    trajectory: Option<&str>,
+    trajectory_params: &HashMap<String, Vec<f64>>,
+    stiffness: Option<f64>,
+    settings: Vec<(String, Vec<f64>)>,
+) -> PyResult<ResetOptions> {
+    Ok(ResetOptions {
+        task: task.map(Task::from_name).transpose().map_err(to_py)?,
+        trajectory: trajectory
+            .map(|t| build_trajectory(t, trajectory_params))
+            .transpose()?,
+        stiffness: match stiffness {
+            Some(k) if !(k > 0.0 && k.is_finite()) => {
+                return Err(InvalidParameterError::new_err(format!(
+                    "invalid value for parameter 'stiffness': must be > 0, got {k}"
+                )))
+            }
+            k => k,
+        },
+        settings,
+    })
+}
+
+/// One RL environment (the closed loop plus the task); see `cdpr_env.env`.
+#[pyclass(module = "cdpr_env._core")]
+#[derive(Clone)]
+struct CoreEnv {
+    env: CableEnv,
+}
+
+#[pymethods]
+impl CoreEnv {
+    #[new]
+    #[pyo3(signature = (action_mode="gains", task="case_a", randomize_plant=false, stiffness=None,
+        agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(), seed=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        action_mode: &str,
+        task: &str,
+        randomize_plant: bool,
+        stiffness: Option<f64>,
+        agent_dt: f64,
+        episode_seconds: f64,
+        obs_noise: f64,
+        disturbance: f64,
+        settings: Vec<(String, Vec<f64>)>,
+        seed: u64,
+    ) -> PyResult<Self> {
+        let cfg = env_config(
+            action_mode,
+            task,
+            randomize_plant,
+            stiffness,
+            agent_dt,
+            episode_seconds,
+            obs_noise,
+            disturbance,
+            &settings,
+        )?;
+        Ok(CoreEnv {
+            env: CableEnv::new(cfg, seed).map_err(to_py)?,
+        })
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        obs_dim(self.env.cfg.action_mode)
+    }
+
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.env.cfg.action_mode.dim()
+    }
+
+    #[getter]
+    fn max_steps(&self) -> u32 {
+        self.env.cfg.max_steps
+    }
+
+    #[getter]
+    fn steps(&self) -> u32 {
+        self.env.steps()
+    }
+
+    fn seed(&mut self, seed: u64) {
+        self.env.seed(seed);
+    }
+
+    #[pyo3(signature = (task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        task: Option<&str>,
+        trajectory: Option<&str>,
+        trajectory_params: HashMap<String, Vec<f64>>,
+        stiffness: Option<f64>,
+        settings: Vec<(String, Vec<f64>)>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        // A failed reset leaves the env as it was.
+        let mut next = self.env.clone();
+        next.reset(&opts).map_err(to_py)?;
+        self.env = next;
+        let mut obs = vec![0f32; self.obs_dim()];
+        self.env.observe(&mut obs);
+        Ok(PyArray1::from_vec(py, obs))
+    }
+
+    /// Returns `(obs, reward, terminated, truncated, info_row)`.
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        Bound<'py, PyArray1<f64>>,
+    )> {
+        let a = action.as_slice().map_err(|_| not_contiguous("action"))?;
+        self.env.check_action(a).map_err(to_py)?;
+        let s = self.env.step(a);
+        let mut obs = vec![0f32; self.obs_dim()];
+        self.env.observe(&mut obs);
+        let mut info = vec![0.0; INFO_COLUMNS.len()];
+        crate::batch::info_row(&s, &mut info);
+        Ok((
+            PyArray1::from_vec(py, obs),
+            s.reward,
+            s.terminated,
+            s.truncated,
+            PyArray1::from_vec(py, info),
+        ))
+    }
+
+    /// `[x, y, phi, xd, yd, phid, q1..q4, qd1..qd4]` now.
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.env.sim.state.to_array())
+    }
+
+    fn time(&self) -> f64 {
+        self.env.sim.time()
+    }
+
+    /// Gains in force: `Lambda_x, k_x, eps_x, Gamma_x, Kv_1`.
+    fn current_gains(&self) -> [f64; 5] {
+        let g = self.env.sim.controller.gains();
+        [g.lambda[0], g.k[0], g.eps[0], g.gamma[0], g.kv[0]]
+    }
+
+    /// Anchors (4, 2), platform attachment points in the world (4, 2), tensions (4,).
+    #[allow(clippy::type_complexity)]
+    fn frame<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<f64>>,
+    ) {
+        let sim = &self.env.sim;
+        let g = &sim.config.plant.geometry;
+        let k = g.kinematics(&sim.state.x);
+        let anchors: Vec<f64> = g.anchors.iter().flat_map(|a| [a.x, a.y]).collect();
+        let pts: Vec<f64> = (0..4)
+            .flat_map(|i| {
+                let b = g.anchors[i] + k.units[i] * k.lengths[i];
+                [b.x, b.y]
+            })
+            .collect();
+        let t = sim.plant.tensions(&sim.state);
+        (
+            Array2::from_shape_vec((4, 2), anchors)
+                .expect("4x2")
+                .into_pyarray(py),
+            Array2::from_shape_vec((4, 2), pts)
+                .expect("4x2")
+                .into_pyarray(py),
+            PyArray1::from_slice(py, t.as_slice()),
+        )
+    }
+
+    /// Reference poses at `times` (n, 3).
+    fn reference<'py>(
+        &self,
+        py: Python<'py>,
+        times: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let ts = times.as_slice().map_err(|_| not_contiguous("times"))?;
+        let flat: Vec<f64> = ts
+            .iter()
+            .flat_map(|&t| {
+                let p = self.env.sim.trajectory.eval(t).pos;
+                [p[0], p[1], p[2]]
+            })
+            .collect();
+        Ok(Array2::from_shape_vec((ts.len(), 3), flat)
+            .expect("n x 3")
+            .into_pyarray(py))
+    }
+
+    fn __copy__(&self) -> Self {
+        self.clone()
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
+    }
+
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let bytes = bincode::serialize(&self.env)
+            .map_err(|e| CdprError::new_err(format!("cannot pickle the env: {e}")))?;
+        let f = py.import("cdpr_env._core")?.getattr("_env_from_bytes")?;
+        Ok((f, (PyBytes::new(py, &bytes),)))
+    }
+}
+
+#[pyfunction]
+fn _env_from_bytes(data: &[u8]) -> PyResult<CoreEnv> {
+    let env: CableEnv = bincode::deserialize(data)
+        .map_err(|e| CdprError::new_err(format!("cannot unpickle the env: {e}")))?;
+    Ok(CoreEnv { env })
+}
+
+/// N environments stepped by one call on a thread pool, writing into
+/// caller-owned numpy buffers.
+#[pyclass(module = "cdpr_env._core")]
+struct CoreBatch {
+    b: BatchEnv,
+}
+
+#[pymethods]
+impl CoreBatch {
+    #[new]
+    #[pyo3(signature = (seeds, action_mode="gains", task="case_a", randomize_plant=false, stiffness=None,
+        agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(),
+        same_step=false, num_threads=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        seeds: Vec<u64>,
+        action_mode: &str,
+        task: &str,
+        randomize_plant: bool,
+        stiffness: Option<f64>,
+        agent_dt: f64,
+        episode_seconds: f64,
+        obs_noise: f64,
+        disturbance: f64,
+        settings: Vec<(String, Vec<f64>)>,
+        same_step: bool,
+        num_threads: usize,
+    ) -> PyResult<Self> {
+        let cfg = env_config(
+            action_mode,
+            task,
+            randomize_plant,
+            stiffness,
+            agent_dt,
+            episode_seconds,
+            obs_noise,
+            disturbance,
+            &settings,
+        )?;
+        let mode = if same_step {
+            Autoreset::SameStep
+        } else {
+            Autoreset::NextStep
+        };
+        Ok(CoreBatch {
+            b: BatchEnv::new(cfg, &seeds, mode, num_threads).map_err(to_py)?,
+        })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.b.len()
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.b.dims().0
+    }
+
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.b.dims().1
+    }
+
+    fn seed(&mut self, seeds: PyReadonlyArray1<'_, u64>) -> PyResult<()> {
+        let s = seeds.as_slice().map_err(|_| not_contiguous("seeds"))?;
+        self.b.seed(s).map_err(to_py)
+    }
+
+    #[pyo3(signature = (obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
+    #[allow(clippy::too_many_arguments)]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        mut obs: PyReadwriteArray2<'_, f32>,
+        task: Option<&str>,
+        trajectory: Option<&str>,
+        trajectory_params: HashMap<String, Vec<f64>>,
+        stiffness: Option<f64>,
+        settings: Vec<(String, Vec<f64>)>,
+    ) -> PyResult<()> {
+        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
+        let b = &mut self.b;
+        py.detach(|| b.reset(&opts, o)).map_err(to_py)
+    }
+
+    #[pyo3(signature = (index, obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
+    #[allow(clippy::too_many_arguments)]
+    fn reset_one(
+        &mut self,
+        index: usize,
+        mut obs: PyReadwriteArray1<'_, f32>,
+        task: Option<&str>,
+        trajectory: Option<&str>,
+        trajectory_params: HashMap<String, Vec<f64>>,
+        stiffness: Option<f64>,
+        settings: Vec<(String, Vec<f64>)>,
+    ) -> PyResult<()> {
+        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
+        self.b.reset_one(index, &opts, o).map_err(to_py)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: PyReadonlyArray2<'_, f64>,
+        mut obs: PyReadwriteArray2<'_, f32>,
+        mut reward: PyReadwriteArray1<'_, f64>,
+        mut terminated: PyReadwriteArray1<'_, bool>,
+        mut truncated: PyReadwriteArray1<'_, bool>,
+        mut info: PyReadwriteArray2<'_, f64>,
+        mut final_obs: PyReadwriteArray2<'_, f32>,
+        mut has_final: PyReadwriteArray1<'_, bool>,
+    ) -> PyResult<()> {
+        let a = actions.as_slice().map_err(|_| not_contiguous("actions"))?;
+        let out = StepBuffers {
+            obs: obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?,
+            reward: reward
+                .as_slice_mut()
+                .map_err(|_| not_contiguous("reward"))?,
+            terminated: terminated
+                .as_slice_mut()
+                .map_err(|_| not_contiguous("terminated"))?,
+            truncated: truncated
+                .as_slice_mut()
+                .map_err(|_| not_contiguous("truncated"))?,
+            info: info.as_slice_mut().map_err(|_| not_contiguous("info"))?,
+            final_obs: final_obs
+                .as_slice_mut()
+                .map_err(|_| not_contiguous("final_obs"))?,
+            has_final: has_final
+                .as_slice_mut()
+                .map_err(|_| not_contiguous("has_final"))?,
+        };
+        let b = &mut self.b;
+        py.detach(|| b.step(a, out)).map_err(to_py)
+    }
+
+    /// State of sub-env `index` (14,).
+    fn state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let e = self.b.envs.get(index).ok_or_else(|| {
+            InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'index': {index} is out of range"
+            ))
+        })?;
+        Ok(PyArray1::from_slice(py, &e.sim.state.to_array()))
+    }
+
+    /// A standalone copy of sub-env `index`.
+    fn env(&self, index: usize) -> PyResult<CoreEnv> {
+        let e = self.b.envs.get(index).ok_or_else(|| {
+            InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'index': {index} is out of range"
+            ))
+        })?;
+        Ok(CoreEnv { env: e.clone() })
+    }
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(initial_condition, m)?)?;
     m.add_function(wrap_pyfunction!(parameter_names, m)?)?;
+    m.add_function(wrap_pyfunction!(_env_from_bytes, m)?)?;
+    m.add_class::<CoreEnv>()?;
+    m.add_class::<CoreBatch>()?;
+    m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;
+    m.add("GAIN_NAMES", GAIN_NAMES.to_vec())?;
     m.add("CdprError", py.get_type::<CdprError>())?;
     m.add(
         "InvalidParameterError",

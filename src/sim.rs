@@ -10,7 +10,7 @@ use crate::params::SimConfig;
 use crate::trajectory::Trajectory;
 
 /// Why a run stopped early.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Divergence {
     /// A state entry became NaN or infinite.
     NonFinite,
@@ -79,7 +79,7 @@ pub struct Recording {
 }
 
 /// A closed-loop simulation that can be stepped one control period at a time.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Simulation {
     pub config: SimConfig,
     pub plant: Plant,

@@ -13,7 +13,7 @@ pub struct Reference {
 }
 
 /// A reference family. Angles in rad, lengths in m, times in s.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Trajectory {
     /// Paper Case A: `x_d = y_d = 0.4 + 2 e^-t - 2.4 e^(-t/1.2)`,
     /// `phi_d = 0.2 sin(0.2 pi t)`.
@@ -23,12 +23,13 @@ pub enum Trajectory {
     CaseB,
     /// Constant pose.
     Setpoint { pose: Pose },
-    /// `centre + radius (cos, sin)(2 pi t / period)` in the plane, `phi` fixed
-    /// at `centre[2]`.
+    /// `centre + radius (cos, sin)(2 pi t / period + phase)` in the plane, `phi`
+    /// fixed at `centre[2]`.
     Circle {
         centre: Pose,
         radius: f64,
         period: f64,
+        phase: f64,
     },
     /// `centre + amp sin(2 pi freq t + phase)` per axis (freq in Hz).
     Lissajous {
@@ -99,6 +100,7 @@ impl Trajectory {
                 centre: p3("centre", Pose::zeros())?,
                 radius: p1("radius", 0.2, true)?,
                 period: p1("period", 10.0, true)?,
+                phase: p1("phase", 0.0, false)?,
             },
             "lissajous" => Trajectory::Lissajous {
                 centre: p3("centre", Pose::zeros())?,
@@ -157,9 +159,10 @@ impl Trajectory {
                 centre,
                 radius,
                 period,
+                phase,
             } => {
                 let w = 2.0 * PI / period;
-                let (s, c) = (w * t).sin_cos();
+                let (s, c) = (w * t + phase).sin_cos();
                 Reference {
                     pos: centre + Pose::new(radius * c, radius * s, 0.0),
                     vel: Pose::new(-radius * w * s, radius * w * c, 0.0),
@@ -227,6 +230,7 @@ mod tests {
                 centre: Pose::new(0.1, -0.1, 0.05),
                 radius: 0.3,
                 period: 4.0,
+                phase: 0.7,
             },
             Trajectory::Lissajous {
                 centre: Pose::zeros(),

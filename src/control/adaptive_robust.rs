@@ -6,7 +6,7 @@ use crate::geometry::Pose;
 use crate::params::{Gains, RobotParams};
 use crate::trajectory::Reference;
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct AdaptiveRobust {
     model: RobotParams,
     gains: Gains,

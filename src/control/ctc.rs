@@ -7,7 +7,7 @@ use super::{ControlOutput, Controller, Measurement, ModelTerms};
 use crate::params::{Gains, RobotParams};
 use crate::trajectory::Reference;
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct CompositeCtc {
     model: RobotParams,
     gains: Gains,

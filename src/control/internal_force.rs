@@ -62,7 +62,7 @@ impl ModelTerms {
         s: Pose,
     ) -> ControlOutput {
         let r = model.r;
-        let u_f = self.jdag * f;
+        let u_f = self.jdag * (f + gains.residual);
         let (u_r, commanded) = internal_force(&u_f, &self.null, r, gains.t_min);
         let mut u = u_r;
         if fast_term {

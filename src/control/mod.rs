@@ -56,7 +56,7 @@ pub trait Controller {
 }
 
 /// The four controllers by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum ControllerKind {
     Composite,
     AdaptiveRobust,
@@ -102,7 +102,7 @@ impl ControllerKind {
 
 /// Enum dispatch over the concrete controllers (cheap to clone and copy into
 /// batched environments).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub enum AnyController {
     Adaptive(AdaptiveRobust),
     Pid(CompositePid),

@@ -1,0 +1,270 @@
+"""Gymnasium environment: an agent tunes the paper's adaptive robust law (or adds
+a bounded residual to it) while the composite controller stays in the loop."""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from cdpr_env import _core
+from cdpr_env._core import InvalidParameterError, UnknownParameterError
+from cdpr_env.simulation import _as_pairs
+
+OBS_CLIP = 10.0
+TERMINATION_REASONS = ("", "diverged", "cable_slack", "left_workspace")
+ENV_ID = "cdpr_env/CableRobot-v0"
+
+
+def derive_core_seed(seed: int | None) -> int:
+    """The Rust stream's seed for an env seeded with ``seed``: the first draw of
+    ``gymnasium.utils.seeding.np_random(seed)``. The vector env uses the same
+    rule with ``seed + i`` for sub-env ``i``, so the two match bit for bit."""
+    rng, _ = gym.utils.seeding.np_random(seed)
+    return int(rng.integers(0, 2**63))
+
+
+def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
+    """``reset(options=...)`` keys: ``task`` (str), ``trajectory`` (a name, or a
+    dict with ``name`` and its parameters), ``stiffness`` (N/m) and ``plant``
+    (``{setting name: value}``, e.g. a held-out true plant ``{"plant.m": 2.2}``)."""
+    if not options:
+        return {}
+    allowed = {"task", "trajectory", "stiffness", "plant"}
+    unknown = set(options) - allowed
+    if unknown:
+        raise UnknownParameterError(
+            f"unknown reset option(s) {sorted(unknown)} (expected: {sorted(allowed)})"
+        )
+    out: dict[str, Any] = {}
+    if "task" in options:
+        out["task"] = str(options["task"])
+    traj = options.get("trajectory")
+    if traj is not None:
+        if isinstance(traj, str):
+            out["trajectory"] = traj
+        else:
+            traj = dict(traj)
+            out["trajectory"] = str(traj.pop("name"))
+            out["trajectory_params"] = {
+                k: np.atleast_1d(np.asarray(v, dtype=np.float64)).tolist() for k, v in traj.items()
+            }
+    if options.get("stiffness") is not None:
+        out["stiffness"] = float(options["stiffness"])
+    if options.get("plant"):
+        out["settings"] = _as_pairs(options["plant"])
+    return out
+
+
+def info_from_row(row: np.ndarray) -> dict[str, Any]:
+    names = _core.INFO_COLUMNS
+    info: dict[str, Any] = {n: float(row[j]) for j, n in enumerate(names) if not n.startswith("gain_")}
+    code = int(row[names.index("termination")])
+    info["termination"] = code
+    info["termination_reason"] = TERMINATION_REASONS[code]
+    info["gains"] = {g: float(row[names.index("gain_" + g)]) for g in _core.GAIN_NAMES}
+    return info
+
+
+class CableRobotEnv(gym.Env):
+    """
+    ## Description
+
+    A planar cable-driven parallel robot (3 DOF, 4 elastic cables wound on motor
+    drums) tracks a reference under the composite controller of Babaghasabha,
+    Khosravi and Taghirad (Nonlinear Dynamics 2016): an adaptive robust
+    sliding-mode law, an internal-force step that keeps every commanded tension
+    at or above ``t_min``, and the fast term ``Kv (L1dot - L2dot)`` that damps
+    the cable vibration. The controller runs at 1 kHz inside the env; one env
+    step is ``agent_dt`` (default 20 ms = 20 control periods). The agent either
+    schedules the controller's gains or adds a bounded Cartesian residual; no
+    action can remove the fast term or the internal force.
+
+    The true plant differs from the controller's nominal model (the paper's
+    uncertainty): by default the SPEC.md paper-mode plant, or one drawn per
+    episode with ``randomize_plant=True``.
+
+    ## Action Space
+
+    ``action_mode="gains"``: ``Box(-1, 1, (5,), float32)``. Entry ``j`` scales
+    one gain group on a log scale around the paper's Table 1 value,
+    ``gain = nominal * range_j ** a_j`` (0 is the paper's gains exactly):
+
+    | Num | Gain | Table 1 value | range_j (x or /) |
+    |-----|------|---------------|------------------|
+    | 0 | Lambda (sliding surface) | 10 I3 | 3 |
+    | 1 | k (fixed part of K_D) | (2, 2, 1) | 4 |
+    | 2 | eps (boundary layer) | (5, 5, 10) 1e-2 | 4 |
+    | 3 | Gamma (adaptation) | (25, 25, 5) 1e-2 | 10 |
+    | 4 | Kv (fast term) | 600 I4 | 3 |
+
+    Each entry moves at most 0.2 per step towards the action (rate limit), and
+    the gains are projected onto the paper's stability conditions (Lambda, k,
+    eps, Gamma positive; ``Kv >= 1.05 Im`` so that W of eq. 33 is positive
+    definite). ``info["gains"]`` reports what was applied.
+
+    ``action_mode="residual"``: ``Box(-1, 1, (3,), float32)``, a correction
+    ``a * (1, 1, 0.1)`` (drum-side units of ``F``, N m) added to ``F`` before the
+    internal-force step, so commanded tensions stay at or above ``t_min``.
+
+    An action outside the space, or NaN/inf, raises ``InvalidParameterError``
+    (a ``ValueError``); nothing is clipped silently and the env stays usable.
+
+    ## Observation Space
+
+    ``Box(-10, 10, (26,), float32)`` (31 in gains mode), scaled to order one and
+    clipped to +-10:
+
+    | Num | Observation | Scale |
+    |-----|-------------|-------|
+    | 0-2 | pose error ``x - x_d`` (x, y, phi) | 1 cm, 1 cm, 0.01 rad |
+    | 3-5 | its rate | 0.1 m/s, 0.1 m/s, 0.1 rad/s |
+    | 6-8 | sliding surface ``S = xtdot + Lambda xt`` | 0.1 |
+    | 9-11 | ``ln(rho)`` | 5 |
+    | 12-15 | cable tensions | 100 N |
+    | 16-19 | cable stretch rates ``L1dot - L2dot`` (as the controller estimates them) | 1 cm/s |
+    | 20-22 | reference pose at the next step | 1 m, 1 m, 1 rad |
+    | 23-25 | reference rate at the next step | 1 m/s, 1 m/s, 1 rad/s |
+    | 26-30 | gains mode only: gain actions in force (after rate limiting) | 1 |
+
+    ``obs_noise`` adds Gaussian noise of that std (m, rad) to the observed pose
+    error, 10 times that to its rate; the controller itself measures exactly.
+
+    ## Rewards
+
+    ``reward = reward_tracking + reward_tension + reward_chatter + reward_termination``,
+    each term in ``info``:
+
+    - ``reward_tracking = -mean(|e_xy| / 1 cm + |e_phi| / 0.1 rad)`` over the step's
+      control periods;
+    - ``reward_tension = -mean(sum_i max(0, t_min - t_i) / t_min)`` (margin violation
+      below ``t_min = 5 N``);
+    - ``reward_chatter = -0.1 mean((a - a_prev)^2)``;
+    - ``reward_termination = -2 (steps left + 1)`` on termination, so that ending an
+      episode early never pays.
+
+    ## Starting State
+
+    At rest at the origin, pretensioned so the smallest tension is 20 N, the
+    adaptive gains at ``rho(0) = (0.1, 0.1, 0.01)``. References start at the origin.
+
+    ## Episode End
+
+    Terminated when the simulation diverges (non-finite state, platform outside
+    the anchors, ``|phi| > pi/2``), when a cable is slack for more than 50 ms,
+    or when the platform comes within 0.15 m of the anchors' box
+    (``info["termination_reason"]``). Truncated after ``episode_seconds``
+    (``max_episode_steps = episode_seconds / agent_dt``, 500 by default).
+
+    ## Arguments
+
+    | Argument | Default | Meaning |
+    |----------|---------|---------|
+    | ``action_mode`` | ``"gains"`` | ``"gains"`` or ``"residual"`` |
+    | ``task`` | ``"case_a"`` | ``"case_a"``, ``"case_b"`` (the paper's) or ``"random"`` (circles, Lissajous, minimum-jerk moves inside the wrench-closure workspace) |
+    | ``randomize_plant`` | ``False`` | draw m, Iz, Im, xA, yA from the paper's ranges and scale K by a log-uniform factor in [0.5, 2] each episode |
+    | ``stiffness`` | task's | cable stiffness (N/m): 1e3 for case_a, 1e4 otherwise |
+    | ``agent_dt`` | 0.02 | seconds per env step, a whole number of 1 ms control periods |
+    | ``episode_seconds`` | 10.0 | episode length (s) |
+    | ``obs_noise`` | 0.0 | observation noise std (m, rad) |
+    | ``disturbance`` | 0.0 | magnitude (N) of a constant external force of random direction per episode (moment up to 0.05 m times it) |
+    | ``render_mode`` | ``None`` | ``"rgb_array"``: the frame, cables coloured by tension, platform, reference path |
+    | ``settings`` | ``None`` | ``{name: value}`` core parameters (``cdpr_env.parameter_names()``) |
+
+    ``reset(options=...)`` fixes an episode for held-out evaluation: ``task``,
+    ``trajectory`` (a name or ``{"name": ..., params}``), ``stiffness``, and
+    ``plant`` (``{setting: value}``, applied after randomisation).
+
+    Randomness: ``reset(seed=s)`` seeds ``self.np_random``; its first draw seeds
+    the core's own stream, which every later reset and the observation noise use.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        action_mode: str = "gains",
+        task: str = "case_a",
+        randomize_plant: bool = False,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 10.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        render_mode: str | None = None,
+        settings: dict[str, Any] | None = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'render_mode': {render_mode!r} "
+                f"(expected None or one of {self.metadata['render_modes']})"
+            )
+        self.render_mode = render_mode
+        self._kwargs = dict(
+            action_mode=action_mode, task=task, randomize_plant=bool(randomize_plant),
+            stiffness=None if stiffness is None else float(stiffness),
+            agent_dt=float(agent_dt), episode_seconds=float(episode_seconds),
+            obs_noise=float(obs_noise), disturbance=float(disturbance),
+            settings=_as_pairs(settings),
+        )
+        self._core = _core.CoreEnv(**self._kwargs)
+        self.action_mode, self.task, self.agent_dt = action_mode, task, float(agent_dt)
+        self.max_episode_steps = self._core.max_steps
+        self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self._core.obs_dim,), np.float32)
+        self._seeded = False
+        self._figure = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        opts = parse_reset_options(options)
+        if seed is not None or not self._seeded:
+            # The first draw of a freshly seeded np_random: see derive_core_seed.
+            self._core.seed(int(self.np_random.integers(0, 2**63)))
+            self._seeded = True
+        obs = self._core.reset(**opts)
+        return obs, {"time": 0.0, "gains": self.gains()}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'action': shape {a.shape}, expected {self.action_space.shape}"
+            )
+        obs, reward, terminated, truncated, row = self._core.step(np.ascontiguousarray(a))
+        return obs, reward, terminated, truncated, info_from_row(row)
+
+    def gains(self) -> dict[str, float]:
+        """Gains in force now (axis/cable 1; all axes/cables are scaled alike)."""
+        return dict(zip(_core.GAIN_NAMES, self._core.current_gains()))
+
+    def state(self) -> np.ndarray:
+        """Plant state ``[x, y, phi, xd, yd, phid, q1..q4, qd1..qd4]``."""
+        return self._core.state()
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from cdpr_env import render
+
+        if self._figure is None:
+            self._figure = render.new_figure()
+        horizon = np.linspace(0.0, self.max_episode_steps * self.agent_dt, 400)
+        return render.draw(self._figure, self._core, horizon)
+
+    def close(self):
+        if self._figure is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._figure)
+            self._figure = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_figure"] = None
+        return state

@@ -1,0 +1,42 @@
+"""``rgb_array`` frames of the env: anchors, cables coloured by tension, the
+platform, and the reference path."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+#: Tension (N) at the top of the colour scale.
+TENSION_SCALE = 150.0
+
+
+def new_figure():
+    return plt.figure(figsize=(4, 4), dpi=100)
+
+
+def draw(fig, core, horizon: np.ndarray) -> np.ndarray:
+    anchors, points, tension = core.frame()
+    ref = core.reference(np.ascontiguousarray(horizon, dtype=np.float64))
+    now = core.reference(np.array([core.time()]))[0]
+    fig.clf()
+    ax = fig.add_axes([0.02, 0.02, 0.96, 0.96])
+    cmap = plt.get_cmap("plasma")
+    ax.plot(ref[:, 0], ref[:, 1], "--", color="0.6", lw=1.0)
+    ax.plot(now[0], now[1], "x", color="0.3", ms=8)
+    for i in range(4):
+        slack = tension[i] <= 0.0
+        ax.plot([anchors[i, 0], points[i, 0]], [anchors[i, 1], points[i, 1]],
+                ":" if slack else "-", lw=2.0,
+                color="0.7" if slack else cmap(min(tension[i] / TENSION_SCALE, 1.0)))
+    ax.plot(points[[0, 1], 0], points[[0, 1], 1], "-", color="k", lw=5, solid_capstyle="round")
+    ax.plot(anchors[:, 0], anchors[:, 1], "s", color="k", ms=6)
+    ax.text(0.02, 0.97, f"t = {core.time():.2f} s", transform=ax.transAxes, va="top", fontsize=9)
+    lo, hi = anchors.min(axis=0) - 0.1, anchors.max(axis=0) + 0.1
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.axis("off")
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()

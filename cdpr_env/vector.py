@@ -1,0 +1,138 @@
+"""Native batched vector env: one Python call steps all N envs in Rust (GIL
+released, thread pool), writing into preallocated buffers."""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from cdpr_env import _core
+from cdpr_env._core import InvalidParameterError
+from cdpr_env.env import OBS_CLIP, derive_core_seed, parse_reset_options
+from cdpr_env.simulation import _as_pairs
+
+
+def core_seeds(seed: int | Sequence[int] | None, n: int) -> np.ndarray:
+    """Rust-stream seeds of sub-envs seeded like SyncVectorEnv: ``seed + i``."""
+    if seed is None:
+        base = [None] * n
+    elif isinstance(seed, (int, np.integer)):
+        base = [int(seed) + i for i in range(n)]
+    else:
+        base = list(seed)
+        if len(base) != n:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'seed': {len(base)} seeds for {n} envs"
+            )
+    return np.array([derive_core_seed(s) for s in base], dtype=np.uint64)
+
+
+class CableRobotVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`cdpr_env.env.CableRobotEnv` (same arguments,
+    no rendering) stepped together in Rust.
+
+    Gymnasium 1.x semantics: next-step autoreset (the step after an episode
+    ends resets that sub-env, ignores its action, and returns reward 0); infos
+    are dicts of arrays with ``_key`` masks. Sub-env ``i`` reset with
+    ``seed=s`` equals a single env reset with ``seed=s + i``, bit for bit,
+    whatever ``num_threads`` (0 = all cores) or ``num_envs``.
+
+    With ``copy=False`` the returned arrays are the env's own buffers, which the
+    next ``step`` overwrites (no allocation per step).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        num_threads: int = 0,
+        copy: bool = True,
+        action_mode: str = "gains",
+        task: str = "case_a",
+        randomize_plant: bool = False,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 10.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: dict[str, Any] | None = None,
+        render_mode: str | None = None,
+        same_step: bool = False,
+    ):
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'num_envs': must be a positive integer, got {num_envs!r}"
+            )
+        if render_mode is not None:
+            raise InvalidParameterError(
+                "invalid value for parameter 'render_mode': the native vector env does not render"
+            )
+        if not isinstance(num_threads, (int, np.integer)) or num_threads < 0:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'num_threads': must be >= 0, got {num_threads!r}"
+            )
+        self.num_envs = int(num_envs)
+        self.copy = copy
+        self.render_mode = None
+        self._core = _core.CoreBatch(
+            seeds=[0] * self.num_envs, action_mode=action_mode, task=task,
+            randomize_plant=bool(randomize_plant),
+            stiffness=None if stiffness is None else float(stiffness),
+            agent_dt=float(agent_dt), episode_seconds=float(episode_seconds),
+            obs_noise=float(obs_noise), disturbance=float(disturbance),
+            settings=_as_pairs(settings), same_step=same_step, num_threads=int(num_threads),
+        )
+        n, d, a = self.num_envs, self._core.obs_dim, self._core.act_dim
+        self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (d,), np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (a,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.action_mode, self.task = action_mode, task
+        self._obs = np.zeros((n, d), np.float32)
+        self._final = np.zeros((n, d), np.float32)
+        self._reward = np.zeros(n, np.float64)
+        self._term = np.zeros(n, bool)
+        self._trunc = np.zeros(n, bool)
+        self._has_final = np.zeros(n, bool)
+        self._info = np.zeros((n, len(_core.INFO_COLUMNS)), np.float64)
+        self._mask = np.ones(n, bool)
+        self._seeded = False
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else None)
+        opts = parse_reset_options(options)
+        if seed is not None or not self._seeded:
+            self._core.seed(core_seeds(seed, self.num_envs))
+            self._seeded = True
+        self._core.reset(self._obs, **opts)
+        return self._out(self._obs), {}
+
+    def _out(self, a: np.ndarray) -> np.ndarray:
+        return a.copy() if self.copy else a
+
+    def step(self, actions):
+        a = np.ascontiguousarray(actions, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'actions': shape {a.shape}, expected {self.action_space.shape}"
+            )
+        self._core.step(a, self._obs, self._reward, self._term, self._trunc, self._info,
+                        self._final, self._has_final)
+        infos: dict[str, Any] = {}
+        for j, name in enumerate(_core.INFO_COLUMNS):
+            infos[name] = self._info[:, j].copy() if self.copy else self._info[:, j]
+            infos["_" + name] = self._mask
+        return (self._out(self._obs), self._out(self._reward), self._out(self._term),
+                self._out(self._trunc), infos)
+
+    def state(self, index: int) -> np.ndarray:
+        """Plant state of sub-env ``index``."""
+        return self._core.state(int(index))
+
+    def close_extras(self, **kwargs):
+        pass

@@ -1,0 +1,285 @@
+//! Many environments stepped by one call, in parallel, writing into buffers the
+//! caller preallocated (no allocation per step). Each env owns its random
+//! stream, so results do not depend on the thread count or on N.
+
+use crate::env::{obs_dim, CableEnv, EnvConfig, ResetOptions, StepInfo};
+use crate::error::{CdprError, Result};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// When a finished sub-env restarts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autoreset {
+    /// Gymnasium 1.x default: the step after the last one resets (its action is
+    /// ignored, reward 0, not done).
+    NextStep,
+    /// stable-baselines3: reset inside the finishing step; the last observation
+    /// goes to `final_obs`.
+    SameStep,
+}
+
+/// Columns of the per-step info matrix, in order.
+pub const INFO_COLUMNS: [&str; 12] = [
+    "reward_tracking",
+    "reward_tension",
+    "reward_chatter",
+    "reward_termination",
+    "termination",
+    "time",
+    "min_tension",
+    "gain_Lambda",
+    "gain_k",
+    "gain_eps",
+    "gain_Gamma",
+    "gain_Kv",
+];
+
+/// Write one env's step info into an info row.
+pub fn info_row(info: &StepInfo, row: &mut [f64]) {
+    let head = [
+        info.reward_tracking,
+        info.reward_tension,
+        info.reward_chatter,
+        info.reward_termination,
+        info.termination as f64,
+        info.time,
+        info.min_tension,
+    ];
+    row[..7].copy_from_slice(&head);
+    row[7..12].copy_from_slice(&info.gains);
+}
+
+/// Output buffers of one batched step, each with one row per env.
+pub struct StepBuffers<'a> {
+    pub obs: &'a mut [f32],
+    pub reward: &'a mut [f64],
+    pub terminated: &'a mut [bool],
+    pub truncated: &'a mut [bool],
+    pub info: &'a mut [f64],
+    /// Same-step mode only: the observation that ended the episode.
+    pub final_obs: &'a mut [f32],
+    pub has_final: &'a mut [bool],
+}
+
+pub struct BatchEnv {
+    pub envs: Vec<CableEnv>,
+    needs_reset: Vec<bool>,
+    mode: Autoreset,
+    pool: Arc<rayon::ThreadPool>,
+    obs_dim: usize,
+    act_dim: usize,
+}
+
+impl BatchEnv {
+    /// `n` envs seeded with `seeds[i]`, stepped on `threads` threads (0 = all cores).
+    pub fn new(cfg: EnvConfig, seeds: &[u64], mode: Autoreset, threads: usize) -> Result<Self> {
+        if seeds.is_empty() {
+            return Err(CdprError::invalid("num_envs", "must be at least 1"));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| CdprError::invalid("num_threads", e.to_string()))?;
+        let (obs_dim, act_dim) = (obs_dim(cfg.action_mode), cfg.action_mode.dim());
+        let envs = seeds
+            .iter()
+            .map(|&s| CableEnv::new(cfg.clone(), s))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(BatchEnv {
+            needs_reset: vec![false; envs.len()],
+            envs,
+            mode,
+            pool: Arc::new(pool),
+            obs_dim,
+            act_dim,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    pub fn dims(&self) -> (usize, usize) {
+        (self.obs_dim, self.act_dim)
+    }
+
+    fn check_rows(&self, name: &str, got: usize, width: usize) -> Result<()> {
+        if got != self.len() * width {
+            return Err(CdprError::WrongLength {
+                name: name.into(),
+                expected: format!("{} x {}", self.len(), width),
+                got,
+            });
+        }
+        Ok(())
+    }
+
+    /// Restart env `i`'s random stream with `seeds[i]` (all envs).
+    pub fn seed(&mut self, seeds: &[u64]) -> Result<()> {
+        self.check_rows("seeds", seeds.len(), 1)?;
+        for (e, &s) in self.envs.iter_mut().zip(seeds) {
+            e.seed(s);
+        }
+        Ok(())
+    }
+
+    /// Reset every env with the same options; observations into `obs`.
+    pub fn reset(&mut self, opts: &ResetOptions, obs: &mut [f32]) -> Result<()> {
+        self.check_rows("obs", obs.len(), self.obs_dim)?;
+        let d = self.obs_dim;
+        let envs = &mut self.envs;
+        self.pool.install(|| {
+            envs.par_iter_mut()
+                .zip(obs.par_chunks_mut(d))
+                .try_for_each(|(e, o)| {
+                    e.reset(opts)?;
+                    e.observe(o);
+                    Ok(())
+                })
+        })?;
+        self.needs_reset.iter_mut().for_each(|r| *r = false);
+        Ok(())
+    }
+
+    /// Reset env `i` alone.
+    pub fn reset_one(&mut self, i: usize, opts: &ResetOptions, obs: &mut [f32]) -> Result<()> {
+        let e = self
+            .envs
+            .get_mut(i)
+            .ok_or_else(|| CdprError::invalid("index", format!("{i} is out of range")))?;
+        e.reset(opts)?;
+        e.observe(obs);
+        self.needs_reset[i] = false;
+        Ok(())
+    }
+
+    /// Step every env with its row of `actions`. All actions are checked before
+    /// any env moves, so a refused batch changes nothing.
+    pub fn step(&mut self, actions: &[f64], out: StepBuffers<'_>) -> Result<()> {
+        let (d, a) = (self.obs_dim, self.act_dim);
+        self.check_rows("actions", actions.len(), a)?;
+        self.check_rows("obs", out.obs.len(), d)?;
+        self.check_rows("final_obs", out.final_obs.len(), d)?;
+        self.check_rows("reward", out.reward.len(), 1)?;
+        self.check_rows("terminated", out.terminated.len(), 1)?;
+        self.check_rows("truncated", out.truncated.len(), 1)?;
+        self.check_rows("has_final", out.has_final.len(), 1)?;
+        self.check_rows("info", out.info.len(), INFO_COLUMNS.len())?;
+        for (i, (e, act)) in self.envs.iter().zip(actions.chunks(a)).enumerate() {
+            e.check_action(act).map_err(|err| match err {
+                CdprError::InvalidParameter { name, reason } => CdprError::InvalidParameter {
+                    name: format!("actions[{i}]: {name}"),
+                    reason,
+                },
+                other => other,
+            })?;
+        }
+        let mode = self.mode;
+        let nc = INFO_COLUMNS.len();
+        let none = ResetOptions::default();
+        let envs = &mut self.envs;
+        let resets = &mut self.needs_reset;
+        self.pool.install(|| {
+            (
+                envs.par_iter_mut(),
+                resets.par_iter_mut(),
+                actions.par_chunks(a),
+                out.obs.par_chunks_mut(d),
+                out.final_obs.par_chunks_mut(d),
+                out.reward.par_iter_mut(),
+                out.terminated.par_iter_mut(),
+                out.truncated.par_iter_mut(),
+                out.has_final.par_iter_mut(),
+                out.info.par_chunks_mut(nc),
+            )
+                .into_par_iter()
+                .try_for_each(
+                    |(e, needs, act, obs, fin, rew, term, trunc, has, info)| {
+                        *has = false;
+                        if *needs {
+                            e.reset(&none)?;
+                            e.observe(obs);
+                            *needs = false;
+                            *rew = 0.0;
+                            *term = false;
+                            *trunc = false;
+                            info_row(e.last_info(), info);
+                            return Ok(());
+                        }
+                        let s = e.step(act);
+                        e.observe(obs);
+                        *rew = s.reward;
+                        *term = s.terminated;
+                        *trunc = s.truncated;
+                        info_row(&s, info);
+                        if s.terminated || s.truncated {
+                            match mode {
+                                Autoreset::NextStep => *needs = true,
+                                Autoreset::SameStep => {
+                                    fin.copy_from_slice(obs);
+                                    *has = true;
+                                    e.reset(&none)?;
+                                    e.observe(obs);
+                                }
+                            }
+                        }
+                        Ok::<(), CdprError>(())
+                    },
+                )
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{ActionMode, Task};
+
+    fn run(n: usize, threads: usize, steps: usize) -> Vec<f32> {
+        let mut cfg = EnvConfig::paper(ActionMode::Gains, Task::Random);
+        cfg.randomize_plant = true;
+        cfg.max_steps = 7; // exercise autoreset
+        let seeds: Vec<u64> = (0..n as u64).collect();
+        let mut b = BatchEnv::new(cfg, &seeds, Autoreset::NextStep, threads).unwrap();
+        let (d, a) = b.dims();
+        let mut obs = vec![0f32; n * d];
+        b.reset(&ResetOptions::default(), &mut obs).unwrap();
+        let mut fin = vec![0f32; n * d];
+        let (mut rew, mut term, mut trunc, mut has) =
+            (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
+        let mut info = vec![0.0; n * INFO_COLUMNS.len()];
+        let mut trace = Vec::new();
+        for k in 0..steps {
+            let act: Vec<f64> = (0..n * a)
+                .map(|j| ((j + k) % 7) as f64 / 3.5 - 1.0)
+                .collect();
+            b.step(
+                &act,
+                StepBuffers {
+                    obs: &mut obs,
+                    reward: &mut rew,
+                    terminated: &mut term,
+                    truncated: &mut trunc,
+                    info: &mut info,
+                    final_obs: &mut fin,
+                    has_final: &mut has,
+                },
+            )
+            .unwrap();
+            trace.extend_from_slice(&obs[..d]);
+            trace.extend(rew.iter().take(1).map(|&r| r as f32));
+        }
+        trace
+    }
+
+    #[test]
+    fn thread_count_does_not_change_results() {
+        assert_eq!(run(5, 1, 12), run(5, 2, 12));
+        // Env 0 is the same whether it has 4 neighbours or none.
+        assert_eq!(run(5, 2, 12), run(1, 1, 12));
+    }
+}

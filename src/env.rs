@@ -1,0 +1,684 @@
+//! The reinforcement-learning task around the closed loop: one agent step runs
+//! several 1 kHz control periods of the composite controller, whose gains the
+//! agent schedules (or to whose Cartesian force it adds a bounded residual).
+//! The stability-backed controller, its fast term and its internal-force step
+//! stay in the loop whatever the action.
+
+use crate::control::{Controller, ControllerKind};
+use crate::error::{CdprError, Result};
+use crate::geometry::{wrench_closure, Pose};
+use crate::params::{Gains, SimConfig};
+use crate::rng::Rng;
+use crate::sim::Simulation;
+use crate::trajectory::Trajectory;
+use serde::{Deserialize, Serialize};
+
+/// What the action means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ActionMode {
+    /// 5 entries in `[-1, 1]`: log-scale multipliers of `Lambda, k, eps, Gamma, Kv`.
+    Gains,
+    /// 3 entries in `[-1, 1]`: a Cartesian correction added to `F`.
+    Residual,
+}
+
+impl ActionMode {
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name {
+            "gains" => Ok(ActionMode::Gains),
+            "residual" => Ok(ActionMode::Residual),
+            _ => Err(CdprError::UnknownChoice {
+                what: "action_mode".into(),
+                name: name.into(),
+                expected: "gains, residual".into(),
+            }),
+        }
+    }
+    pub fn dim(&self) -> usize {
+        match self {
+            ActionMode::Gains => 5,
+            ActionMode::Residual => 3,
+        }
+    }
+}
+
+/// Which references an episode tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Task {
+    CaseA,
+    CaseB,
+    /// Circles, Lissajous curves and minimum-jerk moves drawn inside the
+    /// wrench-closure workspace.
+    Random,
+}
+
+impl Task {
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name {
+            "case_a" => Ok(Task::CaseA),
+            "case_b" => Ok(Task::CaseB),
+            "random" => Ok(Task::Random),
+            _ => Err(CdprError::UnknownChoice {
+                what: "task".into(),
+                name: name.into(),
+                expected: "case_a, case_b, random".into(),
+            }),
+        }
+    }
+    /// The paper's stiffness for the case (N/m); 1e4 for random references.
+    pub fn default_stiffness(&self) -> f64 {
+        match self {
+            Task::CaseA => 1000.0,
+            _ => 10000.0,
+        }
+    }
+}
+
+/// Why an episode terminated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Termination {
+    None = 0,
+    Diverged = 1,
+    Slack = 2,
+    LeftWorkspace = 3,
+}
+
+impl Termination {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Termination::None => "",
+            Termination::Diverged => "diverged",
+            Termination::Slack => "cable_slack",
+            Termination::LeftWorkspace => "left_workspace",
+        }
+    }
+}
+
+/// Names of the gain groups scaled by a `gains` action, in order.
+pub const GAIN_NAMES: [&str; 5] = ["Lambda", "k", "eps", "Gamma", "Kv"];
+
+/// Observation length for an action mode.
+pub fn obs_dim(mode: ActionMode) -> usize {
+    OBS_BASE + if mode == ActionMode::Gains { 5 } else { 0 }
+}
+const OBS_BASE: usize = 26;
+/// Observations are scaled to order one and clipped to `[-OBS_CLIP, OBS_CLIP]`.
+pub const OBS_CLIP: f32 = 10.0;
+
+/// Every setting of the task (see the Python env's docstring for the table).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EnvConfig {
+    pub action_mode: ActionMode,
+    pub task: Task,
+    pub randomize_plant: bool,
+    /// Cable stiffness (N/m); `None` takes the task's.
+    pub stiffness: Option<f64>,
+    /// Control periods per agent step (`agent_dt / control_dt`).
+    pub periods_per_step: u32,
+    /// Agent steps per episode (`episode_seconds / agent_dt`).
+    pub max_steps: u32,
+    /// Std of Gaussian noise on the observed pose error (m, rad); rates get 10x.
+    pub obs_noise: f64,
+    /// Magnitude of a constant external force drawn per episode (N); its moment
+    /// is up to `0.05 m` times that.
+    pub disturbance: f64,
+    /// Largest multiplier (and 1/smallest) of each gain group at action +-1.
+    pub gain_range: [f64; 5],
+    /// Largest change of a gain action entry per agent step (action units).
+    pub gain_rate: f64,
+    /// Residual force at action +-1 (drum-side units of `F`, N m).
+    pub residual_scale: Pose,
+    /// Weight of the tension-margin cost.
+    pub w_tension: f64,
+    /// Weight of the action-change (chatter) cost.
+    pub w_chatter: f64,
+    /// Penalty per remaining agent step on termination.
+    pub termination_penalty: f64,
+    /// A cable slack longer than this (s) ends the episode.
+    pub slack_limit_s: f64,
+    /// Margin (m) inside the anchors' box that the platform must keep.
+    pub workspace_margin: f64,
+    /// Paper-mode simulation settings plus user overrides.
+    pub base: SimConfig,
+}
+
+impl EnvConfig {
+    pub fn paper(action_mode: ActionMode, task: Task) -> Self {
+        EnvConfig {
+            action_mode,
+            task,
+            randomize_plant: false,
+            stiffness: None,
+            periods_per_step: 20,
+            max_steps: 500,
+            obs_noise: 0.0,
+            disturbance: 0.0,
+            gain_range: [3.0, 4.0, 4.0, 10.0, 3.0],
+            gain_rate: 0.2,
+            residual_scale: Pose::new(1.0, 1.0, 0.1),
+            w_tension: 1.0,
+            w_chatter: 0.1,
+            termination_penalty: 2.0,
+            slack_limit_s: 0.05,
+            workspace_margin: 0.15,
+            base: SimConfig::paper(1000.0),
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let pos = |name: &str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(CdprError::invalid(name, format!("must be > 0, got {v}")))
+            }
+        };
+        let nonneg = |name: &str, v: f64| {
+            if v >= 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(CdprError::invalid(name, format!("must be >= 0, got {v}")))
+            }
+        };
+        if let Some(k) = self.stiffness {
+            pos("stiffness", k)?;
+        }
+        if self.periods_per_step == 0 {
+            return Err(CdprError::invalid(
+                "agent_dt",
+                "must be at least one control period",
+            ));
+        }
+        if self.max_steps == 0 {
+            return Err(CdprError::invalid(
+                "episode_seconds",
+                "must be at least one agent step",
+            ));
+        }
+        nonneg("obs_noise", self.obs_noise)?;
+        nonneg("disturbance", self.disturbance)?;
+        for g in self.gain_range {
+            if !(g >= 1.0 && g.is_finite()) {
+                return Err(CdprError::invalid("gain_range", "entries must be >= 1"));
+            }
+        }
+        pos("gain_rate", self.gain_rate)?;
+        for v in self.residual_scale.iter() {
+            nonneg("residual_scale", *v)?;
+        }
+        nonneg("w_tension", self.w_tension)?;
+        nonneg("w_chatter", self.w_chatter)?;
+        nonneg("termination_penalty", self.termination_penalty)?;
+        pos("slack_limit_s", self.slack_limit_s)?;
+        nonneg("workspace_margin", self.workspace_margin)?;
+        self.base.validate()
+    }
+}
+
+/// Per-reset choices that `reset(options=...)` can fix for held-out evaluation.
+#[derive(Debug, Clone, Default)]
+pub struct ResetOptions {
+    pub task: Option<Task>,
+    pub trajectory: Option<Trajectory>,
+    pub stiffness: Option<f64>,
+    /// `(name, values)` applied after randomisation (e.g. a fixed held-out plant).
+    pub settings: Vec<(String, Vec<f64>)>,
+}
+
+/// What one agent step reports besides the observation. The four reward terms
+/// are weighted and signed; `reward` is their sum in this order.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct StepInfo {
+    pub reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub termination: u8,
+    /// `-mean(|e_xy| / 1 cm + |e_phi| / 0.1 rad)` over the step's periods.
+    pub reward_tracking: f64,
+    /// `-w_tension mean(sum_i max(0, t_min - t_i) / t_min)` over the periods.
+    pub reward_tension: f64,
+    /// `-w_chatter mean((a - a_prev)^2)`.
+    pub reward_chatter: f64,
+    /// `-termination_penalty (steps left + 1)` on termination, else 0.
+    pub reward_termination: f64,
+    /// Time at the end of the step (s).
+    pub time: f64,
+    /// Smallest cable tension seen during the step (N).
+    pub min_tension: f64,
+    /// Gains in force after projection: `Lambda_x, k_x, eps_x, Gamma_x, Kv_1`
+    /// (axis/cable 1 shown; every axis/cable is scaled alike).
+    pub gains: [f64; 5],
+}
+
+/// One environment: a closed-loop simulation plus the task around it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CableEnv {
+    pub cfg: EnvConfig,
+    pub sim: Simulation,
+    rng: Rng,
+    steps: u32,
+    slack_time: f64,
+    /// Gain action in force (after rate limiting), action units.
+    gain_action: [f64; 5],
+    prev_action: [f64; 5],
+    nominal: Gains,
+    last: StepInfo,
+}
+
+impl CableEnv {
+    pub fn new(cfg: EnvConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let sim = Simulation::new(cfg.base, ControllerKind::Composite, Trajectory::CaseA)?;
+        let mut env = CableEnv {
+            nominal: cfg.base.gains,
+            cfg,
+            sim,
+            rng: Rng::new(seed),
+            steps: 0,
+            slack_time: 0.0,
+            gain_action: [0.0; 5],
+            prev_action: [0.0; 5],
+            last: StepInfo::default(),
+        };
+        env.reset(&ResetOptions::default())?;
+        Ok(env)
+    }
+
+    /// Restart this env's random stream.
+    pub fn seed(&mut self, seed: u64) {
+        self.rng = Rng::new(seed);
+    }
+
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+
+    pub fn last_info(&self) -> &StepInfo {
+        &self.last
+    }
+
+    /// Start an episode. Every draw happens in a fixed order whatever the options,
+    /// so the stream stays aligned across envs and option sets.
+    pub fn reset(&mut self, opts: &ResetOptions) -> Result<()> {
+        let task = opts.task.unwrap_or(self.cfg.task);
+        let mut config = self.cfg.base;
+        let mut k = opts
+            .stiffness
+            .or(self.cfg.stiffness)
+            .unwrap_or(task.default_stiffness());
+        // Plant draws (SPEC.md uncertainty ranges around the nominal model).
+        let draws = [
+            self.rng.range(2.0, 3.0),
+            self.rng.range(0.02, 0.04),
+            self.rng.range(0.5, 0.7),
+            self.rng.range(1.8, 2.2),
+            self.rng.range(1.8, 2.2),
+            self.rng.log_range(0.5, 2.0),
+        ];
+        let dist = [
+            self.rng.range(0.0, 2.0 * std::f64::consts::PI),
+            self.rng.range(-1.0, 1.0),
+        ];
+        let traj_draw = self.draw_trajectory(&config);
+        if self.cfg.randomize_plant {
+            let p = &mut config.plant;
+            p.m = draws[0];
+            p.iz = draws[1];
+            p.im = crate::geometry::Cables::repeat(draws[2]);
+            config.set("plant.xA", &[draws[3]])?;
+            config.set("plant.yA", &[draws[4]])?;
+            if opts.stiffness.is_none() {
+                k *= draws[5];
+            }
+        }
+        config.set("plant.K", &[k])?;
+        if self.cfg.disturbance > 0.0 {
+            let d = self.cfg.disturbance;
+            config.extras.td = Pose::new(d * dist[0].cos(), d * dist[0].sin(), 0.05 * d * dist[1]);
+        }
+        for (name, v) in &opts.settings {
+            config.set(name, v)?;
+        }
+        config.validate()?;
+        let traj = match (opts.trajectory, task) {
+            (Some(t), _) => t,
+            (None, Task::CaseA) => Trajectory::CaseA,
+            (None, Task::CaseB) => Trajectory::CaseB,
+            (None, Task::Random) => traj_draw,
+        };
+        self.nominal = config.gains;
+        self.sim = Simulation::new(config, ControllerKind::Composite, traj)?;
+        self.steps = 0;
+        self.slack_time = 0.0;
+        self.gain_action = [0.0; 5];
+        self.prev_action = [0.0; 5];
+        self.last = StepInfo {
+            time: 0.0,
+            min_tension: self.sim.plant.tensions(&self.sim.state).min(),
+            gains: self.applied_gains(),
+            ..Default::default()
+        };
+        Ok(())
+    }
+
+    /// A reference from the random families that starts at the origin (where
+    /// the platform rests) and stays inside the nominal wrench-closure workspace.
+    fn draw_trajectory(&mut self, config: &SimConfig) -> Trajectory {
+        let geometry = config.model.geometry;
+        for _ in 0..20 {
+            let family = self.rng.uniform();
+            let tr = if family < 1.0 / 3.0 {
+                let radius = self.rng.range(0.05, 0.25);
+                let theta = self.rng.range(0.0, 2.0 * std::f64::consts::PI);
+                Trajectory::Circle {
+                    centre: Pose::new(-radius * theta.cos(), -radius * theta.sin(), 0.0),
+                    radius,
+                    period: self.rng.range(5.0, 15.0),
+                    phase: theta,
+                }
+            } else if family < 2.0 / 3.0 {
+                Trajectory::Lissajous {
+                    centre: Pose::zeros(),
+                    amp: Pose::new(
+                        self.rng.range(0.05, 0.25),
+                        self.rng.range(0.05, 0.25),
+                        self.rng.range(0.0, 0.15),
+                    ),
+                    freq: Pose::new(
+                        self.rng.range(0.05, 0.25),
+                        self.rng.range(0.05, 0.25),
+                        self.rng.range(0.05, 0.25),
+                    ),
+                    phase: Pose::zeros(),
+                }
+            } else {
+                Trajectory::MinJerk {
+                    start: Pose::zeros(),
+                    goal: Pose::new(
+                        self.rng.range(-0.35, 0.35),
+                        self.rng.range(-0.35, 0.35),
+                        self.rng.range(-0.15, 0.15),
+                    ),
+                    t0: self.rng.range(0.0, 1.0),
+                    duration: self.rng.range(1.5, 4.0),
+                }
+            };
+            let horizon =
+                self.cfg.max_steps as f64 * self.cfg.periods_per_step as f64 * config.control_dt;
+            let inside = (0..=100).all(|i| {
+                let p = tr.eval(horizon * i as f64 / 100.0).pos;
+                p[0].abs() < 0.5
+                    && p[1].abs() < 0.5
+                    && wrench_closure(&geometry.kinematics(&p).jac, 0.05)
+            });
+            if inside {
+                return tr;
+            }
+        }
+        Trajectory::Setpoint {
+            pose: Pose::zeros(),
+        }
+    }
+
+    fn applied_gains(&self) -> [f64; 5] {
+        let g = self.sim.controller.gains();
+        [g.lambda[0], g.k[0], g.eps[0], g.gamma[0], g.kv[0]]
+    }
+
+    /// Check an action without touching the env.
+    pub fn check_action(&self, a: &[f64]) -> Result<()> {
+        let n = self.cfg.action_mode.dim();
+        if a.len() != n {
+            return Err(CdprError::WrongLength {
+                name: "action".into(),
+                expected: n.to_string(),
+                got: a.len(),
+            });
+        }
+        for (i, &v) in a.iter().enumerate() {
+            if !v.is_finite() || !(-1.0..=1.0).contains(&v) {
+                return Err(CdprError::invalid(
+                    &format!("action[{i}]"),
+                    format!("{v} is outside the action space [-1, 1]"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn apply_action(&mut self, a: &[f64]) -> f64 {
+        let mut gains = self.nominal;
+        let mut chatter = 0.0;
+        for (i, &v) in a.iter().enumerate() {
+            chatter += (v - self.prev_action[i]).powi(2);
+            self.prev_action[i] = v;
+        }
+        chatter /= a.len() as f64;
+        match self.cfg.action_mode {
+            ActionMode::Gains => {
+                let mut m = [1.0; 5];
+                for i in 0..5 {
+                    let step =
+                        (a[i] - self.gain_action[i]).clamp(-self.cfg.gain_rate, self.cfg.gain_rate);
+                    self.gain_action[i] += step;
+                    // exp(0) is exactly 1: a zero action is the paper's gains, bit for bit.
+                    m[i] = (self.gain_action[i] * self.cfg.gain_range[i].ln()).exp();
+                }
+                gains.lambda *= m[0];
+                gains.k *= m[1];
+                gains.eps *= m[2];
+                gains.gamma *= m[3];
+                gains.kv *= m[4];
+                // Stability conditions of section 4: Lambda, k, eps, Gamma > 0 hold
+                // by construction; W of eq. (33) needs Kv > Im.
+                let im = self.sim.config.model.im;
+                for i in 0..4 {
+                    gains.kv[i] = gains.kv[i].max(1.05 * im[i]);
+                }
+            }
+            ActionMode::Residual => {
+                gains.residual =
+                    Pose::new(a[0], a[1], a[2]).component_mul(&self.cfg.residual_scale);
+            }
+        }
+        self.sim.controller.set_gains(gains);
+        chatter
+    }
+
+    /// One agent step. The action must already be valid ([`Self::check_action`]).
+    pub fn step(&mut self, a: &[f64]) -> StepInfo {
+        let chatter = self.apply_action(a);
+        let t_min = self.sim.config.gains.t_min.max(1e-9);
+        let dt = self.sim.config.control_dt;
+        let (x0, x1, y0, y1) = self.sim.config.plant.geometry.anchor_box();
+        let margin = self.cfg.workspace_margin;
+        let mut tracking = 0.0;
+        let mut tension_cost = 0.0;
+        let mut min_tension = f64::INFINITY;
+        let mut reason = Termination::None;
+        let mut n = 0;
+        for _ in 0..self.cfg.periods_per_step {
+            self.sim.step();
+            n += 1;
+            let s = &self.sim.state;
+            let e = s.x - self.sim.trajectory.eval(self.sim.time()).pos;
+            tracking += (e[0] * e[0] + e[1] * e[1]).sqrt() / 0.01 + e[2].abs() / 0.1;
+            let t = self.sim.plant.tensions(s);
+            min_tension = min_tension.min(t.min());
+            tension_cost += t
+                .iter()
+                .map(|&ti| (t_min - ti).max(0.0) / t_min)
+                .sum::<f64>();
+            if t.iter().any(|&ti| ti <= 0.0) {
+                self.slack_time += dt;
+            } else {
+                self.slack_time = 0.0;
+            }
+            if self.sim.diverged().is_some() {
+                reason = Termination::Diverged;
+            } else if self.slack_time > self.cfg.slack_limit_s {
+                reason = Termination::Slack;
+            } else if s.x[0] < x0 + margin
+                || s.x[0] > x1 - margin
+                || s.x[1] < y0 + margin
+                || s.x[1] > y1 - margin
+            {
+                reason = Termination::LeftWorkspace;
+            }
+            if reason != Termination::None {
+                break;
+            }
+        }
+        self.steps += 1;
+        let n = n as f64;
+        let terminated = reason != Termination::None;
+        let termination_cost = if terminated {
+            self.cfg.termination_penalty
+                * (self.cfg.max_steps.saturating_sub(self.steps) + 1) as f64
+        } else {
+            0.0
+        };
+        let terms = [
+            -(tracking / n),
+            -(self.cfg.w_tension * (tension_cost / n)),
+            -(self.cfg.w_chatter * chatter),
+            -termination_cost,
+        ];
+        self.last = StepInfo {
+            reward: terms[0] + terms[1] + terms[2] + terms[3],
+            terminated,
+            truncated: !terminated && self.steps >= self.cfg.max_steps,
+            termination: reason as u8,
+            reward_tracking: terms[0],
+            reward_tension: terms[1],
+            reward_chatter: terms[2],
+            reward_termination: terms[3],
+            time: self.sim.time(),
+            min_tension,
+            gains: self.applied_gains(),
+        };
+        self.last
+    }
+
+    /// Write the observation (see the env docstring's table) into `out`.
+    pub fn observe(&mut self, out: &mut [f32]) {
+        let sim = &self.sim;
+        let s = sim.state;
+        let t = sim.time();
+        let r = sim.trajectory.eval(t);
+        let mut xt = s.x - r.pos;
+        let mut xtd = s.xd - r.vel;
+        if self.cfg.obs_noise > 0.0 {
+            let sd = self.cfg.obs_noise;
+            for i in 0..3 {
+                xt[i] += sd * self.rng.normal();
+                xtd[i] += 10.0 * sd * self.rng.normal();
+            }
+        }
+        let g = sim.controller.gains();
+        let surface = xtd + g.lambda.component_mul(&xt);
+        let rho = sim.controller.rho().unwrap_or(Pose::repeat(1.0));
+        let tension = sim.plant.tensions(&s);
+        let model = &sim.config.model;
+        let jhat = model.geometry.kinematics(&s.x).jac;
+        let stretch_rate = jhat * s.xd - s.qd * model.r;
+        let next = sim
+            .trajectory
+            .eval(t + self.cfg.periods_per_step as f64 * sim.config.control_dt);
+        let mut v = [0.0f64; OBS_BASE + 5];
+        let mut k = 0;
+        let mut push = |x: f64| {
+            v[k] = x;
+            k += 1;
+        };
+        for i in 0..3 {
+            push(xt[i] / 0.01);
+        }
+        for i in 0..3 {
+            push(xtd[i] / 0.1);
+        }
+        for i in 0..3 {
+            push(surface[i] / 0.1);
+        }
+        for i in 0..3 {
+            push(rho[i].max(1e-30).ln() / 5.0);
+        }
+        for i in 0..4 {
+            push(tension[i] / 100.0);
+        }
+        for i in 0..4 {
+            push(stretch_rate[i] / 0.01);
+        }
+        for i in 0..3 {
+            push(next.pos[i]);
+        }
+        for i in 0..3 {
+            push(next.vel[i]);
+        }
+        if self.cfg.action_mode == ActionMode::Gains {
+            for i in 0..5 {
+                push(self.gain_action[i]);
+            }
+        }
+        for (o, x) in out.iter_mut().zip(v.iter()) {
+            *o = (*x as f32).clamp(-OBS_CLIP, OBS_CLIP);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_gain_action_is_the_paper_composite_run() {
+        let cfg = EnvConfig::paper(ActionMode::Gains, Task::CaseA);
+        let mut env = CableEnv::new(cfg, 3).unwrap();
+        let mut sim = Simulation::new(
+            SimConfig::paper(1000.0),
+            ControllerKind::Composite,
+            Trajectory::CaseA,
+        )
+        .unwrap();
+        for _ in 0..50 {
+            env.step(&[0.0; 5]);
+            for _ in 0..20 {
+                sim.step();
+            }
+            assert_eq!(env.sim.state.to_array(), sim.state.to_array());
+        }
+    }
+
+    #[test]
+    fn actions_outside_the_space_are_refused() {
+        let env = CableEnv::new(EnvConfig::paper(ActionMode::Residual, Task::CaseB), 1).unwrap();
+        assert!(env.check_action(&[0.0, 0.5, -1.0]).is_ok());
+        assert!(env.check_action(&[0.0, 1.5, 0.0]).is_err());
+        assert!(env.check_action(&[f64::NAN, 0.0, 0.0]).is_err());
+        assert!(env.check_action(&[0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn gains_are_rate_limited_and_projected() {
+        let mut env = CableEnv::new(EnvConfig::paper(ActionMode::Gains, Task::CaseB), 1).unwrap();
+        let info = env.step(&[1.0, 1.0, 1.0, 1.0, -1.0]);
+        // One step moves the action by gain_rate = 0.2 only.
+        let lam = info.gains[0] / 10.0;
+        assert!((lam - 3f64.powf(0.2)).abs() < 1e-12, "{lam}");
+        let kv = info.gains[4] / 600.0;
+        assert!((kv - 3f64.powf(-0.2)).abs() < 1e-12);
+        assert!(info.gains[4] > 0.6);
+    }
+
+    #[test]
+    fn random_references_start_at_rest_pose_and_stay_inside() {
+        let mut cfg = EnvConfig::paper(ActionMode::Gains, Task::Random);
+        cfg.randomize_plant = true;
+        let mut env = CableEnv::new(cfg, 11).unwrap();
+        for _ in 0..30 {
+            env.reset(&ResetOptions::default()).unwrap();
+            let r = env.sim.trajectory.eval(0.0);
+            assert!(r.pos.norm() < 1e-12, "{:?}", env.sim.trajectory);
+        }
+    }
+}
