@@ -35,7 +35,7 @@ def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
     unknown = set(options) - allowed
     if unknown:
         raise UnknownParameterError(
-            f"unknown reset option(s) {sorted(unknown)} (expected: {sorted(allowed)})"
+            f"unknown parameter 'options': keys {sorted(unknown)} (expected some of {sorted(allowed)})"
         )
     out: dict[str, Any] = {}
     if "task" in options:

@@ -33,12 +33,13 @@ class CableRobotSB3VecEnv(VecEnv):
     :class:`cdpr_env.env.CableRobotEnv` plus ``num_threads``."""
 
     def __init__(self, num_envs: int = 1, **kwargs: Any):
-        self._vec = CableRobotVectorEnv(num_envs, same_step=True, copy=False, **kwargs)
-        super().__init__(num_envs, self._vec.single_observation_space,
-                         self._vec.single_action_space)
-        attrs = dict(render_mode=None, action_mode=self._vec.action_mode, task=self._vec.task,
-                     observation_space=self.observation_space, action_space=self.action_space)
+        self._vec = v = CableRobotVectorEnv(num_envs, same_step=True, copy=False, **kwargs)
+        attrs = dict(render_mode=None, action_mode=v.action_mode, task=v.task,
+                     observation_space=v.single_observation_space,
+                     action_space=v.single_action_space)
+        # Before the base class's __init__, which reads render_mode through get_attr.
         self._subs = [_SubEnv(self, i, dict(attrs)) for i in range(num_envs)]
+        super().__init__(num_envs, v.single_observation_space, v.single_action_space)
         self._actions: np.ndarray | None = None
         self._seeded = False
 
