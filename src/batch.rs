@@ -181,8 +181,70 @@ impl BatchEnv {
         let mode = self.mode;
         let nc = INFO_COLUMNS.len();
         let none = ResetOptions::default();
+        let work = |(e, needs, act, obs, fin, rew, term, trunc, has, info): (
+            &mut CableEnv,
+            &mut bool,
+            &[f64],
+            &mut [f32],
+            &mut [f32],
+            &mut f64,
+            &mut bool,
+            &mut bool,
+            &mut bool,
+            &mut [f64],
+        )|
+         -> Result<()> {
+            *has = false;
+            if *needs {
+                e.reset(&none)?;
+                e.observe(obs);
+                *needs = false;
+                *rew = 0.0;
+                *term = false;
+                *trunc = false;
+                info_row(e.last_info(), info);
+                return Ok(());
+            }
+            let s = e.step(act);
+            e.observe(obs);
+            *rew = s.reward;
+            *term = s.terminated;
+            *trunc = s.truncated;
+            info_row(&s, info);
+            if s.terminated || s.truncated {
+                match mode {
+                    Autoreset::NextStep => *needs = true,
+                    Autoreset::SameStep => {
+                        fin.copy_from_slice(obs);
+                        *has = true;
+                        e.reset(&none)?;
+                        e.observe(obs);
+                    }
+                }
+            }
+            Ok(())
+        };
         let envs = &mut self.envs;
         let resets = &mut self.needs_reset;
+        if envs.len() < PARALLEL_FROM || self.pool.current_num_threads() == 1 {
+            // Waking a pool costs more than a few envs' work; the result is the same.
+            return envs
+                .iter_mut()
+                .zip(resets.iter_mut())
+                .zip(actions.chunks(a))
+                .zip(out.obs.chunks_mut(d))
+                .zip(out.final_obs.chunks_mut(d))
+                .zip(out.reward.iter_mut())
+                .zip(out.terminated.iter_mut())
+                .zip(out.truncated.iter_mut())
+                .zip(out.has_final.iter_mut())
+                .zip(out.info.chunks_mut(nc))
+                .try_for_each(
+                    |(((((((((e, n), act), obs), fin), rew), term), trunc), has), info)| {
+                        work((e, n, act, obs, fin, rew, term, trunc, has, info))
+                    },
+                );
+        }
         self.pool.install(|| {
             (
                 envs.par_iter_mut(),
@@ -197,42 +259,13 @@ impl BatchEnv {
                 out.info.par_chunks_mut(nc),
             )
                 .into_par_iter()
-                .try_for_each(
-                    |(e, needs, act, obs, fin, rew, term, trunc, has, info)| {
-                        *has = false;
-                        if *needs {
-                            e.reset(&none)?;
-                            e.observe(obs);
-                            *needs = false;
-                            *rew = 0.0;
-                            *term = false;
-                            *trunc = false;
-                            info_row(e.last_info(), info);
-                            return Ok(());
-                        }
-                        let s = e.step(act);
-                        e.observe(obs);
-                        *rew = s.reward;
-                        *term = s.terminated;
-                        *trunc = s.truncated;
-                        info_row(&s, info);
-                        if s.terminated || s.truncated {
-                            match mode {
-                                Autoreset::NextStep => *needs = true,
-                                Autoreset::SameStep => {
-                                    fin.copy_from_slice(obs);
-                                    *has = true;
-                                    e.reset(&none)?;
-                                    e.observe(obs);
-                                }
-                            }
-                        }
-                        Ok::<(), CdprError>(())
-                    },
-                )
+                .try_for_each(work)
         })
     }
 }
+
+/// Batches smaller than this step on the calling thread.
+const PARALLEL_FROM: usize = 4;
 
 #[cfg(test)]
 mod tests {

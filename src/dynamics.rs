@@ -127,6 +127,40 @@ impl Plant {
         }
     }
 
+    /// Largest natural frequency (rad/s) of the plant linearised about `s` with
+    /// every cable taut: platform and drums on the cable springs,
+    /// `omega^2 = max eig(Mm^-1/2 G^T K G Mm^-1/2)` with `G = [J, -r I]` and
+    /// `Mm = diag(m, m, Iz, Im)`. The geometric stiffness of the tensions (of
+    /// order t / L, far below K) is left out.
+    pub fn stiffest_mode(&self, s: &State) -> f64 {
+        let p = &self.robot;
+        let k = p.geometry.kinematics(&s.x);
+        let inv_sqrt_mass = [
+            p.m.sqrt().recip(),
+            p.m.sqrt().recip(),
+            p.iz.sqrt().recip(),
+            p.im[0].sqrt().recip(),
+            p.im[1].sqrt().recip(),
+            p.im[2].sqrt().recip(),
+            p.im[3].sqrt().recip(),
+        ];
+        let g = nalgebra::SMatrix::<f64, 4, 7>::from_fn(|i, j| {
+            let v = if j < 3 {
+                k.jac[(i, j)]
+            } else if j - 3 == i {
+                -p.r
+            } else {
+                0.0
+            };
+            v * inv_sqrt_mass[j]
+        });
+        let kg =
+            nalgebra::SMatrix::<f64, 4, 7>::from_fn(|i, j| self.cable.stiffness[i] * g[(i, j)]);
+        let h = g.transpose() * kg;
+        let top = h.symmetric_eigenvalues().max();
+        top.max(0.0).sqrt()
+    }
+
     /// Total mechanical energy minus the work potential of constant torques
     /// `u` (J): platform kinetic + gravity potential + drum kinetic + cable
     /// spring energy `- u.q`. Constant for a frictionless, undamped plant under

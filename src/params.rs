@@ -152,7 +152,8 @@ pub struct SimConfig {
     pub cable: CableModel,
     pub extras: PlantExtras,
     pub gains: Gains,
-    /// Integration step (s).
+    /// Integration step (s); 0 picks it from the stiffest mode at reset (see
+    /// [`crate::sim::auto_substeps`]).
     pub dt: f64,
     /// Control period, a whole multiple of `dt` (s).
     pub control_dt: f64,
@@ -179,15 +180,15 @@ impl SimConfig {
                 td_freq: 0.0,
             },
             gains: Gains::default(),
-            dt: 1e-4,
+            dt: 0.0,
             control_dt: 1e-3,
             init_min_tension: 20.0,
         }
     }
 
-    /// Integration substeps per control period.
-    pub fn substeps(&self) -> usize {
-        (self.control_dt / self.dt).round() as usize
+    /// Integration substeps per control period for an explicit `dt` (None: auto).
+    pub fn substeps(&self) -> Option<usize> {
+        (self.dt > 0.0).then(|| (self.control_dt / self.dt).round() as usize)
     }
 }
 
@@ -451,10 +452,14 @@ impl SimConfig {
         non_negative("pid.Kd", g.pid_kd.as_slice())?;
         non_negative("ctc.Kp", g.ctc_kp.as_slice())?;
         non_negative("ctc.Kd", g.ctc_kd.as_slice())?;
-        positive("sim.dt", &[self.dt])?;
+        non_negative("sim.dt", &[self.dt])?;
         positive("sim.control_dt", &[self.control_dt])?;
-        let ratio = self.control_dt / self.dt;
-        if ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+        let ratio = if self.dt == 0.0 {
+            1.0
+        } else {
+            self.control_dt / self.dt
+        };
+        if ratio < 0.5 || ratio > 1e6 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
             return Err(CdprError::invalid(
                 "sim.control_dt",
                 format!(

@@ -116,6 +116,7 @@ fn simulate<'py>(
     d.set_item("diverged", rec.diverged.is_some())?;
     d.set_item("reason", rec.diverged.map(|r| r.name()))?;
     d.set_item("t_end", rec.t_end)?;
+    d.set_item("substeps", sim.substeps())?;
     Ok(d)
 }
 
@@ -400,6 +401,27 @@ impl CoreEnv {
         Ok(Array2::from_shape_vec((ts.len(), 3), flat)
             .expect("n x 3")
             .into_pyarray(py))
+    }
+
+    /// Benchmark helper: `n` steps of a copy of this env with a constant
+    /// action, entirely in Rust (resetting when an episode ends); wall seconds.
+    fn _bench_steps(&self, py: Python<'_>, n: usize, action: Vec<f64>) -> PyResult<f64> {
+        self.env.check_action(&action).map_err(to_py)?;
+        let mut env = self.env.clone();
+        let none = ResetOptions::default();
+        let mut obs = vec![0f32; self.obs_dim()];
+        py.detach(|| {
+            let t0 = std::time::Instant::now();
+            for _ in 0..n {
+                let s = env.step(&action);
+                env.observe(&mut obs);
+                if s.terminated || s.truncated {
+                    env.reset(&none)?;
+                }
+            }
+            Ok(t0.elapsed().as_secs_f64())
+        })
+        .map_err(to_py)
     }
 
     fn __copy__(&self) -> Self {

@@ -57,6 +57,18 @@ pub fn initial_state(p: &Plant, min_tension: f64) -> Result<(State, Cables)> {
     Ok((state, -t * p.robot.r))
 }
 
+/// Largest `h * omega_max` the automatic step allows. RK4 is stable to 2.78;
+/// 0.5 keeps the measured position error below 1e-6 m for K up to 1e6 N/m
+/// (README, accuracy table).
+pub const AUTO_H_OMEGA: f64 = 0.5;
+
+/// Substeps per control period so that `h * omega_max <= AUTO_H_OMEGA`, with
+/// `omega_max` the plant's stiffest mode at the initial state.
+pub fn auto_substeps(plant: &Plant, s: &State, control_dt: f64) -> usize {
+    let w = plant.stiffest_mode(s);
+    ((control_dt * w / AUTO_H_OMEGA).ceil() as usize).clamp(1, 1_000_000)
+}
+
 /// One control period's sample, taken at its start.
 #[derive(Debug, Clone, Copy)]
 pub struct Sample {
@@ -99,13 +111,16 @@ impl Simulation {
         config.validate()?;
         let plant = Plant::new(config.plant, config.cable, config.extras);
         let (state, _) = initial_state(&plant, config.init_min_tension)?;
+        let substeps = config
+            .substeps()
+            .unwrap_or_else(|| auto_substeps(&plant, &state, config.control_dt));
         Ok(Simulation {
             controller: AnyController::new(kind, config.model, config.gains),
             kind,
             trajectory,
             state,
             period: 0,
-            substeps: config.substeps(),
+            substeps,
             bounds: config.plant.geometry.anchor_box(),
             diverged: None,
             plant,
@@ -116,6 +131,11 @@ impl Simulation {
     /// Current time (s), counted in whole periods so that it never drifts.
     pub fn time(&self) -> f64 {
         self.period as f64 * self.config.control_dt
+    }
+
+    /// RK4 steps per control period in use.
+    pub fn substeps(&self) -> usize {
+        self.substeps
     }
 
     pub fn diverged(&self) -> Option<(Divergence, f64)> {
@@ -165,7 +185,7 @@ impl Simulation {
         if self.diverged.is_some() {
             return sample;
         }
-        let h = self.config.dt;
+        let h = self.config.control_dt / self.substeps as f64;
         let mut s = self.state;
         for j in 0..self.substeps {
             let next = rk4_step(&self.plant, t + j as f64 * h, &s, &out.u, h);

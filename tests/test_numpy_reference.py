@@ -16,9 +16,13 @@ def test_initial_state_matches_reference():
     np.testing.assert_allclose(u, -0.035 * t, atol=1e-12)
 
 
+# Like for like: the reference steps RK4 at SPEC.md's 0.1 ms.
+PAPER_STEP = {"sim.dt": 1e-4}
+
+
 def test_case_a_two_seconds_agrees_to_1e6():
     t_ref, s_ref = ref.run(K=1000.0, traj=ref.case_a, duration=2.0)
-    r = simulate("A", "composite", duration=2.0)
+    r = simulate("A", "composite", duration=2.0, settings=PAPER_STEP)
     assert not r.diverged
     np.testing.assert_array_equal(r.t, t_ref)
     err = np.abs(r.state - s_ref).max()
@@ -30,7 +34,15 @@ def test_case_a_two_seconds_agrees_to_1e6():
 def test_without_fast_term_both_diverge_alike():
     # The reference's own divergence point agrees with the core's, on Case A.
     t_ref, s_ref = ref.run(K=1000.0, traj=ref.case_a, duration=0.8, fast=False)
-    r = simulate("A", "adaptive_robust", duration=0.8)
+    r = simulate("A", "adaptive_robust", duration=0.8, settings=PAPER_STEP)
     n = min(len(r.t), len(t_ref))
     scale = np.abs(s_ref[:n]).max()
     assert np.abs(r.state[:n] - s_ref[:n]).max() < 1e-6 * max(scale, 1.0)
+
+
+def test_default_step_agrees_with_reference_to_1e6_m():
+    # The default (automatic) step is coarser than the reference's; the
+    # position stays within the accuracy figure of the README.
+    t_ref, s_ref = ref.run(K=10000.0, traj=ref.case_b, duration=2.0)
+    r = simulate("B", "composite", duration=2.0)
+    assert np.abs(r.x - s_ref[:, :3]).max() < 1e-6

@@ -1,0 +1,102 @@
+//! Rust-side micro-benchmarks (no external harness): the plant derivative, the
+//! controller update, one control period, and one batched step.
+//! `cargo bench --bench micro`
+
+use _core::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
+use _core::control::{Controller, ControllerKind, Measurement};
+use _core::dynamics::Plant;
+use _core::env::{ActionMode, EnvConfig, ResetOptions, Task};
+use _core::geometry::Pose;
+use _core::params::SimConfig;
+use _core::sim::{initial_state, Simulation};
+use _core::trajectory::Trajectory;
+use std::hint::black_box;
+use std::time::Instant;
+
+fn time<F: FnMut()>(name: &str, per: &str, iters: usize, mut f: F) -> f64 {
+    for _ in 0..iters / 10 + 1 {
+        f();
+    }
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t0 = Instant::now();
+        for _ in 0..iters {
+            f();
+        }
+        best = best.min(t0.elapsed().as_secs_f64() / iters as f64);
+    }
+    println!("{name:<44} {:>10.1} ns/{per}", best * 1e9);
+    best
+}
+
+fn main() {
+    let c = SimConfig::paper(10000.0);
+    let plant = Plant::new(c.plant, c.cable, c.extras);
+    let (mut s, u) = initial_state(&plant, 20.0).unwrap();
+    s.x += Pose::new(0.01, -0.02, 0.03);
+    time("plant derivative", "call", 2_000_000, || {
+        black_box(plant.derivative(0.0, black_box(&s), black_box(&u)));
+    });
+    let mut ctrl = _core::control::AnyController::new(ControllerKind::Composite, c.model, c.gains);
+    let m = Measurement {
+        x: s.x,
+        xd: s.xd,
+        q: s.q,
+        qd: s.qd,
+    };
+    let r = Trajectory::CaseB.eval(3.0);
+    time("composite controller update", "call", 1_000_000, || {
+        black_box(ctrl.update(black_box(&m), black_box(&r), 1e-3));
+    });
+    for (label, dt) in [("paper dt = 0.1 ms", 1e-4), ("auto dt", 0.0)] {
+        let mut cfg = c;
+        cfg.set("sim.dt", &[dt]).unwrap();
+        let mut sim = Simulation::new(cfg, ControllerKind::Composite, Trajectory::CaseB).unwrap();
+        time(
+            &format!("one control period, Case B ({label})"),
+            "period",
+            200_000,
+            || {
+                black_box(sim.step());
+            },
+        );
+    }
+    for n in [1usize, 64, 1024] {
+        let cfg = EnvConfig::paper(ActionMode::Gains, Task::CaseB);
+        let seeds: Vec<u64> = (0..n as u64).collect();
+        let mut b = BatchEnv::new(cfg, &seeds, Autoreset::NextStep, 0).unwrap();
+        let (d, a) = b.dims();
+        let mut obs = vec![0f32; n * d];
+        b.reset(&ResetOptions::default(), &mut obs).unwrap();
+        let mut fin = vec![0f32; n * d];
+        let (mut rew, mut te, mut tr, mut has) =
+            (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
+        let mut info = vec![0.0; n * INFO_COLUMNS.len()];
+        let act = vec![0.0; n * a];
+        let per = time(
+            &format!("batched env step, N = {n}"),
+            "batch",
+            (2000 / n).max(3),
+            || {
+                b.step(
+                    &act,
+                    StepBuffers {
+                        obs: &mut obs,
+                        reward: &mut rew,
+                        terminated: &mut te,
+                        truncated: &mut tr,
+                        info: &mut info,
+                        final_obs: &mut fin,
+                        has_final: &mut has,
+                    },
+                )
+                .unwrap();
+            },
+        );
+        println!(
+            "{:<44} {:>10.0} control periods/s",
+            "",
+            n as f64 * 20.0 / per
+        );
+    }
+}
