@@ -181,49 +181,38 @@ impl BatchEnv {
         let mode = self.mode;
         let nc = INFO_COLUMNS.len();
         let none = ResetOptions::default();
-        let work = |(e, needs, act, obs, fin, rew, term, trunc, has, info): (
-            &mut CableEnv,
-            &mut bool,
-            &[f64],
-            &mut [f32],
-            &mut [f32],
-            &mut f64,
-            &mut bool,
-            &mut bool,
-            &mut bool,
-            &mut [f64],
-        )|
-         -> Result<()> {
-            *has = false;
-            if *needs {
-                e.reset(&none)?;
+        let work =
+            |(e, needs, act, obs, fin, rew, term, trunc, has, info): Slot<'_>| -> Result<()> {
+                *has = false;
+                if *needs {
+                    e.reset(&none)?;
+                    e.observe(obs);
+                    *needs = false;
+                    *rew = 0.0;
+                    *term = false;
+                    *trunc = false;
+                    info_row(e.last_info(), info);
+                    return Ok(());
+                }
+                let s = e.step(act);
                 e.observe(obs);
-                *needs = false;
-                *rew = 0.0;
-                *term = false;
-                *trunc = false;
-                info_row(e.last_info(), info);
-                return Ok(());
-            }
-            let s = e.step(act);
-            e.observe(obs);
-            *rew = s.reward;
-            *term = s.terminated;
-            *trunc = s.truncated;
-            info_row(&s, info);
-            if s.terminated || s.truncated {
-                match mode {
-                    Autoreset::NextStep => *needs = true,
-                    Autoreset::SameStep => {
-                        fin.copy_from_slice(obs);
-                        *has = true;
-                        e.reset(&none)?;
-                        e.observe(obs);
+                *rew = s.reward;
+                *term = s.terminated;
+                *trunc = s.truncated;
+                info_row(&s, info);
+                if s.terminated || s.truncated {
+                    match mode {
+                        Autoreset::NextStep => *needs = true,
+                        Autoreset::SameStep => {
+                            fin.copy_from_slice(obs);
+                            *has = true;
+                            e.reset(&none)?;
+                            e.observe(obs);
+                        }
                     }
                 }
-            }
-            Ok(())
-        };
+                Ok(())
+            };
         let envs = &mut self.envs;
         let resets = &mut self.needs_reset;
         if envs.len() < PARALLEL_FROM || self.pool.current_num_threads() == 1 {
@@ -263,6 +252,21 @@ impl BatchEnv {
         })
     }
 }
+
+/// One env's share of a batched step: the env, its reset flag, its action and
+/// its rows of the output buffers.
+type Slot<'a> = (
+    &'a mut CableEnv,
+    &'a mut bool,
+    &'a [f64],
+    &'a mut [f32],
+    &'a mut [f32],
+    &'a mut f64,
+    &'a mut bool,
+    &'a mut bool,
+    &'a mut bool,
+    &'a mut [f64],
+);
 
 /// Batches smaller than this step on the calling thread.
 const PARALLEL_FROM: usize = 4;

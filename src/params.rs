@@ -459,7 +459,7 @@ impl SimConfig {
         } else {
             self.control_dt / self.dt
         };
-        if ratio < 0.5 || ratio > 1e6 || (ratio - ratio.round()).abs() > 1e-6 * ratio {
+        if !(0.5..=1e6).contains(&ratio) || (ratio - ratio.round()).abs() > 1e-6 * ratio {
             return Err(CdprError::invalid(
                 "sim.control_dt",
                 format!(
