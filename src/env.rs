@@ -498,7 +498,7 @@ impl CableEnv {
         let mut reason = Termination::None;
         let mut n = 0;
         for _ in 0..self.cfg.periods_per_step {
-            self.sim.step();
+            self.sim.advance();
             n += 1;
             let s = &self.sim.state;
             let e = s.x - self.sim.trajectory.eval(self.sim.time()).pos;
@@ -643,7 +643,7 @@ mod tests {
         for _ in 0..50 {
             env.step(&[0.0; 5]);
             for _ in 0..20 {
-                sim.step();
+                sim.advance();
             }
             assert_eq!(env.sim.state.to_array(), sim.state.to_array());
         }

@@ -79,6 +79,7 @@ impl Geometry {
     }
 
     /// Lengths, unit vectors and Jacobian at pose `x`.
+    #[inline(always)]
     pub fn kinematics(&self, x: &Pose) -> Kinematics {
         let (sn, cs) = x[2].sin_cos();
         let p = Vector2::new(x[0], x[1]);
@@ -110,6 +111,7 @@ impl Geometry {
 
 impl Kinematics {
     /// Analytic time derivative of the Jacobian at pose rate `xd`.
+    #[inline]
     pub fn jac_dot(&self, xd: &Pose) -> Jacobian {
         let mut jd = Jacobian::zeros();
         let w = xd[2];

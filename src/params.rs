@@ -398,29 +398,34 @@ impl SimConfig {
 
     /// Check every range; the first violation names its parameter.
     pub fn validate(&self) -> Result<()> {
-        for (pre, p) in [("plant", &self.plant), ("model", &self.model)] {
-            positive(&format!("{pre}.m"), &[p.m])?;
-            positive(&format!("{pre}.Iz"), &[p.iz])?;
-            positive(&format!("{pre}.Im"), p.im.as_slice())?;
-            positive(&format!("{pre}.r"), &[p.r])?;
-            non_negative(&format!("{pre}.Fd"), p.fd.as_slice())?;
+        // Static names: validation runs at every reset and must not allocate.
+        const NAMES: [[&str; 6]; 2] = [
+            ["plant.m", "plant.Iz", "plant.Im", "plant.r", "plant.Fd", "plant.anchors"],
+            ["model.m", "model.Iz", "model.Im", "model.r", "model.Fd", "model.anchors"],
+        ];
+        for (names, p) in NAMES.iter().zip([&self.plant, &self.model]) {
+            positive(names[0], &[p.m])?;
+            positive(names[1], &[p.iz])?;
+            positive(names[2], p.im.as_slice())?;
+            positive(names[3], &[p.r])?;
+            non_negative(names[4], p.fd.as_slice())?;
             let (x0, x1, y0, y1) = p.geometry.anchor_box();
             if !(x1 - x0 > 0.0 && y1 - y0 > 0.0) {
                 return Err(CdprError::SingularGeometry {
-                    name: format!("{pre}.anchors"),
+                    name: names[5].into(),
                     detail: "the anchors are collinear (they span no area)".into(),
                 });
             }
             let k = p.geometry.kinematics(&Pose::zeros());
             if k.lengths.iter().any(|&l| l.is_nan() || l <= 1e-9) {
                 return Err(CdprError::SingularGeometry {
-                    name: format!("{pre}.anchors"),
+                    name: names[5].into(),
                     detail: "a cable has zero length at x = 0".into(),
                 });
             }
             if !wrench_closure(&k.jac, 1e-9) {
                 return Err(CdprError::SingularGeometry {
-                    name: format!("{pre}.anchors"),
+                    name: names[5].into(),
                     detail: "no wrench closure at x = 0: the Jacobian is rank-deficient \
                              or no strictly positive internal force exists"
                         .into(),

@@ -7,7 +7,7 @@ use crate::error::{CdprError, Result};
 use crate::geometry::{min_norm_tensions, null_vector, Cables, Pose};
 use crate::integrate::rk4_step;
 use crate::params::SimConfig;
-use crate::trajectory::Trajectory;
+use crate::trajectory::{Reference, Trajectory};
 
 /// Why a run stopped early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -171,19 +171,34 @@ impl Simulation {
         let t = self.time();
         let reference = self.trajectory.eval(t);
         let rho = self.controller.rho().unwrap_or(Pose::repeat(f64::NAN));
+        let state = self.state;
+        let tension = self.plant.tensions(&state);
+        let u = self.control_and_integrate(t, &reference);
+        Sample {
+            t,
+            state,
+            reference: reference.pos,
+            tension,
+            rho,
+            u,
+        }
+    }
+
+    /// [`Self::step`] without the sample: the RL environments' inner loop.
+    #[inline]
+    pub fn advance(&mut self) {
+        let t = self.time();
+        let reference = self.trajectory.eval(t);
+        self.control_and_integrate(t, &reference);
+    }
+
+    #[inline]
+    fn control_and_integrate(&mut self, t: f64, reference: &Reference) -> Cables {
         let out = self
             .controller
-            .update(&self.measurement(), &reference, self.config.control_dt);
-        let sample = Sample {
-            t,
-            state: self.state,
-            reference: reference.pos,
-            tension: self.plant.tensions(&self.state),
-            rho,
-            u: out.u,
-        };
+            .update(&self.measurement(), reference, self.config.control_dt);
         if self.diverged.is_some() {
-            return sample;
+            return out.u;
         }
         let h = self.config.control_dt / self.substeps as f64;
         let mut s = self.state;
@@ -192,13 +207,13 @@ impl Simulation {
             if let Some(why) = self.check(&next) {
                 self.diverged = Some((why, t + (j + 1) as f64 * h));
                 self.state = s;
-                return sample;
+                return out.u;
             }
             s = next;
         }
         self.state = s;
         self.period += 1;
-        sample
+        out.u
     }
 
     /// Run for `duration` seconds (a whole number of control periods) and record

@@ -1,0 +1,74 @@
+//! No heap allocation per batched step once the envs are built and reset,
+//! autoresets included (a counting global allocator).
+
+use _core::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
+use _core::env::{ActionMode, EnvConfig, ResetOptions, Task};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations_per_step(n: usize, threads: usize, mode: Autoreset) -> usize {
+    let mut cfg = EnvConfig::paper(ActionMode::Gains, Task::Random);
+    cfg.randomize_plant = true;
+    cfg.max_steps = 5; // several autoresets inside the measured steps
+    let seeds: Vec<u64> = (0..n as u64).collect();
+    let mut b = BatchEnv::new(cfg, &seeds, mode, threads).unwrap();
+    let (d, a) = b.dims();
+    let mut obs = vec![0f32; n * d];
+    b.reset(&ResetOptions::default(), &mut obs).unwrap();
+    let mut fin = vec![0f32; n * d];
+    let (mut rew, mut te, mut tr, mut has) =
+        (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
+    let mut info = vec![0.0; n * INFO_COLUMNS.len()];
+    let act = vec![0.25; n * a];
+    let mut step = |b: &mut BatchEnv| {
+        b.step(
+            &act,
+            StepBuffers {
+                obs: &mut obs,
+                reward: &mut rew,
+                terminated: &mut te,
+                truncated: &mut tr,
+                info: &mut info,
+                final_obs: &mut fin,
+                has_final: &mut has,
+            },
+        )
+        .unwrap()
+    };
+    // Warm up: the pool's threads and their thread-locals start lazily.
+    for _ in 0..3 {
+        step(&mut b);
+    }
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..30 {
+        step(&mut b);
+    }
+    (ALLOCS.load(Ordering::SeqCst) - before) / 30
+}
+
+#[test]
+fn batched_steps_do_not_allocate() {
+    assert_eq!(allocations_per_step(3, 1, Autoreset::NextStep), 0);
+    assert_eq!(allocations_per_step(16, 1, Autoreset::SameStep), 0);
+    assert_eq!(allocations_per_step(16, 2, Autoreset::NextStep), 0);
+}
