@@ -14,6 +14,12 @@ use std::hint::black_box;
 use std::time::Instant;
 
 fn time<F: FnMut()>(name: &str, per: &str, iters: usize, mut f: F) -> f64 {
+    // `cargo bench --bench micro -- WORD` runs only the benchmarks naming WORD.
+    if let Some(filter) = std::env::args().skip(1).find(|a| !a.starts_with('-')) {
+        if !name.contains(&filter) {
+            return f64::NAN;
+        }
+    }
     for _ in 0..iters / 10 + 1 {
         f();
     }

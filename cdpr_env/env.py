@@ -57,16 +57,6 @@ def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
     return out
 
 
-def info_from_row(row: np.ndarray) -> dict[str, Any]:
-    names = _core.INFO_COLUMNS
-    info: dict[str, Any] = {n: float(row[j]) for j, n in enumerate(names) if not n.startswith("gain_")}
-    code = int(row[names.index("termination")])
-    info["termination"] = code
-    info["termination_reason"] = TERMINATION_REASONS[code]
-    info["gains"] = {g: float(row[names.index("gain_" + g)]) for g in _core.GAIN_NAMES}
-    return info
-
-
 class CableRobotEnv(gym.Env):
     """
     ## Description
@@ -216,6 +206,7 @@ class CableRobotEnv(gym.Env):
         self.action_mode, self.task, self.agent_dt = action_mode, task, float(agent_dt)
         self.max_episode_steps = self._core.max_steps
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
+        self._act_shape = self.action_space.shape
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self._core.obs_dim,), np.float32)
         self._seeded = False
         self._figure = None
@@ -232,12 +223,12 @@ class CableRobotEnv(gym.Env):
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape:
+        if a.shape != self._act_shape:
             raise InvalidParameterError(
-                f"invalid value for parameter 'action': shape {a.shape}, expected {self.action_space.shape}"
+                f"invalid value for parameter 'action': shape {a.shape}, expected {self._act_shape}"
             )
-        obs, reward, terminated, truncated, row = self._core.step(np.ascontiguousarray(a))
-        return obs, reward, terminated, truncated, info_from_row(row)
+        # The core checks the range, builds the info dict and releases nothing.
+        return self._core.step(a if a.flags.c_contiguous else np.ascontiguousarray(a))
 
     def gains(self) -> dict[str, float]:
         """Gains in force now (axis/cable 1; all axes/cables are scaled alike)."""

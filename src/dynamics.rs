@@ -59,6 +59,9 @@ pub struct Plant {
     damped: bool,
     coulomb: bool,
     disturbed: bool,
+    /// `1/m, 1/m, 1/Iz` and `1/Im`: the derivative multiplies rather than divides.
+    inv_mass: Pose,
+    inv_im: Cables,
 }
 
 impl Plant {
@@ -76,6 +79,8 @@ impl Plant {
                 .iter()
                 .chain(extras.td_amp.iter())
                 .any(|&v| v != 0.0),
+            inv_mass: Pose::new(robot.m.recip(), robot.m.recip(), robot.iz.recip()),
+            inv_im: robot.im.map(f64::recip),
         }
     }
 
@@ -117,8 +122,8 @@ impl Plant {
         if self.disturbed {
             wrench -= ex.disturbance(t);
         }
-        let xdd = Pose::new(wrench[0] / p.m, wrench[1] / p.m, wrench[2] / p.iz);
-        let qdd = (u + tension * r).component_div(&p.im);
+        let xdd = wrench.component_mul(&self.inv_mass);
+        let qdd = (u + tension * r).component_mul(&self.inv_im);
         State {
             x: s.xd,
             xd: xdd,

@@ -102,6 +102,8 @@ pub fn obs_dim(mode: ActionMode) -> usize {
     OBS_BASE + if mode == ActionMode::Gains { 5 } else { 0 }
 }
 const OBS_BASE: usize = 26;
+/// Longest observation of any mode.
+pub const OBS_MAX: usize = OBS_BASE + 5;
 /// Observations are scaled to order one and clipped to `[-OBS_CLIP, OBS_CLIP]`.
 pub const OBS_CLIP: f32 = 10.0;
 

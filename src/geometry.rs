@@ -92,7 +92,7 @@ impl Geometry {
             let e = Vector2::new(cs * b.x - sn * b.y, sn * b.x + cs * b.y);
             let d = p + e - self.anchors[i];
             let l = d.norm();
-            let s = d / l;
+            let s = d * l.recip();
             lengths[i] = l;
             units[i] = s;
             arms[i] = e;

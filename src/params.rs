@@ -400,8 +400,22 @@ impl SimConfig {
     pub fn validate(&self) -> Result<()> {
         // Static names: validation runs at every reset and must not allocate.
         const NAMES: [[&str; 6]; 2] = [
-            ["plant.m", "plant.Iz", "plant.Im", "plant.r", "plant.Fd", "plant.anchors"],
-            ["model.m", "model.Iz", "model.Im", "model.r", "model.Fd", "model.anchors"],
+            [
+                "plant.m",
+                "plant.Iz",
+                "plant.Im",
+                "plant.r",
+                "plant.Fd",
+                "plant.anchors",
+            ],
+            [
+                "model.m",
+                "model.Iz",
+                "model.Im",
+                "model.r",
+                "model.Fd",
+                "model.anchors",
+            ],
         ];
         for (names, p) in NAMES.iter().zip([&self.plant, &self.model]) {
             positive(names[0], &[p.m])?;

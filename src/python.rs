@@ -308,7 +308,8 @@ impl CoreEnv {
         Ok(PyArray1::from_vec(py, obs))
     }
 
-    /// Returns `(obs, reward, terminated, truncated, info_row)`.
+    /// Returns `(obs, reward, terminated, truncated, info)`, the info dict built
+    /// here (interned keys) since it is most of the per-step cost from Python.
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
@@ -319,21 +320,45 @@ impl CoreEnv {
         f64,
         bool,
         bool,
-        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyDict>,
     )> {
         let a = action.as_slice().map_err(|_| not_contiguous("action"))?;
         self.env.check_action(a).map_err(to_py)?;
         let s = self.env.step(a);
-        let mut obs = vec![0f32; self.obs_dim()];
-        self.env.observe(&mut obs);
-        let mut info = vec![0.0; INFO_COLUMNS.len()];
-        crate::batch::info_row(&s, &mut info);
+        let mut obs = [0f32; crate::env::OBS_MAX];
+        let n = self.obs_dim();
+        self.env.observe(&mut obs[..n]);
+        let info = PyDict::new(py);
+        info.set_item(pyo3::intern!(py, "reward_tracking"), s.reward_tracking)?;
+        info.set_item(pyo3::intern!(py, "reward_tension"), s.reward_tension)?;
+        info.set_item(pyo3::intern!(py, "reward_chatter"), s.reward_chatter)?;
+        info.set_item(
+            pyo3::intern!(py, "reward_termination"),
+            s.reward_termination,
+        )?;
+        info.set_item(pyo3::intern!(py, "termination"), s.termination)?;
+        let reason = match s.termination {
+            1 => pyo3::intern!(py, "diverged"),
+            2 => pyo3::intern!(py, "cable_slack"),
+            3 => pyo3::intern!(py, "left_workspace"),
+            _ => pyo3::intern!(py, ""),
+        };
+        info.set_item(pyo3::intern!(py, "termination_reason"), reason)?;
+        info.set_item(pyo3::intern!(py, "time"), s.time)?;
+        info.set_item(pyo3::intern!(py, "min_tension"), s.min_tension)?;
+        let gains = PyDict::new(py);
+        gains.set_item(pyo3::intern!(py, "Lambda"), s.gains[0])?;
+        gains.set_item(pyo3::intern!(py, "k"), s.gains[1])?;
+        gains.set_item(pyo3::intern!(py, "eps"), s.gains[2])?;
+        gains.set_item(pyo3::intern!(py, "Gamma"), s.gains[3])?;
+        gains.set_item(pyo3::intern!(py, "Kv"), s.gains[4])?;
+        info.set_item(pyo3::intern!(py, "gains"), gains)?;
         Ok((
-            PyArray1::from_vec(py, obs),
+            PyArray1::from_slice(py, &obs[..n]),
             s.reward,
             s.terminated,
             s.truncated,
-            PyArray1::from_vec(py, info),
+            info,
         ))
     }
 

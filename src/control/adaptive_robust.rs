@@ -37,7 +37,7 @@ impl Controller for AdaptiveRobust {
         let xrdd = r.acc - g.lambda.component_mul(&xtd);
         let kd = g.k + self.rho;
         let robust = Pose::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
-        let f = terms.meq * xrdd + terms.ceq * xrd + terms.neq - robust;
+        let f = terms.meq_times(&xrdd) + terms.ceq_times(&xrd) + terms.neq - robust;
         let out = terms.torques(&f, &self.model, g, m, self.fast_term, s);
         // Law (9), forward Euler over one period, projected onto [rho_min, rho_max].
         for i in 0..3 {

@@ -27,7 +27,7 @@ impl Controller for CompositeCtc {
         let xt = m.x - r.pos;
         let xtd = m.xd - r.vel;
         let v = r.acc - g.ctc_kd.component_mul(&xtd) - g.ctc_kp.component_mul(&xt);
-        let f = terms.meq * v + terms.ceq * m.xd + terms.neq;
+        let f = terms.meq_times(&v) + terms.ceq_times(&m.xd) + terms.neq;
         let s = xtd + g.lambda.component_mul(&xt);
         terms.torques(&f, &self.model, g, m, true, s)
     }

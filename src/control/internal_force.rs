@@ -5,20 +5,23 @@ use crate::geometry::{null_vector, Cables, Jacobian, Pose};
 use crate::params::{Gains, RobotParams};
 use nalgebra::{Matrix3, Matrix4x3};
 
-/// The nominal model evaluated at the measured pose (eq. 10).
+/// The nominal model evaluated at the measured pose (eq. 10). `Meq` and `Ceq`
+/// are applied to vectors rather than formed: `Meq v = r M v + r^-1 J^T Im J v`,
+/// `Ceq v = r C v + r^-1 J^T Im Jdot v` (`C = 0` for the planar robot).
 pub struct ModelTerms {
     /// Nominal Jacobian `Jhat`.
     pub jac: Jacobian,
+    /// Its time derivative at the measured rate.
+    pub jdot: Jacobian,
     /// `Jhat_dagger = Jhat (Jhat^T Jhat)^-1`, the pseudo-inverse of `Jhat^T`.
     pub jdag: Matrix4x3<f64>,
-    /// `Meq = r M + r^-1 J^T Im J`.
-    pub meq: Matrix3<f64>,
-    /// `Ceq = r C + r^-1 J^T Im Jdot` (`C = 0` for the planar robot).
-    pub ceq: Matrix3<f64>,
     /// `Neq = r (G + Fd xd)`.
     pub neq: Pose,
     /// Unit positive null vector of `Jhat^T` (zero when none exists).
     pub null: Cables,
+    mass: Pose,
+    im: Cables,
+    r: f64,
 }
 
 impl ModelTerms {
@@ -26,27 +29,45 @@ impl ModelTerms {
     pub fn new(model: &RobotParams, m: &Measurement) -> Self {
         let k = model.geometry.kinematics(&m.x);
         let jac = k.jac;
-        let jdot = k.jac_dot(&m.xd);
-        let jt = jac.transpose();
-        let r = model.r;
         // Outside wrench closure the Gram matrix can still be invertible; if it is
         // not, the pose is singular and no Cartesian force can be realised: use
         // zero rather than NaN so the divergence check, not a NaN, ends the run.
-        let jdag = (jt * jac)
+        let jdag = (jac.transpose() * jac)
             .try_inverse()
             .map(|inv| jac * inv)
             .unwrap_or_else(Matrix4x3::zeros);
-        let jt_im = jt * Matrix4x3::from_fn(|i, j| model.im[i] * jac[(i, j)]);
-        let jt_im_dot = jt * Matrix4x3::from_fn(|i, j| model.im[i] * jdot[(i, j)]);
-        let mass = Matrix3::from_diagonal(&Pose::new(model.m, model.m, model.iz));
         ModelTerms {
             jac,
+            jdot: k.jac_dot(&m.xd),
             jdag,
-            meq: mass * r + jt_im / r,
-            ceq: jt_im_dot / r,
-            neq: (model.gravity() + model.fd.component_mul(&m.xd)) * r,
+            neq: (model.gravity() + model.fd.component_mul(&m.xd)) * model.r,
             null: null_vector(&jac).unwrap_or_else(Cables::zeros),
+            mass: Pose::new(model.m, model.m, model.iz),
+            im: model.im,
+            r: model.r,
         }
+    }
+
+    /// `Meq v`.
+    #[inline]
+    pub fn meq_times(&self, v: &Pose) -> Pose {
+        self.mass.component_mul(v) * self.r
+            + self.jac.tr_mul(&self.im.component_mul(&(self.jac * v))) / self.r
+    }
+
+    /// `Ceq v`.
+    #[inline]
+    pub fn ceq_times(&self, v: &Pose) -> Pose {
+        self.jac.tr_mul(&self.im.component_mul(&(self.jdot * v))) / self.r
+    }
+
+    /// `Meq` as a matrix (for tests and diagnostics).
+    pub fn meq(&self) -> Matrix3<f64> {
+        Matrix3::from_columns(&[
+            self.meq_times(&Pose::x()),
+            self.meq_times(&Pose::y()),
+            self.meq_times(&Pose::z()),
+        ])
     }
 
     /// `u = Jhat_dagger F + r Q (+ Kv (L1dot - L2dot))`, the common tail of every
