@@ -1,8 +1,10 @@
-"""Benchmarks of the core and the environments, each against a reference run in
-the same process (these machines are shared and noisy: the ratios are what to
-read). Run from a checkout:
+"""Benchmarks of the core and the environments. Every row is measured in this
+one process beside its reference (these machines are shared and noisy: read the
+ratios). Run from a checkout:
 
     .venv/bin/cdpr-sim bench [--json FILE] [--quick]
+
+Rust-side micro-benchmarks: ``cargo bench --bench micro``.
 """
 from __future__ import annotations
 
@@ -20,96 +22,170 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import gymnasium as gym  # noqa: E402
 
 import numpy_reference as ref  # noqa: E402
-from cdpr_env import simulate  # noqa: E402
+from cdpr_env import _core, simulate  # noqa: E402
 from cdpr_env.env import CableRobotEnv  # noqa: E402
 from cdpr_env.vector import CableRobotVectorEnv  # noqa: E402
 
 ENV_KW = dict(action_mode="gains", task="case_b", episode_seconds=10.0)
+#: Integrator settings compared in the accuracy table; 0 is the default (auto).
+STEPS = [("default (auto)", 0.0), ("RK4 1 ms", 1e-3), ("RK4 0.5 ms", 5e-4),
+         ("RK4 0.1 ms (SPEC.md)", 1e-4)]
 
 
-def best_of(fn, repeats: int) -> float:
-    times = []
+def best(fn, repeats: int):
+    out, t = None, float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        out = fn()
+        t = min(t, time.perf_counter() - t0)
+    return t, out
 
 
-def core_vs_numpy(quick: bool) -> list[dict]:
+def core_time(controller, traj, duration, k, dt, repeats=3):
+    times, last = [], None
+    for _ in range(repeats):
+        last = _core.simulate(controller, traj, duration, k, [("sim.dt", [dt])] if dt else [])
+        times.append(last["core_s"])
+    return min(times), last
+
+
+def accuracy_table(quick: bool) -> list[dict]:
+    rows = []
+    dur = 1.0 if quick else 2.0
+    for k in (1e3, 1e4, 1e5, 1e6):
+        fine = _core.simulate("composite", "case_b", dur, k, [("sim.dt", [1e-6])])
+        ref_cost, _ = core_time("composite", "case_b", dur, k, 1e-4)
+        for label, dt in STEPS:
+            cost, r = core_time("composite", "case_b", dur, k, dt)
+            err = float(np.abs(r["state"][:, :2] - fine["state"][:, :2]).max())
+            rows.append({
+                "workload": f"accuracy, Case B {dur:g} s, K = {k:.0e} N/m, {label}",
+                "figure": f"error {err:.1e} m, {cost / dur * 1e3:.2f} ms per simulated s"
+                          f" ({r['substeps']} substep(s)/period){' DIVERGED' if r['diverged'] else ''}",
+                "reference": "RK4 0.1 ms, same model",
+                "ratio": ref_cost / cost, "error_m": err, "cost_s_per_s": cost / dur,
+                "stiffness": k, "setting": label,
+            })
+    return rows
+
+
+def single_simulation(quick: bool) -> list[dict]:
     dur = 4.0 if quick else 20.0
-    rust = best_of(lambda: simulate("B", "composite", duration=dur), 5)
+    core, _ = core_time("composite", "case_b", dur, 1e4, 0.0, repeats=5)
+    api, _ = best(lambda: simulate("B", "composite", duration=dur), 5)
     t0 = time.perf_counter()
     ref.run(K=10000.0, traj=ref.case_b, duration=dur)
     numpy_s = time.perf_counter() - t0
-    return [{
-        "workload": f"single simulation: Case B, {dur:g} s, composite",
-        "figure": f"{rust * 1e3:.1f} ms ({dur / rust:.0f}x real time)",
-        "reference": f"NumPy reference {numpy_s:.2f} s",
-        "ratio": numpy_s / rust,
-        "value": rust,
-    }]
+    return [
+        {"workload": f"single simulation, Case B {dur:g} s, composite, K = 1e4 (Rust core)",
+         "figure": f"{core * 1e3:.1f} ms = {dur / core:.0f}x real time",
+         "reference": f"NumPy reference {numpy_s:.2f} s", "ratio": numpy_s / core},
+        {"workload": f"single simulation, Case B {dur:g} s (Python simulate(), arrays included)",
+         "figure": f"{api * 1e3:.1f} ms = {dur / api:.0f}x real time",
+         "reference": f"NumPy reference {numpy_s:.2f} s", "ratio": numpy_s / api},
+    ]
+
+
+def batched_core(quick: bool) -> list[dict]:
+    rows = []
+    sizes = (1, 64, 1024) if quick else (1, 64, 1024, 4096)
+    base = {}
+    for threads in (1, 2):
+        for n in sizes:
+            b = _core.CoreBatch(seeds=list(range(n)), task="case_b", num_threads=threads)
+            obs = np.zeros((n, b.obs_dim), np.float32)
+            b.reset(obs)
+            steps = max(3, 4000 // n)
+            t = min(b._bench(steps) for _ in range(3)) / steps
+            rate = 20 * n / t
+            if threads == 1:
+                base[n] = rate
+            rows.append({
+                "workload": f"batched core, N = {n}, {threads} thread(s)",
+                "figure": f"{rate:,.0f} control periods/s ({n / t:,.0f} env-steps/s)",
+                "reference": "same N on 1 thread" if threads > 1 else "N = 1 on 1 thread",
+                "ratio": rate / (base[n] if threads > 1 else base[1]),
+                "value": rate,
+            })
+    rows.append({
+        "workload": "memory per environment",
+        "figure": f"{_core.env_size_bytes()} bytes of core state, no heap; "
+                  f"buffers {(2 * 31 * 4 + 8 + 3 + 12 * 8)} bytes",
+        "reference": "-", "ratio": float("nan"),
+    })
+    return rows
 
 
 def single_env_step(quick: bool) -> list[dict]:
-    n = 2000 if quick else 10000
+    n = 3000 if quick else 20000
     env = CableRobotEnv(**ENV_KW)
     env.reset(seed=0)
     a = np.zeros(5, np.float32)
-    rust = env._core._bench_steps(n, [0.0] * 5) / n
+    rust = min(env._core._bench_steps(n, [0.0] * 5) for _ in range(3)) / n
 
-    def py_loop():
+    def loop():
         for _ in range(n):
             _, _, term, trunc, _ = env.step(a)
             if term or trunc:
                 env.reset()
 
-    py = best_of(py_loop, 3) / n
+    py, _ = best(loop, 3)
+    py /= n
     return [{
         "workload": "single env step from Python (20 control periods)",
-        "figure": f"{py * 1e6:.1f} us per step",
-        "reference": f"the same steps in a Rust loop {rust * 1e6:.1f} us",
-        "ratio": py / rust,
-        "value": py,
-        "overhead_us": (py - rust) * 1e6,
+        "figure": f"{py * 1e6:.2f} us per step, {(py - rust) * 1e6:.2f} us beyond its Rust work",
+        "reference": f"the same steps in a Rust loop {rust * 1e6:.2f} us",
+        "ratio": py / rust, "overhead_us": (py - rust) * 1e6,
     }]
 
 
 def vector_vs_sync(quick: bool) -> list[dict]:
     rows = []
-    sizes = (1, 64, 256) if quick else (1, 64, 1024)
-    for n in sizes:
+    for n in ((1, 64, 256) if quick else (1, 64, 1024)):
         steps = max(5, min(400, 20000 // n))
         venv = CableRobotVectorEnv(n, copy=False, **ENV_KW)
         venv.reset(seed=0)
         act = np.zeros((n, 5), np.float32)
-        native = best_of(lambda: [venv.step(act) for _ in range(steps)], 3) / steps
+        native, _ = best(lambda: [venv.step(act) for _ in range(steps)], 3)
+        native /= steps
         sync = gym.vector.SyncVectorEnv([lambda: CableRobotEnv(**ENV_KW) for _ in range(n)])
         sync.reset(seed=0)
         s_steps = max(3, steps // 10)
-        ref_s = best_of(lambda: [sync.step(act) for _ in range(s_steps)], 2) / s_steps
+        ref_s, _ = best(lambda: [sync.step(act) for _ in range(s_steps)], 2)
+        ref_s /= s_steps
         sync.close()
         rows.append({
-            "workload": f"native vector env, N = {n}",
-            "figure": f"{n / native:,.0f} env-steps/s ({20 * n / native:,.0f} control periods/s)",
+            "workload": f"native vector env from Python, N = {n}",
+            "figure": f"{n / native:,.0f} env-steps/s",
             "reference": f"SyncVectorEnv {n / ref_s:,.0f} env-steps/s",
             "ratio": ref_s / native,
-            "value": n / native,
         })
     return rows
+
+
+SECTIONS = {
+    "accuracy": accuracy_table, "single": single_simulation, "batched": batched_core,
+    "env": single_env_step, "vector": vector_vs_sync,
+}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="cdpr-sim bench")
     p.add_argument("--json", type=Path)
     p.add_argument("--quick", action="store_true", help="smaller workloads (a smoke run)")
+    p.add_argument("--only", choices=sorted(SECTIONS), action="append")
     a = p.parse_args(argv)
-    rows = core_vs_numpy(a.quick) + single_env_step(a.quick) + vector_vs_sync(a.quick)
+    rows = []
+    for name, fn in SECTIONS.items():
+        if a.only and name not in a.only:
+            continue
+        rows += fn(a.quick)
     print(f"cores: {os.cpu_count()}")
     print("| workload | figure | reference (same run) | ratio |")
     print("|---|---|---|---|")
     for r in rows:
-        print(f"| {r['workload']} | {r['figure']} | {r['reference']} | {r['ratio']:.1f}x |")
+        ratio = "-" if r["ratio"] != r["ratio"] else f"{r['ratio']:.1f}x"
+        print(f"| {r['workload']} | {r['figure']} | {r['reference']} | {ratio} |")
     if a.json:
         a.json.write_text(json.dumps({"cores": os.cpu_count(), "rows": rows}, indent=2))
     return 0

@@ -46,13 +46,33 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="override a parameter, e.g. ctrl.Kv=300 or ctrl.Lambda=10,10,5 (repeatable)")
     s.add_argument("--csv", type=Path, help="write one row per control period")
     s.add_argument("--json", type=Path, help="write the run's metrics")
+    sub.add_parser("bench", help="benchmarks (from a source checkout); args after 'bench' go to it",
+                   add_help=False)
     r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
     r.add_argument("--out", type=Path, default=Path("results"))
     r.add_argument("--case", choices=["A", "B", "all"], default="all")
+    r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a parameter in every run (e.g. sim.dt=1e-4 for SPEC.md stepping)")
     return p
 
 
+def _bench(rest: list[str]) -> int:
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench.py"
+    if not path.exists():
+        print("cdpr-sim: error: bench needs a source checkout (benchmarks/bench.py)", file=sys.stderr)
+        return 2
+    spec = importlib.util.spec_from_file_location("cdpr_bench", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.main(rest)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["bench"]:
+        return _bench(argv[1:])
     args = _build_parser().parse_args(argv)
     try:
         if args.command == "simulate":
@@ -85,7 +105,7 @@ def _reproduce(args) -> int:
     from cdpr_env.reproduce import progress_bar, run_all, summary_markdown, write_outputs
 
     cases = ("A", "B") if args.case == "all" else (args.case,)
-    results = run_all(cases, progress=progress_bar)
+    results = run_all(cases, progress=progress_bar, settings=_parse_set(args.set))
     write_outputs(results, args.out)
     print(summary_markdown(results))
     print(f"results written to {args.out}/")

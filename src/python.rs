@@ -99,7 +99,12 @@ fn simulate<'py>(
     let traj = build_trajectory(trajectory, &trajectory_params)?;
     let config = build_config(stiffness, &settings)?;
     let mut sim = Simulation::new(config, kind, traj).map_err(to_py)?;
-    let rec = py.detach(|| sim.run(duration)).map_err(to_py)?;
+    let (rec, core_s) = py
+        .detach(|| {
+            let t0 = std::time::Instant::now();
+            sim.run(duration).map(|r| (r, t0.elapsed().as_secs_f64()))
+        })
+        .map_err(to_py)?;
     let d = PyDict::new(py);
     let t: Vec<f64> = rec.samples.iter().map(|s| s.t).collect();
     d.set_item("t", PyArray1::from_vec(py, t))?;
@@ -117,6 +122,7 @@ fn simulate<'py>(
     d.set_item("reason", rec.diverged.map(|r| r.name()))?;
     d.set_item("t_end", rec.t_end)?;
     d.set_item("substeps", sim.substeps())?;
+    d.set_item("core_s", core_s)?;
     Ok(d)
 }
 
@@ -137,6 +143,12 @@ fn initial_condition<'py>(
         PyArray1::from_slice(py, &s.to_array()),
         PyArray1::from_slice(py, u.as_slice()),
     ))
+}
+
+/// Bytes of one environment's state in the batched core (it owns no heap memory).
+#[pyfunction]
+fn env_size_bytes() -> usize {
+    std::mem::size_of::<CableEnv>()
 }
 
 /// Every parameter name accepted in `settings`.
@@ -616,6 +628,39 @@ impl CoreBatch {
         py.detach(|| b.step(a, out)).map_err(to_py)
     }
 
+    /// Benchmark helper: `steps` batched steps with zero actions, entirely in
+    /// Rust into internal buffers; wall seconds.
+    fn _bench(&mut self, py: Python<'_>, steps: usize) -> PyResult<f64> {
+        let b = &mut self.b;
+        let n = b.len();
+        let (d, a) = b.dims();
+        py.detach(|| {
+            let mut obs = vec![0f32; n * d];
+            let mut fin = vec![0f32; n * d];
+            let (mut rew, mut te, mut tr, mut has) =
+                (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
+            let mut info = vec![0.0; n * INFO_COLUMNS.len()];
+            let act = vec![0.0; n * a];
+            let t0 = std::time::Instant::now();
+            for _ in 0..steps {
+                b.step(
+                    &act,
+                    StepBuffers {
+                        obs: &mut obs,
+                        reward: &mut rew,
+                        terminated: &mut te,
+                        truncated: &mut tr,
+                        info: &mut info,
+                        final_obs: &mut fin,
+                        has_final: &mut has,
+                    },
+                )?;
+            }
+            Ok(t0.elapsed().as_secs_f64())
+        })
+        .map_err(to_py)
+    }
+
     /// State of sub-env `index` (14,).
     fn state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let e = self.b.envs.get(index).ok_or_else(|| {
@@ -644,6 +689,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(initial_condition, m)?)?;
     m.add_function(wrap_pyfunction!(parameter_names, m)?)?;
     m.add_function(wrap_pyfunction!(_env_from_bytes, m)?)?;
+    m.add_function(wrap_pyfunction!(env_size_bytes, m)?)?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;

@@ -65,3 +65,11 @@ def test_reproduce_case_a(tmp_path):
     assert "| A/composite |" in summary and "claims" in summary
     # No temporary files left behind.
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_bench_smoke_runs_and_prints_a_table():
+    # Only that it runs and reports; nothing here asserts a time.
+    p = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "bench", "--quick", "--only", "env"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "| workload |" in p.stdout and "single env step" in p.stdout
