@@ -1,24 +1,125 @@
 """Type stubs of the Rust extension (kept by hand)."""
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
+
+F64 = npt.NDArray[np.float64]
+F32 = npt.NDArray[np.float32]
+Settings = list[tuple[str, list[float]]]
 
 class CdprError(ValueError): ...
 class InvalidParameterError(CdprError): ...
 class UnknownParameterError(CdprError): ...
 class SingularGeometryError(CdprError): ...
 
+INFO_COLUMNS: list[str]
+GAIN_NAMES: list[str]
+
 def simulate(
     controller: str,
     trajectory: str,
     duration: float,
     stiffness: float,
-    settings: list[tuple[str, list[float]]] = ...,
+    settings: Settings = ...,
     trajectory_params: dict[str, list[float]] = ...,
-) -> dict[str, object]:
+) -> dict[str, Any]:
     """Keys: t (n,), state (n, 14), x_ref (n, 3), tension (n, 4), rho (n, 3),
-    u (n, 4), diverged (bool), reason (str | None), t_end (float)."""
+    u (n, 4), diverged (bool), reason (str | None), t_end (float),
+    substeps (int), core_s (float, wall time of the Rust run)."""
 
-def initial_condition(
-    stiffness: float, settings: list[tuple[str, list[float]]] = ...
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+def initial_condition(stiffness: float, settings: Settings = ...) -> tuple[F64, F64]: ...
 def parameter_names() -> list[str]: ...
+def env_size_bytes() -> int: ...
+def _env_from_bytes(data: bytes) -> CoreEnv: ...
+
+class CoreEnv:
+    obs_dim: int
+    act_dim: int
+    max_steps: int
+    steps: int
+    def __init__(
+        self,
+        action_mode: str = "gains",
+        task: str = "case_a",
+        randomize_plant: bool = False,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 10.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: Settings = ...,
+        seed: int = 0,
+    ) -> None: ...
+    def seed(self, seed: int) -> None: ...
+    def reset(
+        self,
+        task: str | None = None,
+        trajectory: str | None = None,
+        trajectory_params: dict[str, list[float]] = ...,
+        stiffness: float | None = None,
+        settings: Settings = ...,
+    ) -> F32: ...
+    def step(self, action: F64) -> tuple[F32, float, bool, bool, dict[str, Any]]: ...
+    def state(self) -> F64: ...
+    def time(self) -> float: ...
+    def current_gains(self) -> list[float]: ...
+    def frame(self) -> tuple[F64, F64, F64]: ...
+    def reference(self, times: F64) -> F64: ...
+    def _bench_steps(self, n: int, action: list[float]) -> float: ...
+    def __copy__(self) -> CoreEnv: ...
+    def __deepcopy__(self, memo: Any) -> CoreEnv: ...
+
+class CoreBatch:
+    num_envs: int
+    obs_dim: int
+    act_dim: int
+    def __init__(
+        self,
+        seeds: list[int],
+        action_mode: str = "gains",
+        task: str = "case_a",
+        randomize_plant: bool = False,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 10.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: Settings = ...,
+        same_step: bool = False,
+        num_threads: int = 0,
+    ) -> None: ...
+    def seed(self, seeds: npt.NDArray[np.uint64]) -> None: ...
+    def reset(
+        self,
+        obs: F32,
+        task: str | None = None,
+        trajectory: str | None = None,
+        trajectory_params: dict[str, list[float]] = ...,
+        stiffness: float | None = None,
+        settings: Settings = ...,
+    ) -> None: ...
+    def reset_one(
+        self,
+        index: int,
+        obs: F32,
+        task: str | None = None,
+        trajectory: str | None = None,
+        trajectory_params: dict[str, list[float]] = ...,
+        stiffness: float | None = None,
+        settings: Settings = ...,
+    ) -> None: ...
+    def step(
+        self,
+        actions: F64,
+        obs: F32,
+        reward: F64,
+        terminated: npt.NDArray[np.bool_],
+        truncated: npt.NDArray[np.bool_],
+        info: F64,
+        final_obs: F32,
+        has_final: npt.NDArray[np.bool_],
+    ) -> None: ...
+    def _bench(self, steps: int) -> float: ...
+    def state(self, index: int) -> F64: ...
+    def env(self, index: int) -> CoreEnv: ...

@@ -80,3 +80,17 @@ def test_friction_and_disturbance_affect_the_plant():
 def test_bilateral_cables_option():
     r = simulate("A", "composite", duration=1.0, settings={"plant.bilateral": 1})
     assert not r.diverged
+
+
+def test_stubs_name_every_public_core_function():
+    # The hand-kept _core.pyi must not drift from the extension.
+    import ast
+    from pathlib import Path
+
+    from cdpr_env import _core
+
+    tree = ast.parse((Path(cdpr_env.__file__).parent / "_core.pyi").read_text())
+    stubbed = {n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    stubbed |= {t.id for n in tree.body if isinstance(n, ast.AnnAssign) for t in [n.target]}
+    public = {n for n in dir(_core) if not n.startswith("__")}
+    assert public <= stubbed, sorted(public - stubbed)
