@@ -61,6 +61,44 @@ pub struct StepBuffers<'a> {
     pub has_final: &'a mut [bool],
 }
 
+/// Output buffers owned in one place, for Rust callers (benchmarks, tests).
+pub struct OwnedBuffers {
+    pub obs: Vec<f32>,
+    pub reward: Vec<f64>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    pub info: Vec<f64>,
+    pub final_obs: Vec<f32>,
+    pub has_final: Vec<bool>,
+}
+
+impl OwnedBuffers {
+    /// Buffers for `n` envs with observations of length `obs_dim`.
+    pub fn new(n: usize, obs_dim: usize) -> Self {
+        OwnedBuffers {
+            obs: vec![0.0; n * obs_dim],
+            reward: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            info: vec![0.0; n * INFO_COLUMNS.len()],
+            final_obs: vec![0.0; n * obs_dim],
+            has_final: vec![false; n],
+        }
+    }
+
+    pub fn views(&mut self) -> StepBuffers<'_> {
+        StepBuffers {
+            obs: &mut self.obs,
+            reward: &mut self.reward,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            info: &mut self.info,
+            final_obs: &mut self.final_obs,
+            has_final: &mut self.has_final,
+        }
+    }
+}
+
 pub struct BatchEnv {
     pub envs: Vec<CableEnv>,
     needs_reset: Vec<bool>,
@@ -283,32 +321,16 @@ mod tests {
         let seeds: Vec<u64> = (0..n as u64).collect();
         let mut b = BatchEnv::new(cfg, &seeds, Autoreset::NextStep, threads).unwrap();
         let (d, a) = b.dims();
-        let mut obs = vec![0f32; n * d];
-        b.reset(&ResetOptions::default(), &mut obs).unwrap();
-        let mut fin = vec![0f32; n * d];
-        let (mut rew, mut term, mut trunc, mut has) =
-            (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
-        let mut info = vec![0.0; n * INFO_COLUMNS.len()];
+        let mut out = OwnedBuffers::new(n, d);
+        b.reset(&ResetOptions::default(), &mut out.obs).unwrap();
         let mut trace = Vec::new();
         for k in 0..steps {
             let act: Vec<f64> = (0..n * a)
                 .map(|j| ((j + k) % 7) as f64 / 3.5 - 1.0)
                 .collect();
-            b.step(
-                &act,
-                StepBuffers {
-                    obs: &mut obs,
-                    reward: &mut rew,
-                    terminated: &mut term,
-                    truncated: &mut trunc,
-                    info: &mut info,
-                    final_obs: &mut fin,
-                    has_final: &mut has,
-                },
-            )
-            .unwrap();
-            trace.extend_from_slice(&obs[..d]);
-            trace.extend(rew.iter().take(1).map(|&r| r as f32));
+            b.step(&act, out.views()).unwrap();
+            trace.extend_from_slice(&out.obs[..d]);
+            trace.push(out.reward[0] as f32);
         }
         trace
     }

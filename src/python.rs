@@ -632,29 +632,13 @@ impl CoreBatch {
     /// Rust into internal buffers; wall seconds.
     fn _bench(&mut self, py: Python<'_>, steps: usize) -> PyResult<f64> {
         let b = &mut self.b;
-        let n = b.len();
-        let (d, a) = b.dims();
+        let (n, (d, a)) = (b.len(), b.dims());
         py.detach(|| {
-            let mut obs = vec![0f32; n * d];
-            let mut fin = vec![0f32; n * d];
-            let (mut rew, mut te, mut tr, mut has) =
-                (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
-            let mut info = vec![0.0; n * INFO_COLUMNS.len()];
+            let mut out = crate::batch::OwnedBuffers::new(n, d);
             let act = vec![0.0; n * a];
             let t0 = std::time::Instant::now();
             for _ in 0..steps {
-                b.step(
-                    &act,
-                    StepBuffers {
-                        obs: &mut obs,
-                        reward: &mut rew,
-                        terminated: &mut te,
-                        truncated: &mut tr,
-                        info: &mut info,
-                        final_obs: &mut fin,
-                        has_final: &mut has,
-                    },
-                )?;
+                b.step(&act, out.views())?;
             }
             Ok(t0.elapsed().as_secs_f64())
         })

@@ -1,7 +1,7 @@
 //! No heap allocation per batched step once the envs are built and reset,
 //! autoresets included (a counting global allocator).
 
-use _core::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
+use _core::batch::{Autoreset, BatchEnv, OwnedBuffers};
 use _core::env::{ActionMode, EnvConfig, ResetOptions, Task};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -33,28 +33,10 @@ fn allocations_per_step(n: usize, threads: usize, mode: Autoreset) -> usize {
     let seeds: Vec<u64> = (0..n as u64).collect();
     let mut b = BatchEnv::new(cfg, &seeds, mode, threads).unwrap();
     let (d, a) = b.dims();
-    let mut obs = vec![0f32; n * d];
-    b.reset(&ResetOptions::default(), &mut obs).unwrap();
-    let mut fin = vec![0f32; n * d];
-    let (mut rew, mut te, mut tr, mut has) =
-        (vec![0.0; n], vec![false; n], vec![false; n], vec![false; n]);
-    let mut info = vec![0.0; n * INFO_COLUMNS.len()];
+    let mut out = OwnedBuffers::new(n, d);
+    b.reset(&ResetOptions::default(), &mut out.obs).unwrap();
     let act = vec![0.25; n * a];
-    let mut step = |b: &mut BatchEnv| {
-        b.step(
-            &act,
-            StepBuffers {
-                obs: &mut obs,
-                reward: &mut rew,
-                terminated: &mut te,
-                truncated: &mut tr,
-                info: &mut info,
-                final_obs: &mut fin,
-                has_final: &mut has,
-            },
-        )
-        .unwrap()
-    };
+    let mut step = |b: &mut BatchEnv| b.step(&act, out.views()).unwrap();
     // Warm up: the pool's threads and their thread-locals start lazily.
     for _ in 0..3 {
         step(&mut b);
