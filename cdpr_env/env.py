@@ -46,6 +46,10 @@ def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
             out["trajectory"] = traj
         else:
             traj = dict(traj)
+            if "name" not in traj:
+                raise InvalidParameterError(
+                    "invalid value for parameter 'options.trajectory': a dict needs a 'name'"
+                )
             out["trajectory"] = str(traj.pop("name"))
             out["trajectory_params"] = {
                 k: np.atleast_1d(np.asarray(v, dtype=np.float64)).tolist() for k, v in traj.items()

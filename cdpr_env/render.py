@@ -32,7 +32,8 @@ def draw(fig, core, horizon: np.ndarray) -> np.ndarray:
                 color="0.7" if slack else cmap(min(tension[i] / TENSION_SCALE, 1.0)))
     ax.plot(points[[0, 1], 0], points[[0, 1], 1], "-", color="k", lw=5, solid_capstyle="round")
     ax.plot(anchors[:, 0], anchors[:, 1], "s", color="k", ms=6)
-    ax.text(0.02, 0.97, f"t = {core.time():.2f} s", transform=ax.transAxes, va="top", fontsize=9)
+    ax.text(0.5, 0.01, f"t = {core.time():.2f} s", transform=ax.transAxes, ha="center", va="bottom",
+            fontsize=9)
     lo, hi = anchors.min(axis=0) - 0.1, anchors.max(axis=0) + 0.1
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])

@@ -166,6 +166,10 @@ def test_bad_constructor_arguments():
         CableRobotEnv(render_mode="human")
     with pytest.raises(UnknownParameterError, match="options"):
         CableRobotEnv().reset(options={"plant_mass": 2.0})
+    with pytest.raises(InvalidParameterError, match="options.trajectory"):
+        CableRobotEnv().reset(options={"trajectory": {"radius": 0.1}})
+    with pytest.raises(UnknownParameterError, match="trajectory"):
+        CableRobotEnv().reset(options={"trajectory": "spiral"})
 
 
 def test_reset_options_fix_plant_task_and_trajectory():

@@ -28,6 +28,7 @@ HELD_OUT_SEED = 10_000_000
 
 
 def episode(env: CableRobotEnv, policy, seed: int, options=None) -> dict:
+    """One episode; what it cost and how it ended."""
     obs, _ = env.reset(seed=seed, options=options)
     ret, tracking, steps, reason, min_t = 0.0, 0.0, 0, "", np.inf
     while True:
@@ -43,13 +44,14 @@ def episode(env: CableRobotEnv, policy, seed: int, options=None) -> dict:
             "terminated": reason, "min_tension": min_t}
 
 
-def evaluate(policy, n_random: int, episode_seconds: float) -> dict:
+def evaluate(policy, n_random: int, episode_seconds: float, settings=None) -> dict:
     out = {}
     rand = CableRobotEnv(action_mode="gains", task="random", randomize_plant=True,
-                         episode_seconds=episode_seconds)
+                         episode_seconds=episode_seconds, settings=settings)
     out["random (held-out plants)"] = [episode(rand, policy, HELD_OUT_SEED + i) for i in range(n_random)]
     for task in ("case_a", "case_b"):
-        env = CableRobotEnv(action_mode="gains", task=task, episode_seconds=episode_seconds)
+        env = CableRobotEnv(action_mode="gains", task=task, episode_seconds=episode_seconds,
+                            settings=settings)
         out[f"{task} (paper plant)"] = [episode(env, policy, HELD_OUT_SEED)]
     return out
 
@@ -72,7 +74,11 @@ def main(argv=None) -> int:
     p.add_argument("--num-envs", type=int, default=16)
     p.add_argument("--episode-seconds", type=float, default=5.0)
     p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--eval-seconds", type=float, default=20.0,
+                   help="also evaluate on episodes this long (longer than training's)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rho-max", type=float, default=None,
+                   help="projection bound on rho in training and evaluation (paper: unbounded)")
     p.add_argument("--out", type=Path, default=Path("results/training"))
     a = p.parse_args(argv)
 
@@ -81,8 +87,10 @@ def main(argv=None) -> int:
 
     from cdpr_env.sb3 import CableRobotSB3VecEnv
 
+    settings = {"ctrl.rho_max": a.rho_max} if a.rho_max is not None else None
     venv = VecMonitor(CableRobotSB3VecEnv(a.num_envs, action_mode="gains", task="random",
-                                          randomize_plant=True, episode_seconds=a.episode_seconds))
+                                          randomize_plant=True, episode_seconds=a.episode_seconds,
+                                          settings=settings))
     venv.seed(a.seed)
     n_steps = max(8, min(256, a.timesteps // a.num_envs))
     model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(1024, n_steps * a.num_envs),
@@ -97,17 +105,22 @@ def main(argv=None) -> int:
     def paper(obs):
         return np.zeros(5, np.float32)
 
-    res = {"paper gains (zero action)": evaluate(paper, a.eval_episodes, a.episode_seconds),
-           "learned gain schedule": evaluate(learned, a.eval_episodes, a.episode_seconds)}
-    summary = {k: summarise(v) for k, v in res.items()}
+    res, summary = {}, {}
+    for seconds in sorted({a.episode_seconds, a.eval_seconds}):
+        for name, pol in (("paper gains (zero action)", paper), ("learned gain schedule", learned)):
+            key = f"{name}, {seconds:g} s episodes"
+            res[key] = evaluate(pol, a.eval_episodes, seconds, settings)
+            summary[key] = summarise(res[key])
     report = {"timesteps": a.timesteps, "train_seconds": train_s, "num_envs": a.num_envs,
+              "rho_max": a.rho_max,
               "episode_seconds": a.episode_seconds, "summary": summary, "episodes": res}
     a.out.mkdir(parents=True, exist_ok=True)
     write_json(a.out / "evaluation.json", report)
-    lines = [f"# Gain scheduling vs the paper's gains ({a.timesteps} PPO steps, {train_s:.0f} s)", "",
+    bound = f", rho_max = {a.rho_max:g}" if a.rho_max is not None else ""
+    lines = [f"# Gain scheduling vs the paper's gains ({a.timesteps} PPO steps, {train_s:.0f} s{bound})", "",
              "| episodes | policy | mean return | mean tracking cost per step | terminated |",
              "|---|---|---|---|---|"]
-    for set_name in summary["paper gains (zero action)"]:
+    for set_name in next(iter(summary.values())):
         for policy in summary:
             r = summary[policy][set_name]
             lines.append(f"| {set_name} ({r['episodes']}) | {policy} | {r['mean_return']:.1f} | "
