@@ -25,6 +25,18 @@ def derive_core_seed(seed: int | None) -> int:
     return int(rng.integers(0, 2**63))
 
 
+def core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
+                obs_noise, disturbance, settings) -> dict[str, Any]:
+    """Constructor arguments as the Rust cores take them (single and batched)."""
+    return dict(
+        action_mode=action_mode, task=task, randomize_plant=bool(randomize_plant),
+        stiffness=None if stiffness is None else float(stiffness),
+        agent_dt=float(agent_dt), episode_seconds=float(episode_seconds),
+        obs_noise=float(obs_noise), disturbance=float(disturbance),
+        settings=_as_pairs(settings),
+    )
+
+
 def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
     """``reset(options=...)`` keys: ``task`` (str), ``trajectory`` (a name, or a
     dict with ``name`` and its parameters), ``stiffness`` (N/m) and ``plant``
@@ -199,14 +211,9 @@ class CableRobotEnv(gym.Env):
                 f"(expected None or one of {self.metadata['render_modes']})"
             )
         self.render_mode = render_mode
-        self._kwargs = dict(
-            action_mode=action_mode, task=task, randomize_plant=bool(randomize_plant),
-            stiffness=None if stiffness is None else float(stiffness),
-            agent_dt=float(agent_dt), episode_seconds=float(episode_seconds),
-            obs_noise=float(obs_noise), disturbance=float(disturbance),
-            settings=_as_pairs(settings),
-        )
-        self._core = _core.CoreEnv(**self._kwargs)
+        self._core = _core.CoreEnv(**core_kwargs(
+            action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
+            obs_noise, disturbance, settings))
         self.action_mode, self.task, self.agent_dt = action_mode, task, float(agent_dt)
         self.max_episode_steps = self._core.max_steps
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)

@@ -11,8 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from cdpr_env import _core
 from cdpr_env._core import InvalidParameterError
-from cdpr_env.env import OBS_CLIP, derive_core_seed, parse_reset_options
-from cdpr_env.simulation import _as_pairs
+from cdpr_env.env import OBS_CLIP, core_kwargs, derive_core_seed, parse_reset_options
 
 
 def core_seeds(seed: int | Sequence[int] | None, n: int) -> np.ndarray:
@@ -80,12 +79,9 @@ class CableRobotVectorEnv(VectorEnv):
         self.copy = copy
         self.render_mode = None
         self._core = _core.CoreBatch(
-            seeds=[0] * self.num_envs, action_mode=action_mode, task=task,
-            randomize_plant=bool(randomize_plant),
-            stiffness=None if stiffness is None else float(stiffness),
-            agent_dt=float(agent_dt), episode_seconds=float(episode_seconds),
-            obs_noise=float(obs_noise), disturbance=float(disturbance),
-            settings=_as_pairs(settings), same_step=same_step, num_threads=int(num_threads),
+            seeds=[0] * self.num_envs, same_step=same_step, num_threads=int(num_threads),
+            **core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt,
+                          episode_seconds, obs_noise, disturbance, settings),
         )
         n, d, a = self.num_envs, self._core.obs_dim, self._core.act_dim
         self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (d,), np.float32)
