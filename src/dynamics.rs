@@ -28,13 +28,11 @@ impl State {
         }
     }
 
+    /// Every entry finite. One sum carries any NaN or infinity (and overflows
+    /// only for states far beyond any divergence bound), so this is one test.
+    #[inline]
     pub fn is_finite(&self) -> bool {
-        self.x
-            .iter()
-            .chain(self.xd.iter())
-            .chain(self.q.iter())
-            .chain(self.qd.iter())
-            .all(|v| v.is_finite())
+        (self.x.sum() + self.xd.sum() + self.q.sum() + self.qd.sum()).is_finite()
     }
 
     /// Flat `[x, y, phi, xd, yd, phid, q1..q4, qd1..qd4]`.
