@@ -15,6 +15,7 @@ class SingularGeometryError(CdprError): ...
 
 INFO_COLUMNS: list[str]
 GAIN_NAMES: list[str]
+TERMINATION_REASONS: list[str]
 
 def simulate(
     controller: str,

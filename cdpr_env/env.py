@@ -13,7 +13,7 @@ from cdpr_env._core import InvalidParameterError, UnknownParameterError
 from cdpr_env.simulation import _as_pairs
 
 OBS_CLIP = 10.0
-TERMINATION_REASONS = ("", "diverged", "cable_slack", "left_workspace")
+TERMINATION_REASONS = tuple(_core.TERMINATION_REASONS)  # index = info["termination"]
 ENV_ID = "cdpr_env/CableRobot-v0"
 
 

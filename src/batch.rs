@@ -41,7 +41,7 @@ pub fn info_row(info: &StepInfo, row: &mut [f64]) {
         info.reward_tension,
         info.reward_chatter,
         info.reward_termination,
-        info.termination as f64,
+        info.termination as u8 as f64,
         info.time,
         info.min_tension,
     ];

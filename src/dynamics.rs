@@ -46,14 +46,15 @@ impl State {
     }
 }
 
-/// The simulated (true) robot.
+/// The simulated (true) robot. Its fields are private because the flags and
+/// reciprocals below are derived from them once, in [`Plant::new`].
 #[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct Plant {
-    pub robot: RobotParams,
-    pub cable: CableModel,
-    pub extras: PlantExtras,
+    robot: RobotParams,
+    cable: CableModel,
+    extras: PlantExtras,
     /// Geometric lengths at `x = 0` (m): the zero of the drum angle.
-    pub l0: Cables,
+    l0: Cables,
     damped: bool,
     coulomb: bool,
     disturbed: bool,
@@ -80,6 +81,14 @@ impl Plant {
             inv_mass: Pose::new(robot.m.recip(), robot.m.recip(), robot.iz.recip()),
             inv_im: robot.im.map(f64::recip),
         }
+    }
+
+    pub fn robot(&self) -> &RobotParams {
+        &self.robot
+    }
+
+    pub fn cable(&self) -> &CableModel {
+        &self.cable
     }
 
     /// Cable stretch `L1 - L2` (m) and its rate (m/s).

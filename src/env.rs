@@ -75,8 +75,9 @@ impl Task {
 }
 
 /// Why an episode terminated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Termination {
+    #[default]
     None = 0,
     Diverged = 1,
     Slack = 2,
@@ -84,6 +85,14 @@ pub enum Termination {
 }
 
 impl Termination {
+    /// Every reason, in code order (`termination` in the info is the index).
+    pub const ALL: [Termination; 4] = [
+        Termination::None,
+        Termination::Diverged,
+        Termination::Slack,
+        Termination::LeftWorkspace,
+    ];
+
     pub fn name(&self) -> &'static str {
         match self {
             Termination::None => "",
@@ -234,7 +243,7 @@ pub struct StepInfo {
     pub reward: f64,
     pub terminated: bool,
     pub truncated: bool,
-    pub termination: u8,
+    pub termination: Termination,
     /// `-mean(|e_xy| / 1 cm + |e_phi| / 0.1 rad)` over the step's periods.
     pub reward_tracking: f64,
     /// `-w_tension mean(sum_i max(0, t_min - t_i) / t_min)` over the periods.
@@ -422,7 +431,8 @@ impl CableEnv {
         }
     }
 
-    fn applied_gains(&self) -> [f64; 5] {
+    /// Gains in force: `Lambda_x, k_x, eps_x, Gamma_x, Kv_1`.
+    pub fn applied_gains(&self) -> [f64; 5] {
         let g = self.sim.controller.gains();
         [g.lambda[0], g.k[0], g.eps[0], g.gamma[0], g.kv[0]]
     }
@@ -503,7 +513,7 @@ impl CableEnv {
             self.sim.advance();
             n += 1;
             let s = &self.sim.state;
-            let e = s.x - self.sim.trajectory.eval(self.sim.time()).pos;
+            let e = s.x - self.sim.reference().pos;
             tracking += (e[0] * e[0] + e[1] * e[1]).sqrt() / 0.01 + e[2].abs() / 0.1;
             let t = self.sim.plant.tensions(s);
             min_tension = min_tension.min(t.min());
@@ -550,7 +560,7 @@ impl CableEnv {
             reward: terms[0] + terms[1] + terms[2] + terms[3],
             terminated,
             truncated: !terminated && self.steps >= self.cfg.max_steps,
-            termination: reason as u8,
+            termination: reason,
             reward_tracking: terms[0],
             reward_tension: terms[1],
             reward_chatter: terms[2],
@@ -567,7 +577,7 @@ impl CableEnv {
         let sim = &self.sim;
         let s = sim.state;
         let t = sim.time();
-        let r = sim.trajectory.eval(t);
+        let r = *sim.reference();
         let mut xt = s.x - r.pos;
         let mut xtd = s.xd - r.vel;
         if self.cfg.obs_noise > 0.0 {

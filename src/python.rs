@@ -1,9 +1,11 @@
 //! Thin PyO3 binding: extract inputs, release the GIL for the work, wrap outputs.
 
 use crate::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
-use crate::control::{Controller, ControllerKind};
+use crate::control::ControllerKind;
 use crate::dynamics::Plant;
-use crate::env::{obs_dim, ActionMode, CableEnv, EnvConfig, ResetOptions, Task, GAIN_NAMES};
+use crate::env::{
+    obs_dim, ActionMode, CableEnv, EnvConfig, ResetOptions, Task, Termination, GAIN_NAMES,
+};
 use crate::error::CdprError as CoreError;
 use crate::params::{SimConfig, PARAMETER_NAMES};
 use crate::sim::{initial_state, Recording, Simulation};
@@ -16,7 +18,7 @@ use numpy::{
 use pyo3::create_exception;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict};
+use pyo3::types::{PyBytes, PyDict, PyString};
 use std::collections::HashMap;
 
 create_exception!(
@@ -340,30 +342,25 @@ impl CoreEnv {
         let mut obs = [0f32; crate::env::OBS_MAX];
         let n = self.obs_dim();
         self.env.observe(&mut obs[..n]);
+        // Keys come from INFO_COLUMNS, GAIN_NAMES and Termination::name, the
+        // same names the batched env reports.
+        let mut row = [0.0; INFO_COLUMNS.len()];
+        crate::batch::info_row(&s, &mut row);
         let info = PyDict::new(py);
-        info.set_item(pyo3::intern!(py, "reward_tracking"), s.reward_tracking)?;
-        info.set_item(pyo3::intern!(py, "reward_tension"), s.reward_tension)?;
-        info.set_item(pyo3::intern!(py, "reward_chatter"), s.reward_chatter)?;
-        info.set_item(
-            pyo3::intern!(py, "reward_termination"),
-            s.reward_termination,
-        )?;
-        info.set_item(pyo3::intern!(py, "termination"), s.termination)?;
-        let reason = match s.termination {
-            1 => pyo3::intern!(py, "diverged"),
-            2 => pyo3::intern!(py, "cable_slack"),
-            3 => pyo3::intern!(py, "left_workspace"),
-            _ => pyo3::intern!(py, ""),
-        };
-        info.set_item(pyo3::intern!(py, "termination_reason"), reason)?;
-        info.set_item(pyo3::intern!(py, "time"), s.time)?;
-        info.set_item(pyo3::intern!(py, "min_tension"), s.min_tension)?;
         let gains = PyDict::new(py);
-        gains.set_item(pyo3::intern!(py, "Lambda"), s.gains[0])?;
-        gains.set_item(pyo3::intern!(py, "k"), s.gains[1])?;
-        gains.set_item(pyo3::intern!(py, "eps"), s.gains[2])?;
-        gains.set_item(pyo3::intern!(py, "Gamma"), s.gains[3])?;
-        gains.set_item(pyo3::intern!(py, "Kv"), s.gains[4])?;
+        for (name, v) in INFO_COLUMNS.iter().zip(row) {
+            match name.strip_prefix("gain_") {
+                Some(g) => gains.set_item(PyString::intern(py, g), v)?,
+                None if *name == "termination" => {
+                    info.set_item(PyString::intern(py, name), s.termination as u8)?
+                }
+                None => info.set_item(PyString::intern(py, name), v)?,
+            }
+        }
+        info.set_item(
+            pyo3::intern!(py, "termination_reason"),
+            PyString::intern(py, s.termination.name()),
+        )?;
         info.set_item(pyo3::intern!(py, "gains"), gains)?;
         Ok((
             PyArray1::from_slice(py, &obs[..n]),
@@ -385,8 +382,7 @@ impl CoreEnv {
 
     /// Gains in force: `Lambda_x, k_x, eps_x, Gamma_x, Kv_1`.
     fn current_gains(&self) -> [f64; 5] {
-        let g = self.env.sim.controller.gains();
-        [g.lambda[0], g.k[0], g.eps[0], g.gamma[0], g.kv[0]]
+        self.env.applied_gains()
     }
 
     /// Anchors (4, 2), platform attachment points in the world (4, 2), tensions (4,).
@@ -678,6 +674,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreBatch>()?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;
     m.add("GAIN_NAMES", GAIN_NAMES.to_vec())?;
+    let reasons: Vec<&str> = Termination::ALL.iter().map(|t| t.name()).collect();
+    m.add("TERMINATION_REASONS", reasons)?;
     m.add("CdprError", py.get_type::<CdprError>())?;
     m.add(
         "InvalidParameterError",

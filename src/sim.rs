@@ -34,27 +34,27 @@ impl Divergence {
 /// `t_p + alpha n` with the smallest `alpha` giving `min(t) = min_tension`, drums
 /// at `q0 = -t / (K r)`. Returns the state and the holding torques `u = -r t`.
 pub fn initial_state(p: &Plant, min_tension: f64) -> Result<(State, Cables)> {
-    let k = p.robot.geometry.kinematics(&Pose::zeros());
+    let k = p.robot().geometry.kinematics(&Pose::zeros());
     let singular = || CdprError::SingularGeometry {
         name: "plant.anchors".into(),
         detail: "cannot pretension the platform at x = 0".into(),
     };
     // Static balance J^T z = G with z = -t: t_p = -pinv(J^T) G.
-    let tp = -min_norm_tensions(&k.jac, &p.robot.gravity()).ok_or_else(singular)?;
+    let tp = -min_norm_tensions(&k.jac, &p.robot().gravity()).ok_or_else(singular)?;
     let n = null_vector(&k.jac).ok_or_else(singular)?;
     let alpha = (0..4)
         .map(|i| (min_tension - tp[i]) / n[i])
         .fold(f64::NEG_INFINITY, f64::max);
     let t = tp + n * alpha;
     // Bilateral or unilateral, the cable is stretched by t / K at rest.
-    let q = -t.component_div(&(p.cable.stiffness * p.robot.r));
+    let q = -t.component_div(&(p.cable().stiffness * p.robot().r));
     let state = State {
         x: Pose::zeros(),
         xd: Pose::zeros(),
         q,
         qd: Cables::zeros(),
     };
-    Ok((state, -t * p.robot.r))
+    Ok((state, -t * p.robot().r))
 }
 
 /// Largest `h * omega_max` the automatic step allows. RK4 is stable to 2.78;
@@ -100,7 +100,10 @@ pub struct Simulation {
     pub trajectory: Trajectory,
     pub state: State,
     /// Control periods completed.
-    pub period: u64,
+    period: u64,
+    /// The trajectory at [`Self::time`], evaluated once per period (the
+    /// controller, the RL reward and the observation all read it).
+    reference: Reference,
     substeps: usize,
     bounds: (f64, f64, f64, f64),
     diverged: Option<(Divergence, f64)>,
@@ -117,6 +120,7 @@ impl Simulation {
         Ok(Simulation {
             controller: AnyController::new(kind, config.model, config.gains),
             kind,
+            reference: trajectory.eval(0.0),
             trajectory,
             state,
             period: 0,
@@ -136,6 +140,11 @@ impl Simulation {
     /// RK4 steps per control period in use.
     pub fn substeps(&self) -> usize {
         self.substeps
+    }
+
+    /// The reference at the current time.
+    pub fn reference(&self) -> &Reference {
+        &self.reference
     }
 
     pub fn diverged(&self) -> Option<(Divergence, f64)> {
@@ -169,11 +178,11 @@ impl Simulation {
     /// its last finite value and further calls do nothing but sample.
     pub fn step(&mut self) -> Sample {
         let t = self.time();
-        let reference = self.trajectory.eval(t);
+        let reference = self.reference;
         let rho = self.controller.rho().unwrap_or(Pose::repeat(f64::NAN));
         let state = self.state;
         let tension = self.plant.tensions(&state);
-        let u = self.control_and_integrate(t, &reference);
+        let u = self.control_and_integrate(t);
         Sample {
             t,
             state,
@@ -187,16 +196,14 @@ impl Simulation {
     /// [`Self::step`] without the sample: the RL environments' inner loop.
     #[inline]
     pub fn advance(&mut self) {
-        let t = self.time();
-        let reference = self.trajectory.eval(t);
-        self.control_and_integrate(t, &reference);
+        self.control_and_integrate(self.time());
     }
 
     #[inline]
-    fn control_and_integrate(&mut self, t: f64, reference: &Reference) -> Cables {
-        let out = self
-            .controller
-            .update(&self.measurement(), reference, self.config.control_dt);
+    fn control_and_integrate(&mut self, t: f64) -> Cables {
+        let out =
+            self.controller
+                .update(&self.measurement(), &self.reference, self.config.control_dt);
         if self.diverged.is_some() {
             return out.u;
         }
@@ -213,6 +220,7 @@ impl Simulation {
         }
         self.state = s;
         self.period += 1;
+        self.reference = self.trajectory.eval(self.time());
         out.u
     }
 

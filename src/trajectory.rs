@@ -5,7 +5,7 @@ use crate::geometry::Pose;
 use std::f64::consts::PI;
 
 /// Desired pose, rate and acceleration at one instant.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Reference {
     pub pos: Pose,
     pub vel: Pose,

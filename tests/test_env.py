@@ -126,10 +126,10 @@ def test_copy_and_pickle_mid_episode_continue_identically():
     rng = np.random.default_rng(2)
     for _ in range(30):
         env.step(rng.uniform(-1, 1, 5).astype(np.float32))
-    clones = [copy.deepcopy(env), pickle.loads(pickle.dumps(env)), copy.copy(env)]
+    clones = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
     actions = rng.uniform(-1, 1, (40, 5)).astype(np.float32)
     want = [env.step(a) for a in actions]
-    for c in clones[:2]:
+    for c in clones:
         got = [c.step(a) for a in actions]
         assert data_equivalence(want, got, exact=True)
 

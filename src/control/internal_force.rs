@@ -3,7 +3,7 @@
 use super::{ControlOutput, Measurement};
 use crate::geometry::{null_vector, Cables, Jacobian, Pose};
 use crate::params::{Gains, RobotParams};
-use nalgebra::{Matrix3, Matrix4x3};
+use nalgebra::Matrix4x3;
 
 /// The nominal model evaluated at the measured pose (eq. 10). `Meq` and `Ceq`
 /// are applied to vectors rather than formed: `Meq v = r M v + r^-1 J^T Im J v`,
@@ -59,15 +59,6 @@ impl ModelTerms {
     #[inline]
     pub fn ceq_times(&self, v: &Pose) -> Pose {
         self.jac.tr_mul(&self.im.component_mul(&(self.jdot * v))) / self.r
-    }
-
-    /// `Meq` as a matrix (for tests and diagnostics).
-    pub fn meq(&self) -> Matrix3<f64> {
-        Matrix3::from_columns(&[
-            self.meq_times(&Pose::x()),
-            self.meq_times(&Pose::y()),
-            self.meq_times(&Pose::z()),
-        ])
     }
 
     /// `u = Jhat_dagger F + r Q (+ Kv (L1dot - L2dot))`, the common tail of every
