@@ -72,11 +72,16 @@ def accuracy_table(quick: bool) -> list[dict]:
 def single_simulation(quick: bool) -> list[dict]:
     dur = 4.0 if quick else 20.0
     core, _ = core_time("composite", "case_b", dur, 1e4, 0.0, repeats=5)
+    same_step, _ = core_time("composite", "case_b", dur, 1e4, 1e-4, repeats=3)
     api, _ = best(lambda: simulate("B", "composite", duration=dur), 5)
     t0 = time.perf_counter()
     ref.run(K=10000.0, traj=ref.case_b, duration=dur)
     numpy_s = time.perf_counter() - t0
     return [
+        {"workload": f"single simulation, Case B {dur:g} s, composite, K = 1e4, both at SPEC.md's "
+                     "0.1 ms step (Rust core)",
+         "figure": f"{same_step * 1e3:.1f} ms = {dur / same_step:.0f}x real time",
+         "reference": f"NumPy reference {numpy_s:.2f} s", "ratio": numpy_s / same_step},
         {"workload": f"single simulation, Case B {dur:g} s, composite, K = 1e4 (Rust core)",
          "figure": f"{core * 1e3:.1f} ms = {dur / core:.0f}x real time",
          "reference": f"NumPy reference {numpy_s:.2f} s", "ratio": numpy_s / core},
