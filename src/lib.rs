@@ -8,6 +8,8 @@
 
 pub mod batch;
 pub mod cables;
+pub mod certified_table;
+pub mod certify;
 pub mod control;
 pub mod dynamics;
 pub mod env;

@@ -147,6 +147,63 @@ fn initial_condition<'py>(
     ))
 }
 
+/// Spectral radius of the linearised one-period map of the composite loop
+/// holding the origin (see `cdpr_env.certify`), with `Lambda`, `Kv` and the
+/// boundary-layer gain `(k + rho) / eps` scaled from the config's gains.
+#[pyfunction]
+#[pyo3(signature = (stiffness, settings=Vec::new(), lambda_mult=1.0, kv_mult=1.0, gain_mult=1.0))]
+fn hold_spectral_radius(
+    py: Python<'_>,
+    stiffness: f64,
+    settings: Vec<(String, Vec<f64>)>,
+    lambda_mult: f64,
+    kv_mult: f64,
+    gain_mult: f64,
+) -> PyResult<f64> {
+    for (name, v) in [
+        ("lambda_mult", lambda_mult),
+        ("kv_mult", kv_mult),
+        ("gain_mult", gain_mult),
+    ] {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter '{name}': must be > 0, got {v}"
+            )));
+        }
+    }
+    let c = build_config(stiffness, &settings)?;
+    let (g, rho) = crate::certify::scaled(&c.gains, lambda_mult, kv_mult, gain_mult);
+    py.detach(|| crate::certify::hold_spectral_radius(&c, &g, rho))
+        .map_err(to_py)
+}
+
+/// `gain_interval` of `crate::certify` at every `(lambda_mult, kv_mult)` pair, over
+/// the configs `(stiffness, settings)`, in parallel: one `(lo, hi)` per pair.
+#[pyfunction]
+fn gain_bounds(
+    py: Python<'_>,
+    configs: Vec<(f64, Vec<(String, Vec<f64>)>)>,
+    pairs: Vec<(f64, f64)>,
+    gain_grid: (f64, f64, f64),
+    radius_max: f64,
+) -> PyResult<Vec<(f64, f64)>> {
+    use rayon::prelude::*;
+    let cs = configs
+        .iter()
+        .map(|(k, s)| build_config(*k, s))
+        .collect::<PyResult<Vec<_>>>()?;
+    let base = SimConfig::paper(1000.0).gains;
+    py.detach(|| {
+        pairs
+            .par_iter()
+            .map(|&(ml, mk)| {
+                crate::certify::gain_interval(&cs, &base, ml, mk, gain_grid, radius_max)
+            })
+            .collect::<Result<Vec<_>, _>>()
+    })
+    .map_err(to_py)
+}
+
 /// Bytes of one environment's state in the batched core (it owns no heap memory).
 #[pyfunction]
 fn env_size_bytes() -> usize {
@@ -670,10 +727,17 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(parameter_names, m)?)?;
     m.add_function(wrap_pyfunction!(_env_from_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(env_size_bytes, m)?)?;
+    m.add_function(wrap_pyfunction!(hold_spectral_radius, m)?)?;
+    m.add_function(wrap_pyfunction!(gain_bounds, m)?)?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;
     m.add("GAIN_NAMES", GAIN_NAMES.to_vec())?;
+    let table = |t: &[[f64; crate::certified_table::N]]| -> Vec<Vec<f64>> {
+        t.iter().map(|r| r.to_vec()).collect()
+    };
+    m.add("CERTIFIED_LO", table(&crate::certified_table::LO))?;
+    m.add("CERTIFIED_HI", table(&crate::certified_table::HI))?;
     let reasons: Vec<&str> = Termination::ALL.iter().map(|t| t.name()).collect();
     m.add("TERMINATION_REASONS", reasons)?;
     m.add("CdprError", py.get_type::<CdprError>())?;

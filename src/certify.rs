@@ -1,0 +1,269 @@
+//! Linearised stability of the sampled-data closed loop inside the boundary
+//! layer, the basis of `CableRobot-v1`'s certified gain set (docs/certified_gains.md).
+//!
+//! Inside the boundary layer `|S_i| < eps_i` the robust term is, to first order,
+//! the linear feedback `-(K_D / eps) S`, so the composite loop near a hold is a
+//! linear sampled-data system: platform, drums and cables integrated over one
+//! 1 ms period under the zero-order-held torques. Its one-period map is
+//! linearised here by central differences around its fixed point, with `rho`
+//! frozen (law (9) only lowers `rho` inside the layer), and its spectral radius
+//! tells whether the cable modes stay damped under the slow loop's gain: the
+//! singular-perturbation requirement that the paper's continuous-time argument
+//! takes for granted.
+
+use crate::control::{Controller, ControllerKind};
+use crate::dynamics::State;
+use crate::error::Result;
+use crate::geometry::{Cables, Pose};
+use crate::params::{Gains, SimConfig};
+use crate::sim::Simulation;
+use crate::trajectory::Trajectory;
+use nalgebra::{SMatrix, SVector};
+
+type Vec14 = SVector<f64, 14>;
+type Mat14 = SMatrix<f64, 14, 14>;
+
+fn to_vec(s: &State) -> Vec14 {
+    Vec14::from_column_slice(&s.to_array())
+}
+
+fn from_vec(v: &Vec14) -> State {
+    State {
+        x: Pose::new(v[0], v[1], v[2]),
+        xd: Pose::new(v[3], v[4], v[5]),
+        q: Cables::new(v[6], v[7], v[8], v[9]),
+        qd: Cables::new(v[10], v[11], v[12], v[13]),
+    }
+}
+
+/// The closed loop holding the origin with `gains` and `rho` frozen.
+struct HoldLoop {
+    sim: Simulation,
+}
+
+impl HoldLoop {
+    fn new(config: &SimConfig, gains: &Gains, rho: Pose) -> Result<Self> {
+        let mut c = *config;
+        c.gains = *gains;
+        c.gains.rho0 = rho;
+        c.gains.rho_min = Pose::zeros();
+        c.gains.rho_max = Pose::repeat(f64::INFINITY);
+        let mut sim = Simulation::new(
+            c,
+            ControllerKind::Composite,
+            Trajectory::Setpoint {
+                pose: Pose::zeros(),
+            },
+        )?;
+        // An infinite Gamma freezes law (9): the rate is |S| sgn(.) rho / Gamma.
+        let mut g = c.gains;
+        g.gamma = Pose::repeat(f64::INFINITY);
+        sim.controller.set_gains(g);
+        Ok(HoldLoop { sim })
+    }
+
+    /// One control period from state `x` (the reference is the origin, constant).
+    fn map(&self, x: &Vec14) -> Vec14 {
+        let mut s = self.sim.clone();
+        s.state = from_vec(x);
+        s.advance();
+        to_vec(&s.state)
+    }
+
+    fn jacobian(&self, x: &Vec14) -> Mat14 {
+        let mut j = Mat14::zeros();
+        for i in 0..14 {
+            let h = 1e-7 * x[i].abs().max(1.0);
+            let mut a = *x;
+            let mut b = *x;
+            a[i] += h;
+            b[i] -= h;
+            j.set_column(i, &((self.map(&a) - self.map(&b)) / (2.0 * h)));
+        }
+        j
+    }
+}
+
+/// Spectral radius of the linearised one-period map of the composite loop
+/// holding the origin, `rho` frozen at `rho`, around its fixed point (found by
+/// Newton's method from the pretensioned rest state). Below 1: the hold is
+/// exponentially stable inside the boundary layer. `NaN` if no fixed point is
+/// found (the loop cannot hold the origin).
+pub fn hold_spectral_radius(config: &SimConfig, gains: &Gains, rho: Pose) -> Result<f64> {
+    let lp = HoldLoop::new(config, gains, rho)?;
+    let mut x = to_vec(&lp.sim.state);
+    let eye = Mat14::identity();
+    let mut converged = false;
+    for _ in 0..12 {
+        let r = lp.map(&x) - x;
+        if r.norm() < 1e-12 {
+            converged = true;
+            break;
+        }
+        match (lp.jacobian(&x) - eye).lu().solve(&r) {
+            Some(dx) => x -= dx,
+            None => break,
+        }
+    }
+    if !converged && (lp.map(&x) - x).norm() > 1e-9 {
+        return Ok(f64::NAN);
+    }
+    let ev = lp.jacobian(&x).complex_eigenvalues();
+    Ok(ev.iter().map(|z| z.norm()).fold(0.0, f64::max))
+}
+
+/// Gains scaled by the multipliers of a `gains` action: `Lambda * m_lambda`,
+/// `Kv * m_kv`, and the boundary-layer gain `(k + rho) / eps` scaled by
+/// `m_gain` (as `rho`, with `k` and `eps` kept). Returns the gains and the
+/// frozen `rho` to analyse.
+pub fn scaled(base: &Gains, m_lambda: f64, m_kv: f64, m_gain: f64) -> (Gains, Pose) {
+    let mut g = *base;
+    g.lambda *= m_lambda;
+    g.kv *= m_kv;
+    let total = (base.k + base.rho0) * m_gain;
+    g.k = Pose::zeros();
+    (g, total)
+}
+
+/// The stable boundary-layer gains common to every config of `configs`: on the
+/// grid `m_lo * step^j` (up to `m_hi`), for each config the first run of grid
+/// multipliers with `spectral radius < radius_max`, and the intersection
+/// `(lo, hi)` of those runs over the configs. `(0, 0)` when it is empty.
+///
+/// Both edges matter. Above `hi` the slow loop's gain undamps a cable mode (the
+/// unstable eigenvalue turns at the cable-mode frequency); below `lo` the gain
+/// is too small to hold a plant whose true anchors differ from the model's,
+/// because the internal force then acts as a negative stiffness.
+pub fn gain_interval(
+    configs: &[SimConfig],
+    base: &Gains,
+    m_lambda: f64,
+    m_kv: f64,
+    (m_lo, m_hi, step): (f64, f64, f64),
+    radius_max: f64,
+) -> Result<(f64, f64)> {
+    let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
+    for c in configs {
+        let (mut first, mut last) = (0.0, 0.0);
+        let mut m = m_lo;
+        while m <= m_hi * (1.0 + 1e-12) {
+            let (g, rho) = scaled(base, m_lambda, m_kv, m);
+            if hold_spectral_radius(c, &g, rho)? < radius_max {
+                if first == 0.0 {
+                    first = m;
+                }
+                last = m;
+            } else if first > 0.0 {
+                break;
+            }
+            m *= step;
+        }
+        if first == 0.0 {
+            return Ok((0.0, 0.0));
+        }
+        lo = lo.max(first);
+        hi = hi.min(last);
+    }
+    Ok(if lo <= hi { (lo, hi) } else { (0.0, 0.0) })
+}
+
+/// The certified boundary-layer gain range `(lo, hi)` (multipliers of the
+/// Table 1 value `(k + rho0) / eps`) at the gain action `(a_lambda, a_kv)`, from
+/// the shipped table. On a grid node it is the node's; between nodes, the
+/// intersection over the four nodes of the cell (a point is certified only if
+/// its whole cell is). `None` when that range is empty.
+pub fn certified_interval(a_lambda: f64, a_kv: f64) -> Option<(f64, f64)> {
+    use crate::certified_table::{GRID, HI, LO, N};
+    let locate = |a: f64| -> (usize, usize) {
+        let a = a.clamp(GRID[0], GRID[N - 1]);
+        match GRID.iter().position(|&g| g == a) {
+            Some(i) => (i, i),
+            None => {
+                let i = GRID.iter().rposition(|&g| g < a).unwrap_or(0).min(N - 2);
+                (i, i + 1)
+            }
+        }
+    };
+    let (l0, l1) = locate(a_lambda);
+    let (k0, k1) = locate(a_kv);
+    let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
+    for i in [l0, l1] {
+        for j in [k0, k1] {
+            lo = lo.max(LO[i][j]);
+            hi = hi.min(HI[i][j]);
+        }
+    }
+    (hi > 0.0 && lo <= hi).then_some((lo, hi))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_table_certifies_the_paper_gains_and_not_the_bad_corner() {
+        let (lo, hi) = certified_interval(0.0, 0.0).unwrap();
+        assert!(lo <= 1.0 && hi >= 1.0, "{lo} {hi}");
+        assert!(certified_interval(1.0, -1.0).is_none());
+        // Between nodes, never more than either neighbouring node allows.
+        let (_, h) = certified_interval(0.1, 0.1).unwrap();
+        assert!(h <= hi);
+    }
+
+    #[test]
+    fn paper_gains_hold_is_stable_and_large_gain_is_not() {
+        let c = SimConfig::paper(1000.0);
+        let g = Gains::default();
+        let r = hold_spectral_radius(&c, &g, g.rho0).unwrap();
+        assert!(r < 1.0, "paper gains: {r}");
+        // Lambda x3 with Kv / 3: the cable mode loses its damping.
+        let (g2, rho) = scaled(&g, 3.0, 1.0 / 3.0, 1.0);
+        let r2 = hold_spectral_radius(&c, &g2, rho).unwrap();
+        assert!(r2 > 1.0, "Lambda x3, Kv /3: {r2}");
+    }
+
+    #[test]
+    fn the_linearisation_predicts_growth_in_simulation() {
+        // From a 0.1 mm kick, the loop the analysis calls unstable grows and the
+        // stable one decays (rho frozen in both, as in the analysis).
+        let c = SimConfig::paper(10000.0);
+        let base = Gains::default();
+        for (ml, mk, unstable) in [(1.0, 1.0, false), (3.0, 1.0 / 3.0, true)] {
+            let (g, rho) = scaled(&base, ml, mk, 1.0);
+            assert_eq!(hold_spectral_radius(&c, &g, rho).unwrap() > 1.0, unstable);
+            let lp = HoldLoop::new(&c, &g, rho).unwrap();
+            let mut x = to_vec(&lp.sim.state);
+            for _ in 0..3000 {
+                x = lp.map(&x);
+            }
+            let x0 = x;
+            x[0] += 1e-4;
+            let mut late: f64 = 0.0;
+            for i in 0..1000 {
+                x = lp.map(&x);
+                if i >= 800 {
+                    late = late.max((x[0] - x0[0]).abs());
+                }
+            }
+            assert_eq!(late > 1e-4, unstable, "{ml} {mk}: {late}");
+        }
+    }
+
+    #[test]
+    fn bound_is_monotone_in_kv() {
+        let mut c = SimConfig::paper(10000.0);
+        c.set("model.xA", &[2.2]).unwrap();
+        c.set("model.yA", &[2.2]).unwrap();
+        let c = [c];
+        let g = Gains::default();
+        let grid = (1.0 / 16.0, 16.0, 2f64.sqrt());
+        let (lo1, hi1) = gain_interval(&c, &g, 1.0, 1.0 / 3.0, grid, 1.0).unwrap();
+        let (lo2, hi2) = gain_interval(&c, &g, 1.0, 3.0, grid, 1.0).unwrap();
+        assert!(
+            lo1 > 0.0 && lo2 > 0.0 && hi2 > hi1,
+            "{lo1} {hi1} {lo2} {hi2}"
+        );
+        // The paper's gains are inside.
+        assert!(lo1 <= 1.0 && hi2 >= 1.0);
+    }
+}
