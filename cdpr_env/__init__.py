@@ -19,13 +19,21 @@ __version__ = "0.1.0"
 def _register() -> None:
     import gymnasium
 
-    from cdpr_env.env import ENV_ID
+    from cdpr_env.env import ENV_ID, ENV_ID_V1
 
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(
             id=ENV_ID,
             entry_point="cdpr_env.env:CableRobotEnv",
             vector_entry_point="cdpr_env.vector:CableRobotVectorEnv",
+        )
+    if ENV_ID_V1 not in gymnasium.registry:
+        # 20 s episodes at 20 ms: TimeLimit and the env's own truncation agree.
+        gymnasium.register(
+            id=ENV_ID_V1,
+            entry_point="cdpr_env.env:CableRobotEnvV1",
+            vector_entry_point="cdpr_env.vector:CableRobotVectorEnvV1",
+            max_episode_steps=1000,
         )
 
 

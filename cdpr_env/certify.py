@@ -64,7 +64,7 @@ def compute_table() -> tuple[np.ndarray, np.ndarray]:
 
 def rust_source(lo: np.ndarray, hi: np.ndarray) -> str:
     def rows(a):
-        return "\n".join("    [" + ", ".join(f"{x:.17e}" for x in r) + "]," for r in a)
+        return "\n".join("    [" + ", ".join(repr(float(x)) for x in r) + "]," for r in a)
 
     n = len(ACTION_GRID)
     return (
@@ -73,7 +73,7 @@ def rust_source(lo: np.ndarray, hi: np.ndarray) -> str:
         "//! `(a_Lambda, a_Kv)` (docs/certified_gains.md).\n\n"
         f"pub const N: usize = {n};\n"
         f"/// Action values of the grid (both axes).\n"
-        f"pub const GRID: [f64; N] = [{', '.join(f'{x:.17e}' for x in ACTION_GRID)}];\n"
+        f"pub const GRID: [f64; N] = [{', '.join(repr(float(x)) for x in ACTION_GRID)}];\n"
         f"pub const LAMBDA_RANGE: f64 = {LAMBDA_RANGE:.1f};\n"
         f"pub const KV_RANGE: f64 = {KV_RANGE:.1f};\n"
         f"pub const STIFFNESS_RANGE: (f64, f64) = ({STIFFNESSES[0]:.1f}, {STIFFNESSES[-1]:.1f});\n"

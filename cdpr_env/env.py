@@ -15,6 +15,7 @@ from cdpr_env.simulation import _as_pairs
 OBS_CLIP = 10.0
 TERMINATION_REASONS = tuple(_core.TERMINATION_REASONS)  # index = info["termination"]
 ENV_ID = "cdpr_env/CableRobot-v0"
+ENV_ID_V1 = "cdpr_env/CableRobot-v1"
 
 
 def derive_core_seed(seed: int | None) -> int:
@@ -26,15 +27,52 @@ def derive_core_seed(seed: int | None) -> int:
 
 
 def core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
-                obs_noise, disturbance, settings) -> dict[str, Any]:
+                obs_noise, disturbance, settings, env_settings=()) -> dict[str, Any]:
     """Constructor arguments as the Rust cores take them (single and batched)."""
     return dict(
         action_mode=action_mode, task=task, randomize_plant=bool(randomize_plant),
         stiffness=None if stiffness is None else float(stiffness),
         agent_dt=float(agent_dt), episode_seconds=float(episode_seconds),
         obs_noise=float(obs_noise), disturbance=float(disturbance),
-        settings=_as_pairs(settings),
+        settings=_as_pairs(settings), env_settings=list(env_settings),
     )
+
+
+#: ``CableRobot-v1`` defaults (docstring of :class:`CableRobotEnvV1`).
+V1_DEFAULTS: dict[str, Any] = dict(
+    certified=True, stiffness_range=(1e3, 1e5), w_tension=1.0, w_overload=1.0, t_max=300.0,
+    w_vibration=0.05, w_chatter=0.1, termination_penalty=200.0,
+)
+#: Core settings v1 changes: bounded adaptation and a floor that keeps law (9) alive.
+V1_SETTINGS: dict[str, Any] = {"ctrl.rho_max": 5.0, "ctrl.rho_min": 1e-3}
+
+
+def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
+                    w_chatter, termination_penalty) -> list[tuple[str, list[float]]]:
+    """The v1 arguments as the core's ``env.*`` settings."""
+    def num(name, v):
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(
+                f"invalid value for parameter '{name}': expected a number, got {v!r}") from None
+
+    if not isinstance(certified, (bool, np.bool_)):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'certified': expected True or False, got {certified!r}")
+    out = [("env.certified", [float(certified)]), ("env.obs_version", [1.0]),
+           ("env.penalty_per_step_left", [0.0])]
+    if stiffness_range is not None:
+        rng = list(stiffness_range)
+        if len(rng) != 2:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'stiffness_range': expected (low, high), got {stiffness_range!r}")
+        out.append(("env.stiffness_range", [num("stiffness_range", x) for x in rng]))
+    for name, v in [("w_tension", w_tension), ("w_overload", w_overload), ("t_max", t_max),
+                    ("w_vibration", w_vibration), ("w_chatter", w_chatter),
+                    ("termination_penalty", termination_penalty)]:
+        out.append((f"env.{name}", [num(name, v)]))
+    return out
 
 
 def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
@@ -204,6 +242,7 @@ class CableRobotEnv(gym.Env):
         disturbance: float = 0.0,
         render_mode: str | None = None,
         settings: dict[str, Any] | None = None,
+        _env_settings: list | tuple = (),
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise InvalidParameterError(
@@ -213,8 +252,10 @@ class CableRobotEnv(gym.Env):
         self.render_mode = render_mode
         self._core = _core.CoreEnv(**core_kwargs(
             action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
-            obs_noise, disturbance, settings))
+            obs_noise, disturbance, settings, _env_settings))
         self.action_mode, self.task, self.agent_dt = action_mode, task, float(agent_dt)
+        self.dt = self.agent_dt
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.agent_dt))}
         self.max_episode_steps = self._core.max_steps
         self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
         self._act_shape = self.action_space.shape
@@ -230,7 +271,9 @@ class CableRobotEnv(gym.Env):
             self._core.seed(int(self.np_random.integers(0, 2**63)))
             self._seeded = True
         obs = self._core.reset(**opts)
-        return obs, {"time": 0.0, "gains": self.gains()}
+        plant = dict(self._core.episode_plant())
+        return obs, {"time": 0.0, "gains": self.gains(), "plant": plant,
+                     "stiffness": plant["plant.K"]}
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float64)
@@ -270,3 +313,120 @@ class CableRobotEnv(gym.Env):
         state = self.__dict__.copy()
         state["_figure"] = None
         return state
+
+
+class CableRobotEnvV1(CableRobotEnv):
+    """
+    ## Description
+
+    ``CableRobot-v1``: the v0 task (see :class:`CableRobotEnv`) made safe to
+    explore and set up for learning. What changed, and why, is in the version
+    history below; the derivation of the certified set is in
+    ``docs/certified_gains.md``.
+
+    ## Action Space
+
+    As v0 (``gains``: 5 log-scale multipliers of ``Lambda, k, eps, Gamma, Kv``
+    at ``x/ 3, 4, 4, 10, 3``; ``residual``: 3 entries), but in ``gains`` mode
+    the action is mapped onto the **certified gain set** (``certified=True``):
+
+    1. ``(a_Lambda, a_Kv)`` is pulled along the segment towards ``(0, 0)`` until
+       it lies in a cell of the certified table (some Lambda/Kv pairs have no
+       stable boundary-layer gain at all, e.g. ``Lambda x3`` with ``Kv /3``);
+    2. the boundary-layer gain ``(k + rho) / eps`` of each axis is kept in the
+       certified range ``[lo, hi] x (k0 + rho0) / eps0`` of that cell: ``k`` is
+       capped, and the adaptation law (9) is projected onto
+       ``[max(rho_min, lo eps - k), min(rho_max, hi eps - k)]``;
+    3. ``Kv >= 1.05 Im`` (the paper's condition for W of eq. 33) as in v0.
+
+    The zero action gives Table 1's gains with the adaptation bounded to the
+    certified range (``rho_x, rho_y <= 0.50``, ``rho_phi <= 0.20``): bit for bit
+    the paper's composite run as long as ``rho`` stays inside those bounds.
+    ``info["gains"]`` reports the applied gains; the observation's last five
+    entries the applied (projected) gain action.
+
+    ## Observation Space
+
+    ``Box(-10, 10, (28,), float32)`` (33 in gains mode): v0's entries 0-25 with
+    tensions scaled by 300 N and stretch rates by 10 cm/s, then
+    ``log10(K / 1e4)`` of the episode's cable stiffness and the episode phase
+    ``t / episode_seconds``, then (gains mode) the applied gain action. Every
+    entry is squashed by ``10 tanh(x / 10)`` instead of being clipped, so no
+    information is lost at the bound.
+
+    ## Rewards
+
+    ``reward = reward_tracking + reward_tension + reward_chatter +
+    reward_termination + reward_vibration`` (each in ``info``):
+
+    - ``reward_tracking``: as v0, ``-mean(|e_xy| / 1 cm + |e_phi| / 0.1 rad)``;
+    - ``reward_tension``: ``-w_tension mean(sum_i max(0, t_min - t_i) / t_min)
+      - w_overload mean(sum_i max(0, t_i - t_max) / t_max)``;
+    - ``reward_vibration``: ``-w_vibration mean(sum_i |L1dot_i - L2dot_i| / 1 cm/s)``,
+      the cable stretch rates the fast term damps;
+    - ``reward_chatter``: ``-w_chatter mean((a - a_prev)^2)``;
+    - ``reward_termination``: ``-termination_penalty`` on termination (fixed,
+      not scaled by the steps left).
+
+    ## Starting State and Episode End
+
+    As v0. Truncation comes from ``spec.max_episode_steps`` (``TimeLimit``) as
+    well as from the env itself at ``episode_seconds``.
+
+    ## Arguments
+
+    v0's arguments with these defaults changed: ``task="random"``,
+    ``randomize_plant=True``, ``episode_seconds=20.0``; ``settings`` defaults
+    to ``{"ctrl.rho_max": 5.0, "ctrl.rho_min": 1e-3}`` (user settings are
+    applied on top). New:
+
+    | Argument | Default | Meaning |
+    |----------|---------|---------|
+    | ``certified`` | ``True`` | map gain actions onto the certified set |
+    | ``stiffness_range`` | ``(1e3, 1e5)`` | with ``randomize_plant``, K drawn log-uniformly in it (N/m); must lie inside ``[1e3, 1e5]`` while ``certified`` |
+    | ``w_tension`` | 1.0 | weight of the cost below ``t_min`` |
+    | ``w_overload`` | 1.0 | weight of the cost above ``t_max`` |
+    | ``t_max`` | 300.0 | tension (N) above which ``w_overload`` charges |
+    | ``w_vibration`` | 0.05 | weight of the cable-vibration cost |
+    | ``w_chatter`` | 0.1 | weight of the action-change cost |
+    | ``termination_penalty`` | 200.0 | fixed penalty on termination |
+
+    ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
+    ``{setting: value}``) and ``info["stiffness"]`` (N/m).
+
+    ## Version History
+
+    * v1: certified action set, bounded adaptation, vibration and overload
+      costs, fixed termination penalty, stiffness range 1e3-1e5 in
+      distribution, stiffness and phase in the observation, squashing instead
+      of clipping, ``dt``/``render_fps`` from ``agent_dt``, plant in the reset info.
+    * v0: initial version.
+    """
+
+    def __init__(
+        self,
+        action_mode: str = "gains",
+        task: str = "random",
+        randomize_plant: bool = True,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 20.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        render_mode: str | None = None,
+        settings: dict[str, Any] | None = None,
+        certified: bool = V1_DEFAULTS["certified"],
+        stiffness_range: tuple[float, float] | None = V1_DEFAULTS["stiffness_range"],
+        w_tension: float = V1_DEFAULTS["w_tension"],
+        w_overload: float = V1_DEFAULTS["w_overload"],
+        t_max: float = V1_DEFAULTS["t_max"],
+        w_vibration: float = V1_DEFAULTS["w_vibration"],
+        w_chatter: float = V1_DEFAULTS["w_chatter"],
+        termination_penalty: float = V1_DEFAULTS["termination_penalty"],
+    ):
+        super().__init__(
+            action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,
+            disturbance, render_mode, {**V1_SETTINGS, **dict(settings or {})},
+            v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
+                            w_vibration, w_chatter, termination_penalty),
+        )

@@ -11,7 +11,10 @@ from gymnasium.vector.utils import batch_space
 
 from cdpr_env import _core
 from cdpr_env._core import InvalidParameterError
-from cdpr_env.env import OBS_CLIP, core_kwargs, derive_core_seed, parse_reset_options
+from cdpr_env.env import (
+    OBS_CLIP, V1_DEFAULTS, V1_SETTINGS, core_kwargs, derive_core_seed, parse_reset_options,
+    v1_env_settings,
+)
 
 
 def core_seeds(seed: int | Sequence[int] | None, n: int) -> np.ndarray:
@@ -62,6 +65,7 @@ class CableRobotVectorEnv(VectorEnv):
         settings: dict[str, Any] | None = None,
         render_mode: str | None = None,
         same_step: bool = False,
+        _env_settings: list | tuple = (),
     ):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise InvalidParameterError(
@@ -81,7 +85,7 @@ class CableRobotVectorEnv(VectorEnv):
         self._core = _core.CoreBatch(
             seeds=[0] * self.num_envs, same_step=same_step, num_threads=int(num_threads),
             **core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt,
-                          episode_seconds, obs_noise, disturbance, settings),
+                          episode_seconds, obs_noise, disturbance, settings, _env_settings),
         )
         n, d, a = self.num_envs, self._core.obs_dim, self._core.act_dim
         self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (d,), np.float32)
@@ -132,3 +136,47 @@ class CableRobotVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs):
         pass
+
+
+class CableRobotVectorEnvV1(CableRobotVectorEnv):
+    """``num_envs`` copies of :class:`cdpr_env.env.CableRobotEnvV1` stepped
+    together in Rust (same arguments and defaults; see that docstring)."""
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        num_threads: int = 0,
+        copy: bool = True,
+        action_mode: str = "gains",
+        task: str = "random",
+        randomize_plant: bool = True,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 20.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: dict[str, Any] | None = None,
+        render_mode: str | None = None,
+        same_step: bool = False,
+        certified: bool = V1_DEFAULTS["certified"],
+        stiffness_range: tuple[float, float] | None = V1_DEFAULTS["stiffness_range"],
+        w_tension: float = V1_DEFAULTS["w_tension"],
+        w_overload: float = V1_DEFAULTS["w_overload"],
+        t_max: float = V1_DEFAULTS["t_max"],
+        w_vibration: float = V1_DEFAULTS["w_vibration"],
+        w_chatter: float = V1_DEFAULTS["w_chatter"],
+        termination_penalty: float = V1_DEFAULTS["termination_penalty"],
+        max_episode_steps: int | None = None,
+    ):
+        # max_episode_steps: passed by gymnasium.make_vec from the spec; the
+        # core truncates at episode_seconds, which the spec is derived from.
+        super().__init__(
+            num_envs, num_threads=num_threads, copy=copy, action_mode=action_mode, task=task,
+            randomize_plant=randomize_plant, stiffness=stiffness, agent_dt=agent_dt,
+            episode_seconds=episode_seconds, obs_noise=obs_noise, disturbance=disturbance,
+            settings={**V1_SETTINGS, **dict(settings or {})}, render_mode=render_mode,
+            same_step=same_step,
+            _env_settings=v1_env_settings(certified, stiffness_range, w_tension, w_overload,
+                                          t_max, w_vibration, w_chatter, termination_penalty),
+        )

@@ -2,7 +2,7 @@
 //! caller preallocated (no allocation per step). Each env owns its random
 //! stream, so results do not depend on the thread count or on N.
 
-use crate::env::{obs_dim, CableEnv, EnvConfig, ResetOptions, StepInfo};
+use crate::env::{CableEnv, EnvConfig, ResetOptions, StepInfo};
 use crate::error::{CdprError, Result};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -19,14 +19,16 @@ pub enum Autoreset {
 }
 
 /// Columns of the per-step info matrix, in order.
-pub const INFO_COLUMNS: [&str; 12] = [
+pub const INFO_COLUMNS: [&str; 14] = [
     "reward_tracking",
     "reward_tension",
     "reward_chatter",
     "reward_termination",
+    "reward_vibration",
     "termination",
     "time",
     "min_tension",
+    "max_tension",
     "gain_Lambda",
     "gain_k",
     "gain_eps",
@@ -41,12 +43,14 @@ pub fn info_row(info: &StepInfo, row: &mut [f64]) {
         info.reward_tension,
         info.reward_chatter,
         info.reward_termination,
+        info.reward_vibration,
         info.termination as u8 as f64,
         info.time,
         info.min_tension,
+        info.max_tension,
     ];
-    row[..7].copy_from_slice(&head);
-    row[7..12].copy_from_slice(&info.gains);
+    row[..9].copy_from_slice(&head);
+    row[9..14].copy_from_slice(&info.gains);
 }
 
 /// Output buffers of one batched step, each with one row per env.
@@ -118,7 +122,7 @@ impl BatchEnv {
             .num_threads(threads)
             .build()
             .map_err(|e| CdprError::invalid("num_threads", e.to_string()))?;
-        let (obs_dim, act_dim) = (obs_dim(cfg.action_mode), cfg.action_mode.dim());
+        let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.action_mode.dim());
         let envs = seeds
             .iter()
             .map(|&s| CableEnv::new(cfg.clone(), s))

@@ -106,13 +106,12 @@ impl Termination {
 /// Names of the gain groups scaled by a `gains` action, in order.
 pub const GAIN_NAMES: [&str; 5] = ["Lambda", "k", "eps", "Gamma", "Kv"];
 
-/// Observation length for an action mode.
-pub fn obs_dim(mode: ActionMode) -> usize {
-    OBS_BASE + if mode == ActionMode::Gains { 5 } else { 0 }
-}
 const OBS_BASE: usize = 26;
-/// Longest observation of any mode.
-pub const OBS_MAX: usize = OBS_BASE + 5;
+/// Entries v1 adds: `log10(K / 1e4)` of the episode's nominal stiffness and the
+/// episode's phase `t / episode_seconds`.
+const OBS_V1_EXTRA: usize = 2;
+/// Longest observation of any mode and version.
+pub const OBS_MAX: usize = OBS_BASE + OBS_V1_EXTRA + 5;
 /// Observations are scaled to order one and clipped to `[-OBS_CLIP, OBS_CLIP]`.
 pub const OBS_CLIP: f32 = 10.0;
 
@@ -151,6 +150,22 @@ pub struct EnvConfig {
     pub workspace_margin: f64,
     /// Paper-mode simulation settings plus user overrides.
     pub base: SimConfig,
+    /// v1: map gain actions onto the certified set (docs/certified_gains.md).
+    pub certified: bool,
+    /// v1: stiffness drawn log-uniformly in this range (N/m) with a randomised
+    /// plant, instead of the task's stiffness times `logU[0.5, 2]`.
+    pub stiffness_range: Option<(f64, f64)>,
+    /// Weight of the tension cost above `t_max` (v1).
+    pub w_overload: f64,
+    /// Tension above which `w_overload` charges (N).
+    pub t_max: f64,
+    /// Weight of the cable-vibration cost (v1).
+    pub w_vibration: f64,
+    /// Termination penalty scaled by the steps left (v0) or fixed (v1).
+    pub penalty_per_step_left: bool,
+    /// Observation layout: 0 (v0: hard clip) or 1 (v1: stiffness and phase
+    /// entries, rates rescaled, smooth squashing instead of the clip).
+    pub obs_version: u8,
 }
 
 impl EnvConfig {
@@ -173,7 +188,98 @@ impl EnvConfig {
             slack_limit_s: 0.05,
             workspace_margin: 0.15,
             base: SimConfig::paper(1000.0),
+            certified: false,
+            stiffness_range: None,
+            w_overload: 0.0,
+            t_max: 1000.0,
+            w_vibration: 0.0,
+            penalty_per_step_left: true,
+            obs_version: 0,
         }
+    }
+
+    /// Observation length.
+    pub fn obs_dim(&self) -> usize {
+        OBS_BASE
+            + if self.obs_version >= 1 {
+                OBS_V1_EXTRA
+            } else {
+                0
+            }
+            + if self.action_mode == ActionMode::Gains {
+                5
+            } else {
+                0
+            }
+    }
+
+    /// Set one v1 setting by name (`env.<field>`): the constructor arguments of
+    /// `CableRobot-v1` that the v0 argument list does not have.
+    pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        let one = || -> Result<f64> {
+            match v {
+                [x] => Ok(*x),
+                _ => Err(CdprError::WrongLength {
+                    name: name.into(),
+                    expected: "1".into(),
+                    got: v.len(),
+                }),
+            }
+        };
+        let flag = |x: f64| -> Result<bool> {
+            if x == 0.0 || x == 1.0 {
+                Ok(x == 1.0)
+            } else {
+                Err(CdprError::invalid(name, format!("must be 0 or 1, got {x}")))
+            }
+        };
+        match name {
+            "env.certified" => self.certified = flag(one()?)?,
+            "env.stiffness_range" => match v {
+                [lo, hi] => self.stiffness_range = Some((*lo, *hi)),
+                _ => {
+                    return Err(CdprError::WrongLength {
+                        name: name.into(),
+                        expected: "2".into(),
+                        got: v.len(),
+                    })
+                }
+            },
+            "env.w_tension" => self.w_tension = one()?,
+            "env.w_chatter" => self.w_chatter = one()?,
+            "env.w_overload" => self.w_overload = one()?,
+            "env.t_max" => self.t_max = one()?,
+            "env.w_vibration" => self.w_vibration = one()?,
+            "env.termination_penalty" => self.termination_penalty = one()?,
+            "env.penalty_per_step_left" => self.penalty_per_step_left = flag(one()?)?,
+            "env.obs_version" => {
+                let x = one()?;
+                if x != 0.0 && x != 1.0 {
+                    return Err(CdprError::invalid(name, format!("must be 0 or 1, got {x}")));
+                }
+                self.obs_version = x as u8;
+            }
+            "env.gain_rate" => self.gain_rate = one()?,
+            "env.slack_limit_s" => self.slack_limit_s = one()?,
+            "env.workspace_margin" => self.workspace_margin = one()?,
+            "env.residual_scale" => match v {
+                [a, b, c] => self.residual_scale = Pose::new(*a, *b, *c),
+                _ => {
+                    return Err(CdprError::WrongLength {
+                        name: name.into(),
+                        expected: "3".into(),
+                        got: v.len(),
+                    })
+                }
+            },
+            _ => {
+                return Err(CdprError::UnknownParameter {
+                    name: name.into(),
+                    known: ENV_SETTING_NAMES.join(", "),
+                })
+            }
+        }
+        Ok(())
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -222,9 +328,63 @@ impl EnvConfig {
         nonneg("termination_penalty", self.termination_penalty)?;
         pos("slack_limit_s", self.slack_limit_s)?;
         nonneg("workspace_margin", self.workspace_margin)?;
+        nonneg("w_overload", self.w_overload)?;
+        pos("t_max", self.t_max)?;
+        nonneg("w_vibration", self.w_vibration)?;
+        if let Some((lo, hi)) = self.stiffness_range {
+            pos("stiffness_range", lo)?;
+            pos("stiffness_range", hi)?;
+            if lo > hi {
+                return Err(CdprError::invalid(
+                    "stiffness_range",
+                    format!("low end {lo} is above the high end {hi}"),
+                ));
+            }
+        }
+        if self.certified {
+            let (lo, hi) = crate::certified_table::STIFFNESS_RANGE;
+            let (a, b) = self.stiffness_range.unwrap_or((
+                self.stiffness.unwrap_or(self.task.default_stiffness()),
+                self.stiffness.unwrap_or(self.task.default_stiffness()),
+            ));
+            if a < lo * (1.0 - 1e-9) || b > hi * (1.0 + 1e-9) {
+                return Err(CdprError::invalid(
+                    "stiffness_range",
+                    format!(
+                        "[{a}, {b}] N/m is outside [{lo}, {hi}] N/m, the range the certified gain set covers (pass certified=False to leave it)"
+                    ),
+                ));
+            }
+            if self.action_mode == ActionMode::Gains
+                && (self.gain_range[0] > crate::certified_table::LAMBDA_RANGE
+                    || self.gain_range[4] > crate::certified_table::KV_RANGE)
+            {
+                return Err(CdprError::invalid(
+                    "gain_range",
+                    "the certified set covers Lambda and Kv multipliers up to 3",
+                ));
+            }
+        }
         self.base.validate()
     }
 }
+
+/// Names accepted by [`EnvConfig::set`].
+pub const ENV_SETTING_NAMES: [&str; 13] = [
+    "env.certified",
+    "env.stiffness_range",
+    "env.w_tension",
+    "env.w_chatter",
+    "env.w_overload",
+    "env.t_max",
+    "env.w_vibration",
+    "env.termination_penalty",
+    "env.penalty_per_step_left",
+    "env.obs_version",
+    "env.gain_rate",
+    "env.slack_limit_s",
+    "env.workspace_margin",
+];
 
 /// Per-reset choices that `reset(options=...)` can fix for held-out evaluation.
 #[derive(Debug, Clone, Default)]
@@ -250,8 +410,13 @@ pub struct StepInfo {
     pub reward_tension: f64,
     /// `-w_chatter mean((a - a_prev)^2)`.
     pub reward_chatter: f64,
-    /// `-termination_penalty (steps left + 1)` on termination, else 0.
+    /// `-termination_penalty (steps left + 1)` on termination (v0), or
+    /// `-termination_penalty` (v1); else 0.
     pub reward_termination: f64,
+    /// `-w_vibration mean(sum_i |L1dot_i - L2dot_i| / 1 cm/s)` (v1; 0 in v0).
+    pub reward_vibration: f64,
+    /// Largest cable tension seen during the step (N).
+    pub max_tension: f64,
     /// Time at the end of the step (s).
     pub time: f64,
     /// Smallest cable tension seen during the step (N).
@@ -272,6 +437,8 @@ pub struct CableEnv {
     /// Gain action in force (after rate limiting), action units.
     gain_action: [f64; 5],
     prev_action: [f64; 5],
+    /// Gain action after the certified projection (what the observation shows).
+    applied_action: [f64; 5],
     nominal: Gains,
     last: StepInfo,
 }
@@ -289,6 +456,7 @@ impl CableEnv {
             slack_time: 0.0,
             gain_action: [0.0; 5],
             prev_action: [0.0; 5],
+            applied_action: [0.0; 5],
             last: StepInfo::default(),
         };
         env.reset(&ResetOptions::default())?;
@@ -339,7 +507,14 @@ impl CableEnv {
             config.set("plant.xA", &[draws[3]])?;
             config.set("plant.yA", &[draws[4]])?;
             if opts.stiffness.is_none() {
-                k *= draws[5];
+                match self.cfg.stiffness_range {
+                    // The same draw, mapped log-uniformly onto the range.
+                    Some((lo, hi)) => {
+                        let u = (draws[5].ln() - 0.5f64.ln()) / 4f64.ln();
+                        k = (lo.ln() + u * (hi / lo).ln()).exp().clamp(lo, hi);
+                    }
+                    None => k *= draws[5],
+                }
             }
         }
         config.set("plant.K", &[k])?;
@@ -363,9 +538,11 @@ impl CableEnv {
         self.slack_time = 0.0;
         self.gain_action = [0.0; 5];
         self.prev_action = [0.0; 5];
+        self.applied_action = [0.0; 5];
         self.last = StepInfo {
             time: 0.0,
             min_tension: self.sim.plant.tensions(&self.sim.state).min(),
+            max_tension: self.sim.plant.tensions(&self.sim.state).max(),
             gains: self.applied_gains(),
             ..Default::default()
         };
@@ -468,14 +645,37 @@ impl CableEnv {
         chatter /= a.len() as f64;
         match self.cfg.action_mode {
             ActionMode::Gains => {
-                let mut m = [1.0; 5];
-                for i in 0..5 {
-                    let step =
-                        (a[i] - self.gain_action[i]).clamp(-self.cfg.gain_rate, self.cfg.gain_rate);
-                    self.gain_action[i] += step;
-                    // exp(0) is exactly 1: a zero action is the paper's gains, bit for bit.
-                    m[i] = (self.gain_action[i] * self.cfg.gain_range[i].ln()).exp();
+                let rate = self.cfg.gain_rate;
+                for (g, &ai) in self.gain_action.iter_mut().zip(a) {
+                    *g += (ai - *g).clamp(-rate, rate);
                 }
+                self.applied_action = self.gain_action;
+                let mut interval = None;
+                if self.cfg.certified {
+                    let (al, ak) = (self.gain_action[0], self.gain_action[4]);
+                    interval = crate::certify::certified_interval(al, ak);
+                    if interval.is_none() {
+                        // Pull (a_Lambda, a_Kv) towards the paper's gains (always
+                        // certified) until the point is: bisection on the segment.
+                        let (mut ok, mut bad) = (0.0, 1.0);
+                        for _ in 0..20 {
+                            let t = 0.5 * (ok + bad);
+                            if crate::certify::certified_interval(t * al, t * ak).is_some() {
+                                ok = t;
+                            } else {
+                                bad = t;
+                            }
+                        }
+                        self.applied_action[0] = ok * al;
+                        self.applied_action[4] = ok * ak;
+                        interval = crate::certify::certified_interval(ok * al, ok * ak)
+                            .or(Some((0.0, 1.0)));
+                    }
+                }
+                // exp(0) is exactly 1: a zero action is the paper's gains, bit for bit.
+                let m: [f64; 5] = std::array::from_fn(|i| {
+                    (self.applied_action[i] * self.cfg.gain_range[i].ln()).exp()
+                });
                 gains.lambda *= m[0];
                 gains.k *= m[1];
                 gains.eps *= m[2];
@@ -486,6 +686,25 @@ impl CableEnv {
                 let im = self.sim.config.model.im;
                 for i in 0..4 {
                     gains.kv[i] = gains.kv[i].max(1.05 * im[i]);
+                }
+                if let Some((lo, hi)) = interval {
+                    // Keep the boundary-layer gain (k + rho) / eps inside the
+                    // certified range: cap k, then bound the adaptation.
+                    let n = &self.nominal;
+                    for i in 0..3 {
+                        let g_paper = (n.k[i] + n.rho0[i]) / n.eps[i];
+                        let (g_lo, g_hi) = (lo * g_paper, hi * g_paper);
+                        let floor = n.rho_min[i];
+                        let k_max = g_hi * gains.eps[i] - floor;
+                        if gains.k[i] > k_max {
+                            gains.k[i] = k_max.max(1e-9);
+                        }
+                        let top = (g_hi * gains.eps[i] - gains.k[i]).max(floor);
+                        gains.rho_max[i] = n.rho_max[i].min(top);
+                        gains.rho_min[i] = floor
+                            .max(g_lo * gains.eps[i] - gains.k[i])
+                            .min(gains.rho_max[i]);
+                    }
                 }
             }
             ActionMode::Residual => {
@@ -506,7 +725,12 @@ impl CableEnv {
         let margin = self.cfg.workspace_margin;
         let mut tracking = 0.0;
         let mut tension_cost = 0.0;
+        let mut overload_cost = 0.0;
+        let mut vibration = 0.0;
+        let t_max = self.cfg.t_max;
+        let (w_over, w_vib) = (self.cfg.w_overload, self.cfg.w_vibration);
         let mut min_tension = f64::INFINITY;
+        let mut max_tension = f64::NEG_INFINITY;
         let mut reason = Termination::None;
         let mut n = 0;
         for _ in 0..self.cfg.periods_per_step {
@@ -517,10 +741,20 @@ impl CableEnv {
             tracking += (e[0] * e[0] + e[1] * e[1]).sqrt() / 0.01 + e[2].abs() / 0.1;
             let t = self.sim.plant.tensions(s);
             min_tension = min_tension.min(t.min());
+            max_tension = max_tension.max(t.max());
             tension_cost += t
                 .iter()
                 .map(|&ti| (t_min - ti).max(0.0) / t_min)
                 .sum::<f64>();
+            if w_over > 0.0 {
+                overload_cost += t
+                    .iter()
+                    .map(|&ti| (ti - t_max).max(0.0) / t_max)
+                    .sum::<f64>();
+            }
+            if w_vib > 0.0 {
+                vibration += self.stretch_rate().iter().map(|v| v.abs()).sum::<f64>() / 0.01;
+            }
             if t.iter().any(|&ti| ti <= 0.0) {
                 self.slack_time += dt;
             } else {
@@ -544,20 +778,37 @@ impl CableEnv {
         self.steps += 1;
         let n = n as f64;
         let terminated = reason != Termination::None;
-        let termination_cost = if terminated {
+        let termination_cost = if !terminated {
+            0.0
+        } else if self.cfg.penalty_per_step_left {
             self.cfg.termination_penalty
                 * (self.cfg.max_steps.saturating_sub(self.steps) + 1) as f64
         } else {
-            0.0
+            self.cfg.termination_penalty
         };
+        let mut tension_term = -(self.cfg.w_tension * (tension_cost / n));
+        if w_over > 0.0 {
+            tension_term -= w_over * (overload_cost / n);
+        }
         let terms = [
             -(tracking / n),
-            -(self.cfg.w_tension * (tension_cost / n)),
+            tension_term,
             -(self.cfg.w_chatter * chatter),
             -termination_cost,
+            if w_vib > 0.0 {
+                -(w_vib * vibration / n)
+            } else {
+                0.0
+            },
         ];
         self.last = StepInfo {
-            reward: terms[0] + terms[1] + terms[2] + terms[3],
+            // v0 sums four terms; v1's vibration term is added last, so a
+            // zero weight leaves v0's rewards bit for bit.
+            reward: if w_vib > 0.0 {
+                terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+            } else {
+                terms[0] + terms[1] + terms[2] + terms[3]
+            },
             terminated,
             truncated: !terminated && self.steps >= self.cfg.max_steps,
             termination: reason,
@@ -565,11 +816,20 @@ impl CableEnv {
             reward_tension: terms[1],
             reward_chatter: terms[2],
             reward_termination: terms[3],
+            reward_vibration: terms[4],
             time: self.sim.time(),
             min_tension,
+            max_tension,
             gains: self.applied_gains(),
         };
         self.last
+    }
+
+    /// Cable stretch rates `L1dot - L2dot` (m/s) as the controller estimates them.
+    fn stretch_rate(&self) -> crate::geometry::Cables {
+        let s = &self.sim.state;
+        let model = &self.sim.config.model;
+        model.geometry.kinematics(&s.x).jac * s.xd - s.qd * model.r
     }
 
     /// Write the observation (see the env docstring's table) into `out`.
@@ -591,13 +851,15 @@ impl CableEnv {
         let surface = xtd + g.lambda.component_mul(&xt);
         let rho = sim.controller.rho().unwrap_or(Pose::repeat(1.0));
         let tension = sim.plant.tensions(&s);
-        let model = &sim.config.model;
-        let jhat = model.geometry.kinematics(&s.x).jac;
-        let stretch_rate = jhat * s.xd - s.qd * model.r;
+        let stretch_rate = self.stretch_rate();
+        let v1 = self.cfg.obs_version >= 1;
+        // v1 scales: chosen so that no entry exceeds the squashing knee in more
+        // than 1% of steps under any family of the falsification suite.
+        let (tension_scale, stretch_scale) = if v1 { (300.0, 0.1) } else { (100.0, 0.01) };
         let next = sim
             .trajectory
             .eval(t + self.cfg.periods_per_step as f64 * sim.config.control_dt);
-        let mut v = [0.0f64; OBS_BASE + 5];
+        let mut v = [0.0f64; OBS_MAX];
         let mut k = 0;
         let mut push = |x: f64| {
             v[k] = x;
@@ -616,10 +878,10 @@ impl CableEnv {
             push(rho[i].max(1e-30).ln() / 5.0);
         }
         for i in 0..4 {
-            push(tension[i] / 100.0);
+            push(tension[i] / tension_scale);
         }
         for i in 0..4 {
-            push(stretch_rate[i] / 0.01);
+            push(stretch_rate[i] / stretch_scale);
         }
         for i in 0..3 {
             push(next.pos[i]);
@@ -627,13 +889,27 @@ impl CableEnv {
         for i in 0..3 {
             push(next.vel[i]);
         }
+        if v1 {
+            push((sim.plant.cable().stiffness.mean() / 1e4).log10());
+            let horizon = self.cfg.max_steps as f64
+                * self.cfg.periods_per_step as f64
+                * sim.config.control_dt;
+            push(t / horizon);
+        }
         if self.cfg.action_mode == ActionMode::Gains {
             for i in 0..5 {
-                push(self.gain_action[i]);
+                push(self.applied_action[i]);
             }
         }
-        for (o, x) in out.iter_mut().zip(v.iter()) {
-            *o = (*x as f32).clamp(-OBS_CLIP, OBS_CLIP);
+        if v1 {
+            // Smooth and one-to-one: nothing is lost at the bound.
+            for (o, x) in out.iter_mut().zip(v.iter()) {
+                *o = (OBS_CLIP as f64 * (*x / OBS_CLIP as f64).tanh()) as f32;
+            }
+        } else {
+            for (o, x) in out.iter_mut().zip(v.iter()) {
+                *o = (*x as f32).clamp(-OBS_CLIP, OBS_CLIP);
+            }
         }
     }
 }

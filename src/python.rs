@@ -3,9 +3,7 @@
 use crate::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
 use crate::control::ControllerKind;
 use crate::dynamics::Plant;
-use crate::env::{
-    obs_dim, ActionMode, CableEnv, EnvConfig, ResetOptions, Task, Termination, GAIN_NAMES,
-};
+use crate::env::{ActionMode, CableEnv, EnvConfig, ResetOptions, Task, Termination, GAIN_NAMES};
 use crate::error::CdprError as CoreError;
 use crate::params::{SimConfig, PARAMETER_NAMES};
 use crate::sim::{initial_state, Recording, Simulation};
@@ -177,12 +175,15 @@ fn hold_spectral_radius(
         .map_err(to_py)
 }
 
+/// `(name, values)` pairs, as `settings` arrive from Python.
+type Settings = Vec<(String, Vec<f64>)>;
+
 /// `gain_interval` of `crate::certify` at every `(lambda_mult, kv_mult)` pair, over
 /// the configs `(stiffness, settings)`, in parallel: one `(lo, hi)` per pair.
 #[pyfunction]
 fn gain_bounds(
     py: Python<'_>,
-    configs: Vec<(f64, Vec<(String, Vec<f64>)>)>,
+    configs: Vec<(f64, Settings)>,
     pairs: Vec<(f64, f64)>,
     gain_grid: (f64, f64, f64),
     radius_max: f64,
@@ -234,6 +235,7 @@ fn env_config(
     obs_noise: f64,
     disturbance: f64,
     settings: &[(String, Vec<f64>)],
+    env_settings: &[(String, Vec<f64>)],
 ) -> PyResult<EnvConfig> {
     let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
     let task = Task::from_name(task).map_err(to_py)?;
@@ -266,6 +268,9 @@ fn env_config(
     cfg.stiffness = stiffness;
     cfg.obs_noise = obs_noise;
     cfg.disturbance = disturbance;
+    for (name, v) in env_settings {
+        cfg.set(name, v).map_err(to_py)?;
+    }
     cfg.validate().map_err(to_py)?;
     Ok(cfg)
 }
@@ -305,7 +310,7 @@ struct CoreEnv {
 impl CoreEnv {
     #[new]
     #[pyo3(signature = (action_mode="gains", task="case_a", randomize_plant=false, stiffness=None,
-        agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(), seed=0))]
+        agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(), seed=0, env_settings=Vec::new()))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         action_mode: &str,
@@ -318,6 +323,7 @@ impl CoreEnv {
         disturbance: f64,
         settings: Vec<(String, Vec<f64>)>,
         seed: u64,
+        env_settings: Vec<(String, Vec<f64>)>,
     ) -> PyResult<Self> {
         let cfg = env_config(
             action_mode,
@@ -329,6 +335,7 @@ impl CoreEnv {
             obs_noise,
             disturbance,
             &settings,
+            &env_settings,
         )?;
         Ok(CoreEnv {
             env: CableEnv::new(cfg, seed).map_err(to_py)?,
@@ -337,7 +344,7 @@ impl CoreEnv {
 
     #[getter]
     fn obs_dim(&self) -> usize {
-        obs_dim(self.env.cfg.action_mode)
+        self.env.cfg.obs_dim()
     }
 
     #[getter]
@@ -440,6 +447,20 @@ impl CoreEnv {
     /// Gains in force: `Lambda_x, k_x, eps_x, Gamma_x, Kv_1`.
     fn current_gains(&self) -> [f64; 5] {
         self.env.applied_gains()
+    }
+
+    /// The episode's simulated plant as `{setting name: value}` (drawn or fixed).
+    fn episode_plant(&self) -> Vec<(&'static str, f64)> {
+        let p = self.env.sim.plant.robot();
+        let (x0, x1, y0, y1) = p.geometry.anchor_box();
+        vec![
+            ("plant.m", p.m),
+            ("plant.Iz", p.iz),
+            ("plant.Im", p.im[0]),
+            ("plant.xA", x1 - x0),
+            ("plant.yA", y1 - y0),
+            ("plant.K", self.env.sim.plant.cable().stiffness[0]),
+        ]
     }
 
     /// Anchors (4, 2), platform attachment points in the world (4, 2), tensions (4,).
@@ -552,7 +573,7 @@ impl CoreBatch {
     #[new]
     #[pyo3(signature = (seeds, action_mode="gains", task="case_a", randomize_plant=false, stiffness=None,
         agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(),
-        same_step=false, num_threads=0))]
+        same_step=false, num_threads=0, env_settings=Vec::new()))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         seeds: Vec<u64>,
@@ -567,6 +588,7 @@ impl CoreBatch {
         settings: Vec<(String, Vec<f64>)>,
         same_step: bool,
         num_threads: usize,
+        env_settings: Vec<(String, Vec<f64>)>,
     ) -> PyResult<Self> {
         let cfg = env_config(
             action_mode,
@@ -578,6 +600,7 @@ impl CoreBatch {
             obs_noise,
             disturbance,
             &settings,
+            &env_settings,
         )?;
         let mode = if same_step {
             Autoreset::SameStep

@@ -1,0 +1,145 @@
+"""Falsification suite for ``CableRobot-v1``: try to break the certified loop.
+
+Families, each over ``--plants`` plants (and stiffnesses) drawn from the env's
+own ranges, one native vector env per family:
+
+- ``corners``: every one of the ``2^d`` constant corner actions (``--corner-seconds``);
+- ``bang_bang``: each corner against its opposite, switched every 0.1, 1 and 5 s;
+- ``random``: i.i.d. uniform actions every step;
+- ``adversary``: an evolution strategy over piecewise-constant action
+  sequences (8 segments), maximising the peak tracking error (and any
+  termination) on the plants, ``--adversary-generations`` generations.
+
+Goal: no episode ends diverged, slack or outside the workspace. Also reports
+the fraction of steps in which some observation entry lies beyond the
+squashing knee (``|raw| > 10``, v0's clip level).
+
+    python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--json FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+import time
+
+import numpy as np
+
+from cdpr_env.env import OBS_CLIP, TERMINATION_REASONS
+from cdpr_env.vector import CableRobotVectorEnvV1
+
+KNEE = OBS_CLIP * np.tanh(1.0)
+
+
+def run_family(actions_fn, n_plants: int, n_actions: int, act_dim: int, seconds: float,
+               seed: int, env_kwargs: dict) -> dict:
+    """Run ``n_actions`` action schedules on each of ``n_plants`` plants.
+    ``actions_fn(step, rng) -> (n_actions, act_dim)``. Returns counts."""
+    n = n_plants * n_actions
+    env = CableRobotVectorEnvV1(n, episode_seconds=seconds, copy=False, **env_kwargs)
+    # Sub-env j * n_actions + i: plant j (seed + j), schedule i.
+    env.reset(seed=[seed + j for j in range(n_plants) for _ in range(n_actions)])
+    rng = np.random.default_rng(seed)
+    done = np.zeros(n, bool)
+    reason = np.zeros(n, int)
+    peak = np.zeros(n)
+    saturated = 0
+    steps = 0
+    for k in range(int(round(seconds / 0.02))):
+        a = np.tile(actions_fn(k, rng), (n_plants, 1))
+        obs, _, term, trunc, info = env.step(a)
+        live = ~done
+        saturated += int((np.abs(obs[live]) > KNEE).any(axis=1).sum())
+        steps += int(live.sum())
+        peak[live] = np.maximum(peak[live], -info["reward_tracking"][live])
+        newly = term & live
+        reason[newly] = info["termination"][newly].astype(int)
+        done |= term | trunc
+        if done.all():
+            break
+    counts = {r: int((reason == i).sum()) for i, r in enumerate(TERMINATION_REASONS) if r}
+    return {"episodes": n, "terminated": int((reason > 0).sum()), **counts,
+            "saturated_fraction": saturated / max(steps, 1), "peak_tracking": float(peak.max()),
+            "per_episode_peak": peak, "per_episode_terminated": reason > 0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m cdpr_env.falsify", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="a short version (make test)")
+    p.add_argument("--action-mode", default="gains", choices=["gains", "residual"])
+    p.add_argument("--plants", type=int, default=50)
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--corner-seconds", type=float, default=60.0)
+    p.add_argument("--adversary-generations", type=int, default=10)
+    p.add_argument("--seed", type=int, default=10_000)
+    p.add_argument("--json", help="write the counts here")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.plants, args.seconds, args.corner_seconds, args.adversary_generations = 4, 4.0, 8.0, 2
+    d = 5 if args.action_mode == "gains" else 3
+    kw = {"action_mode": args.action_mode}
+    corners = np.array(list(itertools.product([-1.0, 1.0], repeat=d)))
+    results = {}
+    t0 = time.perf_counter()
+    results["corners"] = run_family(lambda k, r: corners, args.plants, len(corners), d,
+                                    args.corner_seconds, args.seed, kw)
+    for period in (0.1, 1.0, 5.0):
+        per = max(1, int(round(period / 0.02)))
+        results[f"bang_bang_{period:g}s"] = run_family(
+            lambda k, r, per=per: corners if (k // per) % 2 == 0 else -corners,
+            args.plants, len(corners), d, args.seconds, args.seed, kw)
+    n_random = 8
+    results["random"] = run_family(lambda k, r: r.uniform(-1, 1, (n_random, d)),
+                                   args.plants, n_random, d, args.seconds, args.seed, kw)
+    results["adversary"] = adversary(args, d, kw)
+    wall = time.perf_counter() - t0
+    total = sum(r["terminated"] for r in results.values())
+    print(f"{'family':<16} {'episodes':>8} {'terminated':>10} {'diverged':>8} {'slack':>6} "
+          f"{'left_ws':>7} {'saturated':>9} {'peak cost':>9}")
+    for name, r in results.items():
+        print(f"{name:<16} {r['episodes']:>8} {r['terminated']:>10} {r['diverged']:>8} "
+              f"{r['cable_slack']:>6} {r['left_workspace']:>7} {100 * r['saturated_fraction']:>8.2f}% "
+              f"{r['peak_tracking']:>9.2f}")
+    print(f"total terminated: {total} ({wall:.1f} s, {args.plants} plants, action mode {args.action_mode})")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({k: {kk: vv for kk, vv in v.items() if not kk.startswith("per_episode")}
+                       for k, v in results.items()}, f, indent=2)
+    return 0 if total == 0 else 1
+
+
+def adversary(args, d: int, kw: dict) -> dict:
+    """(mu, lambda) evolution strategy over 8-segment piecewise-constant
+    sequences in [-1, 1]^d; fitness: peak tracking cost over the plants, plus
+    1e6 per termination. Returns the last generation's counts plus the worst."""
+    rng = np.random.default_rng(args.seed + 1)
+    segs, pop, mu = 8, 8, 2
+    steps = int(round(args.seconds / 0.02))
+    seg_len = max(1, steps // segs)
+    mean, sigma = np.zeros((segs, d)), 0.8
+    worst = None
+    total = {"episodes": 0, "terminated": 0, "diverged": 0, "cable_slack": 0, "left_workspace": 0}
+    sat_num, sat_den, peak_all = 0.0, 0, 0.0
+    for _ in range(args.adversary_generations):
+        cand = np.clip(mean + sigma * rng.standard_normal((pop, segs, d)), -1, 1)
+        r = run_family(lambda k, _r: cand[:, min(k // seg_len, segs - 1)], args.plants, pop, d,
+                       args.seconds, args.seed + 2, kw)
+        peaks = r["per_episode_peak"].reshape(args.plants, pop).max(axis=0)
+        ends = r["per_episode_terminated"].reshape(args.plants, pop).sum(axis=0)
+        fitness = peaks + 1e6 * ends
+        order = np.argsort(-fitness)
+        mean = cand[order[:mu]].mean(axis=0)
+        sigma *= 0.9
+        for key in total:
+            total[key] += r[key]
+        sat_num += r["saturated_fraction"] * r["episodes"]
+        sat_den += r["episodes"]
+        peak_all = max(peak_all, r["peak_tracking"])
+        if worst is None or fitness[order[0]] > worst:
+            worst = float(fitness[order[0]])
+    return {**total, "saturated_fraction": sat_num / max(sat_den, 1), "peak_tracking": peak_all}
+
+
+if __name__ == "__main__":
+    sys.exit(main())

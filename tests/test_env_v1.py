@@ -1,0 +1,142 @@
+"""CableRobot-v1: certified action set, reward and observation, conventions."""
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cdpr_env
+from cdpr_env import _core
+from cdpr_env.env import CableRobotEnvV1
+from cdpr_env.vector import CableRobotVectorEnvV1
+
+PAPER = {"Lambda": 10.0, "k": 2.0, "eps": 0.05, "Gamma": 0.25, "Kv": 600.0}
+
+
+def test_registered_with_conventions():
+    env = gym.make("cdpr_env/CableRobot-v1")
+    assert env.spec.max_episode_steps == 1000
+    assert env.unwrapped.dt == 0.02 and env.metadata["render_fps"] == 50
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (33,) and env.observation_space.contains(obs)
+    assert set(info["plant"]) >= {"plant.m", "plant.K"} and info["stiffness"] == info["plant"]["plant.K"]
+    fast = gym.make("cdpr_env/CableRobot-v1", agent_dt=0.05, episode_seconds=2.0).unwrapped
+    assert fast.dt == 0.05 and fast.metadata["render_fps"] == 20
+
+
+def test_both_env_checkers_pass():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    for mode in ("gains", "residual"):
+        check_env(gym.make("cdpr_env/CableRobot-v1", action_mode=mode, episode_seconds=1.0,
+                           disable_env_checker=True).unwrapped)
+        sb3_check(CableRobotEnvV1(action_mode=mode, episode_seconds=1.0), warn=False)
+
+
+def test_zero_action_is_the_paper_gains_and_the_uncertified_run():
+    kw = dict(task="case_a", randomize_plant=False, stiffness=1e3, episode_seconds=4.0)
+    a, b = CableRobotEnvV1(**kw), CableRobotEnvV1(certified=False, **kw)
+    oa, _ = a.reset(seed=0)
+    ob, _ = b.reset(seed=0)
+    same = 0
+    for _ in range(200):
+        oa, ra, *_, ia = a.step(np.zeros(5, np.float32))
+        ob, rb, *_, ib = b.step(np.zeros(5, np.float32))
+        assert ia["gains"] == PAPER
+        rho = np.exp(5 * 10 * np.arctanh(oa[9:12].astype(np.float64) / 10))  # squashed ln(rho)/5
+        if np.all(rho[:2] < 0.49) and rho[2] < 0.19:
+            assert np.array_equal(oa, ob) and ra == rb
+            same += 1
+        else:
+            break
+    assert same >= 50, same
+
+
+def test_unsafe_corner_is_pulled_into_the_certified_set():
+    env = CableRobotEnvV1(task="case_b", randomize_plant=False, stiffness=1e4, episode_seconds=4.0)
+    env.reset(seed=0)
+    corner = np.array([1, 1, -1, 1, -1], np.float32)  # Lambda x3, k x4, eps /4, Kv /3
+    for _ in range(20):
+        obs, *_, info = env.step(corner)
+    applied = np.arctanh(obs[-5:].astype(np.float64) / 10) * 10
+    a_lam, a_kv = applied[0], applied[4]
+    assert a_lam < 1 - 1e-6 and a_kv > -1 + 1e-6  # moved towards the paper's gains
+    assert abs(a_lam / a_kv - (-1.0)) < 1e-4  # along the segment to the origin
+    g = info["gains"]
+    # k x4 / eps /4 would be 16 x Table 1's k / eps: capped at the table's largest edge.
+    hi_max = np.max(_core.CERTIFIED_HI)
+    assert g["k"] / g["eps"] <= hi_max * (2.0 + 0.1) / 0.05
+    assert g["Lambda"] < 30.0 and g["Kv"] > 200.0
+
+
+def test_stiffness_is_drawn_over_the_range_and_checked():
+    env = CableRobotEnvV1(episode_seconds=1.0)
+    ks = [env.reset(seed=s)[1]["stiffness"] for s in range(40)]
+    assert min(ks) >= 1e3 and max(ks) <= 1e5
+    assert min(ks) < 3e3 and max(ks) > 3e4  # both of the paper's cases in distribution
+    with pytest.raises(cdpr_env.InvalidParameterError, match="stiffness_range"):
+        CableRobotEnvV1(stiffness_range=(1e3, 1e6))
+    CableRobotEnvV1(stiffness_range=(1e3, 1e6), certified=False)
+    with pytest.raises(cdpr_env.InvalidParameterError, match="certified"):
+        CableRobotEnvV1(certified="yes")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="t_max"):
+        CableRobotEnvV1(t_max=0.0)
+
+
+def test_reward_terms_sum_and_penalty_is_fixed():
+    env = CableRobotEnvV1(episode_seconds=2.0, w_vibration=1.0, termination_penalty=7.0)
+    env.reset(seed=3)
+    keys = ["reward_tracking", "reward_tension", "reward_chatter", "reward_termination",
+            "reward_vibration"]
+    for _ in range(20):
+        _, r, term, _, info = env.step(np.ones(5, np.float32))
+        assert abs(r - sum(info[k] for k in keys)) < 1e-12
+        assert info["reward_vibration"] < 0
+    # A 300 N push the cables cannot resist ends the episode early with exactly
+    # the fixed penalty, however many steps are left.
+    env = CableRobotEnvV1(episode_seconds=2.0, termination_penalty=7.0,
+                          settings={"plant.Td": [300.0, 0.0, 0.0]})
+    env.reset(seed=0)
+    for _ in range(100):
+        *_, term, trunc, info = env.step(np.zeros(5, np.float32))
+        if term:
+            assert info["reward_termination"] == -7.0
+            break
+    else:
+        pytest.fail("the overloaded plant never terminated")
+
+
+def test_info_keys_match_across_single_sync_and_native_vector():
+    single = CableRobotEnvV1(episode_seconds=1.0)
+    single.reset(seed=0)
+    *_, info = single.step(np.zeros(5, np.float32))
+    vec = CableRobotVectorEnvV1(2, episode_seconds=1.0)
+    vec.reset(seed=0)
+    *_, vinfo = vec.step(np.zeros((2, 5), np.float32))
+    flat = set(info) - {"gains", "termination_reason"}
+    assert flat <= set(vinfo)
+    assert {"gain_" + g for g in info["gains"]} <= set(vinfo)
+
+
+def test_vector_sub_env_equals_single_env():
+    vec = CableRobotVectorEnvV1(3, episode_seconds=1.0)
+    vobs, _ = vec.reset(seed=5)
+    single = CableRobotEnvV1(episode_seconds=1.0)
+    sobs, _ = single.reset(seed=7)
+    assert np.array_equal(vobs[2], sobs)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.uniform(-1, 1, (3, 5)).astype(np.float32)
+        vobs, *_ = vec.step(a)
+        sobs, *_ = single.step(a[2])
+        assert np.array_equal(vobs[2], sobs)
+
+
+def test_falsification_quick_suite_has_no_divergence():
+    out = subprocess.run([sys.executable, "-m", "cdpr_env.falsify", "--quick"],
+                         capture_output=True, text=True, timeout=300)
+    assert "total terminated" in out.stdout, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines()[1:-1]]
+    assert all(int(r[3]) == 0 for r in rows), out.stdout  # no family diverged
