@@ -28,7 +28,7 @@ LAMBDA_RANGE, KV_RANGE = 3.0, 3.0
 GAIN_GRID = (1.0 / 16.0, 16.0, 2.0 ** 0.25)
 #: Stiffnesses (N/m) spanning the training range, log-spaced.
 STIFFNESSES = (1e3, 3e3, 1e4, 3e4, 1e5)
-#: Plant box: SPEC.md's uncertainty ranges (the env's ``randomize_plant`` draws).
+#: Plant box: the paper's uncertainty ranges (the env's ``randomize_plant`` draws).
 PLANT_BOX = {
     "plant.m": (2.0, 3.0),
     "plant.Iz": (0.02, 0.04),
