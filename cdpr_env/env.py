@@ -2,7 +2,7 @@
 a bounded residual to it) while the composite controller stays in the loop."""
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -76,7 +76,11 @@ def core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt, episode
 V1_DEFAULTS: dict[str, Any] = dict(
     certified=True, stiffness_range=(1e3, 1e5), w_tension=1.0, w_overload=1.0, t_max=300.0,
     w_vibration=0.05, w_chatter=0.1, termination_penalty=200.0, reset_noise_scale=0.0,
+    plant_ranges=None, reference_families=tuple(_core.REFERENCE_FAMILIES),
 )
+#: Default ``plant_ranges`` of a randomised plant: the paper's uncertainty
+#: ranges around the nominal model (the certified set's plant box).
+PLANT_RANGES: dict[str, tuple[float, float]] = dict(_core.PLANT_RANGES)
 #: Core settings v1 changes: bounded adaptation, a floor that keeps law (9)
 #: alive, and the internal-force floor at the initial pretension (20 N instead
 #: of the paper's 5 N): with the anchors 10% off the model, a commanded 5 N
@@ -85,8 +89,9 @@ V1_SETTINGS: dict[str, Any] = {"ctrl.rho_max": 5.0, "ctrl.rho_min": 1e-3, "ctrl.
 
 
 def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
-                    w_chatter, termination_penalty,
-                    reset_noise_scale=0.0) -> list[tuple[str, list[float]]]:
+                    w_chatter, termination_penalty, reset_noise_scale=0.0, plant_ranges=None,
+                    reference_families=V1_DEFAULTS["reference_families"],
+                    ) -> list[tuple[str, list[float]]]:
     """The v1 arguments as the core's ``env.*`` settings."""
     def num(name, v):
         try:
@@ -111,6 +116,34 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
                     ("termination_penalty", termination_penalty),
                     ("reset_noise_scale", reset_noise_scale)]:
         out.append((f"env.{name}", [num(name, v)]))
+    if plant_ranges is not None:
+        if not isinstance(plant_ranges, dict):
+            raise InvalidParameterError(
+                "invalid value for parameter 'plant_ranges': expected {setting: (low, high)}, "
+                f"got {plant_ranges!r}")
+        ranges = dict(PLANT_RANGES)
+        for key, pair in plant_ranges.items():
+            if key not in ranges:
+                raise InvalidParameterError(
+                    f"invalid value for parameter 'plant_ranges': unknown setting {key!r} "
+                    f"(expected some of {list(ranges)})")
+            vals = list(pair) if isinstance(pair, (list, tuple, np.ndarray)) else [pair]
+            if len(vals) != 2:
+                raise InvalidParameterError(
+                    f"invalid value for parameter 'plant_ranges[{key!r}]': expected (low, high), got {pair!r}")
+            ranges[key] = (num(f"plant_ranges[{key!r}]", vals[0]), num(f"plant_ranges[{key!r}]", vals[1]))
+        out.append(("env.plant_ranges", [x for pair in ranges.values() for x in pair]))
+    fams = [reference_families] if isinstance(reference_families, str) else reference_families
+    try:
+        fams = list(fams)
+    except TypeError:
+        fams = [fams]
+    unknown = [f for f in fams if f not in _core.REFERENCE_FAMILIES]
+    if unknown:
+        raise InvalidParameterError(
+            f"invalid value for parameter 'reference_families': {unknown[0]!r} "
+            f"(expected some of {_core.REFERENCE_FAMILIES})")
+    out.append(("env.reference_families", [float(f in fams) for f in _core.REFERENCE_FAMILIES]))
     return out
 
 
@@ -437,6 +470,8 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``termination_penalty`` | 200.0 | fixed penalty on termination |
     | ``controller`` | ``"composite"`` | as v0: a baseline controller in the loop (``residual`` mode), for comparisons on the same episodes |
     | ``reset_noise_scale`` | 0.0 | start at rest, balanced at a pose drawn uniformly within +- this of the origin (m, m, rad; at most 0.2) |
+    | ``plant_ranges`` | ``None`` | with ``randomize_plant``, uniform ranges ``{setting: (low, high)}`` overriding some of ``PLANT_RANGES`` (``plant.m`` 2-3 kg, ``plant.Iz`` 0.02-0.04 kg m^2, ``plant.Im`` 0.5-0.7 kg m^2, anchor box ``plant.xA``, ``plant.yA`` 1.8-2.2 m); inside those while ``certified`` |
+    | ``reference_families`` | all three | random-task references drawn (equally likely) from these of ``"circle"``, ``"lissajous"``, ``"minjerk"`` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
     ``{setting: value}``) and ``info["stiffness"]`` (N/m). ``step()``'s info
@@ -481,11 +516,14 @@ class CableRobotEnvV1(CableRobotEnv):
         termination_penalty: float = V1_DEFAULTS["termination_penalty"],
         controller: str = "composite",
         reset_noise_scale: float = V1_DEFAULTS["reset_noise_scale"],
+        plant_ranges: dict[str, tuple[float, float]] | None = V1_DEFAULTS["plant_ranges"],
+        reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
     ):
         super().__init__(
             action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,
             disturbance, render_mode, {**V1_SETTINGS, **dict(settings or {})},
             v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
-                            w_vibration, w_chatter, termination_penalty, reset_noise_scale),
+                            w_vibration, w_chatter, termination_penalty, reset_noise_scale,
+                            plant_ranges, reference_families),
             controller,
         )

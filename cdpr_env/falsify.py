@@ -6,8 +6,8 @@ own ranges, one native vector env per family:
 - ``corners``: every one of the ``2^d`` constant corner actions (``--corner-seconds``);
 - ``bang_bang``: each corner against its opposite, switched every 0.1, 1 and 5 s;
 - ``random``: i.i.d. uniform actions every step;
-- ``adversary``: an evolution strategy over piecewise-constant action
-  sequences (8 segments), maximising the peak tracking error (and any
+- ``adversary``: CMA-ES over piecewise-constant action sequences (8
+  segments, population 10), maximising the peak tracking error (and any
   termination) on the plants, ``--adversary-generations`` generations.
 
 Goal: no episode ends diverged, slack or outside the workspace. Also reports
@@ -110,34 +110,34 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def adversary(args, d: int, kw: dict) -> dict:
-    """(mu, lambda) evolution strategy over 8-segment piecewise-constant
-    sequences in [-1, 1]^d; fitness: peak tracking cost over the plants, plus
-    1e6 per termination. Returns the last generation's counts plus the worst."""
-    rng = np.random.default_rng(args.seed + 1)
-    segs, pop, mu = 8, 8, 2
+    """CMA-ES (the ``cmaes`` package, bounded to the action box) over 8-segment
+    piecewise-constant sequences in [-1, 1]^d, started at the zero action with
+    step 0.5; fitness: peak tracking cost over the plants, plus 1e6 per
+    termination (maximised). Returns the counts summed over every generation."""
+    from cmaes import CMA
+
+    segs, pop = 8, 10
     steps = int(round(args.seconds / 0.02))
     seg_len = max(1, steps // segs)
-    mean, sigma = np.zeros((segs, d)), 0.8
-    worst = None
+    dim = segs * d
+    opt = CMA(mean=np.zeros(dim), sigma=0.5, bounds=np.tile([-1.0, 1.0], (dim, 1)),
+              seed=args.seed + 1, population_size=pop)
     total = {"episodes": 0, "terminated": 0, "diverged": 0, "cable_slack": 0, "left_workspace": 0}
     sat_num, sat_den, peak_all = 0.0, 0, 0.0
     for _ in range(args.adversary_generations):
-        cand = np.clip(mean + sigma * rng.standard_normal((pop, segs, d)), -1, 1)
+        xs = np.array([opt.ask() for _ in range(opt.population_size)])
+        cand = xs.reshape(pop, segs, d)
         r = run_family(lambda k, _r: cand[:, min(k // seg_len, segs - 1)], args.plants, pop, d,
                        args.seconds, args.seed + 2, kw)
         peaks = r["per_episode_peak"].reshape(args.plants, pop).max(axis=0)
         ends = r["per_episode_terminated"].reshape(args.plants, pop).sum(axis=0)
         fitness = peaks + 1e6 * ends
-        order = np.argsort(-fitness)
-        mean = cand[order[:mu]].mean(axis=0)
-        sigma *= 0.9
+        opt.tell([(x, -float(f)) for x, f in zip(xs, fitness)])
         for key in total:
             total[key] += r[key]
         sat_num += r["saturated_fraction"] * r["episodes"]
         sat_den += r["episodes"]
         peak_all = max(peak_all, r["peak_tracking"])
-        if worst is None or fitness[order[0]] > worst:
-            worst = float(fitness[order[0]])
     return {**total, "saturated_fraction": sat_num / max(sat_den, 1), "peak_tracking": peak_all}
 
 

@@ -56,7 +56,11 @@ class CableRobotSB3VecEnv(VecEnv):
         self._vec._core.reset(self._vec._obs, **parse_reset_options(opts))
         self._reset_seeds()
         self._reset_options()
-        self.reset_infos = [{} for _ in range(self.num_envs)]
+        plants, gains = self._vec.episode_plants(), self._vec.current_gains()
+        k = _core.PLANT_NAMES.index("plant.K")
+        self.reset_infos = [{"time": 0.0, "gains": dict(zip(_core.GAIN_NAMES, gains[i].tolist())),
+                             "plant": dict(zip(_core.PLANT_NAMES, plants[i].tolist())),
+                             "stiffness": float(plants[i, k])} for i in range(self.num_envs)]
         return self._vec._obs.copy()
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -72,6 +76,7 @@ class CableRobotSB3VecEnv(VecEnv):
         for i in range(self.num_envs):
             info: dict[str, Any] = {n: float(v._info[i, j]) for j, n in enumerate(names)}
             info["termination_reason"] = TERMINATION_REASONS[int(v._info[i, names.index("termination")])]
+            info["gains"] = {g: info["gain_" + g] for g in _core.GAIN_NAMES}
             info["TimeLimit.truncated"] = bool(v._trunc[i] and not v._term[i])
             if v._has_final[i]:
                 info["terminal_observation"] = v._final[i].copy()

@@ -12,7 +12,7 @@ from gymnasium.vector.utils import batch_space
 from cdpr_env import _core
 from cdpr_env._core import InvalidParameterError
 from cdpr_env.env import (
-    OBS_CLIP, V1_DEFAULTS, V1_SETTINGS, check_seed, core_kwargs, derive_core_seed,
+    OBS_CLIP, TERMINATION_REASONS, V1_DEFAULTS, V1_SETTINGS, check_seed, core_kwargs, derive_core_seed,
     guard_concurrent, parse_reset_options,
     v1_env_settings,
 )
@@ -49,7 +49,12 @@ class CableRobotVectorEnv(VectorEnv):
 
     Gymnasium 1.x semantics: next-step autoreset (the step after an episode
     ends resets that sub-env, ignores its action, and returns reward 0); infos
-    are dicts of arrays with ``_key`` masks. Sub-env ``i`` reset with
+    are dicts of arrays with ``_key`` masks, with the keys a
+    ``SyncVectorEnv`` of single envs reports: every step-info column
+    (``_core.INFO_COLUMNS``), ``termination_reason`` (strings) and ``gains``
+    (a dict of arrays); ``reset`` gives ``time``, ``gains``, ``plant`` (a dict
+    of arrays, one per setting) and ``stiffness``. On an autoreset step the
+    new episode's plant is in :meth:`episode_plants`. Sub-env ``i`` reset with
     ``seed=s`` equals a single env reset with ``seed=s + i``, bit for bit,
     whatever ``num_threads`` (0 = all cores) or ``num_envs``.
 
@@ -114,6 +119,8 @@ class CableRobotVectorEnv(VectorEnv):
         self._has_final = np.zeros(n, bool)
         self._info = np.zeros((n, len(_core.INFO_COLUMNS)), np.float64)
         self._mask = np.ones(n, bool)
+        self._reasons = np.array(TERMINATION_REASONS, dtype=object)
+        self._termination_col = _core.INFO_COLUMNS.index("termination")
         self._seeded = False
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
@@ -125,7 +132,32 @@ class CableRobotVectorEnv(VectorEnv):
             self._core.seed(seeds)
             self._seeded = True
         guard_concurrent(self._core.reset, self._obs, **opts)
-        return self._out(self._obs), {}
+        plants = self.episode_plants()
+        info = {"time": np.zeros(self.num_envs), "gains": self._dict_of_columns(
+                    _core.GAIN_NAMES, self.current_gains()),
+                "plant": self._dict_of_columns(_core.PLANT_NAMES, plants),
+                "stiffness": plants[:, _core.PLANT_NAMES.index("plant.K")].copy()}
+        return self._out(self._obs), self._masked(info)
+
+    def _dict_of_columns(self, names, mat: np.ndarray) -> dict[str, Any]:
+        return self._masked({name: mat[:, j] for j, name in enumerate(names)})
+
+    def _masked(self, info: dict[str, Any]) -> dict[str, Any]:
+        info.update({"_" + k: self._mask for k in list(info)})
+        return info
+
+    def episode_plants(self) -> np.ndarray:
+        """``(num_envs, 6)``: each sub-env's simulated plant this episode, in
+        the order of ``_core.PLANT_NAMES`` (kg, kg m^2, kg m^2, m, m, N/m)."""
+        out = np.zeros((self.num_envs, len(_core.PLANT_NAMES)))
+        self._core.episode_plants(out)
+        return out
+
+    def current_gains(self) -> np.ndarray:
+        """``(num_envs, 5)``: each sub-env's gains in force (``_core.GAIN_NAMES``)."""
+        out = np.zeros((self.num_envs, len(_core.GAIN_NAMES)))
+        self._core.current_gains(out)
+        return out
 
     def _out(self, a: np.ndarray) -> np.ndarray:
         return a.copy() if self.copy else a
@@ -142,9 +174,14 @@ class CableRobotVectorEnv(VectorEnv):
         guard_concurrent(self._core.step, a, self._obs, self._reward, self._term, self._trunc,
                          self._info, self._final, self._has_final)
         infos: dict[str, Any] = {}
+        gains: dict[str, Any] = {}
         for j, name in enumerate(_core.INFO_COLUMNS):
             infos[name] = self._info[:, j].copy() if self.copy else self._info[:, j]
-            infos["_" + name] = self._mask
+            if name.startswith("gain_"):
+                gains[name[5:]] = infos[name]
+        infos["termination_reason"] = self._reasons[self._info[:, self._termination_col].astype(np.intp)]
+        infos["gains"] = self._masked(gains)
+        self._masked(infos)
         return (self._out(self._obs), self._out(self._reward), self._out(self._term),
                 self._out(self._trunc), infos)
 
@@ -189,6 +226,8 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
         max_episode_steps: int | None = None,
         controller: str = "composite",
         reset_noise_scale: float = V1_DEFAULTS["reset_noise_scale"],
+        plant_ranges: dict[str, tuple[float, float]] | None = V1_DEFAULTS["plant_ranges"],
+        reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
     ):
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
@@ -200,6 +239,6 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
             same_step=same_step,
             _env_settings=v1_env_settings(certified, stiffness_range, w_tension, w_overload,
                                           t_max, w_vibration, w_chatter, termination_penalty,
-                                          reset_noise_scale),
+                                          reset_noise_scale, plant_ranges, reference_families),
             controller=controller,
         )

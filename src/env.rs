@@ -185,7 +185,26 @@ pub struct EnvConfig {
     /// balanced at the perturbed pose; the draws come after every other draw
     /// of the reset, so 0 leaves the episode stream as it was.
     pub reset_noise_scale: f64,
+    /// With `randomize_plant`: uniform ranges `(lo, hi)` of the simulated
+    /// plant's `m` (kg), `Iz` (kg m^2), `Im` (kg m^2), anchor box width `xA`
+    /// and height `yA` (m), in the order of [`PLANT_RANGE_NAMES`].
+    pub plant_ranges: [(f64, f64); 5],
+    /// Random-task reference families that may be drawn (circle, Lissajous
+    /// curve, minimum-jerk move), each equally likely.
+    pub reference_families: [bool; 3],
 }
+
+/// The plant settings that `plant_ranges` randomises, in order.
+pub const PLANT_RANGE_NAMES: [&str; 5] =
+    ["plant.m", "plant.Iz", "plant.Im", "plant.xA", "plant.yA"];
+
+/// Default plant ranges: the paper's uncertainty ranges around the nominal
+/// model, which the certified gain set is computed over.
+pub const PLANT_RANGES: [(f64, f64); 5] =
+    [(2.0, 3.0), (0.02, 0.04), (0.5, 0.7), (1.8, 2.2), (1.8, 2.2)];
+
+/// Names of the random-task reference families, in order.
+pub const REFERENCE_FAMILIES: [&str; 3] = ["circle", "lissajous", "minjerk"];
 
 impl EnvConfig {
     pub fn paper(action_mode: ActionMode, task: Task) -> Self {
@@ -216,6 +235,8 @@ impl EnvConfig {
             obs_version: 0,
             controller: ControllerKind::Composite,
             reset_noise_scale: 0.0,
+            plant_ranges: PLANT_RANGES,
+            reference_families: [true; 3],
         }
     }
 
@@ -281,6 +302,30 @@ impl EnvConfig {
             "env.slack_limit_s" => self.slack_limit_s = one()?,
             "env.workspace_margin" => self.workspace_margin = one()?,
             "env.reset_noise_scale" => self.reset_noise_scale = one()?,
+            "env.plant_ranges" => {
+                if v.len() != 10 {
+                    return Err(CdprError::WrongLength {
+                        name: name.into(),
+                        expected: "10 (lo, hi for m, Iz, Im, xA, yA)".into(),
+                        got: v.len(),
+                    });
+                }
+                for (r, pair) in self.plant_ranges.iter_mut().zip(v.chunks_exact(2)) {
+                    *r = (pair[0], pair[1]);
+                }
+            }
+            "env.reference_families" => {
+                if v.len() != 3 {
+                    return Err(CdprError::WrongLength {
+                        name: name.into(),
+                        expected: "3 (circle, lissajous, minjerk flags)".into(),
+                        got: v.len(),
+                    });
+                }
+                for (f, &x) in self.reference_families.iter_mut().zip(v) {
+                    *f = flag(x)?;
+                }
+            }
             "env.residual_scale" => match v {
                 [a, b, c] => self.residual_scale = Pose::new(*a, *b, *c),
                 _ => {
@@ -409,6 +454,35 @@ impl EnvConfig {
                 ));
             }
         }
+        for ((name, (lo, hi)), (dlo, dhi)) in PLANT_RANGE_NAMES
+            .iter()
+            .zip(self.plant_ranges)
+            .zip(PLANT_RANGES)
+        {
+            let what = format!("plant_ranges['{name}']");
+            pos(&what, lo)?;
+            pos(&what, hi)?;
+            if lo > hi {
+                return Err(CdprError::invalid(
+                    &what,
+                    format!("low end {lo:?} is above the high end {hi:?}"),
+                ));
+            }
+            if self.certified && (lo < dlo * (1.0 - 1e-9) || hi > dhi * (1.0 + 1e-9)) {
+                return Err(CdprError::invalid(
+                    &what,
+                    format!(
+                        "[{lo:?}, {hi:?}] is outside [{dlo:?}, {dhi:?}], the plant box the certified gain set covers (pass certified=False to leave it)"
+                    ),
+                ));
+            }
+        }
+        if !self.reference_families.iter().any(|&f| f) {
+            return Err(CdprError::invalid(
+                "reference_families",
+                format!("name at least one of {REFERENCE_FAMILIES:?}"),
+            ));
+        }
         if self.action_mode == ActionMode::Gains && self.controller != ControllerKind::Composite {
             return Err(CdprError::invalid(
                 "controller",
@@ -447,7 +521,7 @@ impl EnvConfig {
 }
 
 /// Names accepted by [`EnvConfig::set`].
-pub const ENV_SETTING_NAMES: [&str; 14] = [
+pub const ENV_SETTING_NAMES: [&str; 16] = [
     "env.certified",
     "env.stiffness_range",
     "env.w_tension",
@@ -462,6 +536,8 @@ pub const ENV_SETTING_NAMES: [&str; 14] = [
     "env.slack_limit_s",
     "env.workspace_margin",
     "env.reset_noise_scale",
+    "env.plant_ranges",
+    "env.reference_families",
 ];
 
 /// Per-reset choices that `reset(options=...)` can fix for held-out evaluation.
@@ -606,12 +682,13 @@ impl CableEnv {
             .or(self.cfg.stiffness)
             .unwrap_or(task.default_stiffness());
         // Plant draws (paper-mode uncertainty ranges around the nominal model).
+        let r = self.cfg.plant_ranges;
         let draws = [
-            self.rng.range(2.0, 3.0),
-            self.rng.range(0.02, 0.04),
-            self.rng.range(0.5, 0.7),
-            self.rng.range(1.8, 2.2),
-            self.rng.range(1.8, 2.2),
+            self.rng.range(r[0].0, r[0].1),
+            self.rng.range(r[1].0, r[1].1),
+            self.rng.range(r[2].0, r[2].1),
+            self.rng.range(r[3].0, r[3].1),
+            self.rng.range(r[4].0, r[4].1),
             self.rng.log_range(0.5, 2.0),
         ];
         let dist = [
@@ -685,8 +762,18 @@ impl CableEnv {
     fn draw_trajectory(&mut self, config: &SimConfig) -> Trajectory {
         let geometry = config.model.geometry;
         for _ in 0..20 {
-            let family = self.rng.uniform();
-            let tr = if family < 1.0 / 3.0 {
+            // The allowed families split [0, 1) evenly, in their order (with
+            // all three: u < 1/3 circle, u < 2/3 Lissajous, else minimum jerk).
+            let u = self.rng.uniform();
+            let allowed = self.cfg.reference_families.iter().filter(|&&f| f).count();
+            let slot = (0..allowed)
+                .find(|&j| u < (j + 1) as f64 / allowed as f64)
+                .unwrap_or(allowed - 1);
+            let family = (0..3)
+                .filter(|&j| self.cfg.reference_families[j])
+                .nth(slot)
+                .unwrap_or(2);
+            let tr = if family == 0 {
                 let radius = self.rng.range(0.05, 0.25);
                 let theta = self.rng.range(0.0, 2.0 * std::f64::consts::PI);
                 Trajectory::Circle {
@@ -695,7 +782,7 @@ impl CableEnv {
                     period: self.rng.range(5.0, 15.0),
                     phase: theta,
                 }
-            } else if family < 2.0 / 3.0 {
+            } else if family == 1 {
                 Trajectory::Lissajous {
                     centre: Pose::zeros(),
                     amp: Pose::new(
@@ -737,6 +824,27 @@ impl CableEnv {
         Trajectory::Setpoint {
             pose: Pose::zeros(),
         }
+    }
+
+    /// Names of [`CableEnv::episode_plant`]'s entries, in order.
+    pub const PLANT_NAMES: [&'static str; 6] = [
+        "plant.m", "plant.Iz", "plant.Im", "plant.xA", "plant.yA", "plant.K",
+    ];
+
+    /// The episode's simulated plant, drawn or fixed, in the order of
+    /// [`CableEnv::PLANT_NAMES`]: platform mass (kg), inertia (kg m^2), drum
+    /// inertia (kg m^2), anchor box width and height (m), cable stiffness (N/m).
+    pub fn episode_plant(&self) -> [f64; 6] {
+        let p = self.sim.plant.robot();
+        let (x0, x1, y0, y1) = p.geometry.anchor_box();
+        [
+            p.m,
+            p.iz,
+            p.im[0],
+            x1 - x0,
+            y1 - y0,
+            self.sim.plant.cable().stiffness[0],
+        ]
     }
 
     /// Gains in force: `Lambda_x, k_x, eps_x, Gamma_x, Kv_1`.

@@ -449,13 +449,16 @@ impl CoreEnv {
         crate::batch::info_row(&s, &mut row);
         let info = PyDict::new(py);
         let gains = PyDict::new(py);
+        // Every column flat (as the vector envs report them), the gains also
+        // as a dict.
         for (name, v) in INFO_COLUMNS.iter().zip(row) {
-            match name.strip_prefix("gain_") {
-                Some(g) => gains.set_item(PyString::intern(py, g), v)?,
-                None if *name == "termination" => {
-                    info.set_item(PyString::intern(py, name), s.termination as u8)?
-                }
-                None => info.set_item(PyString::intern(py, name), v)?,
+            if *name == "termination" {
+                info.set_item(PyString::intern(py, name), s.termination as u8)?;
+                continue;
+            }
+            info.set_item(PyString::intern(py, name), v)?;
+            if let Some(g) = name.strip_prefix("gain_") {
+                gains.set_item(PyString::intern(py, g), v)?;
             }
         }
         info.set_item(
@@ -488,16 +491,10 @@ impl CoreEnv {
 
     /// The episode's simulated plant as `{setting name: value}` (drawn or fixed).
     fn episode_plant(&self) -> Vec<(&'static str, f64)> {
-        let p = self.env.sim.plant.robot();
-        let (x0, x1, y0, y1) = p.geometry.anchor_box();
-        vec![
-            ("plant.m", p.m),
-            ("plant.Iz", p.iz),
-            ("plant.Im", p.im[0]),
-            ("plant.xA", x1 - x0),
-            ("plant.yA", y1 - y0),
-            ("plant.K", self.env.sim.plant.cable().stiffness[0]),
-        ]
+        CableEnv::PLANT_NAMES
+            .into_iter()
+            .zip(self.env.episode_plant())
+            .collect()
     }
 
     /// Anchors (4, 2), platform attachment points in the world (4, 2), tensions (4,).
@@ -768,6 +765,40 @@ impl CoreBatch {
         .map_err(to_py)
     }
 
+    /// Every sub-env's episode plant, `(n, 6)` in the order of
+    /// `PLANT_NAMES`, into `out`.
+    fn episode_plants(&self, mut out: PyReadwriteArray2<'_, f64>) -> PyResult<()> {
+        let o = out.as_slice_mut().map_err(|_| not_contiguous("out"))?;
+        let w = CableEnv::PLANT_NAMES.len();
+        if o.len() != self.b.len() * w {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'out': expected {} x {w} entries",
+                self.b.len()
+            )));
+        }
+        for (row, e) in o.chunks_exact_mut(w).zip(&self.b.envs) {
+            row.copy_from_slice(&e.episode_plant());
+        }
+        Ok(())
+    }
+
+    /// Every sub-env's gains in force, `(n, 5)` in the order of `GAIN_NAMES`,
+    /// into `out`.
+    fn current_gains(&self, mut out: PyReadwriteArray2<'_, f64>) -> PyResult<()> {
+        let o = out.as_slice_mut().map_err(|_| not_contiguous("out"))?;
+        if o.len() != self.b.len() * GAIN_NAMES.len() {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'out': expected {} x {} entries",
+                self.b.len(),
+                GAIN_NAMES.len()
+            )));
+        }
+        for (row, e) in o.chunks_exact_mut(GAIN_NAMES.len()).zip(&self.b.envs) {
+            row.copy_from_slice(&e.applied_gains());
+        }
+        Ok(())
+    }
+
     /// State of sub-env `index` (14,).
     fn state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let e = self.b.envs.get(index).ok_or_else(|| {
@@ -803,6 +834,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreBatch>()?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;
     m.add("GAIN_NAMES", GAIN_NAMES.to_vec())?;
+    m.add("PLANT_NAMES", CableEnv::PLANT_NAMES.to_vec())?;
+    let ranges: Vec<(&str, (f64, f64))> = crate::env::PLANT_RANGE_NAMES
+        .into_iter()
+        .zip(crate::env::PLANT_RANGES)
+        .collect();
+    m.add("PLANT_RANGES", ranges)?;
+    m.add(
+        "REFERENCE_FAMILIES",
+        crate::env::REFERENCE_FAMILIES.to_vec(),
+    )?;
     let table = |t: &[[f64; crate::certified_table::N]]| -> Vec<Vec<f64>> {
         t.iter().map(|r| r.to_vec()).collect()
     };

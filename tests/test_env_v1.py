@@ -108,16 +108,59 @@ def test_reward_terms_sum_and_penalty_is_fixed():
         pytest.fail("the overloaded plant never terminated")
 
 
+def _same_info(sync: dict, native: dict, where: str) -> None:
+    """Same keys, and the same values, nested dicts and masks included."""
+    assert set(sync) == set(native), f"{where}: {set(sync) ^ set(native)}"
+    for k, v in sync.items():
+        if isinstance(v, dict):
+            _same_info(v, native[k], f"{where}.{k}")
+        else:
+            a, b = np.asarray(v), np.asarray(native[k])
+            if a.dtype == object:
+                assert list(a) == list(b), f"{where}.{k}"
+            else:
+                assert np.array_equal(a.astype(float), b.astype(float)), f"{where}.{k}"
+
+
 def test_info_keys_match_across_single_sync_and_native_vector():
-    single = CableRobotEnvV1(episode_seconds=1.0)
-    single.reset(seed=0)
+    # SyncVectorEnv of single envs is the reference: the native vector env
+    # must report the same keys, nested dicts and values, at reset and step.
+    n, kw = 3, dict(episode_seconds=1.0, reset_noise_scale=0.05)
+    sync = gym.vector.SyncVectorEnv([lambda: CableRobotEnvV1(**kw) for _ in range(n)])
+    native = CableRobotVectorEnvV1(n, **kw)
+    _, sinfo = sync.reset(seed=3)
+    _, ninfo = native.reset(seed=3)
+    _same_info(sinfo, ninfo, "reset")
+    assert set(ninfo["plant"]) - {k for k in ninfo["plant"] if k.startswith("_")} == set(
+        _core.PLANT_NAMES)
+    rng = np.random.default_rng(1)
+    for t in range(5):
+        a = rng.uniform(-1, 1, (n, 5)).astype(np.float32)
+        *_, sinfo = sync.step(a)
+        *_, ninfo = native.step(a)
+        _same_info(sinfo, ninfo, f"step {t}")
+    assert list(ninfo["termination_reason"]) == [""] * n
+    single = CableRobotEnvV1(**kw)
+    _, info0 = single.reset(seed=3)
     *_, info = single.step(np.zeros(5, np.float32))
-    vec = CableRobotVectorEnvV1(2, episode_seconds=1.0)
-    vec.reset(seed=0)
-    *_, vinfo = vec.step(np.zeros((2, 5), np.float32))
-    flat = set(info) - {"gains", "termination_reason"}
-    assert flat <= set(vinfo)
-    assert {"gain_" + g for g in info["gains"]} <= set(vinfo)
+    assert all(info["gain_" + g] == v for g, v in info["gains"].items())
+    assert info0["stiffness"] == info0["plant"]["plant.K"]
+
+
+def test_sb3_adapter_infos_have_the_single_env_keys():
+    from cdpr_env.sb3 import CableRobotSB3VecEnvV1
+
+    single = CableRobotEnvV1(episode_seconds=1.0)
+    _, reset_info = single.reset(seed=4)
+    *_, info = single.step(np.zeros(5, np.float32))
+    vec = CableRobotSB3VecEnvV1(2, episode_seconds=1.0)
+    vec.seed(4)
+    vec.reset()
+    assert vec.reset_infos[0] == reset_info
+    _, _, _, infos = vec.step(np.zeros((2, 5), np.float32))
+    assert set(info) <= set(infos[0])
+    assert infos[0]["gains"] == info["gains"]
+    vec.close()
 
 
 def test_vector_sub_env_equals_single_env():
@@ -180,3 +223,52 @@ def test_reset_noise_starts_balanced_off_the_origin():
     assert info["min_tension"] > 15
     with pytest.raises(cdpr_env.InvalidParameterError, match="reset_noise_scale"):
         CableRobotEnvV1(reset_noise_scale=0.5)
+
+
+def test_plant_ranges_are_arguments_and_checked():
+    env = CableRobotEnvV1(plant_ranges={"plant.m": (2.5, 2.5), "plant.xA": (1.9, 2.0)})
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        assert info["plant"]["plant.m"] == 2.5
+        assert 1.9 <= info["plant"]["plant.xA"] <= 2.0
+        assert 0.02 <= info["plant"]["plant.Iz"] <= 0.04  # the default range
+    # The defaults given explicitly draw the same episodes as no argument.
+    a, b = CableRobotEnvV1(), CableRobotEnvV1(plant_ranges=dict(cdpr_env.env.PLANT_RANGES))
+    assert np.array_equal(a.reset(seed=9)[0], b.reset(seed=9)[0])
+    assert a.reset(seed=9)[1] == b.reset(seed=9)[1]
+    with pytest.raises(cdpr_env.InvalidParameterError, match=r"plant_ranges\['plant.m'\].*certified"):
+        CableRobotEnvV1(plant_ranges={"plant.m": (1.0, 3.0)})
+    wide = CableRobotEnvV1(certified=False, plant_ranges={"plant.m": (4.0, 4.0)})
+    assert wide.reset(seed=0)[1]["plant"]["plant.m"] == 4.0
+    for bad, match in [({"plant.q": (1, 2)}, "unknown setting"), ({"plant.m": (3.0, 2.0)}, "above"),
+                       ({"plant.m": (2.0,)}, "low, high"), ({"plant.m": (2.0, float("nan"))}, "> 0"),
+                       ([1, 2], "setting: ")]:
+        with pytest.raises(cdpr_env.InvalidParameterError, match=match):
+            CableRobotEnvV1(plant_ranges=bad)
+    with pytest.raises(cdpr_env.InvalidParameterError, match="plant_ranges"):
+        CableRobotVectorEnvV1(2, plant_ranges={"plant.Im": (0.1, 0.2)})
+
+
+def test_reference_families_are_arguments():
+    times = np.linspace(5.0, 20.0, 61)
+    for family in ("circle", "lissajous", "minjerk"):
+        env = CableRobotEnvV1(reference_families=(family,))
+        for seed in range(4):
+            env.reset(seed=seed)
+            ref = env.unwrapped._core.reference(times)
+            moving = np.ptp(ref[:, :2], axis=0).max() > 1e-9
+            if family == "circle":
+                assert moving and np.all(ref[:, 2] == 0.0)
+            elif family == "lissajous":
+                assert moving and np.ptp(ref[:, 2]) > 0.0
+            else:
+                assert not moving  # at rest at its goal after at most 5 s
+    # Named in a different order or all three: the default stream.
+    a = CableRobotEnvV1()
+    b = CableRobotEnvV1(reference_families=("minjerk", "circle", "lissajous"))
+    for seed in range(3):
+        a.reset(seed=seed), b.reset(seed=seed)
+        assert np.array_equal(a._core.reference(times), b._core.reference(times))
+    for bad in [(), ("spiral",), "circles"]:
+        with pytest.raises(cdpr_env.InvalidParameterError, match="reference_families"):
+            CableRobotEnvV1(reference_families=bad)

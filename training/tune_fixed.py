@@ -35,9 +35,11 @@ HERE = Path(__file__).parent
 TERMINATION_COST = 10.0
 
 
-def training_episodes(n: int, seed_base: int, seconds: float) -> list[dict]:
+def training_episodes(n: int, seed_base: int, seconds: float,
+                      stiffness: float | None = None) -> list[dict]:
     return [evaluation.check_episode({"name": f"train-{i}", "group": "train", "seed": seed_base + i,
-                                      "episode_seconds": seconds}, "training episodes")
+                                      "episode_seconds": seconds, "stiffness": stiffness},
+                                     "training episodes")
             for i in range(n)]
 
 
@@ -67,6 +69,8 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=48, help="training episodes per trial")
     p.add_argument("--episode-seconds", type=float, default=20.0)
     p.add_argument("--seed-base", type=int, default=0, help="seed of the first training episode")
+    p.add_argument("--stiffness", type=float, default=None,
+                   help="tune at this cable stiffness (N/m) instead of the env's log-uniform range")
     p.add_argument("--objective", choices=("tracking", "return"), default="tracking")
     p.add_argument("--seed", type=int, default=0, help="sampler seed")
     p.add_argument("--study", default="fixed_gains", help="Optuna study name")
@@ -94,7 +98,7 @@ def main(argv=None) -> int:
     sampler = optuna.samplers.CmaEsSampler(seed=a.seed, popsize=a.popsize)
     study = optuna.create_study(study_name=a.study, storage=storage, sampler=sampler,
                                 direction="minimize", load_if_exists=True)
-    eps = training_episodes(a.episodes, a.seed_base, a.episode_seconds)
+    eps = training_episodes(a.episodes, a.seed_base, a.episode_seconds, a.stiffness)
 
     def objective(trial):
         x = np.array([trial.suggest_float(n, -1.0, 1.0) for n in names])
@@ -131,6 +135,7 @@ def main(argv=None) -> int:
         "paper_value": paper_value, "paper_tracking_cost": paper_s["tracking_cost"],
         "trials": len(study.trials), "popsize": a.popsize,
         "episodes": a.episodes, "episode_seconds": a.episode_seconds, "seed_base": a.seed_base,
+        "stiffness": a.stiffness,
         "env": "cdpr_env/CableRobot-v1 (defaults)", "study": a.study, "revision": revision(),
         "command": "training/tune_fixed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
     })
