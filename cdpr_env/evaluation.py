@@ -127,7 +127,7 @@ def _run_batch(policy, eps, task, randomize, seconds, trace, num_threads, env_kw
     venv = CableRobotVectorEnvV1(
         n, num_threads=num_threads, copy=False, action_mode=policy.action_mode, task=task,
         randomize_plant=randomize, episode_seconds=seconds, controller=policy.controller,
-        **env_kwargs)
+        **{"agent_dt": policy.agent_dt, **env_kwargs})
     core = venv._core
     core.seed(core_seeds([ep["seed"] for ep in eps], n))
     plants = []

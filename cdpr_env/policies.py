@@ -35,14 +35,16 @@ POLICY_FILE = "policy.json"
 @dataclass
 class Policy:
     """``act(obs)`` maps a batch of observations ``(n, obs_dim)`` to actions
-    ``(n, act_dim)``; ``action_mode`` and ``controller`` are the env arguments
-    it runs under."""
+    ``(n, act_dim)``; ``action_mode``, ``controller`` and ``agent_dt`` (s
+    between actions; the controller runs at 1 kHz whatever it is) are the env
+    arguments it runs under."""
 
     name: str
     action_mode: str
     act: Callable[[np.ndarray], np.ndarray]
     controller: str = "composite"
     meta: dict[str, Any] = field(default_factory=dict)
+    agent_dt: float = 0.02
 
 
 def constant(name: str, action, action_mode: str = "gains", controller: str = "composite") -> Policy:
@@ -95,6 +97,11 @@ def load_dir(path: str | Path, name: str | None = None) -> Policy:
         raise InvalidParameterError(
             f"invalid value for parameter 'kind' in {path / POLICY_FILE}: {kind!r} (expected constant or sb3)")
     p.meta = {**meta, **p.meta}
+    dt = meta.get("agent_dt", 0.02)
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0 < dt <= 100):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'agent_dt' in {path / POLICY_FILE}: {dt!r} (seconds, in (0, 100])")
+    p.agent_dt = float(dt)
     return p
 
 

@@ -149,6 +149,27 @@ def test_policy_resolution_and_errors(tmp_path):
         CableRobotEnvV1(controller="composite_pid")  # gains actions need the composite law
 
 
+def test_policy_agent_dt_is_the_env_it_runs_under(tmp_path):
+    d = tmp_path / "slow"
+    d.mkdir()
+    a = [0.4, 0.2, 0.8, 0.3, -0.2]
+    (d / "policy.json").write_text(json.dumps({"kind": "constant", "action_mode": "gains",
+                                               "action": a, "agent_dt": 0.2}))
+    p = policies.resolve(str(d))
+    assert p.agent_dt == 0.2
+    ep = episodes(6.0)[0]
+    r = evaluation.run_policy(p, [ep])[0]
+    _, ref = single_env_episode(ep, np.asarray(a, np.float32), agent_dt=0.2)
+    assert r["steps"] == ref["steps"] == 30 and r["tracking_cost"] == ref["tracking_cost"]
+    # Same episode (plant, reference), other decision rate: another result.
+    assert r["plant"] == evaluation.run_policy(policies.constant("c", a), [ep])[0]["plant"]
+    for bad in (0, -1, "0.2", True, 1e3):
+        (d / "policy.json").write_text(json.dumps({"kind": "constant", "action_mode": "gains",
+                                                   "action": a, "agent_dt": bad}))
+        with pytest.raises(InvalidParameterError, match="agent_dt"):
+            policies.resolve(str(d))
+
+
 def test_shipped_fixed_gains_policy_is_a_constant_in_the_box():
     p = policies.resolve("fixed_gains", TRAINING / "policies")
     a = p.act(np.zeros((2, 33), np.float32))

@@ -128,6 +128,12 @@ def main(argv=None) -> int:
     hp.pop("n_envs", None)
     timesteps = int(a.timesteps or hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
+    # rl-zoo3's env_kwargs: only agent_dt (the policy runs under it at evaluation too).
+    env_kwargs = parse_kwargs(hp.pop("env_kwargs", None) or {}, "env_kwargs")
+    if set(env_kwargs) - {"agent_dt"}:
+        raise SystemExit(f"error: invalid value for parameter 'env_kwargs': only agent_dt is "
+                         f"supported, got {sorted(env_kwargs)}")
+    agent_dt = float(env_kwargs.get("agent_dt", 0.02))
     norm = hp.pop("normalize", False)
     norm = {"norm_obs": True, "norm_reward": True} if norm is True else (norm or None)
     policy = hp.pop("policy", "MlpPolicy")
@@ -136,7 +142,8 @@ def main(argv=None) -> int:
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)  # the simulator takes the other core
 
-    venv = VecMonitor(CableRobotSB3VecEnvV1(n_envs, action_mode=a.action_mode, num_threads=a.threads))
+    venv = VecMonitor(CableRobotSB3VecEnvV1(n_envs, action_mode=a.action_mode, num_threads=a.threads,
+                                            agent_dt=agent_dt))
     venv.seed(SEED_STRIDE * a.seed)
 
     class OffsetActions(VecEnvWrapper):
@@ -172,6 +179,7 @@ def main(argv=None) -> int:
         def validate(self):
             t0 = time.perf_counter()
             pol = _current_policy(model, a.action_mode, venv if norm else None, offset)
+            pol.agent_dt = agent_dt
             s = evaluation.summarise(evaluation.run_policy(pol, val, num_threads=a.threads))["all"]
             sc = score(s)
             self.rows.append([self.num_timesteps, s["tracking_cost"], s["terminated"], s["return"], sc])
@@ -190,7 +198,8 @@ def main(argv=None) -> int:
                 "validation": {"suite": a.validation.name, **s}, "config": str(config.name),
                 "hyperparams": {k: (v if not callable(v) else "schedule") for k, v in hp.items()},
                 "n_envs": n_envs, "timesteps": timesteps, "normalize": norm, "revision": revision(),
-                "action_offset": None if offset is None else offset.tolist(), "around": a.around}
+                "action_offset": None if offset is None else offset.tolist(), "around": a.around,
+                "agent_dt": agent_dt}
 
     cb = Validate()
     t0 = time.perf_counter()
