@@ -7,7 +7,8 @@
 cdpr_env/CableRobot-v1:
   n_envs: 64
   n_timesteps: !!float 4e5
-  env_kwargs: "dict(agent_dt=0.2)"
+  env_kwargs:
+    agent_dt: 0.2
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   n_steps: 128
