@@ -18,7 +18,10 @@ pub mod geometry;
 pub mod integrate;
 pub mod params;
 pub mod rng;
+pub mod robot_file;
 pub mod sim;
+pub mod spatial;
+pub mod tension;
 pub mod trajectory;
 
 #[cfg(feature = "python")]

@@ -1,0 +1,591 @@
+//! Robot files: a TOML description of a fully constrained cable robot
+//! (docs/robot_files.md), with a nominal section (the controller's model) and
+//! a true one (what is simulated). Shipped: `kntu_planar` (the paper's robot,
+//! paper mode) and `ipanema2` (the spatial reference robot).
+//!
+//! Parsing checks every field and reports the file, the field and what is
+//! wrong. The description holds runtime sizes; [`RobotFile::spatial`] and
+//! [`RobotFile::planar_config`] turn it into the concrete models.
+
+use nalgebra::{Matrix3, SVector, Vector3};
+use serde::Deserialize;
+
+use crate::error::{CdprError, Result};
+use crate::params::SimConfig;
+use crate::spatial::{Quat, SpatialPlant, SpatialRobot};
+
+/// The shipped robots, by name.
+pub const SHIPPED: [(&str, &str); 2] = [
+    ("kntu_planar", include_str!("../robots/kntu_planar.toml")),
+    ("ipanema2", include_str!("../robots/ipanema2.toml")),
+];
+
+/// Planar (3 DOF: `x, y, phi`) or spatial (6 DOF: position and orientation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Kind {
+    Planar,
+    Spatial,
+}
+
+impl Kind {
+    pub fn dof(self) -> usize {
+        match self {
+            Kind::Planar => 3,
+            Kind::Spatial => 6,
+        }
+    }
+
+    fn point_dim(self) -> usize {
+        match self {
+            Kind::Planar => 2,
+            Kind::Spatial => 3,
+        }
+    }
+}
+
+/// A number or one number per cable (or per axis).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+enum OneOrMany {
+    One(f64),
+    Many(Vec<f64>),
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBody {
+    mass: f64,
+    inertia: OneOrMany,
+    drum_radius: f64,
+    drum_inertia: OneOrMany,
+    stiffness: OneOrMany,
+    #[serde(default)]
+    damping: Option<OneOrMany>,
+    anchors: Vec<Vec<f64>>,
+    attach: Vec<Vec<f64>>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHome {
+    position: Vec<f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLimits {
+    t_min: f64,
+    t_max: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    name: String,
+    kind: Kind,
+    gravity: f64,
+    home: RawHome,
+    limits: RawLimits,
+    nominal: RawBody,
+    #[serde(rename = "true")]
+    truth: RawBody,
+}
+
+/// One body section, checked: per-cable values expanded to `m` entries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Body {
+    pub mass: f64,
+    /// Planar: `[Iz]`; spatial: the 3 x 3 inertia, row by row.
+    pub inertia: Vec<f64>,
+    pub drum_radius: f64,
+    pub drum_inertia: Vec<f64>,
+    pub stiffness: Vec<f64>,
+    pub damping: Vec<f64>,
+    pub anchors: Vec<Vec<f64>>,
+    pub attach: Vec<Vec<f64>>,
+}
+
+/// A checked robot file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotFile {
+    /// Where it came from (a shipped name or a path), for messages.
+    pub source: String,
+    pub name: String,
+    pub kind: Kind,
+    pub gravity: f64,
+    pub home: Vec<f64>,
+    pub t_min: f64,
+    pub t_max: f64,
+    pub nominal: Body,
+    pub truth: Body,
+}
+
+impl RobotFile {
+    /// Number of cables.
+    pub fn cables(&self) -> usize {
+        self.truth.anchors.len()
+    }
+
+    /// A shipped robot by name.
+    pub fn shipped(name: &str) -> Result<Self> {
+        match SHIPPED.iter().find(|(n, _)| *n == name) {
+            Some((n, text)) => Self::parse(text, n),
+            None => Err(CdprError::UnknownChoice {
+                what: "robot".into(),
+                name: name.into(),
+                expected: SHIPPED
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+                    + ", or a path to a robot file",
+            }),
+        }
+    }
+
+    /// Parse and check the text of a robot file; `source` names it in errors.
+    pub fn parse(text: &str, source: &str) -> Result<Self> {
+        let raw: RawFile = toml::from_str(text).map_err(|e| {
+            // toml's message names the key and the line; keep it on one line.
+            let msg = e.message().replace('\n', " ");
+            let at = e
+                .span()
+                .map(|s| format!(" (line {})", text[..s.start].lines().count().max(1)))
+                .unwrap_or_default();
+            CdprError::invalid(source, format!("{msg}{at}"))
+        })?;
+        let field = |f: &str| format!("{source}: {f}");
+        let positive = |f: &str, v: f64| -> Result<f64> {
+            if v > 0.0 && v.is_finite() {
+                Ok(v)
+            } else {
+                Err(CdprError::invalid(
+                    &field(f),
+                    format!("must be a finite number > 0, got {v:?}"),
+                ))
+            }
+        };
+        let kind = raw.kind;
+        let dim = kind.point_dim();
+        let m = raw.truth.anchors.len();
+        if m <= kind.dof() {
+            return Err(CdprError::invalid(
+                &field("true.anchors"),
+                format!(
+                    "{m} cables for {} DOF: a fully constrained robot needs more cables than degrees of freedom",
+                    kind.dof()
+                ),
+            ));
+        }
+        let body = |sec: &str, b: &RawBody| -> Result<Body> {
+            let f = |k: &str| format!("{sec}.{k}");
+            let points = |k: &str, pts: &Vec<Vec<f64>>| -> Result<Vec<Vec<f64>>> {
+                if pts.len() != m {
+                    return Err(CdprError::invalid(
+                        &field(&f(k)),
+                        format!("{} points, expected {m} (one per cable)", pts.len()),
+                    ));
+                }
+                for (i, p) in pts.iter().enumerate() {
+                    if p.len() != dim {
+                        return Err(CdprError::invalid(
+                            &field(&format!("{}[{i}]", f(k))),
+                            format!("{} coordinates, expected {dim}", p.len()),
+                        ));
+                    }
+                    if let Some(v) = p.iter().find(|v| !v.is_finite()) {
+                        return Err(CdprError::invalid(
+                            &field(&format!("{}[{i}]", f(k))),
+                            format!("must be finite, got {v:?}"),
+                        ));
+                    }
+                }
+                Ok(pts.clone())
+            };
+            let per_cable = |k: &str, v: &OneOrMany, allow_zero: bool| -> Result<Vec<f64>> {
+                let vals = match v {
+                    OneOrMany::One(x) => vec![*x; m],
+                    OneOrMany::Many(xs) if xs.len() == m => xs.clone(),
+                    OneOrMany::Many(xs) => {
+                        return Err(CdprError::invalid(
+                            &field(&f(k)),
+                            format!("{} values, expected 1 or {m} (one per cable)", xs.len()),
+                        ))
+                    }
+                };
+                for &x in &vals {
+                    let ok = x.is_finite() && (x > 0.0 || (allow_zero && x == 0.0));
+                    if !ok {
+                        let need = if allow_zero { ">= 0" } else { "> 0" };
+                        return Err(CdprError::invalid(
+                            &field(&f(k)),
+                            format!("must be a finite number {need}, got {x:?}"),
+                        ));
+                    }
+                }
+                Ok(vals)
+            };
+            let inertia = match (&b.inertia, kind) {
+                (OneOrMany::One(x), Kind::Planar) => vec![positive(&f("inertia"), *x)?],
+                (OneOrMany::Many(xs), Kind::Spatial) if xs.len() == 3 => {
+                    for &x in xs {
+                        positive(&f("inertia"), x)?;
+                    }
+                    vec![xs[0], 0.0, 0.0, 0.0, xs[1], 0.0, 0.0, 0.0, xs[2]]
+                }
+                (OneOrMany::Many(xs), Kind::Spatial) if xs.len() == 9 => {
+                    let i = Matrix3::from_row_slice(xs);
+                    let sym = (i - i.transpose()).amax() <= 1e-12 * i.amax();
+                    let pd = sym && i.cholesky().is_some();
+                    if !pd || xs.iter().any(|x| !x.is_finite()) {
+                        return Err(CdprError::invalid(
+                            &field(&f("inertia")),
+                            "must be symmetric positive definite",
+                        ));
+                    }
+                    xs.clone()
+                }
+                (_, Kind::Planar) => {
+                    return Err(CdprError::invalid(
+                        &field(&f("inertia")),
+                        "a planar robot takes one value, Iz (kg m^2)",
+                    ))
+                }
+                (_, Kind::Spatial) => {
+                    return Err(CdprError::invalid(
+                        &field(&f("inertia")),
+                        "a spatial robot takes 3 values (the diagonal) or 9 (row by row)",
+                    ))
+                }
+            };
+            Ok(Body {
+                mass: positive(&f("mass"), b.mass)?,
+                inertia,
+                drum_radius: positive(&f("drum_radius"), b.drum_radius)?,
+                drum_inertia: per_cable("drum_inertia", &b.drum_inertia, false)?,
+                stiffness: per_cable("stiffness", &b.stiffness, false)?,
+                damping: per_cable(
+                    "damping",
+                    b.damping.as_ref().unwrap_or(&OneOrMany::One(0.0)),
+                    true,
+                )?,
+                anchors: points("anchors", &b.anchors)?,
+                attach: points("attach", &b.attach)?,
+            })
+        };
+        let truth = body("true", &raw.truth)?;
+        let nominal = body("nominal", &raw.nominal)?;
+        if raw.home.position.len() != dim || raw.home.position.iter().any(|v| !v.is_finite()) {
+            return Err(CdprError::invalid(
+                &field("home.position"),
+                format!(
+                    "expected {dim} finite coordinates, got {:?}",
+                    raw.home.position
+                ),
+            ));
+        }
+        positive("gravity", raw.gravity)?;
+        if !(raw.limits.t_min >= 0.0 && raw.limits.t_min.is_finite()) {
+            return Err(CdprError::invalid(
+                &field("limits.t_min"),
+                format!("must be a finite number >= 0, got {:?}", raw.limits.t_min),
+            ));
+        }
+        if raw.limits.t_max.is_nan() || raw.limits.t_max <= raw.limits.t_min {
+            return Err(CdprError::invalid(
+                &field("limits.t_max"),
+                format!(
+                    "must be above t_min = {:?}, got {:?}",
+                    raw.limits.t_min, raw.limits.t_max
+                ),
+            ));
+        }
+        let file = RobotFile {
+            source: source.into(),
+            name: raw.name,
+            kind,
+            gravity: raw.gravity,
+            home: raw.home.position,
+            t_min: raw.limits.t_min,
+            t_max: raw.limits.t_max,
+            nominal,
+            truth,
+        };
+        file.check_home()?;
+        Ok(file)
+    }
+
+    /// The home pose must be held, on both models, by tensions in
+    /// `[t_min, t_max]` (wrench closure with room for gravity).
+    fn check_home(&self) -> Result<()> {
+        match self.kind {
+            Kind::Spatial => {
+                let (truth, nominal) = self.spatial_robots_dyn()?;
+                for (sec, r) in [("true", truth), ("nominal", nominal)] {
+                    r.check_home(self.t_min, self.t_max).map_err(|e| {
+                        CdprError::SingularGeometry {
+                            name: format!("{}: {sec}", self.source),
+                            detail: format!("home pose {:?}: {e}", self.home),
+                        }
+                    })?;
+                }
+                Ok(())
+            }
+            Kind::Planar => {
+                self.planar_config(self.truth.stiffness[0])?;
+                Ok(())
+            }
+        }
+    }
+
+    fn spatial_robots_dyn(&self) -> Result<(AnySpatial, AnySpatial)> {
+        Ok((
+            AnySpatial::new(self, &self.truth)?,
+            AnySpatial::new(self, &self.nominal)?,
+        ))
+    }
+
+    /// The true and nominal spatial robots with `M` cables.
+    pub fn spatial<const M: usize>(&self) -> Result<(SpatialRobot<M>, SpatialRobot<M>)> {
+        if self.kind != Kind::Spatial || self.cables() != M {
+            return Err(CdprError::invalid(
+                &self.source,
+                format!(
+                    "a {:?} robot with {} cables, not a spatial one with {M}",
+                    self.kind,
+                    self.cables()
+                ),
+            ));
+        }
+        Ok((
+            self.spatial_body(&self.truth),
+            self.spatial_body(&self.nominal),
+        ))
+    }
+
+    fn spatial_body<const M: usize>(&self, b: &Body) -> SpatialRobot<M> {
+        let v3 = |p: &Vec<f64>| Vector3::new(p[0], p[1], p[2]);
+        SpatialRobot {
+            anchors: std::array::from_fn(|i| v3(&b.anchors[i])),
+            attach: std::array::from_fn(|i| v3(&b.attach[i])),
+            m: b.mass,
+            inertia: Matrix3::from_row_slice(&b.inertia),
+            r: b.drum_radius,
+            im: SVector::from_fn(|i, _| b.drum_inertia[i]),
+            stiffness: SVector::from_fn(|i, _| b.stiffness[i]),
+            damping: SVector::from_fn(|i, _| b.damping[i]),
+            g: self.gravity,
+            home: v3(&self.home),
+        }
+    }
+
+    /// A planar robot as the planar core's run configuration (paper mode for
+    /// everything the file does not describe: gains, friction, stepping),
+    /// with cable stiffness `stiffness` (N/m).
+    pub fn planar_config(&self, stiffness: f64) -> Result<SimConfig> {
+        if self.kind != Kind::Planar || self.cables() != 4 {
+            return Err(CdprError::invalid(
+                &self.source,
+                format!(
+                    "the planar core takes planar robots with 4 cables, got a {:?} one with {}",
+                    self.kind,
+                    self.cables()
+                ),
+            ));
+        }
+        if self.home.iter().any(|&v| v != 0.0) {
+            return Err(CdprError::invalid(
+                &format!("{}: home.position", self.source),
+                "the planar core's home is the origin of the anchor frame",
+            ));
+        }
+        let mut c = SimConfig::paper(stiffness);
+        let flat = |pts: &Vec<Vec<f64>>| pts.iter().flatten().copied().collect::<Vec<f64>>();
+        let wrap = |e: CdprError| match e {
+            CdprError::InvalidParameter { name, reason } => CdprError::InvalidParameter {
+                name: format!("{}: {name}", self.source),
+                reason,
+            },
+            CdprError::SingularGeometry { name, detail } => CdprError::SingularGeometry {
+                name: format!("{}: {name}", self.source),
+                detail,
+            },
+            other => other,
+        };
+        for (prefix, b) in [("plant", &self.truth), ("model", &self.nominal)] {
+            c.set(&format!("{prefix}.m"), &[b.mass]).map_err(wrap)?;
+            c.set(&format!("{prefix}.Iz"), &b.inertia).map_err(wrap)?;
+            c.set(&format!("{prefix}.r"), &[b.drum_radius])
+                .map_err(wrap)?;
+            c.set(&format!("{prefix}.Im"), &b.drum_inertia)
+                .map_err(wrap)?;
+            c.set(&format!("{prefix}.anchors"), &flat(&b.anchors))
+                .map_err(wrap)?;
+            c.set(&format!("{prefix}.attach"), &flat(&b.attach))
+                .map_err(wrap)?;
+            c.set(&format!("{prefix}.g"), &[self.gravity])
+                .map_err(wrap)?;
+        }
+        if self
+            .truth
+            .stiffness
+            .iter()
+            .any(|&k| k != self.truth.stiffness[0])
+        {
+            c.set("plant.K", &self.truth.stiffness).map_err(wrap)?;
+        }
+        c.set("plant.damping", &self.truth.damping).map_err(wrap)?;
+        c.set("ctrl.t_min", &[self.t_min]).map_err(wrap)?;
+        c.validate().map_err(wrap)?;
+        Ok(c)
+    }
+}
+
+/// A spatial robot of the sizes the loader supports, for checks that run
+/// before the caller picks the concrete instance.
+enum AnySpatial {
+    M8(SpatialRobot<8>),
+}
+
+impl AnySpatial {
+    fn new(file: &RobotFile, b: &Body) -> Result<Self> {
+        match file.cables() {
+            8 => Ok(AnySpatial::M8(file.spatial_body(b))),
+            m => Err(CdprError::invalid(
+                &format!("{}: true.anchors", file.source),
+                format!("spatial robots with {m} cables are not supported yet (8 are)"),
+            )),
+        }
+    }
+
+    fn check_home(&self, t_min: f64, t_max: f64) -> Result<()> {
+        match self {
+            AnySpatial::M8(r) => {
+                SpatialPlant::new(*r)?;
+                r.static_tensions(&r.home, &Quat::new(1.0, 0.0, 0.0, 0.0), t_min, t_max)
+                    .map(|_| ())
+            }
+        }
+    }
+}
+
+/// The shipped IPAnema 2: `(true plant, nominal model)`.
+pub fn ipanema2() -> (SpatialRobot<8>, SpatialRobot<8>) {
+    RobotFile::shipped("ipanema2")
+        .and_then(|f| f.spatial::<8>())
+        .expect("the shipped ipanema2 file is valid")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_planar_file_is_paper_mode() {
+        let f = RobotFile::shipped("kntu_planar").unwrap();
+        for k in [1e3, 1e4] {
+            assert_eq!(f.planar_config(k).unwrap(), SimConfig::paper(k));
+        }
+    }
+
+    #[test]
+    fn shipped_spatial_file_has_the_reference_geometry() {
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        assert_eq!((f.kind, f.cables()), (Kind::Spatial, 8));
+        let (truth, nominal) = f.spatial::<8>().unwrap();
+        // The true frame is the nominal one with x and y scaled by 1.05.
+        for i in 0..8 {
+            let a = nominal.anchors[i];
+            let b = truth.anchors[i];
+            assert!((b - Vector3::new(1.05 * a.x, 1.05 * a.y, a.z)).norm() < 1e-12);
+        }
+        assert_eq!((truth.m, nominal.m), (12.0, 10.0));
+    }
+
+    fn broken(from: &str, to: &str) -> String {
+        let text = SHIPPED[1].1;
+        assert!(text.contains(from), "{from}");
+        text.replacen(from, to, 1)
+    }
+
+    #[test]
+    fn bad_files_name_the_file_and_the_field() {
+        let cases = [
+            (broken("mass = 12.0", "mass = -1.0"), "true.mass"),
+            (broken("mass = 12.0", "mass = nan"), "true.mass"),
+            (broken("mass = 12.0\n", ""), "mass"),
+            (
+                broken("drum_inertia = 0.024", "drum_inertia = [0.1, 0.2]"),
+                "true.drum_inertia",
+            ),
+            (
+                broken("inertia = [1.2, 1.1, 1.3]", "inertia = [1.2, 1.1]"),
+                "true.inertia",
+            ),
+            (
+                broken(
+                    "[-4.2,  3.15, 5.0], [ 4.2,  3.15, 5.0],",
+                    "[-4.2,  3.15], [ 4.2,  3.15, 5.0],",
+                ),
+                "true.anchors[0]",
+            ),
+            (
+                broken("[-4.2,  3.15, 5.0], [ 4.2,  3.15, 5.0],", ""),
+                "true.anchors",
+            ),
+            (
+                broken("position = [0.0, 0.0, 3.5]", "position = [0.0, 0.0]"),
+                "home.position",
+            ),
+            (broken("t_max = 2000.0", "t_max = 10.0"), "limits.t_max"),
+            (
+                broken("gravity = 9.81", "gravity = 9.81\ncolour = 1"),
+                "colour",
+            ),
+        ];
+        for (text, field) in cases {
+            let e = RobotFile::parse(&text, "my.toml").unwrap_err().to_string();
+            assert!(e.contains("my.toml") && e.contains(field), "{field}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_home_outside_the_frame_or_a_collapsed_frame_is_singular() {
+        let outside = broken("position = [0.0, 0.0, 3.5]", "position = [0.0, 0.0, 7.0]");
+        let e = RobotFile::parse(&outside, "x.toml").unwrap_err();
+        assert!(matches!(e, CdprError::SingularGeometry { .. }), "{e}");
+        // Every cable attached at the centre of mass: no moment about it at all.
+        let mut flat = SHIPPED[1].1.to_string();
+        for p in [
+            "[-0.65,  0.125, -0.25]",
+            "[ 0.65,  0.125, -0.25]",
+            "[ 0.65, -0.125, -0.25]",
+            "[-0.65, -0.125, -0.25]",
+            "[-0.75,  0.10,   0.25]",
+            "[ 0.75,  0.10,   0.25]",
+            "[ 0.75, -0.10,   0.25]",
+            "[-0.75, -0.10,   0.25]",
+        ] {
+            flat = flat.replace(p, "[0.0, 0.0, 0.0]");
+        }
+        let e = RobotFile::parse(&flat, "flat.toml").unwrap_err();
+        assert!(matches!(e, CdprError::SingularGeometry { .. }), "{e}");
+        assert!(e.to_string().contains("flat.toml"));
+        let few = RobotFile::parse(
+            &SHIPPED[0].1.replace(
+                "[[-1.1, -1.1], [1.1, -1.1], [1.1, 1.1], [-1.1, 1.1]]",
+                "[[-1.1, -1.1], [1.1, -1.1], [1.1, 1.1]]",
+            ),
+            "p.toml",
+        )
+        .unwrap_err();
+        assert!(few.to_string().contains("3 cables for 3 DOF"), "{few}");
+    }
+
+    #[test]
+    fn unknown_names_list_the_shipped_robots() {
+        let e = RobotFile::shipped("ipanema3").unwrap_err().to_string();
+        assert!(e.contains("kntu_planar") && e.contains("ipanema2"), "{e}");
+    }
+}

@@ -1,0 +1,518 @@
+//! Spatial 6-DOF platform on `M` elastic cables wound on motor drums (the
+//! IPAnema 2 reference robot has `M = 8`; docs/spatial_mode.md).
+//!
+//! Frames and units: world frame with `z` up (gravity along `-z`), metres,
+//! seconds, newtons. The pose is the platform's centre of mass `p` (world) and
+//! its orientation, a unit quaternion `(qw, qx, qy, qz)` (scalar first) taking
+//! platform-frame vectors to the world frame. The twist is the linear velocity
+//! `v` (world) and the angular velocity `omega` in the platform (body) frame.
+//! Cable `i` runs from the anchor `A_i` (world) to `B_i = p + R b_i`.
+//!
+//! The planar robot (`geometry`, `dynamics`) is this model restricted to the
+//! plane; both share the cable law `t = K max(L1 - L2, 0)` with
+//! `L2 = r q + L0`, the drum equation `Im qdd = u + r t` and the Jacobian
+//! convention `dL1/dt = J twist` (rows `[s_i, (e_i x s_i)]` with `s_i` the unit
+//! vector from the anchor to `B_i` and `e_i = R b_i`).
+
+use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3, Vector4, Vector6};
+
+use crate::error::{CdprError, Result};
+use crate::tension;
+
+/// Orientation quaternion `(w, x, y, z)`, scalar first.
+pub type Quat = Vector4<f64>;
+/// Twist `[v (world, m/s), omega (body, rad/s)]` or a wrench `[F (world, N), M (body, N m)]`.
+pub type Twist = Vector6<f64>;
+
+/// Rotation matrix of a (not necessarily normalised) quaternion.
+#[inline]
+pub fn rotation(q: &Quat) -> Matrix3<f64> {
+    let n = q.norm();
+    let (w, x, y, z) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
+    Matrix3::new(
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    )
+}
+
+/// `dq/dt = q (x) (0, omega) / 2` for a body-frame angular velocity.
+#[inline]
+fn quat_rate(q: &Quat, w: &Vector3<f64>) -> Quat {
+    0.5 * Quat::new(
+        -q[1] * w[0] - q[2] * w[1] - q[3] * w[2],
+        q[0] * w[0] + q[2] * w[2] - q[3] * w[1],
+        q[0] * w[1] + q[3] * w[0] - q[1] * w[2],
+        q[0] * w[2] + q[1] * w[1] - q[2] * w[0],
+    )
+}
+
+/// A spatial robot: geometry, rigid body, drums and cables (one plant, true or
+/// nominal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpatialRobot<const M: usize> {
+    /// Anchors `A_i`, world frame (m).
+    pub anchors: [Vector3<f64>; M],
+    /// Attachment points `b_i`, platform frame about the centre of mass (m).
+    pub attach: [Vector3<f64>; M],
+    /// Platform mass (kg).
+    pub m: f64,
+    /// Platform inertia about the centre of mass, platform frame (kg m^2).
+    pub inertia: Matrix3<f64>,
+    /// Drum radius (m).
+    pub r: f64,
+    /// Drum-side inertia per cable (kg m^2).
+    pub im: SVector<f64, M>,
+    /// Cable stiffness `K_i` (N/m).
+    pub stiffness: SVector<f64, M>,
+    /// Viscous damping of the stretch rate (N s/m).
+    pub damping: SVector<f64, M>,
+    /// Gravity (m/s^2), along `-z`.
+    pub g: f64,
+    /// Home position of the centre of mass (m); the home orientation is the
+    /// identity. The drum angles are zero where the cables have their
+    /// geometric length at home.
+    pub home: Vector3<f64>,
+}
+
+/// Mechanical state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpatialState<const M: usize> {
+    /// Centre of mass (m, world).
+    pub p: Vector3<f64>,
+    /// Orientation quaternion `(w, x, y, z)`.
+    pub quat: Quat,
+    /// Linear velocity (m/s, world).
+    pub v: Vector3<f64>,
+    /// Angular velocity (rad/s, body frame).
+    pub w: Vector3<f64>,
+    /// Drum angles (rad).
+    pub q: SVector<f64, M>,
+    /// Drum rates (rad/s).
+    pub qd: SVector<f64, M>,
+}
+
+impl<const M: usize> SpatialState<M> {
+    #[inline]
+    pub fn add_scaled(&self, d: &Self, h: f64) -> Self {
+        SpatialState {
+            p: self.p + d.p * h,
+            quat: self.quat + d.quat * h,
+            v: self.v + d.v * h,
+            w: self.w + d.w * h,
+            q: self.q + d.q * h,
+            qd: self.qd + d.qd * h,
+        }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        (self.p.sum()
+            + self.quat.sum()
+            + self.v.sum()
+            + self.w.sum()
+            + self.q.sum()
+            + self.qd.sum())
+        .is_finite()
+    }
+
+    /// The twist `[v, omega]`.
+    pub fn twist(&self) -> Twist {
+        Twist::new(
+            self.v[0], self.v[1], self.v[2], self.w[0], self.w[1], self.w[2],
+        )
+    }
+}
+
+/// Kinematic quantities at one pose.
+#[derive(Debug, Clone, Copy)]
+pub struct SpatialKinematics<const M: usize> {
+    /// Geometric lengths `L1_i = |B_i - A_i|` (m).
+    pub lengths: SVector<f64, M>,
+    /// Unit vectors `s_i = (B_i - A_i) / L1_i`, world frame.
+    pub units: [Vector3<f64>; M],
+    /// Rotated attachment vectors `e_i = R b_i`, world frame (m).
+    pub arms: [Vector3<f64>; M],
+    /// `dL1/dt = J [v, omega_body]`; row `i` is `[s_i, R^T (e_i x s_i)]`.
+    pub jac: SMatrix<f64, M, 6>,
+    /// Rotation matrix of the pose.
+    pub rot: Matrix3<f64>,
+}
+
+impl<const M: usize> SpatialRobot<M> {
+    /// Lengths, unit vectors and Jacobian at position `p`, orientation `quat`.
+    pub fn kinematics(&self, p: &Vector3<f64>, quat: &Quat) -> SpatialKinematics<M> {
+        let rot = rotation(quat);
+        let mut lengths = SVector::<f64, M>::zeros();
+        let mut units = [Vector3::zeros(); M];
+        let mut arms = [Vector3::zeros(); M];
+        let mut jac = SMatrix::<f64, M, 6>::zeros();
+        for i in 0..M {
+            let e = rot * self.attach[i];
+            let d = p + e - self.anchors[i];
+            let l = d.norm();
+            let s = d / l;
+            let m = rot.transpose() * e.cross(&s);
+            lengths[i] = l;
+            units[i] = s;
+            arms[i] = e;
+            for c in 0..3 {
+                jac[(i, c)] = s[c];
+                jac[(i, c + 3)] = m[c];
+            }
+        }
+        SpatialKinematics {
+            lengths,
+            units,
+            arms,
+            jac,
+            rot,
+        }
+    }
+
+    /// The structure-matrix form of statics: tensions `t` hold the platform at
+    /// rest at pose `(p, quat)` when `J^T t = [m g_vec, 0]` (the gravity wrench
+    /// the cables must cancel, world force and body moment).
+    pub fn gravity_wrench(&self) -> Twist {
+        Twist::new(0.0, 0.0, -self.m * self.g, 0.0, 0.0, 0.0)
+    }
+
+    /// Minimum 2-norm tensions with every tension in `[t_min, t_max]` that hold
+    /// the platform at rest at `(p, quat)`; an error when the pose is singular
+    /// or no such tensions exist (not in wrench-feasible equilibrium).
+    pub fn static_tensions(
+        &self,
+        p: &Vector3<f64>,
+        quat: &Quat,
+        t_min: f64,
+        t_max: f64,
+    ) -> Result<SVector<f64, M>> {
+        let k = self.kinematics(p, quat);
+        let w = k.jac.transpose();
+        let d = tension::min_norm(
+            &w,
+            &self.gravity_wrench(),
+            &SVector::repeat(t_min),
+            &SVector::repeat(t_max),
+        )
+        .map_err(|e| match e {
+            tension::TensionError::Singular => CdprError::SingularGeometry {
+                name: "pose".into(),
+                detail: format!(
+                    "the cables do not span every wrench direction at p = {:?}",
+                    p.as_slice()
+                ),
+            },
+            tension::TensionError::Redundancy => CdprError::invalid(
+                "cables",
+                format!(
+                    "{M} cables for 6 DOF: redundancy must be 1 to {}",
+                    tension::MAX_REDUNDANCY
+                ),
+            ),
+        })?;
+        if !d.feasible {
+            return Err(CdprError::SingularGeometry {
+                name: "pose".into(),
+                detail: format!(
+                    "no tensions in [{t_min}, {t_max}] N hold the platform at p = {:?}",
+                    p.as_slice()
+                ),
+            });
+        }
+        Ok(d.tensions)
+    }
+}
+
+/// The simulated plant: a robot plus the cable lengths at home (the zero of the
+/// drum angles).
+#[derive(Debug, Clone, Copy)]
+pub struct SpatialPlant<const M: usize> {
+    robot: SpatialRobot<M>,
+    l0: SVector<f64, M>,
+    inv_inertia: Matrix3<f64>,
+    damped: bool,
+}
+
+impl<const M: usize> SpatialPlant<M> {
+    pub fn new(robot: SpatialRobot<M>) -> Result<Self> {
+        let inv_inertia = robot.inertia.try_inverse().ok_or_else(|| {
+            CdprError::invalid("inertia", "the platform inertia must be invertible")
+        })?;
+        let l0 = robot
+            .kinematics(&robot.home, &Quat::new(1.0, 0.0, 0.0, 0.0))
+            .lengths;
+        Ok(SpatialPlant {
+            robot,
+            l0,
+            inv_inertia,
+            damped: robot.damping.iter().any(|&c| c != 0.0),
+        })
+    }
+
+    pub fn robot(&self) -> &SpatialRobot<M> {
+        &self.robot
+    }
+
+    /// Cable lengths at the home pose (m).
+    pub fn rest_lengths(&self) -> &SVector<f64, M> {
+        &self.l0
+    }
+
+    /// Stretch `L1 - L2` (m) and its rate (m/s).
+    #[inline]
+    pub fn stretch(
+        &self,
+        k: &SpatialKinematics<M>,
+        s: &SpatialState<M>,
+    ) -> (SVector<f64, M>, SVector<f64, M>) {
+        let r = self.robot.r;
+        (
+            k.lengths - (s.q * r + self.l0),
+            k.jac * s.twist() - s.qd * r,
+        )
+    }
+
+    /// Tensions (N): `K e + c ed` for a taut cable (never pushing), 0 when slack.
+    #[inline]
+    pub fn tensions_from(&self, e: &SVector<f64, M>, ed: &SVector<f64, M>) -> SVector<f64, M> {
+        SVector::from_fn(|i, _| {
+            if e[i] > 0.0 {
+                (self.robot.stiffness[i] * e[i] + self.robot.damping[i] * ed[i]).max(0.0)
+            } else {
+                0.0
+            }
+        })
+    }
+
+    pub fn tensions(&self, s: &SpatialState<M>) -> SVector<f64, M> {
+        let k = self.robot.kinematics(&s.p, &s.quat);
+        let (e, ed) = self.stretch(&k, s);
+        self.tensions_from(&e, &ed)
+    }
+
+    /// Time derivative of the state under drum torques `u` (N m).
+    pub fn derivative(&self, s: &SpatialState<M>, u: &SVector<f64, M>) -> SpatialState<M> {
+        let p = &self.robot;
+        let k = p.kinematics(&s.p, &s.quat);
+        let r = p.r;
+        let e = k.lengths - (s.q * r + self.l0);
+        let t = if self.damped {
+            self.tensions_from(&e, &(k.jac * s.twist() - s.qd * r))
+        } else {
+            self.tensions_from(&e, &SVector::zeros())
+        };
+        // Cable forces pull B_i towards A_i: -J^T t (world force, body moment).
+        let wrench = -(k.jac.transpose() * t);
+        let force = Vector3::new(wrench[0], wrench[1], wrench[2] - p.m * p.g);
+        let moment = Vector3::new(wrench[3], wrench[4], wrench[5]);
+        let iw = p.inertia * s.w;
+        SpatialState {
+            p: s.v,
+            quat: quat_rate(&s.quat, &s.w),
+            v: force / p.m,
+            w: self.inv_inertia * (moment - s.w.cross(&iw)),
+            q: s.qd,
+            qd: (u + t * r).component_div(&p.im),
+        }
+    }
+
+    /// Mechanical energy minus the work potential of constant torques `u` (J);
+    /// conserved for an undamped plant under constant `u`.
+    pub fn energy(&self, s: &SpatialState<M>, u: &SVector<f64, M>) -> f64 {
+        let p = &self.robot;
+        let k = p.kinematics(&s.p, &s.quat);
+        let (e, _) = self.stretch(&k, s);
+        let spring: f64 = (0..M)
+            .map(|i| 0.5 * p.stiffness[i] * e[i].max(0.0).powi(2))
+            .sum();
+        0.5 * p.m * s.v.norm_squared()
+            + 0.5 * s.w.dot(&(p.inertia * s.w))
+            + p.m * p.g * s.p[2]
+            + 0.5 * p.im.component_mul(&s.qd).dot(&s.qd)
+            + spring
+            - u.dot(&s.q)
+    }
+
+    /// At rest at `(p, quat)`, drums at the angles that hold it there with the
+    /// minimum-norm tensions of at least `t_min`, and the torques that keep
+    /// the drums still: an exact equilibrium of [`Self::derivative`].
+    pub fn equilibrium(
+        &self,
+        p: &Vector3<f64>,
+        quat: &Quat,
+        t_min: f64,
+    ) -> Result<(SpatialState<M>, SVector<f64, M>)> {
+        let rb = &self.robot;
+        let quat = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            quat[0], quat[1], quat[2], quat[3],
+        ));
+        let quat = Quat::new(quat.w, quat.i, quat.j, quat.k);
+        let t = rb.static_tensions(p, &quat, t_min, f64::INFINITY)?;
+        let k = rb.kinematics(p, &quat);
+        // t = K (L1 - r q - L0)  =>  q = (L1 - t / K - L0) / r.
+        let q = (k.lengths - t.component_div(&rb.stiffness) - self.l0) / rb.r;
+        let s = SpatialState {
+            p: *p,
+            quat,
+            v: Vector3::zeros(),
+            w: Vector3::zeros(),
+            q,
+            qd: SVector::zeros(),
+        };
+        Ok((s, -t * rb.r))
+    }
+}
+
+/// One RK4 step of length `h` under torques `u`, the quaternion renormalised
+/// after the step.
+pub fn rk4_step<const M: usize>(
+    plant: &SpatialPlant<M>,
+    s: &SpatialState<M>,
+    u: &SVector<f64, M>,
+    h: f64,
+) -> SpatialState<M> {
+    let k1 = plant.derivative(s, u);
+    let k2 = plant.derivative(&s.add_scaled(&k1, 0.5 * h), u);
+    let k3 = plant.derivative(&s.add_scaled(&k2, 0.5 * h), u);
+    let k4 = plant.derivative(&s.add_scaled(&k3, h), u);
+    let c = h / 6.0;
+    let mut out = SpatialState {
+        p: s.p + (k1.p + (k2.p + k3.p) * 2.0 + k4.p) * c,
+        quat: s.quat + (k1.quat + (k2.quat + k3.quat) * 2.0 + k4.quat) * c,
+        v: s.v + (k1.v + (k2.v + k3.v) * 2.0 + k4.v) * c,
+        w: s.w + (k1.w + (k2.w + k3.w) * 2.0 + k4.w) * c,
+        q: s.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * c,
+        qd: s.qd + (k1.qd + (k2.qd + k3.qd) * 2.0 + k4.qd) * c,
+    };
+    out.quat /= out.quat.norm();
+    out
+}
+
+/// Rotation vector (rad) of `R_a R_b^T`: the orientation error of `a` from `b`
+/// in the world frame.
+pub fn orientation_error(a: &Quat, b: &Quat) -> Vector3<f64> {
+    let qa = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(a[0], a[1], a[2], a[3]));
+    let qb = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(b[0], b[1], b[2], b[3]));
+    (qa * qb.inverse()).scaled_axis()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot_file::ipanema2;
+
+    const ID: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
+
+    /// A small perturbation of `s`: about a millimetre, a milliradian and
+    /// their rates, so that a pretensioned plant keeps every cable taut.
+    fn perturbed<const M: usize>(s: &SpatialState<M>, scale: f64) -> SpatialState<M> {
+        let mut s = *s;
+        s.p += Vector3::new(0.002, -0.004, 0.003) * scale;
+        s.quat = Quat::new(1.0, 0.002 * scale, -0.004 * scale, 0.003 * scale).normalize();
+        s.v = Vector3::new(0.01, 0.004, -0.006) * scale;
+        s.w = Vector3::new(0.02, -0.01, 0.016) * scale;
+        s.qd += SVector::from_fn(|i, _| 0.002 * scale * (i as f64 - 3.5));
+        s
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences_of_the_lengths() {
+        let (truth, _) = ipanema2();
+        let p = Vector3::new(0.3, -0.2, 3.2);
+        let quat = Quat::new(0.98, 0.1, -0.05, 0.15).normalize();
+        let k = truth.kinematics(&p, &quat);
+        let twist = Twist::new(0.3, -0.2, 0.1, 0.4, -0.3, 0.2);
+        let h = 1e-6;
+        let step = |sign: f64| {
+            let pp = p + twist.fixed_rows::<3>(0) * (sign * h);
+            let wq = quat_rate(&quat, &Vector3::new(twist[3], twist[4], twist[5]));
+            truth.kinematics(&pp, &(quat + wq * (sign * h))).lengths
+        };
+        let fd = (step(1.0) - step(-1.0)) / (2.0 * h);
+        let err = (fd - k.jac * twist).amax();
+        assert!(err < 1e-8, "{err}");
+    }
+
+    #[test]
+    fn home_is_an_exact_equilibrium_with_the_documented_tensions() {
+        let (truth, nominal) = ipanema2();
+        for (robot, upper) in [(truth, 112.97), (nominal, 95.5)] {
+            let plant = SpatialPlant::new(robot).unwrap();
+            let (s, u) = plant
+                .equilibrium(&robot.home, &Quat::from(ID), 20.0)
+                .unwrap();
+            let t = plant.tensions(&s);
+            for i in 0..4 {
+                // The documented values are rounded to 0.01 N and 0.1 N.
+                assert!((t[i] - upper).abs() < 0.05, "upper cable {i}: {}", t[i]);
+                assert!(
+                    (t[i + 4] - 20.0).abs() < 1e-9,
+                    "lower cable {i}: {}",
+                    t[i + 4]
+                );
+            }
+            let d = plant.derivative(&s, &u);
+            assert!(d.v.amax() < 1e-9 && d.w.amax() < 1e-9 && d.qd.amax() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn energy_is_conserved_under_constant_torques() {
+        let (mut truth, _) = ipanema2();
+        for k in [5e4, 1e6] {
+            truth.stiffness = SVector::repeat(k);
+            let plant = SpatialPlant::new(truth).unwrap();
+            // Pretensioned to 200 N, so that the perturbation keeps every cable taut.
+            let (s0, u) = plant
+                .equilibrium(&truth.home, &Quat::from(ID), 200.0)
+                .unwrap();
+            let mut s = perturbed(&s0, 0.25 * 5e4 / k);
+            let e0 = plant.energy(&s, &u);
+            // 20 us: the stiffest mode at K = 1e6 (about 1300 rad/s) takes 240 steps a period.
+            let h = 2e-5;
+            let mut worst = 0.0f64;
+            let mut lowest = f64::INFINITY;
+            for _ in 0..50_000 {
+                s = rk4_step(&plant, &s, &u, h);
+                worst = worst.max((plant.energy(&s, &u) - e0).abs());
+                lowest = lowest.min(plant.tensions(&s).min());
+            }
+            // Relative to the energy that moves: the perturbation's kinetic and
+            // spring energy above the equilibrium's (the total, with gravity's
+            // potential, is a thousand times larger).
+            let moving = (e0 - plant.energy(&s0, &u)).abs();
+            eprintln!("K = {k}: drift {worst:e} J of {moving:e} J, total {e0:e} J, lowest tension {lowest} N");
+            assert!(worst < 1e-6 * moving, "K = {k}: {worst} of {moving}");
+            assert!(
+                plant.tensions(&s).min() > 0.0,
+                "a cable went slack: not the test meant"
+            );
+        }
+    }
+
+    #[test]
+    fn slack_cables_carry_nothing() {
+        let (truth, _) = ipanema2();
+        let plant = SpatialPlant::new(truth).unwrap();
+        let (mut s, _) = plant
+            .equilibrium(&truth.home, &Quat::from(ID), 20.0)
+            .unwrap();
+        s.q[0] += 0.01 / truth.r; // 1 cm more cable paid out than the 2 mm stretch
+        let t = plant.tensions(&s);
+        assert_eq!(t[0], 0.0);
+        assert!(t[1] > 0.0);
+    }
+
+    #[test]
+    fn orientation_error_is_the_rotation_vector() {
+        let a = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, 0.1));
+        let e = orientation_error(&Quat::new(a.w, a.i, a.j, a.k), &Quat::from(ID));
+        assert!((e - Vector3::new(0.0, 0.0, 0.1)).norm() < 1e-12);
+    }
+}
