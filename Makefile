@@ -10,7 +10,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 # The reproduction needs only the core dependencies (no torch): its own stamp.
 BASE_STAMP := $(VENV)/.installed-base
-RUST_SRC := $(shell find src -name '*.rs') Cargo.toml $(wildcard Cargo.lock)
+RUST_SRC := $(shell find src -name '*.rs') Cargo.toml $(wildcard Cargo.lock) $(wildcard cdpr_env/robots/*.toml)
 
 .PHONY: demo test test-rust test-python lint bench clean
 

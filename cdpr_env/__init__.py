@@ -12,6 +12,14 @@ from cdpr_env._core import (
     parameter_names,
 )
 from cdpr_env.env import ConcurrentUseError
+from cdpr_env.robot import (
+    ROBOTS_DIR,
+    SHIPPED_ROBOTS,
+    OpenLoopResult,
+    holding_torques,
+    open_loop,
+    robot_description,
+)
 from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
 
 __version__ = "0.1.0"
@@ -45,10 +53,16 @@ __all__ = [
     "CdprError",
     "ConcurrentUseError",
     "InvalidParameterError",
+    "OpenLoopResult",
+    "ROBOTS_DIR",
+    "SHIPPED_ROBOTS",
     "SimResult",
     "SingularGeometryError",
     "UnknownParameterError",
+    "holding_torques",
     "initial_condition",
+    "open_loop",
     "parameter_names",
+    "robot_description",
     "simulate",
 ]

@@ -16,8 +16,11 @@ use crate::spatial::{Quat, SpatialPlant, SpatialRobot};
 
 /// The shipped robots, by name.
 pub const SHIPPED: [(&str, &str); 2] = [
-    ("kntu_planar", include_str!("../robots/kntu_planar.toml")),
-    ("ipanema2", include_str!("../robots/ipanema2.toml")),
+    (
+        "kntu_planar",
+        include_str!("../cdpr_env/robots/kntu_planar.toml"),
+    ),
+    ("ipanema2", include_str!("../cdpr_env/robots/ipanema2.toml")),
 ];
 
 /// Planar (3 DOF: `x, y, phi`) or spatial (6 DOF: position and orientation).

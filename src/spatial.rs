@@ -322,6 +322,40 @@ impl<const M: usize> SpatialPlant<M> {
         }
     }
 
+    /// Largest natural frequency (rad/s) of the plant linearised at `s` with
+    /// every cable taut (platform and drums on the cable springs, the
+    /// tensions' geometric stiffness left out): the square root of the largest
+    /// eigenvalue of `K^1/2 (J Mp^-1 J^T + r^2 Im^-1) K^1/2`, which has the
+    /// nonzero eigenvalues of the full `(6 + M)`-dimensional problem; by power
+    /// iteration (60 steps, started from all ones).
+    pub fn stiffest_mode(&self, s: &SpatialState<M>) -> f64 {
+        let p = &self.robot;
+        let k = p.kinematics(&s.p, &s.quat);
+        let mut minv = nalgebra::Matrix6::<f64>::zeros();
+        for i in 0..3 {
+            minv[(i, i)] = 1.0 / p.m;
+        }
+        minv.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&self.inv_inertia);
+        let sk = p.stiffness.map(f64::sqrt);
+        let mut a = k.jac * minv * k.jac.transpose();
+        for i in 0..M {
+            a[(i, i)] += p.r * p.r / p.im[i];
+        }
+        let a = SMatrix::<f64, M, M>::from_fn(|i, j| sk[i] * a[(i, j)] * sk[j]);
+        let mut v = SVector::<f64, M>::repeat(1.0);
+        let mut lam = 0.0;
+        for _ in 0..60 {
+            let w = a * v;
+            lam = w.norm();
+            if lam == 0.0 {
+                break;
+            }
+            v = w / lam;
+        }
+        lam.sqrt()
+    }
+
     /// Mechanical energy minus the work potential of constant torques `u` (J);
     /// conserved for an undamped plant under constant `u`.
     pub fn energy(&self, s: &SpatialState<M>, u: &SVector<f64, M>) -> f64 {
@@ -494,6 +528,41 @@ mod tests {
                 "a cable went slack: not the test meant"
             );
         }
+    }
+
+    #[test]
+    fn stiffest_mode_matches_the_full_eigenproblem() {
+        let (truth, _) = ipanema2();
+        let plant = SpatialPlant::new(truth).unwrap();
+        let (s, _) = plant
+            .equilibrium(&truth.home, &Quat::from(ID), 20.0)
+            .unwrap();
+        let k = truth.kinematics(&s.p, &s.quat);
+        // The (6 + 8)-dimensional problem written out: Mm^-1/2 G^T K G Mm^-1/2.
+        let mut mm = SMatrix::<f64, 14, 14>::zeros();
+        for i in 0..3 {
+            mm[(i, i)] = truth.m;
+        }
+        mm.fixed_view_mut::<3, 3>(3, 3).copy_from(&truth.inertia);
+        for i in 0..8 {
+            mm[(6 + i, 6 + i)] = truth.im[i];
+        }
+        let g = SMatrix::<f64, 8, 14>::from_fn(|i, j| {
+            if j < 6 {
+                k.jac[(i, j)]
+            } else if j - 6 == i {
+                -truth.r
+            } else {
+                0.0
+            }
+        });
+        let kk = SMatrix::<f64, 8, 8>::from_diagonal(&truth.stiffness);
+        let l = mm.cholesky().unwrap().l();
+        let li = l.try_inverse().unwrap();
+        let h = li * g.transpose() * kk * g * li.transpose();
+        let top = h.symmetric_eigenvalues().max().sqrt();
+        let w = plant.stiffest_mode(&s);
+        assert!((w - top).abs() < 1e-6 * top, "{w} vs {top}");
     }
 
     #[test]

@@ -1,5 +1,7 @@
 //! Thin PyO3 binding: extract inputs, release the GIL for the work, wrap outputs.
 
+mod robot;
+
 use crate::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
 use crate::control::ControllerKind;
 use crate::dynamics::Plant;
@@ -44,7 +46,7 @@ create_exception!(
     "The cable geometry cannot hold the platform (no wrench closure)."
 );
 
-fn to_py(e: CoreError) -> PyErr {
+pub(crate) fn to_py(e: CoreError) -> PyErr {
     let msg = e.to_string();
     match e {
         CoreError::InvalidParameter { .. } | CoreError::WrongLength { .. } => {
@@ -249,7 +251,7 @@ fn parameter_names() -> Vec<&'static str> {
     PARAMETER_NAMES.to_vec()
 }
 
-fn not_contiguous(name: &str) -> PyErr {
+pub(crate) fn not_contiguous(name: &str) -> PyErr {
     InvalidParameterError::new_err(format!(
         "invalid value for parameter '{name}': the array must be C-contiguous"
     ))
@@ -830,6 +832,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(env_size_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(hold_spectral_radius, m)?)?;
     m.add_function(wrap_pyfunction!(gain_bounds, m)?)?;
+    m.add_function(wrap_pyfunction!(robot::robot_description, m)?)?;
+    m.add_function(wrap_pyfunction!(robot::open_loop, m)?)?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;

@@ -1,0 +1,310 @@
+//! Open-loop runs of any robot file: hold a schedule of drum torques (one row
+//! of `m` torques per control period) from rest at the home pose, balanced
+//! there with the minimum-norm tensions of at least `t_min`. This is how a
+//! plant is checked against another simulator.
+
+use nalgebra::SVector;
+
+use crate::dynamics::Plant;
+use crate::error::{CdprError, Result};
+use crate::geometry::{Cables, Pose};
+use crate::integrate;
+use crate::robot_file::{Kind, RobotFile};
+use crate::sim::{initial_state, AUTO_H_OMEGA, MAX_RECORDED_PERIODS, MAX_SUBSTEPS};
+use crate::spatial::{self, Quat, SpatialPlant, SpatialState};
+
+/// Pose columns of a planar robot.
+pub const PLANAR_POSE: [&str; 3] = ["x", "y", "phi"];
+/// Pose columns of a spatial robot: position and orientation quaternion.
+pub const SPATIAL_POSE: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+
+/// One sample per control period, from `t = 0` (the initial state) to the end.
+#[derive(Debug, Clone, Default)]
+pub struct OpenLoopRun {
+    pub pose_names: &'static [&'static str],
+    pub cables: usize,
+    pub t: Vec<f64>,
+    /// `rows x pose_names.len()`.
+    pub pose: Vec<f64>,
+    /// Drum angles, `rows x cables` (rad).
+    pub q: Vec<f64>,
+    /// Tensions, `rows x cables` (N).
+    pub tension: Vec<f64>,
+    /// The torques that hold the initial state (N m): what a schedule adds to.
+    pub holding: Vec<f64>,
+    /// RK4 steps per control period.
+    pub substeps: usize,
+    /// Why the run stopped early, if it did (`non_finite`, `left_workspace`,
+    /// `rotation_beyond_pi_over_2`).
+    pub diverged: Option<&'static str>,
+}
+
+/// Checked run settings.
+fn check(
+    file: &RobotFile,
+    torques: &[f64],
+    control_dt: f64,
+    dt: f64,
+) -> Result<(usize, Option<usize>)> {
+    let m = file.cables();
+    if torques.is_empty() || !torques.len().is_multiple_of(m) {
+        return Err(CdprError::invalid(
+            "torques",
+            format!(
+                "expected rows of {m} torques (one per cable of {}), got {} values",
+                file.name,
+                torques.len()
+            ),
+        ));
+    }
+    if let Some(i) = torques.iter().position(|v| !v.is_finite()) {
+        return Err(CdprError::invalid(
+            "torques",
+            format!("row {}, cable {} is {:?}", i / m, i % m + 1, torques[i]),
+        ));
+    }
+    let rows = torques.len() / m;
+    if rows >= MAX_RECORDED_PERIODS {
+        return Err(CdprError::invalid(
+            "torques",
+            format!(
+                "{rows} rows; at most {} are recorded",
+                MAX_RECORDED_PERIODS - 1
+            ),
+        ));
+    }
+    if !(control_dt > 0.0 && control_dt <= 1.0) {
+        return Err(CdprError::invalid(
+            "control_dt",
+            format!("must be in (0, 1] s, got {control_dt:?}"),
+        ));
+    }
+    if !(dt >= 0.0 && dt.is_finite()) {
+        return Err(CdprError::invalid(
+            "dt",
+            format!("must be >= 0 (0: automatic), got {dt:?}"),
+        ));
+    }
+    let fixed = (dt > 0.0).then(|| ((control_dt / dt).round() as usize).max(1));
+    Ok((rows, fixed))
+}
+
+fn substeps(fixed: Option<usize>, omega: f64, control_dt: f64) -> Result<usize> {
+    let n = fixed.unwrap_or_else(|| ((control_dt * omega / AUTO_H_OMEGA).ceil() as usize).max(1));
+    if n > MAX_SUBSTEPS {
+        return Err(CdprError::invalid(
+            if fixed.is_some() { "dt" } else { "stiffness" },
+            format!("needs {n} RK4 steps per control period (at most {MAX_SUBSTEPS})"),
+        ));
+    }
+    Ok(n)
+}
+
+/// Run `torques` (row-major, `rows x m`) on the robot's true plant. `dt = 0`
+/// picks the RK4 step from the stiffest cable mode at the start
+/// (`h omega_max <= 0.5`, as the planar core does).
+pub fn run(file: &RobotFile, torques: &[f64], control_dt: f64, dt: f64) -> Result<OpenLoopRun> {
+    let (rows, fixed) = check(file, torques, control_dt, dt)?;
+    match (file.kind, file.cables()) {
+        (Kind::Spatial, 8) => run_spatial::<8>(file, torques, rows, control_dt, fixed),
+        (Kind::Planar, 4) => run_planar(file, torques, rows, control_dt, fixed),
+        (k, m) => Err(CdprError::invalid(
+            &file.source,
+            format!("open-loop runs of {k:?} robots with {m} cables are not supported yet"),
+        )),
+    }
+}
+
+fn reserve(v: &mut Vec<f64>, n: usize) -> Result<()> {
+    v.try_reserve_exact(n)
+        .map_err(|_| CdprError::invalid("torques", "not enough memory to record the run"))
+}
+
+fn run_spatial<const M: usize>(
+    file: &RobotFile,
+    torques: &[f64],
+    rows: usize,
+    control_dt: f64,
+    fixed: Option<usize>,
+) -> Result<OpenLoopRun> {
+    let (truth, _) = file.spatial::<M>()?;
+    let plant = SpatialPlant::new(truth)?;
+    let id = Quat::new(1.0, 0.0, 0.0, 0.0);
+    let (mut s, hold) = plant.equilibrium(&truth.home, &id, file.t_min)?;
+    let n = substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
+    let h = control_dt / n as f64;
+    let mut out = OpenLoopRun {
+        pose_names: &SPATIAL_POSE,
+        cables: M,
+        holding: hold.as_slice().to_vec(),
+        substeps: n,
+        ..Default::default()
+    };
+    for (v, w) in [
+        (&mut out.pose, 7),
+        (&mut out.q, M),
+        (&mut out.tension, M),
+        (&mut out.t, 1),
+    ] {
+        reserve(v, (rows + 1) * w)?;
+    }
+    let (lo, hi) = bounding_box(&truth.anchors);
+    let record = |out: &mut OpenLoopRun, t: f64, s: &SpatialState<M>| {
+        out.t.push(t);
+        out.pose.extend_from_slice(s.p.as_slice());
+        out.pose.extend_from_slice(s.quat.as_slice());
+        out.q.extend_from_slice(s.q.as_slice());
+        out.tension.extend_from_slice(plant.tensions(s).as_slice());
+    };
+    record(&mut out, 0.0, &s);
+    for (k, row) in torques.chunks_exact(M).enumerate() {
+        let u = SVector::<f64, M>::from_column_slice(row);
+        for _ in 0..n {
+            s = spatial::rk4_step(&plant, &s, &u, h);
+        }
+        let reason = if !s.is_finite() {
+            Some("non_finite")
+        } else if (0..3).any(|i| s.p[i] < lo[i] || s.p[i] > hi[i]) {
+            Some("left_workspace")
+        } else if spatial::orientation_error(&s.quat, &id).norm() > std::f64::consts::FRAC_PI_2 {
+            Some("rotation_beyond_pi_over_2")
+        } else {
+            None
+        };
+        if reason.is_some() {
+            out.diverged = reason;
+            break;
+        }
+        record(&mut out, (k + 1) as f64 * control_dt, &s);
+    }
+    Ok(out)
+}
+
+fn bounding_box<const M: usize>(a: &[nalgebra::Vector3<f64>; M]) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in a {
+        for i in 0..3 {
+            lo[i] = lo[i].min(p[i]);
+            hi[i] = hi[i].max(p[i]);
+        }
+    }
+    (lo, hi)
+}
+
+fn run_planar(
+    file: &RobotFile,
+    torques: &[f64],
+    rows: usize,
+    control_dt: f64,
+    fixed: Option<usize>,
+) -> Result<OpenLoopRun> {
+    let c = file.planar_config(file.truth.stiffness[0])?;
+    let plant = Plant::new(c.plant, c.cable, c.extras);
+    let (mut s, hold) = initial_state(&plant, c.init_min_tension)?;
+    let n = substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
+    let h = control_dt / n as f64;
+    let mut out = OpenLoopRun {
+        pose_names: &PLANAR_POSE,
+        cables: 4,
+        holding: hold.as_slice().to_vec(),
+        substeps: n,
+        ..Default::default()
+    };
+    for (v, w) in [
+        (&mut out.pose, 3),
+        (&mut out.q, 4),
+        (&mut out.tension, 4),
+        (&mut out.t, 1),
+    ] {
+        reserve(v, (rows + 1) * w)?;
+    }
+    let (x0, x1, y0, y1) = c.plant.geometry.anchor_box();
+    let record = |out: &mut OpenLoopRun, t: f64, s: &crate::dynamics::State| {
+        out.t.push(t);
+        out.pose.extend_from_slice(s.x.as_slice());
+        out.q.extend_from_slice(s.q.as_slice());
+        out.tension.extend_from_slice(plant.tensions(s).as_slice());
+    };
+    record(&mut out, 0.0, &s);
+    let mut t = 0.0;
+    for (k, row) in torques.chunks_exact(4).enumerate() {
+        let u = Cables::from_column_slice(row);
+        for j in 0..n {
+            s = integrate::rk4_step(&plant, t, &s, &u, h);
+            t = k as f64 * control_dt + (j + 1) as f64 * h;
+        }
+        let x: Pose = s.x;
+        let reason = if !s.is_finite() {
+            Some("non_finite")
+        } else if x[0] < x0 || x[0] > x1 || x[1] < y0 || x[1] > y1 {
+            Some("left_workspace")
+        } else if x[2].abs() > std::f64::consts::FRAC_PI_2 {
+            Some("rotation_beyond_pi_over_2")
+        } else {
+            None
+        };
+        if reason.is_some() {
+            out.diverged = reason;
+            break;
+        }
+        record(&mut out, (k + 1) as f64 * control_dt, &s);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn holding_torques_keep_both_robots_at_rest() {
+        for name in ["kntu_planar", "ipanema2"] {
+            let f = RobotFile::shipped(name).unwrap();
+            let m = f.cables();
+            let probe = run(&f, &vec![0.0; m], 1e-3, 0.0).unwrap();
+            let sched: Vec<f64> = (0..200).flat_map(|_| probe.holding.clone()).collect();
+            let r = run(&f, &sched, 1e-3, 0.0).unwrap();
+            assert_eq!(r.t.len(), 201, "{name}");
+            assert!(r.diverged.is_none());
+            let w = r.pose_names.len();
+            let drift = r.pose[200 * w..]
+                .iter()
+                .zip(&r.pose[..w])
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            // The spatial home is unstable open loop: round-off grows at 1.4/s.
+            assert!(drift < 1e-9, "{name}: {drift}");
+        }
+    }
+
+    #[test]
+    fn bad_schedules_are_refused_by_name() {
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        for (t, what) in [
+            (vec![0.0; 7], "rows of 8"),
+            (vec![], "rows of 8"),
+            ([vec![0.0; 7], vec![f64::NAN]].concat(), "row 0, cable 8"),
+        ] {
+            let e = run(&f, &t, 1e-3, 0.0).unwrap_err().to_string();
+            assert!(e.contains("torques") && e.contains(what), "{e}");
+        }
+        assert!(run(&f, &[0.0; 8], 0.0, 0.0)
+            .unwrap_err()
+            .to_string()
+            .contains("control_dt"));
+        assert!(run(&f, &[0.0; 8], 1e-3, -1.0)
+            .unwrap_err()
+            .to_string()
+            .contains("dt"));
+    }
+
+    #[test]
+    fn released_torques_let_the_platform_fall_and_stop_the_run() {
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        let r = run(&f, &vec![0.0; 8 * 3000], 1e-3, 0.0).unwrap();
+        // Zero torque: the drums spin free, the cables pay out, the platform drops.
+        assert!(r.diverged.is_some(), "{:?}", r.diverged);
+        assert!(r.t.len() < 3001);
+    }
+}

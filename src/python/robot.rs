@@ -1,0 +1,120 @@
+//! Bindings for robot files and open-loop runs.
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use super::{not_contiguous, to_py};
+use crate::error::CdprError;
+use crate::robot_file::{Body, Kind, RobotFile};
+
+/// A shipped robot's name, or the path of a robot file.
+pub(crate) fn load(spec: &str) -> PyResult<RobotFile> {
+    if crate::robot_file::SHIPPED.iter().any(|(n, _)| *n == spec) {
+        return RobotFile::shipped(spec).map_err(to_py);
+    }
+    if !spec.ends_with(".toml") && !spec.contains(std::path::MAIN_SEPARATOR) {
+        // Neither a shipped name nor a path: say which names exist.
+        return Err(to_py(RobotFile::shipped(spec).unwrap_err()));
+    }
+    let text = std::fs::read_to_string(spec).map_err(|e| {
+        to_py(CdprError::invalid(
+            "robot",
+            format!("cannot read robot file {spec:?}: {e}"),
+        ))
+    })?;
+    RobotFile::parse(&text, spec).map_err(to_py)
+}
+
+fn body<'py>(py: Python<'py>, b: &Body, kind: Kind) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let dim = if kind == Kind::Planar { 2 } else { 3 };
+    let pts = |p: &Vec<Vec<f64>>| -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let flat: Vec<f64> = p.iter().flatten().copied().collect();
+        PyArray1::from_vec(py, flat).reshape([p.len(), dim])
+    };
+    d.set_item("mass", b.mass)?;
+    if kind == Kind::Planar {
+        d.set_item("inertia", b.inertia[0])?;
+    } else {
+        d.set_item(
+            "inertia",
+            PyArray1::from_slice(py, &b.inertia).reshape([3, 3])?,
+        )?;
+    }
+    d.set_item("drum_radius", b.drum_radius)?;
+    d.set_item("drum_inertia", PyArray1::from_slice(py, &b.drum_inertia))?;
+    d.set_item("stiffness", PyArray1::from_slice(py, &b.stiffness))?;
+    d.set_item("damping", PyArray1::from_slice(py, &b.damping))?;
+    d.set_item("anchors", pts(&b.anchors)?)?;
+    d.set_item("attach", pts(&b.attach)?)?;
+    Ok(d)
+}
+
+/// The checked contents of a robot file, as a dict.
+#[pyfunction]
+pub(crate) fn robot_description<'py>(py: Python<'py>, robot: &str) -> PyResult<Bound<'py, PyDict>> {
+    let f = load(robot)?;
+    let d = PyDict::new(py);
+    d.set_item("name", &f.name)?;
+    d.set_item("source", &f.source)?;
+    let kind = if f.kind == Kind::Planar {
+        "planar"
+    } else {
+        "spatial"
+    };
+    d.set_item("kind", kind)?;
+    d.set_item("dof", f.kind.dof())?;
+    d.set_item("cables", f.cables())?;
+    d.set_item("gravity", f.gravity)?;
+    d.set_item("home", PyArray1::from_slice(py, &f.home))?;
+    d.set_item("t_min", f.t_min)?;
+    d.set_item("t_max", f.t_max)?;
+    d.set_item("nominal", body(py, &f.nominal, f.kind)?)?;
+    d.set_item("true", body(py, &f.truth, f.kind)?)?;
+    Ok(d)
+}
+
+/// Hold `torques` (one row of drum torques per control period) on the
+/// robot's true plant from rest at home; a dict of arrays.
+#[pyfunction]
+#[pyo3(signature = (robot, torques, control_dt=1e-3, dt=0.0))]
+pub(crate) fn open_loop<'py>(
+    py: Python<'py>,
+    robot: &str,
+    torques: PyReadonlyArray2<'py, f64>,
+    control_dt: f64,
+    dt: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let f = load(robot)?;
+    let m = f.cables();
+    if torques.shape()[1] != m {
+        return Err(to_py(CdprError::invalid(
+            "torques",
+            format!(
+                "{} columns, expected {m} (one per cable of {})",
+                torques.shape()[1],
+                f.name
+            ),
+        )));
+    }
+    let tq = torques.as_slice().map_err(|_| not_contiguous("torques"))?;
+    let run = py
+        .detach(|| crate::open_loop::run(&f, tq, control_dt, dt))
+        .map_err(to_py)?;
+    let rows = run.t.len();
+    let w = run.pose_names.len();
+    let d = PyDict::new(py);
+    d.set_item("pose_names", run.pose_names.to_vec())?;
+    d.set_item("t", PyArray1::from_vec(py, run.t))?;
+    d.set_item("pose", PyArray1::from_vec(py, run.pose).reshape([rows, w])?)?;
+    d.set_item("q", PyArray1::from_vec(py, run.q).reshape([rows, m])?)?;
+    d.set_item(
+        "tension",
+        PyArray1::from_vec(py, run.tension).reshape([rows, m])?,
+    )?;
+    d.set_item("holding", PyArray1::from_vec(py, run.holding))?;
+    d.set_item("substeps", run.substeps)?;
+    d.set_item("diverged", run.diverged)?;
+    Ok(d)
+}

@@ -1,0 +1,101 @@
+"""The spatial plant and robot files against an independent NumPy reference."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cdpr_env
+from cdpr_env import _core
+
+from numpy_spatial import Spatial, min_norm_tensions
+
+ID = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def holding(robot):
+    return _core.open_loop(robot, np.zeros((1, cdpr_env.robot_description(robot)["cables"])))["holding"]
+
+
+def test_home_tensions_are_the_minimum_norm_ones_of_the_reference():
+    d = cdpr_env.robot_description("ipanema2")
+    for section, upper in (("true", 112.97), ("nominal", 95.5)):
+        ref = Spatial(d, section)
+        _, J = ref.lengths(ref.home, ID)
+        t = min_norm_tensions(J.T, np.array([0, 0, -ref.m * ref.g, 0, 0, 0]), d["t_min"])
+        assert np.allclose(t[:4], upper, atol=0.05) and np.allclose(t[4:], 20.0)
+    # The core starts the true plant there, balanced: its tensions and the
+    # reference's agree, and the holding torques are -r t.
+    run = _core.open_loop("ipanema2", np.zeros((1, 8)))
+    ref = Spatial(d)
+    _, J = ref.lengths(ref.home, ID)
+    t = min_norm_tensions(J.T, np.array([0, 0, -ref.m * ref.g, 0, 0, 0]), 20.0)
+    np.testing.assert_allclose(run["tension"][0], t, rtol=1e-10)
+    np.testing.assert_allclose(run["holding"], -ref.r * t, rtol=1e-10)
+
+
+def test_open_loop_run_agrees_with_the_reference():
+    d = cdpr_env.robot_description("ipanema2")
+    ref = Spatial(d)
+    hold = holding("ipanema2")
+    steps, dt = 1000, 1e-3
+    tt = np.arange(steps) * dt
+    # Holding torques plus a 2 Hz wobble, different per cable.
+    torques = hold + 0.05 * np.sin(2 * np.pi * 2.0 * tt[:, None] + np.arange(8)[None, :])
+    run = cdpr_env.open_loop("ipanema2", torques, control_dt=dt, dt=2.5e-4)
+    assert run.diverged is None and run.pose.shape == (steps + 1, 7)
+    # The reference starts from the core's initial drum angles (the check
+    # above ties them to the reference's own tensions).
+    x = np.concatenate([ref.home, ID, np.zeros(6), run.q[0], np.zeros(8)])
+    worst = 0.0
+    for k in range(steps):
+        for _ in range(4):
+            x = ref.rk4(x, torques[k], 2.5e-4)
+        worst = max(worst, np.abs(x[:7] - run.pose[k + 1]).max(),
+                    np.abs(x[13:21] - run.q[k + 1]).max())
+    assert worst < 1e-9, worst
+    t_ref, _ = ref.tensions(x)
+    np.testing.assert_allclose(run.tension[-1], t_ref, rtol=1e-7, atol=1e-7)
+    # The platform really moved (the test would pass trivially at rest).
+    assert np.abs(run.pose[-1, :3] - ref.home).max() > 1e-4
+
+
+def test_planar_robot_file_runs_the_planar_plant():
+    d = cdpr_env.robot_description("kntu_planar")
+    assert (d["kind"], d["dof"], d["cables"]) == ("planar", 3, 4)
+    hold = holding("kntu_planar")
+    run = _core.open_loop("kntu_planar", np.tile(hold, (50, 1)))
+    assert run["pose_names"] == ["x", "y", "phi"]
+    # At rest under its holding torques, with the planar core's pretension.
+    assert np.abs(run["pose"]).max() < 1e-12 and run["tension"].min() >= 20.0 - 1e-9
+    init, u = _core.initial_condition(1e3)
+    np.testing.assert_array_equal(hold, u)
+
+
+def test_robot_files_from_a_path_and_their_errors(tmp_path):
+    src = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text()
+    good = tmp_path / "mine.toml"
+    good.write_text(src.replace("mass = 12.0", "mass = 11.0"))
+    assert cdpr_env.robot_description(str(good))["true"]["mass"] == 11.0
+    bad = tmp_path / "bad.toml"
+    bad.write_text(src.replace("mass = 12.0", "mass = 0.0"))
+    with pytest.raises(cdpr_env.InvalidParameterError, match=r"bad\.toml: true\.mass"):
+        cdpr_env.robot_description(str(bad))
+    with pytest.raises(cdpr_env.InvalidParameterError, match="cannot read robot file"):
+        cdpr_env.robot_description(str(tmp_path / "missing.toml"))
+    with pytest.raises(cdpr_env.UnknownParameterError, match="ipanema2"):
+        cdpr_env.robot_description("ipanema")
+    outside = tmp_path / "outside.toml"
+    outside.write_text(src.replace("position = [0.0, 0.0, 3.5]", "position = [0.0, 0.0, 9.0]"))
+    with pytest.raises(cdpr_env.SingularGeometryError, match="outside.toml"):
+        cdpr_env.robot_description(str(outside))
+
+
+def test_bad_torque_schedules_are_refused_by_name():
+    for t, match in [(np.zeros((3, 7)), "7 columns, expected 8"), (np.full((2, 8), np.nan), "row 0, cable 1"),
+                     (np.zeros((0, 8)), "rows of 8")]:
+        with pytest.raises(cdpr_env.InvalidParameterError, match=match):
+            cdpr_env.open_loop("ipanema2", t)
+    with pytest.raises(cdpr_env.InvalidParameterError, match="not contiguous|contiguous"):
+        _core.open_loop("ipanema2", np.zeros((4, 16))[:, ::2])
+    with pytest.raises(cdpr_env.InvalidParameterError, match="2-D"):
+        cdpr_env.open_loop("ipanema2", np.zeros(8))
