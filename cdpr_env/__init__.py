@@ -16,9 +16,11 @@ from cdpr_env.robot import (
     ROBOTS_DIR,
     SHIPPED_ROBOTS,
     OpenLoopResult,
+    RobotResult,
     holding_torques,
     open_loop,
     robot_description,
+    simulate_robot,
 )
 from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
 
@@ -55,6 +57,7 @@ __all__ = [
     "InvalidParameterError",
     "OpenLoopResult",
     "ROBOTS_DIR",
+    "RobotResult",
     "SHIPPED_ROBOTS",
     "SimResult",
     "SingularGeometryError",
@@ -65,4 +68,5 @@ __all__ = [
     "parameter_names",
     "robot_description",
     "simulate",
+    "simulate_robot",
 ]

@@ -81,3 +81,94 @@ def holding_torques(robot: str | os.PathLike) -> np.ndarray:
     """Drum torques (N m) that hold the true plant at rest at home."""
     n = robot_description(robot)["cables"]
     return _core.open_loop(_spec(robot), np.zeros((1, n)))["holding"]
+
+
+#: Spatial reference cases (docs/spatial_mode.md): Case S, K = 5e4 N/m.
+SPATIAL_CASES = ("S",)
+SPATIAL_CONTROLLERS = ("composite", "adaptive_robust")
+#: Error metrics skip the first 5 s, as the planar ones do.
+TRANSIENT_S = 5.0
+
+
+def _angle(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad) between orientation quaternions, row by row."""
+    c = np.abs(np.sum(q * qd, axis=1) / (np.linalg.norm(q, axis=1) * np.linalg.norm(qd, axis=1)))
+    return 2.0 * np.arccos(np.clip(c, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class RobotResult:
+    """A closed-loop run on a spatial robot, one row per control period from
+    ``t = 0``. ``pose``, ``pose_ref``: ``x, y, z, qw, qx, qy, qz``; ``q``:
+    drum angles (rad); ``tension``: cable tensions (N); ``u``: drum torques
+    (N m); ``rho``: adaptive gains in force (``x, y, z, rx, ry, rz``);
+    ``feasible``: the tension distribution found tensions in ``[t_min,
+    t_max]`` that period."""
+
+    robot: str
+    case: str
+    controller: str
+    stiffness: float | None
+    t: np.ndarray
+    pose: np.ndarray
+    pose_ref: np.ndarray
+    q: np.ndarray
+    tension: np.ndarray
+    u: np.ndarray
+    rho: np.ndarray
+    feasible: np.ndarray
+    substeps: int
+    diverged: str | None
+    wall_s: float
+
+    pose_names = ("x", "y", "z", "qw", "qx", "qy", "qz")
+
+    @property
+    def position_error(self) -> np.ndarray:
+        return self.pose[:, :3] - self.pose_ref[:, :3]
+
+    @property
+    def orientation_error(self) -> np.ndarray:
+        """Angle (rad) of the rotation from the reference orientation."""
+        return _angle(self.pose[:, 3:], self.pose_ref[:, 3:])
+
+    def metrics(self) -> dict[str, Any]:
+        """Position RMS and max error per axis (m) and orientation error angle
+        (rad) over ``t >= 5 s`` (``None`` for a diverged run), tensions, and
+        the periods whose tension distribution was infeasible."""
+        late = self.t >= TRANSIENT_S
+        ok = self.diverged is None and bool(late.any())
+        e, a = self.position_error[late], self.orientation_error[late]
+        return {
+            "diverged": self.diverged is not None, "reason": self.diverged or "",
+            "t_end": float(self.t[-1]) if len(self.t) else 0.0,
+            "rms_position_error_after_5s": np.sqrt(np.mean(e ** 2, axis=0)).tolist() if ok else None,
+            "max_abs_position_error_after_5s": np.abs(e).max(axis=0).tolist() if ok else None,
+            "rms_orientation_error_after_5s": float(np.sqrt(np.mean(a ** 2))) if ok else None,
+            "max_orientation_error_after_5s": float(a.max()) if ok else None,
+            "min_tension": float(self.tension.min()), "max_tension": float(self.tension.max()),
+            "infeasible_periods": int((~self.feasible).sum()),
+            "final_rho": self.rho[-1].tolist() if len(self.rho) else None,
+            "wall_s": self.wall_s,
+        }
+
+
+def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S",
+                   controller: str = "composite", *, duration: float = 20.0,
+                   stiffness: float | None = None, dt: float = 0.0) -> RobotResult:
+    """Run a spatial robot's reference case under ``controller`` (the composite
+    law or the adaptive robust baseline, gains of docs/spatial_mode.md);
+    ``stiffness`` (N/m) replaces the true plant's cable stiffness."""
+    import time
+
+    if case != "S":
+        raise _core.UnknownParameterError(
+            f"unknown case '{case}' for a spatial robot (expected one of: S)")
+    spec = _spec(robot)
+    t0 = time.perf_counter()
+    r = _core.spatial_simulate(spec, controller, float(duration),
+                               None if stiffness is None else float(stiffness), float(dt))
+    wall = time.perf_counter() - t0
+    return RobotResult(robot=spec, case=case, controller=controller,
+                       stiffness=None if stiffness is None else float(stiffness),
+                       wall_s=wall, **r)

@@ -171,7 +171,8 @@ def simulate(
     settings: Settings | None = None,
     trajectory: str | None = None,
     trajectory_params: Mapping[str, Values] | None = None,
-) -> SimResult:
+    robot: str | None = None,
+):
     """Run one closed-loop simulation in paper mode unless told otherwise.
 
     Args:
@@ -187,10 +188,31 @@ def simulate(
             or ``minjerk``; overrides the case's trajectory.
         trajectory_params: e.g. ``{"centre": [0, 0, 0], "radius": 0.2,
             "period": 10}`` for ``circle``.
+        robot: a shipped robot name or a robot file path (docs/robot_files.md).
+            A planar robot's file sets the plant and model (``settings`` apply
+            on top); a spatial one (``"ipanema2"``) runs ``case="S"`` with
+            ``composite`` or ``adaptive_robust`` and returns a
+            :class:`cdpr_env.robot.RobotResult` (``settings`` and
+            ``trajectory`` are not taken there yet).
 
     Raises:
         CdprError: a subclass of ``ValueError`` naming the bad parameter.
     """
+    if robot is not None:
+        from cdpr_env import robot as robots
+
+        spec = robots._spec(robot)
+        if robots.robot_description(spec)["kind"] == "spatial":
+            if settings or trajectory is not None or trajectory_params:
+                raise InvalidParameterError(
+                    "invalid value for parameter 'settings': a spatial robot takes no settings, "
+                    "trajectory or trajectory_params yet (edit its robot file)")
+            return robots.simulate_robot(spec, case, controller, duration=duration,
+                                         stiffness=stiffness)
+        if case == "S":
+            raise InvalidParameterError(
+                f"invalid value for parameter 'case': 'S' needs a spatial robot, {robot!r} is planar")
+        settings = [*_core.planar_settings(spec), *_as_pairs(settings)]
     if case is not None:
         if case not in CASES:
             raise UnknownParameterError(

@@ -383,6 +383,35 @@ impl RobotFile {
         }
     }
 
+    /// A planar robot file as the planar core's settings (`plant.*`,
+    /// `model.*`, `ctrl.t_min`), applied over paper mode by
+    /// [`Self::planar_config`]; the true plant's stiffness only when it
+    /// differs between cables (otherwise the run's `stiffness` sets it).
+    pub fn planar_settings(&self) -> Vec<(String, Vec<f64>)> {
+        let flat = |pts: &Vec<Vec<f64>>| pts.iter().flatten().copied().collect::<Vec<f64>>();
+        let mut out = Vec::new();
+        for (prefix, b) in [("plant", &self.truth), ("model", &self.nominal)] {
+            out.push((format!("{prefix}.m"), vec![b.mass]));
+            out.push((format!("{prefix}.Iz"), b.inertia.clone()));
+            out.push((format!("{prefix}.r"), vec![b.drum_radius]));
+            out.push((format!("{prefix}.Im"), b.drum_inertia.clone()));
+            out.push((format!("{prefix}.anchors"), flat(&b.anchors)));
+            out.push((format!("{prefix}.attach"), flat(&b.attach)));
+            out.push((format!("{prefix}.g"), vec![self.gravity]));
+        }
+        if self
+            .truth
+            .stiffness
+            .iter()
+            .any(|&k| k != self.truth.stiffness[0])
+        {
+            out.push(("plant.K".into(), self.truth.stiffness.clone()));
+        }
+        out.push(("plant.damping".into(), self.truth.damping.clone()));
+        out.push(("ctrl.t_min".into(), vec![self.t_min]));
+        out
+    }
+
     /// A planar robot as the planar core's run configuration (paper mode for
     /// everything the file does not describe: gains, friction, stepping),
     /// with cable stiffness `stiffness` (N/m).
@@ -404,7 +433,6 @@ impl RobotFile {
             ));
         }
         let mut c = SimConfig::paper(stiffness);
-        let flat = |pts: &Vec<Vec<f64>>| pts.iter().flatten().copied().collect::<Vec<f64>>();
         let wrap = |e: CdprError| match e {
             CdprError::InvalidParameter { name, reason } => CdprError::InvalidParameter {
                 name: format!("{}: {name}", self.source),
@@ -416,30 +444,9 @@ impl RobotFile {
             },
             other => other,
         };
-        for (prefix, b) in [("plant", &self.truth), ("model", &self.nominal)] {
-            c.set(&format!("{prefix}.m"), &[b.mass]).map_err(wrap)?;
-            c.set(&format!("{prefix}.Iz"), &b.inertia).map_err(wrap)?;
-            c.set(&format!("{prefix}.r"), &[b.drum_radius])
-                .map_err(wrap)?;
-            c.set(&format!("{prefix}.Im"), &b.drum_inertia)
-                .map_err(wrap)?;
-            c.set(&format!("{prefix}.anchors"), &flat(&b.anchors))
-                .map_err(wrap)?;
-            c.set(&format!("{prefix}.attach"), &flat(&b.attach))
-                .map_err(wrap)?;
-            c.set(&format!("{prefix}.g"), &[self.gravity])
-                .map_err(wrap)?;
+        for (name, v) in self.planar_settings() {
+            c.set(&name, &v).map_err(wrap)?;
         }
-        if self
-            .truth
-            .stiffness
-            .iter()
-            .any(|&k| k != self.truth.stiffness[0])
-        {
-            c.set("plant.K", &self.truth.stiffness).map_err(wrap)?;
-        }
-        c.set("plant.damping", &self.truth.damping).map_err(wrap)?;
-        c.set("ctrl.t_min", &[self.t_min]).map_err(wrap)?;
         c.validate().map_err(wrap)?;
         Ok(c)
     }

@@ -44,7 +44,7 @@ pub fn rotation(q: &Quat) -> Matrix3<f64> {
 
 /// `dq/dt = q (x) (0, omega) / 2` for a body-frame angular velocity.
 #[inline]
-fn quat_rate(q: &Quat, w: &Vector3<f64>) -> Quat {
+pub fn quat_rate(q: &Quat, w: &Vector3<f64>) -> Quat {
     0.5 * Quat::new(
         -q[1] * w[0] - q[2] * w[1] - q[3] * w[2],
         q[0] * w[0] + q[2] * w[2] - q[3] * w[1],
@@ -142,6 +142,27 @@ pub struct SpatialKinematics<const M: usize> {
     pub jac: SMatrix<f64, M, 6>,
     /// Rotation matrix of the pose.
     pub rot: Matrix3<f64>,
+}
+
+impl<const M: usize> SpatialKinematics<M> {
+    /// Time derivative of the Jacobian at the twist `[v, omega_body]`.
+    pub fn jac_dot(&self, v: &Vector3<f64>, w_body: &Vector3<f64>) -> SMatrix<f64, M, 6> {
+        let w = self.rot * w_body;
+        let mut jd = SMatrix::<f64, M, 6>::zeros();
+        for i in 0..M {
+            let (s, e, l) = (self.units[i], self.arms[i], self.lengths[i]);
+            let ed = w.cross(&e);
+            let bd = v + ed;
+            let sd = (bd - s * s.dot(&bd)) / l;
+            let m = self.rot.transpose() * e.cross(&s);
+            let md = -w_body.cross(&m) + self.rot.transpose() * (ed.cross(&s) + e.cross(&sd));
+            for c in 0..3 {
+                jd[(i, c)] = sd[c];
+                jd[(i, c + 3)] = md[c];
+            }
+        }
+        jd
+    }
 }
 
 impl<const M: usize> SpatialRobot<M> {
@@ -471,6 +492,26 @@ mod tests {
         let fd = (step(1.0) - step(-1.0)) / (2.0 * h);
         let err = (fd - k.jac * twist).amax();
         assert!(err < 1e-8, "{err}");
+    }
+
+    #[test]
+    fn jacobian_derivative_matches_finite_differences() {
+        let (truth, _) = ipanema2();
+        let p = Vector3::new(0.3, -0.2, 3.2);
+        let quat = Quat::new(0.98, 0.1, -0.05, 0.15).normalize();
+        let (v, w) = (Vector3::new(0.3, -0.2, 0.1), Vector3::new(0.4, -0.3, 0.2));
+        let jd = truth.kinematics(&p, &quat).jac_dot(&v, &w);
+        let h = 1e-6;
+        let at = |sign: f64| {
+            truth
+                .kinematics(
+                    &(p + v * (sign * h)),
+                    &(quat + quat_rate(&quat, &w) * (sign * h)),
+                )
+                .jac
+        };
+        let err = ((at(1.0) - at(-1.0)) / (2.0 * h) - jd).amax();
+        assert!(err < 1e-7, "{err}");
     }
 
     #[test]

@@ -102,3 +102,88 @@ def min_norm_tensions(W, f, lo):
             if best is None or np.linalg.norm(t) < np.linalg.norm(best) - 1e-12:
                 best = t
     return best
+
+
+def quat_mul(a, b):
+    w1, v1 = a[0], np.asarray(a[1:])
+    w2, v2 = b[0], np.asarray(b[1:])
+    return np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
+
+
+def rotvec(q):
+    """Rotation vector of a unit quaternion (shortest rotation)."""
+    q = q / np.linalg.norm(q)
+    if q[0] < 0:
+        q = -q
+    s = np.linalg.norm(q[1:])
+    if s < 1e-15:
+        return 2.0 * q[1:]
+    return 2.0 * np.arctan2(s, q[0]) * q[1:] / s
+
+
+def case_s(t, home):
+    w1, w2 = 0.2 * np.pi, 0.1 * np.pi
+    on = 1.0 if t >= 2.5 else 0.0
+    psi = 0.1 * np.sin(w1 * t)
+    pos = home + np.array([0.5 * np.cos(w1 * t) * on, 0.5 * np.sin(w1 * t), 0.2 * np.sin(w2 * t)])
+    vel = np.array([-0.5 * w1 * np.sin(w1 * t) * on, 0.5 * w1 * np.cos(w1 * t), 0.2 * w2 * np.cos(w2 * t)])
+    acc = np.array([-0.5 * w1**2 * np.cos(w1 * t) * on, -0.5 * w1**2 * np.sin(w1 * t),
+                    -0.2 * w2**2 * np.sin(w2 * t)])
+    quat = np.array([np.cos(psi / 2), 0, 0, np.sin(psi / 2)])
+    om = np.array([0, 0, 0.1 * w1 * np.cos(w1 * t)])
+    al = np.array([0, 0, -0.1 * w1**2 * np.sin(w1 * t)])
+    return pos, vel, acc, quat, om, al
+
+
+class Composite:
+    """The composite law on the nominal model, written from docs/spatial_mode.md."""
+
+    def __init__(self, model: Spatial, t_min, kv=70.0, fast=True):
+        tr = lambda a, b: np.array([a, a, a, b, b, b], float)  # noqa: E731
+        self.md, self.t_min, self.kv, self.fast = model, t_min, kv, fast
+        self.lam = np.full(6, 10.0)
+        self.k, self.gamma, self.eps = tr(2.0, 1.0), tr(0.25, 0.05), tr(0.05, 0.1)
+        self.rho = tr(0.1, 0.01)
+        self.rho_min, self.rho_max = 1e-3, 5.0
+
+    def jdot(self, p, q, v, w, h=1e-7):
+        """dJ/dt by central differences along the motion (a different route
+        from the core's analytic derivative)."""
+        qd = 0.5 * np.concatenate([[-q[1:] @ w], q[0] * w + np.cross(q[1:], w)])
+        jp = self.md.lengths(p + h * v, q + h * qd)[1]
+        jm = self.md.lengths(p - h * v, q - h * qd)[1]
+        return (jp - jm) / (2 * h)
+
+    def update(self, x, ref, dt):
+        md = self.md
+        p, q, v, w, th, thd = md.unpack(x)
+        pos, vel, acc, qref, om, al = ref
+        R = rot(q)
+        _, J = md.lengths(p, q)
+        ww = R @ w
+        pe, ve = p - pos, v - vel
+        er = rotvec(quat_mul(q, qref * np.array([1, -1, -1, -1])))
+        we = ww - om
+        lp, lo = self.lam[:3], self.lam[3:]
+        S = np.concatenate([ve + lp * pe, R.T @ (we + lo * er)])
+        vr, ar = vel - lp * pe, acc - lp * ve
+        wr = R.T @ (om - lo * er)
+        alr = R.T @ (al - lo * we) - np.cross(w, wr)
+        xr, xrd = np.concatenate([vr, wr]), np.concatenate([vr * 0 + ar, alr])
+        r = md.r
+        Mp = np.zeros((6, 6))
+        Mp[:3, :3] = md.m * np.eye(3)
+        Mp[3:, 3:] = md.I
+        Jd = self.jdot(p, q, v, w)
+        meq = r * Mp @ xrd + J.T @ (md.Im * (J @ xrd)) / r
+        ceq = r * np.concatenate([np.zeros(3), np.cross(xr[3:], md.I @ w)]) + J.T @ (md.Im * (Jd @ xr)) / r
+        neq = r * np.array([0, 0, md.m * md.g, 0, 0, 0])
+        F = meq + ceq + neq - (self.k + self.rho) * np.tanh(S / self.eps)
+        t = min_norm_tensions(J.T, -F / r, self.t_min)
+        u = -r * t
+        if self.fast:
+            u = u + self.kv * (J @ np.concatenate([v, w]) - r * thd)
+        a = np.abs(S)
+        sgn = np.sign(a - self.eps)
+        self.rho = np.clip(self.rho + dt * a * sgn * self.rho / self.gamma, self.rho_min, self.rho_max)
+        return u

@@ -7,7 +7,7 @@ import pytest
 import cdpr_env
 from cdpr_env import _core
 
-from numpy_spatial import Spatial, min_norm_tensions
+from numpy_spatial import Composite, Spatial, case_s, min_norm_tensions
 
 ID = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -99,3 +99,45 @@ def test_bad_torque_schedules_are_refused_by_name():
         _core.open_loop("ipanema2", np.zeros((4, 16))[:, ::2])
     with pytest.raises(cdpr_env.InvalidParameterError, match="2-D"):
         cdpr_env.open_loop("ipanema2", np.zeros(8))
+
+
+def test_case_s_composite_is_stable_and_the_fast_term_decides_it():
+    r = cdpr_env.simulate("S", "composite", robot="ipanema2")
+    m = r.metrics()
+    assert not m["diverged"] and m["t_end"] > 19.99
+    assert m["min_tension"] > 0.0 and m["infeasible_periods"] == 0
+    assert max(m["rms_position_error_after_5s"]) < 0.01 and m["rms_orientation_error_after_5s"] < 0.01
+    # Without the fast term the same law loses the platform within seconds.
+    bare = cdpr_env.simulate_robot("ipanema2", "S", "adaptive_robust")
+    assert bare.diverged is not None and bare.t[-1] < 5.0
+
+
+def test_composite_law_agrees_with_the_reference_over_two_seconds():
+    d = cdpr_env.robot_description("ipanema2")
+    plant, model = Spatial(d, "true"), Spatial(d, "nominal")
+    ctrl = Composite(model, d["t_min"])
+    core = cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=2.0, dt=5e-4)
+    x = np.concatenate([plant.home, ID, np.zeros(6), core.q[0], np.zeros(8)])
+    worst = 0.0
+    for k in range(len(core.t)):
+        worst = max(worst, np.abs(x[:7] - core.pose[k]).max(), np.abs(x[13:21] - core.q[k]).max())
+        u = ctrl.update(x, case_s(core.t[k], plant.home), 1e-3)
+        if k < 5:
+            np.testing.assert_allclose(core.u[k], u, rtol=1e-6, atol=1e-9)
+        for _ in range(2):
+            x = plant.rk4(x, u, 5e-4)
+    assert worst < 1e-6, worst
+    # The platform moved along the reference (y moves at 0.16 m/s from t = 0).
+    assert core.pose[-1, 1] > 0.2
+
+
+def test_planar_robot_file_in_simulate_is_paper_mode():
+    a = cdpr_env.simulate("B", robot="kntu_planar", duration=3.0)
+    b = cdpr_env.simulate("B", duration=3.0)
+    np.testing.assert_array_equal(a.state, b.state)
+    with pytest.raises(cdpr_env.InvalidParameterError, match="planar"):
+        cdpr_env.simulate("S", robot="kntu_planar")
+    with pytest.raises(cdpr_env.UnknownParameterError, match="controller"):
+        cdpr_env.simulate("S", "composite_pid", robot="ipanema2")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="settings"):
+        cdpr_env.simulate("S", robot="ipanema2", settings={"plant.m": 3})

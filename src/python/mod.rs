@@ -834,6 +834,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gain_bounds, m)?)?;
     m.add_function(wrap_pyfunction!(robot::robot_description, m)?)?;
     m.add_function(wrap_pyfunction!(robot::open_loop, m)?)?;
+    m.add_function(wrap_pyfunction!(robot::spatial_simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(robot::planar_settings, m)?)?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;

@@ -118,3 +118,50 @@ pub(crate) fn open_loop<'py>(
     d.set_item("diverged", run.diverged)?;
     Ok(d)
 }
+
+/// Case S on a spatial robot under `controller`; a dict of arrays.
+#[pyfunction]
+#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0))]
+pub(crate) fn spatial_simulate<'py>(
+    py: Python<'py>,
+    robot: &str,
+    controller: &str,
+    duration: f64,
+    stiffness: Option<f64>,
+    dt: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let f = load(robot)?;
+    if f.kind != Kind::Spatial {
+        return Err(to_py(CdprError::invalid(
+            "robot",
+            format!("{} is a planar robot: Case S needs a spatial one", f.name),
+        )));
+    }
+    let controller = controller.to_string();
+    let run = py
+        .detach(|| crate::spatial_control::run_case_s(&f, &controller, duration, stiffness, dt))
+        .map_err(to_py)?;
+    let rows = run.t.len();
+    let m = run.cables;
+    let d = PyDict::new(py);
+    let mat = |v: Vec<f64>, w: usize| PyArray1::from_vec(py, v).reshape([rows, w]);
+    d.set_item("t", PyArray1::from_vec(py, run.t))?;
+    d.set_item("pose", mat(run.pose, 7)?)?;
+    d.set_item("pose_ref", mat(run.pose_ref, 7)?)?;
+    d.set_item("q", mat(run.q, m)?)?;
+    d.set_item("tension", mat(run.tension, m)?)?;
+    d.set_item("u", mat(run.u, m)?)?;
+    d.set_item("rho", mat(run.rho, 6)?)?;
+    d.set_item("feasible", PyArray1::from_vec(py, run.feasible))?;
+    d.set_item("substeps", run.substeps)?;
+    d.set_item("diverged", run.diverged)?;
+    Ok(d)
+}
+
+/// A planar robot file as the planar core's settings, `[(name, values)]`.
+#[pyfunction]
+pub(crate) fn planar_settings(robot: &str) -> PyResult<Vec<(String, Vec<f64>)>> {
+    let f = load(robot)?;
+    f.planar_config(f.truth.stiffness[0]).map_err(to_py)?;
+    Ok(f.planar_settings())
+}

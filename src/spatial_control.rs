@@ -1,0 +1,411 @@
+//! The composite law (paper eqs 4-9) and its adaptive-robust baseline on a
+//! spatial robot, the Case S reference, and the closed-loop run
+//! (docs/spatial_mode.md).
+//!
+//! Coordinates: the generalised velocity is the twist `xi = [v (world),
+//! omega (body)]` and the generalised force `[F (world), M (body)]`, in which
+//! the cables act as `-J^T t`. The rigid-cable reduction of the plant (as eq.
+//! 10 for the planar robot) is `Meq xi' + Ceq xi + Neq = J^T u` with
+//! `Meq = r Mp + J^T Im J / r`, `Ceq xi_r = r C(omega) xi_r + J^T Im Jdot xi_r / r`,
+//! `Neq = r [0, 0, m g, 0, 0, 0]`, `Mp = diag(m I3, I)` and the gyroscopic term
+//! `C(omega) xi_r = [0, omega_r x I omega]` (the factorisation with
+//! `Mp' - 2C` skew-symmetric, `C(omega) omega = omega x I omega`).
+//!
+//! Errors: position `p - p_d`; orientation, the rotation vector `e_R` of
+//! `R R_d^T` (world frame); angular velocity `R omega - omega_d` (world). The
+//! sliding surface is `S = xi_err + Lambda [p_err, e_R]`, its angular half
+//! rotated into the body frame so that it lives in the generalised
+//! coordinates; the robust term and law (9) act on its six entries.
+
+use nalgebra::{SVector, Vector3, Vector6};
+
+use crate::error::{CdprError, Result};
+use crate::robot_file::RobotFile;
+use crate::spatial::{self, Quat, SpatialPlant, SpatialRobot, SpatialState};
+use crate::tension;
+
+/// Gains of the spatial composite law; six-vectors are `[x, y, z, rx, ry, rz]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpatialGains {
+    /// Fast-term gain `Kv` (N m s/m), one per drum.
+    pub kv: f64,
+    pub lambda: Vector6<f64>,
+    pub k: Vector6<f64>,
+    pub gamma: Vector6<f64>,
+    pub eps: Vector6<f64>,
+    pub rho0: Vector6<f64>,
+    pub rho_min: Vector6<f64>,
+    pub rho_max: Vector6<f64>,
+}
+
+impl SpatialGains {
+    /// The IPAnema 2 defaults (docs/spatial_mode.md, "Controller"): Table 1's
+    /// `Lambda`, `k`, `Gamma`, `eps` and `rho0` per axis type (translations
+    /// like the paper's `x`, `y`; rotations like its `phi`), bounded
+    /// adaptation as in `CableRobot-v1`, and `Kv` for critical damping of the
+    /// drum-cable mode at the nominal stiffness:
+    /// `Kv = 2 sqrt(r^2 K / Im) Im / r` (70 at `K = 5e4`, `Im = 0.024`).
+    pub fn ipanema2() -> Self {
+        let tr = |a: f64, b: f64| Vector6::new(a, a, a, b, b, b);
+        SpatialGains {
+            kv: 70.0,
+            lambda: Vector6::repeat(10.0),
+            k: tr(2.0, 1.0),
+            gamma: tr(0.25, 0.05),
+            eps: tr(0.05, 0.1),
+            rho0: tr(0.1, 0.01),
+            rho_min: Vector6::repeat(1e-3),
+            rho_max: Vector6::repeat(5.0),
+        }
+    }
+}
+
+/// A spatial reference: position, velocity, acceleration (world), and
+/// orientation, angular velocity and acceleration (world).
+#[derive(Debug, Clone, Copy)]
+pub struct SpatialReference {
+    pub pos: Vector3<f64>,
+    pub vel: Vector3<f64>,
+    pub acc: Vector3<f64>,
+    pub quat: Quat,
+    pub omega: Vector3<f64>,
+    pub alpha: Vector3<f64>,
+}
+
+/// Case S (docs/spatial_mode.md): `x_d = 0.5 cos(0.2 pi t) u_s(t - 2.5)`,
+/// `y_d = 0.5 sin(0.2 pi t)`, `z_d = home_z + 0.2 sin(0.1 pi t)`, a rotation
+/// `psi_d = 0.1 sin(0.2 pi t)` about `z`; derivatives analytic.
+pub fn case_s(t: f64, home: &Vector3<f64>) -> SpatialReference {
+    use std::f64::consts::PI;
+    let w1 = 0.2 * PI;
+    let w2 = 0.1 * PI;
+    let on = if t >= 2.5 { 1.0 } else { 0.0 };
+    let (s1, c1) = (w1 * t).sin_cos();
+    let (s2, c2) = (w2 * t).sin_cos();
+    let psi = 0.1 * s1;
+    let (sp, cp) = (0.5 * psi).sin_cos();
+    SpatialReference {
+        pos: Vector3::new(home.x + 0.5 * c1 * on, home.y + 0.5 * s1, home.z + 0.2 * s2),
+        vel: Vector3::new(-0.5 * w1 * s1 * on, 0.5 * w1 * c1, 0.2 * w2 * c2),
+        acc: Vector3::new(
+            -0.5 * w1 * w1 * c1 * on,
+            -0.5 * w1 * w1 * s1,
+            -0.2 * w2 * w2 * s2,
+        ),
+        quat: Quat::new(cp, 0.0, 0.0, sp),
+        omega: Vector3::new(0.0, 0.0, 0.1 * w1 * c1),
+        alpha: Vector3::new(0.0, 0.0, -0.1 * w1 * w1 * s1),
+    }
+}
+
+/// The controller's output for one period.
+#[derive(Debug, Clone, Copy)]
+pub struct SpatialOutput<const M: usize> {
+    pub u: SVector<f64, M>,
+    pub commanded_tension: SVector<f64, M>,
+    /// `false` when no tensions in `[t_min, t_max]` realise `F`.
+    pub feasible: bool,
+}
+
+/// The composite law (`fast_term`) or the adaptive robust baseline.
+#[derive(Debug, Clone, Copy)]
+pub struct SpatialComposite<const M: usize> {
+    model: SpatialRobot<M>,
+    pub gains: SpatialGains,
+    fast_term: bool,
+    pub rho: Vector6<f64>,
+    t_min: f64,
+    t_max: f64,
+}
+
+impl<const M: usize> SpatialComposite<M> {
+    pub fn new(
+        model: SpatialRobot<M>,
+        gains: SpatialGains,
+        fast_term: bool,
+        t_min: f64,
+        t_max: f64,
+    ) -> Self {
+        SpatialComposite {
+            model,
+            gains,
+            fast_term,
+            rho: gains.rho0,
+            t_min,
+            t_max,
+        }
+    }
+
+    /// Torques for the measured state `m` (exact pose and rates, drum
+    /// encoders) against `r`; then law (9) over one period `dt`.
+    pub fn update(
+        &mut self,
+        m: &SpatialState<M>,
+        r: &SpatialReference,
+        dt: f64,
+    ) -> SpatialOutput<M> {
+        let g = &self.gains;
+        let md = &self.model;
+        let k = md.kinematics(&m.p, &m.quat);
+        let rot = k.rot;
+        let ww = rot * m.w;
+        let p_err = m.p - r.pos;
+        let v_err = m.v - r.vel;
+        let e_r = spatial::orientation_error(&m.quat, &r.quat);
+        let w_err = ww - r.omega;
+        let lam_p = Vector3::new(g.lambda[0], g.lambda[1], g.lambda[2]);
+        let lam_o = Vector3::new(g.lambda[3], g.lambda[4], g.lambda[5]);
+        let s_ang_w = w_err + lam_o.component_mul(&e_r);
+        let s_lin = v_err + lam_p.component_mul(&p_err);
+        let s_ang = rot.transpose() * s_ang_w;
+        let s = Vector6::new(s_lin[0], s_lin[1], s_lin[2], s_ang[0], s_ang[1], s_ang[2]);
+        // Reference twist and its rate, world, then in the generalised frame.
+        let vr = r.vel - lam_p.component_mul(&p_err);
+        let ar = r.acc - lam_p.component_mul(&v_err);
+        let wr_w = r.omega - lam_o.component_mul(&e_r);
+        let alr_w = r.alpha - lam_o.component_mul(&w_err);
+        let wr = rot.transpose() * wr_w;
+        let alr = rot.transpose() * alr_w - m.w.cross(&wr);
+        let xr = Vector6::new(vr[0], vr[1], vr[2], wr[0], wr[1], wr[2]);
+        let xrd = Vector6::new(ar[0], ar[1], ar[2], alr[0], alr[1], alr[2]);
+        let jd = k.jac_dot(&m.v, &m.w);
+        let rr = md.r;
+        let mp = |x: &Vector6<f64>| -> Vector6<f64> {
+            let a = md.inertia * Vector3::new(x[3], x[4], x[5]);
+            Vector6::new(md.m * x[0], md.m * x[1], md.m * x[2], a[0], a[1], a[2])
+        };
+        let meq = mp(&xrd) * rr + k.jac.tr_mul(&md.im.component_mul(&(k.jac * xrd))) / rr;
+        let gyro = Vector3::new(xr[3], xr[4], xr[5]).cross(&(md.inertia * m.w));
+        let ceq = Vector6::new(0.0, 0.0, 0.0, gyro[0], gyro[1], gyro[2]) * rr
+            + k.jac.tr_mul(&md.im.component_mul(&(jd * xr))) / rr;
+        let neq = Vector6::new(0.0, 0.0, md.m * md.g * rr, 0.0, 0.0, 0.0);
+        let kd = g.k + self.rho;
+        let robust = Vector6::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
+        let f = meq + ceq + neq - robust;
+        // J^T u = F with u = -r t: tensions with J^T t = -F / r, in bounds.
+        let w = k.jac.transpose();
+        let lo = SVector::<f64, M>::repeat(self.t_min);
+        let hi = SVector::<f64, M>::repeat(self.t_max);
+        let (t, feasible) = match tension::min_norm(&w, &(-f / rr), &lo, &hi) {
+            Ok(d) => (d.tensions, d.feasible),
+            // A singular pose: hold the floor rather than produce NaN; the
+            // divergence check ends such runs.
+            Err(_) => (lo, false),
+        };
+        let mut u = -t * rr;
+        if self.fast_term {
+            let stretch_rate = k.jac * m.twist() - m.qd * rr;
+            u += stretch_rate * g.kv;
+        }
+        for i in 0..6 {
+            let a = s[i].abs();
+            let sgn = if a > g.eps[i] {
+                1.0
+            } else if a < g.eps[i] {
+                -1.0
+            } else {
+                0.0
+            };
+            let rate = a * sgn * self.rho[i] / g.gamma[i];
+            self.rho[i] = (self.rho[i] + dt * rate).clamp(g.rho_min[i], g.rho_max[i]);
+        }
+        SpatialOutput {
+            u,
+            commanded_tension: t,
+            feasible,
+        }
+    }
+}
+
+/// A closed-loop spatial run, one row per control period from `t = 0`.
+#[derive(Debug, Clone, Default)]
+pub struct SpatialRun {
+    pub cables: usize,
+    pub t: Vec<f64>,
+    /// `x, y, z, qw, qx, qy, qz` per row.
+    pub pose: Vec<f64>,
+    pub pose_ref: Vec<f64>,
+    pub q: Vec<f64>,
+    pub tension: Vec<f64>,
+    pub u: Vec<f64>,
+    pub rho: Vec<f64>,
+    /// Per row: the tension distribution was feasible.
+    pub feasible: Vec<bool>,
+    pub substeps: usize,
+    pub diverged: Option<&'static str>,
+}
+
+/// Run `controller` (`composite` or `adaptive_robust`) on Case S for
+/// `duration` s, the plant's cables at `stiffness` (N/m; `None`: the file's).
+pub fn run_case_s(
+    file: &RobotFile,
+    controller: &str,
+    duration: f64,
+    stiffness: Option<f64>,
+    dt: f64,
+) -> Result<SpatialRun> {
+    let fast = match controller {
+        "composite" => true,
+        "adaptive_robust" => false,
+        other => {
+            return Err(CdprError::UnknownChoice {
+                what: "controller for a spatial robot".into(),
+                name: other.into(),
+                expected: "composite, adaptive_robust".into(),
+            })
+        }
+    };
+    if !(duration > 0.0 && duration <= 3600.0) {
+        return Err(CdprError::invalid(
+            "duration",
+            format!("must be in (0, 3600] s, got {duration:?}"),
+        ));
+    }
+    if !(dt >= 0.0 && dt.is_finite()) {
+        return Err(CdprError::invalid(
+            "dt",
+            format!("must be >= 0, got {dt:?}"),
+        ));
+    }
+    match file.cables() {
+        8 => run_m::<8>(file, fast, duration, stiffness, dt),
+        m => Err(CdprError::invalid(
+            &file.source,
+            format!("spatial robots with {m} cables are not supported yet (8 are)"),
+        )),
+    }
+}
+
+fn run_m<const M: usize>(
+    file: &RobotFile,
+    fast: bool,
+    duration: f64,
+    stiffness: Option<f64>,
+    dt: f64,
+) -> Result<SpatialRun> {
+    let (mut truth, nominal) = file.spatial::<M>()?;
+    if let Some(k) = stiffness {
+        if !(k > 0.0 && k.is_finite()) {
+            return Err(CdprError::invalid(
+                "stiffness",
+                format!("must be > 0, got {k:?}"),
+            ));
+        }
+        truth.stiffness = SVector::repeat(k);
+    }
+    let plant = SpatialPlant::new(truth)?;
+    let id = Quat::new(1.0, 0.0, 0.0, 0.0);
+    let (mut s, _) = plant.equilibrium(&truth.home, &id, file.t_min)?;
+    let control_dt = 1e-3;
+    let n = if dt > 0.0 {
+        ((control_dt / dt).round() as usize).max(1)
+    } else {
+        ((control_dt * plant.stiffest_mode(&s) / crate::sim::AUTO_H_OMEGA).ceil() as usize).max(1)
+    };
+    if n > crate::sim::MAX_SUBSTEPS {
+        return Err(CdprError::invalid(
+            if dt > 0.0 { "dt" } else { "stiffness" },
+            format!(
+                "needs {n} RK4 steps per control period (at most {})",
+                crate::sim::MAX_SUBSTEPS
+            ),
+        ));
+    }
+    let h = control_dt / n as f64;
+    let mut ctrl = SpatialComposite::new(
+        nominal,
+        SpatialGains::ipanema2(),
+        fast,
+        file.t_min,
+        file.t_max,
+    );
+    let periods = (duration / control_dt).round() as usize;
+    let mut out = SpatialRun {
+        cables: M,
+        substeps: n,
+        ..Default::default()
+    };
+    let (lo, hi) = {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for a in &truth.anchors {
+            for i in 0..3 {
+                lo[i] = lo[i].min(a[i]);
+                hi[i] = hi[i].max(a[i]);
+            }
+        }
+        (lo, hi)
+    };
+    for k in 0..periods {
+        let t = k as f64 * control_dt;
+        let r = case_s(t, &truth.home);
+        let rho_now = ctrl.rho;
+        let o = ctrl.update(&s, &r, control_dt);
+        out.t.push(t);
+        out.pose.extend_from_slice(s.p.as_slice());
+        out.pose.extend_from_slice(s.quat.as_slice());
+        out.pose_ref.extend_from_slice(r.pos.as_slice());
+        out.pose_ref.extend_from_slice(r.quat.as_slice());
+        out.q.extend_from_slice(s.q.as_slice());
+        out.tension.extend_from_slice(plant.tensions(&s).as_slice());
+        out.u.extend_from_slice(o.u.as_slice());
+        out.rho.extend_from_slice(rho_now.as_slice());
+        out.feasible.push(o.feasible);
+        for _ in 0..n {
+            s = spatial::rk4_step(&plant, &s, &o.u, h);
+        }
+        let reason = if !s.is_finite() {
+            Some("non_finite")
+        } else if (0..3).any(|i| s.p[i] < lo[i] || s.p[i] > hi[i]) {
+            Some("left_workspace")
+        } else if spatial::orientation_error(&s.quat, &id).norm() > std::f64::consts::FRAC_PI_2 {
+            Some("rotation_beyond_pi_over_2")
+        } else {
+            None
+        };
+        if reason.is_some() {
+            out.diverged = reason;
+            break;
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn case_s_derivatives_are_consistent() {
+        let home = Vector3::new(0.0, 0.0, 3.5);
+        for &t in &[0.7, 3.3, 11.0] {
+            let h = 1e-6;
+            let (a, b, c) = (case_s(t - h, &home), case_s(t, &home), case_s(t + h, &home));
+            assert!(((c.pos - a.pos) / (2.0 * h) - b.vel).amax() < 1e-6);
+            assert!(((c.vel - a.vel) / (2.0 * h) - b.acc).amax() < 1e-6);
+            let e = spatial::orientation_error(&c.quat, &a.quat) / (2.0 * h);
+            assert!((e - b.omega).amax() < 1e-6);
+            assert!(((c.omega - a.omega) / (2.0 * h) - b.alpha).amax() < 1e-6);
+        }
+        let r0 = case_s(0.0, &home);
+        assert_eq!(r0.pos, home);
+    }
+
+    #[test]
+    fn composite_tracks_case_s_with_every_cable_in_tension() {
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        let run = run_case_s(&f, "composite", 20.0, None, 0.0).unwrap();
+        assert!(run.diverged.is_none(), "{:?}", run.diverged);
+        assert_eq!(run.t.len(), 20_000);
+        assert!(run.tension.iter().all(|&t| t > 0.0));
+        // After the transient the position error stays within a centimetre.
+        let worst = (5000..20_000)
+            .map(|k| {
+                (0..3)
+                    .map(|i| (run.pose[7 * k + i] - run.pose_ref[7 * k + i]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 0.01, "{worst}");
+    }
+}
