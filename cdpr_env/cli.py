@@ -41,7 +41,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"cdpr-sim {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="run one controller on one case")
-    s.add_argument("--case", choices=["A", "B"], default="A")
+    s.add_argument("--case", choices=["A", "B", "S"], default=None,
+                   help="A or B (planar, the default A), S (a spatial robot's reference case)")
+    s.add_argument("--robot", default=None, metavar="NAME|FILE",
+                   help="kntu_planar, ipanema2 or a robot file (default: paper mode's planar robot)")
     s.add_argument("--controller", choices=CONTROLLERS, default="composite")
     s.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
     s.add_argument("--stiffness", type=float, default=None, help="cable stiffness K in N/m")
@@ -54,6 +57,16 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="reference parameter, e.g. radius=0.1 or centre=0,0,0 (repeatable)")
     s.add_argument("--csv", type=Path, help="write one row per control period")
     s.add_argument("--json", type=Path, help="write the run's metrics")
+    o = sub.add_parser("open-loop", help="hold a torque schedule on a robot's true plant")
+    o.add_argument("--robot", required=True, metavar="NAME|FILE")
+    o.add_argument("--torques", type=Path, metavar="CSV",
+                   help="one row of drum torques (N m) per control period; "
+                        "default: the holding torques for --duration")
+    o.add_argument("--duration", type=float, default=1.0,
+                   help="seconds of holding torques when --torques is not given")
+    o.add_argument("--control-dt", type=float, default=1e-3)
+    o.add_argument("--dt", type=float, default=0.0, help="RK4 step (0: automatic)")
+    o.add_argument("--csv", type=Path, help="write t, the pose, tensions and drum angles per period")
     sub.add_parser("bench", help="benchmarks (from a source checkout); args after 'bench' go to it",
                    add_help=False)
     r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
@@ -85,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "open-loop":
+            return _open_loop(args)
         return _reproduce(args)
     except CdprError as e:
         print(f"cdpr-sim: error: {e}", file=sys.stderr)
@@ -98,18 +113,55 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _simulate(args) -> int:
+    import cdpr_env
     from cdpr_env.io import write_csv, write_json
     from cdpr_env.simulation import simulate
 
-    r = simulate(args.case, args.controller, duration=args.duration,
+    case = args.case
+    if case is None:
+        spatial = (args.robot is not None
+                   and cdpr_env.robot_description(args.robot)["kind"] == "spatial")
+        case = "S" if spatial else "A"
+    r = simulate(case, args.controller, duration=args.duration,
                  stiffness=args.stiffness, settings=_parse_set(args.set),
-                 trajectory=args.trajectory, trajectory_params=dict(_parse_set(args.param)))
+                 trajectory=args.trajectory, trajectory_params=dict(_parse_set(args.param)),
+                 robot=args.robot)
     metrics = r.metrics()
     if args.csv:
         write_csv(args.csv, *r.csv_rows())
     if args.json:
         write_json(args.json, metrics)
     print(json.dumps(metrics, indent=2, allow_nan=False))
+    return 0
+
+
+def _open_loop(args) -> int:
+    import numpy as np
+
+    import cdpr_env
+    from cdpr_env.io import write_csv
+    from cdpr_env.robot import read_torques
+
+    d = cdpr_env.robot_description(args.robot)
+    m = d["cables"]
+    if args.torques is not None:
+        torques = read_torques(args.torques, m)
+    else:
+        if not (args.duration > 0 and args.duration <= 3600):
+            raise InvalidParameterError(
+                f"invalid value for parameter 'duration': must be in (0, 3600] s, got {args.duration}")
+        steps = max(1, int(round(args.duration / args.control_dt)))
+        torques = np.tile(cdpr_env.holding_torques(args.robot), (steps, 1))
+    r = cdpr_env.open_loop(args.robot, torques, control_dt=args.control_dt, dt=args.dt)
+    if args.csv:
+        header = (["t", *r.pose_names] + [f"t{i + 1}" for i in range(m)]
+                  + [f"q{i + 1}" for i in range(m)])
+        write_csv(args.csv, header, np.column_stack([r.t, r.pose, r.tension, r.q]))
+    out = {"robot": d["name"], "periods": len(r.t) - 1, "substeps": r.substeps,
+           "diverged": r.diverged, "final_pose": dict(zip(r.pose_names, r.pose[-1].tolist())),
+           "min_tension": float(r.tension.min()), "max_tension": float(r.tension.max()),
+           "holding_torques": r.holding.tolist()}
+    print(json.dumps(out, indent=2, allow_nan=False))
     return 0
 
 

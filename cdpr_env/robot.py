@@ -77,6 +77,38 @@ def open_loop(robot: str | os.PathLike, torques, control_dt: float = 1e-3,
     return OpenLoopResult(**r)
 
 
+def read_torques(path: str | os.PathLike, cables: int) -> np.ndarray:
+    """A torque schedule from a CSV file: one row of ``cables`` numbers per
+    control period, an optional header line first."""
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as e:
+        raise _core.InvalidParameterError(
+            f"invalid value for parameter 'torques': cannot read {str(path)!r}: {e.strerror}") from None
+    rows = []
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        fields = line.split(",")
+        try:
+            vals = [float(v) for v in fields]
+        except ValueError:
+            if i == 0 and not rows:
+                continue  # a header
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'torques': {path} line {i + 1} is not numbers") from None
+        if len(vals) != cables:
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'torques': {path} line {i + 1} has {len(vals)} "
+                f"values, expected {cables} (one per cable)")
+        rows.append(vals)
+    if not rows:
+        raise _core.InvalidParameterError(
+            f"invalid value for parameter 'torques': {path} has no rows")
+    return np.array(rows, dtype=np.float64)
+
+
 def holding_torques(robot: str | os.PathLike) -> np.ndarray:
     """Drum torques (N m) that hold the true plant at rest at home."""
     n = robot_description(robot)["cables"]
@@ -131,6 +163,19 @@ class RobotResult:
     def orientation_error(self) -> np.ndarray:
         """Angle (rad) of the rotation from the reference orientation."""
         return _angle(self.pose[:, 3:], self.pose_ref[:, 3:])
+
+    def csv_rows(self) -> tuple[list[str], np.ndarray]:
+        """Header and rows of the CSV export: ``t``, the pose, the reference
+        pose (suffix ``_d``), tensions ``t1..tm``, drum angles ``q1..qm``,
+        torques ``u1..um`` and ``rho`` per error axis."""
+        m = self.tension.shape[1]
+        header = (["t", *self.pose_names, *(f"{n}_d" for n in self.pose_names)]
+                  + [f"t{i + 1}" for i in range(m)] + [f"q{i + 1}" for i in range(m)]
+                  + [f"u{i + 1}" for i in range(m)]
+                  + [f"rho_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")])
+        data = np.column_stack([self.t, self.pose, self.pose_ref, self.tension, self.q, self.u,
+                                self.rho])
+        return header, data
 
     def metrics(self) -> dict[str, Any]:
         """Position RMS and max error per axis (m) and orientation error angle

@@ -92,3 +92,39 @@ def test_version_and_trajectory_options(capsys):
     assert main(["simulate", "--trajectory", "circle", "--param", "radus=0.1", "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "trajectory.radus" in err
+
+
+def test_spatial_robot_on_the_command_line(tmp_path, capsys):
+    csv_path = tmp_path / "s.csv"
+    assert main(["simulate", "--robot", "ipanema2", "--duration", "6", "--csv", str(csv_path)]) == 0
+    m = json.loads(capsys.readouterr().out)
+    assert m["diverged"] is False and len(m["rms_position_error_after_5s"]) == 3
+    rows = list(csv.reader(csv_path.read_text().splitlines()))
+    assert rows[0][:8] == ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] and "qz_d" in rows[0]
+    assert [c for c in rows[0] if c.startswith("q") and c[1:].isdigit()] == [f"q{i}" for i in range(1, 9)]
+    assert len(rows) == 6000 + 1
+    tension = np.array([[float(r[rows[0].index(f"t{i}")]) for i in range(1, 9)] for r in rows[1:]])
+    assert math.isclose(tension.min(), m["min_tension"], rel_tol=1e-12)
+
+
+def test_open_loop_on_the_command_line(tmp_path, capsys):
+    out = tmp_path / "o.csv"
+    assert main(["open-loop", "--robot", "ipanema2", "--duration", "0.1", "--csv", str(out)]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["periods"] == 100 and r["diverged"] is None and abs(r["final_pose"]["z"] - 3.5) < 1e-9
+    hold = r["holding_torques"]
+    sched = tmp_path / "torques.csv"
+    sched.write_text("u1,u2,u3,u4,u5,u6,u7,u8\n" + "\n".join(",".join(map(repr, hold)) for _ in range(50)))
+    assert main(["open-loop", "--robot", "ipanema2", "--torques", str(sched)]) == 0
+    assert json.loads(capsys.readouterr().out)["periods"] == 50
+    sched.write_text("1,2,3\n")
+    bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "open-loop", "--robot", "ipanema2",
+                          "--torques", str(sched), "--csv", str(tmp_path / "never.csv")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "torques" in bad.stderr
+    assert not (tmp_path / "never.csv").exists()
+    for argv, word in [(["simulate", "--robot", str(tmp_path / "none.toml")], "robot"),
+                       (["simulate", "--robot", "ipanema2", "--controller", "composite_ctc"],
+                        "controller")]:
+        bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", *argv], capture_output=True, text=True)
+        assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and word in bad.stderr, bad.stderr
