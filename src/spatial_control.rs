@@ -116,6 +116,8 @@ pub struct SpatialComposite<const M: usize> {
     pub rho: Vector6<f64>,
     t_min: f64,
     t_max: f64,
+    /// The tension distribution's active bounds last period (a warm start).
+    active: tension::ActiveSet,
 }
 
 impl<const M: usize> SpatialComposite<M> {
@@ -133,6 +135,7 @@ impl<const M: usize> SpatialComposite<M> {
             rho: gains.rho0,
             t_min,
             t_max,
+            active: tension::ActiveSet::default(),
         }
     }
 
@@ -186,7 +189,8 @@ impl<const M: usize> SpatialComposite<M> {
         let w = k.jac.transpose();
         let lo = SVector::<f64, M>::repeat(self.t_min);
         let hi = SVector::<f64, M>::repeat(self.t_max);
-        let (t, feasible) = match tension::min_norm(&w, &(-f / rr), &lo, &hi) {
+        let (t, feasible) = match tension::min_norm_warm(&w, &(-f / rr), &lo, &hi, &mut self.active)
+        {
             Ok(d) => (d.tensions, d.feasible),
             // A singular pose: hold the floor rather than produce NaN; the
             // divergence check ends such runs.

@@ -20,6 +20,9 @@ use nalgebra::{SMatrix, SVector};
 /// Largest redundancy `m - n` handled (face sets of at most this many bounds).
 pub const MAX_REDUNDANCY: usize = 4;
 
+/// Most cables handled.
+pub const MAX_CABLES: usize = 16;
+
 /// Relative tolerance on the bounds when a candidate is tested for feasibility.
 const FEAS_TOL: f64 = 1e-9;
 
@@ -50,7 +53,31 @@ pub fn min_norm<const N: usize, const M: usize>(
     lo: &SVector<f64, M>,
     hi: &SVector<f64, M>,
 ) -> Result<Distribution<M>, TensionError> {
-    if M <= N || M - N > MAX_REDUNDANCY {
+    min_norm_warm(w, f, lo, hi, &mut ActiveSet::default())
+}
+
+/// The bounds active at a solution: tried first by [`min_norm_warm`], which
+/// replaces it with the new solution's (a controller keeps one across
+/// periods, where the active set seldom changes).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ActiveSet {
+    len: usize,
+    idx: [usize; MAX_REDUNDANCY],
+}
+
+/// As [`min_norm`], trying the bounds of `hint` first. A candidate that is
+/// feasible and whose multipliers all have the sign of an active inequality
+/// satisfies the KKT conditions of this strictly convex problem, so it is the
+/// optimum: the search stops there (and the result does not depend on
+/// `hint`, up to round-off in the last bits).
+pub fn min_norm_warm<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+    hint: &mut ActiveSet,
+) -> Result<Distribution<M>, TensionError> {
+    if M <= N || M - N > MAX_REDUNDANCY || M > MAX_CABLES {
         return Err(TensionError::Redundancy);
     }
     let d = M - N;
@@ -82,51 +109,74 @@ pub fn min_norm<const N: usize, const M: usize>(
         basis[k] = best.1;
     }
     // Constraint j < M: N_j l <= hi_j - tp_j; j >= M: -N_j l <= tp_j - lo_j.
-    let row = |j: usize| -> [f64; MAX_REDUNDANCY] {
-        let (i, sign) = if j < M { (j, 1.0) } else { (j - M, -1.0) };
-        let mut a = [0.0; MAX_REDUNDANCY];
-        for (k, ak) in a.iter_mut().enumerate().take(d) {
-            *ak = sign * basis[k][i];
+    // Rows and right-hand sides are laid out once; 2 M <= 2 * MAX_CABLES.
+    assert!(M <= MAX_CABLES, "at most {MAX_CABLES} cables");
+    let mut rows = [[0.0; MAX_REDUNDANCY]; 2 * MAX_CABLES];
+    let mut rhs = [0.0; 2 * MAX_CABLES];
+    for i in 0..M {
+        for k in 0..d {
+            rows[i][k] = basis[k][i];
+            rows[i + M][k] = -basis[k][i];
         }
-        a
-    };
-    let rhs = |j: usize| -> f64 {
-        if j < M {
-            hi[j] - tp[j]
-        } else {
-            tp[j - M] - lo[j - M]
-        }
-    };
+        rhs[i] = hi[i] - tp[i];
+        rhs[i + M] = tp[i] - lo[i];
+    }
     let scale = lo
         .iter()
         .chain(hi.iter())
         .filter(|v| v.is_finite())
         .fold(1.0f64, |s, v| s.max(v.abs()));
+    let tol = FEAS_TOL * scale;
     let feasible = |l: &[f64; MAX_REDUNDANCY]| -> bool {
         (0..2 * M).all(|j| {
-            let a = row(j);
-            let lhs: f64 = (0..d).map(|k| a[k] * l[k]).sum();
-            lhs <= rhs(j) + FEAS_TOL * scale
+            let lhs: f64 = (0..d).map(|k| rows[j][k] * l[k]).sum();
+            lhs <= rhs[j] + tol
         })
     };
     let mut best: Option<([f64; MAX_REDUNDANCY], f64)> = None;
+    // Multipliers of active inequalities must be >= 0, i.e. mu <= 0 here
+    // (l = A_S^T mu and l + A_S^T nu = 0).
+    let kkt = |mu: &[f64; MAX_REDUNDANCY], k: usize| mu.iter().take(k).all(|&m| m <= 1e-9);
+    let mut found: Option<[f64; MAX_REDUNDANCY]> = None;
+    if feasible(&[0.0; MAX_REDUNDANCY]) {
+        found = Some([0.0; MAX_REDUNDANCY]);
+        *hint = ActiveSet::default();
+    } else if (1..=d).contains(&hint.len) && hint.idx[..hint.len].iter().all(|&j| j < 2 * M) {
+        if let Some((l, mu)) = project(&hint.idx[..hint.len], &rows, &rhs, d) {
+            if kkt(&mu, hint.len) && feasible(&l) {
+                found = Some(l);
+            }
+        }
+    }
     let mut set = [0usize; MAX_REDUNDANCY];
-    for k in 0..=d {
+    'search: for k in 1..=d {
+        if found.is_some() {
+            break;
+        }
         // Every increasing k-subset of the 2M bounds.
         for (s, v) in set.iter_mut().enumerate().take(k) {
             *v = s;
         }
         loop {
-            if let Some(l) = project(&set[..k], &row, &rhs, d) {
+            if let Some((l, mu)) = project(&set[..k], &rows, &rhs, d) {
                 let norm: f64 = l.iter().map(|v| v * v).sum();
                 if best.is_none_or(|(_, b)| norm < b) && feasible(&l) {
                     best = Some((l, norm));
+                    if kkt(&mu, k) {
+                        hint.len = k;
+                        hint.idx[..k].copy_from_slice(&set[..k]);
+                        found = Some(l);
+                        break 'search;
+                    }
                 }
             }
             if !next_subset(&mut set[..k], 2 * M) {
                 break;
             }
         }
+    }
+    if let Some(l) = found {
+        best = Some((l, 0.0));
     }
     match best {
         Some((l, _)) => {
@@ -148,47 +198,76 @@ pub fn min_norm<const N: usize, const M: usize>(
 }
 
 /// Projection of the origin onto `{l : a_j l = b_j, j in set}` (`None` when
-/// the bounds in `set` are linearly dependent).
+/// the bounds in `set` are linearly dependent). One and two bounds (every set
+/// for redundancy two) in closed form, more through a small LU.
 fn project(
     set: &[usize],
-    row: &dyn Fn(usize) -> [f64; MAX_REDUNDANCY],
-    rhs: &dyn Fn(usize) -> f64,
+    rows: &[[f64; MAX_REDUNDANCY]; 2 * MAX_CABLES],
+    rhs: &[f64; 2 * MAX_CABLES],
     d: usize,
-) -> Option<[f64; MAX_REDUNDANCY]> {
-    let k = set.len();
+) -> Option<([f64; MAX_REDUNDANCY], [f64; MAX_REDUNDANCY])> {
+    let dot = |a: &[f64; MAX_REDUNDANCY], b: &[f64; MAX_REDUNDANCY]| -> f64 {
+        (0..d).map(|c| a[c] * b[c]).sum()
+    };
     let mut l = [0.0; MAX_REDUNDANCY];
-    if k == 0 {
-        return Some(l);
-    }
-    let rows: [[f64; MAX_REDUNDANCY]; MAX_REDUNDANCY] = std::array::from_fn(|i| {
-        if i < k {
-            row(set[i])
-        } else {
-            [0.0; MAX_REDUNDANCY]
+    let mut m = [0.0; MAX_REDUNDANCY];
+    match set.len() {
+        0 => Some((l, m)),
+        1 => {
+            let a = &rows[set[0]];
+            let n = dot(a, a);
+            if n < 1e-12 {
+                return None;
+            }
+            let mu = rhs[set[0]] / n;
+            for c in 0..d {
+                l[c] = a[c] * mu;
+            }
+            m[0] = mu;
+            Some((l, m))
         }
-    });
-    // Gram matrix of the active rows, padded with the identity to 4 x 4.
-    let mut g = SMatrix::<f64, MAX_REDUNDANCY, MAX_REDUNDANCY>::identity();
-    let mut b = SVector::<f64, MAX_REDUNDANCY>::zeros();
-    for i in 0..k {
-        b[i] = rhs(set[i]);
-        for j in 0..k {
-            g[(i, j)] = (0..d).map(|c| rows[i][c] * rows[j][c]).sum();
+        2 => {
+            let (a, b) = (&rows[set[0]], &rows[set[1]]);
+            let (g11, g12, g22) = (dot(a, a), dot(a, b), dot(b, b));
+            let det = g11 * g22 - g12 * g12;
+            // Dependent rows (one cable's upper and lower bound, or parallel
+            // ones) give a vanishing Gram determinant.
+            if det.abs() < 1e-12 * (g11 * g22).max(1e-300) {
+                return None;
+            }
+            let (r1, r2) = (rhs[set[0]], rhs[set[1]]);
+            let mu1 = (g22 * r1 - g12 * r2) / det;
+            let mu2 = (g11 * r2 - g12 * r1) / det;
+            for c in 0..d {
+                l[c] = a[c] * mu1 + b[c] * mu2;
+            }
+            m[0] = mu1;
+            m[1] = mu2;
+            Some((l, m))
+        }
+        k => {
+            let mut g = SMatrix::<f64, MAX_REDUNDANCY, MAX_REDUNDANCY>::identity();
+            let mut b = SVector::<f64, MAX_REDUNDANCY>::zeros();
+            for i in 0..k {
+                b[i] = rhs[set[i]];
+                for j in 0..k {
+                    g[(i, j)] = dot(&rows[set[i]], &rows[set[j]]);
+                }
+            }
+            let lu = g.lu();
+            if lu.determinant().abs() < 1e-12 {
+                return None;
+            }
+            let mu = lu.solve(&b)?;
+            for i in 0..k {
+                m[i] = mu[i];
+                for c in 0..d {
+                    l[c] += rows[set[i]][c] * mu[i];
+                }
+            }
+            Some((l, m))
         }
     }
-    // Dependent rows (for instance one cable's upper and lower bound) give a
-    // singular Gram matrix; the 1e-12 guards against nearly parallel ones.
-    let lu = g.lu();
-    if lu.determinant().abs() < 1e-12 {
-        return None;
-    }
-    let mu = lu.solve(&b)?;
-    for (i, r) in rows.iter().enumerate().take(k) {
-        for c in 0..d {
-            l[c] += r[c] * mu[i];
-        }
-    }
-    Some(l)
 }
 
 /// Advance `set` to the next increasing subset of `0..n`; `false` after the last.
@@ -252,6 +331,25 @@ mod tests {
             }
         }
         assert!(checked >= 10, "only {checked} feasible problems");
+    }
+
+    #[test]
+    fn warm_start_finds_the_same_optimum() {
+        let mut rng = Rng::new(11);
+        let lo = SVector::<f64, 8>::repeat(10.0);
+        let hi = SVector::<f64, 8>::repeat(400.0);
+        let mut hint = ActiveSet::default();
+        for _ in 0..200 {
+            let (w, f) = random_problem(&mut rng);
+            let cold = min_norm(&w, &f, &lo, &hi).unwrap();
+            // A stale hint from the previous, unrelated problem.
+            let warm = min_norm_warm(&w, &f, &lo, &hi, &mut hint).unwrap();
+            assert_eq!(cold.feasible, warm.feasible);
+            assert!((cold.tensions - warm.tensions).norm() < 1e-9 * cold.tensions.norm());
+            // And the hint now holds this problem's active set.
+            let again = min_norm_warm(&w, &f, &lo, &hi, &mut hint).unwrap();
+            assert!((again.tensions - cold.tensions).norm() < 1e-9 * cold.tensions.norm());
+        }
     }
 
     #[test]
