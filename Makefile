@@ -1,5 +1,5 @@
 # Two entry points, each doing all of its own set-up on a fresh machine:
-#   make demo   - the paper reproduction into results/
+#   make demo   - the paper reproduction into results/, the spatial one into results/ipanema2/
 #   make test   - cargo test + pytest
 # .venv is created when missing and refreshed when pyproject.toml or the Rust
 # sources change, so a warm machine stays quick.
@@ -16,6 +16,7 @@ RUST_SRC := $(shell find src -name '*.rs') Cargo.toml $(wildcard Cargo.lock) $(w
 
 demo: $(BASE_STAMP)
 	$(VENV)/bin/cdpr-sim reproduce --out results
+	$(VENV)/bin/cdpr-sim reproduce --robot ipanema2 --out results/ipanema2
 
 test: test-rust test-python
 

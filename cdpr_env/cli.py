@@ -72,6 +72,8 @@ def _build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
     r.add_argument("--out", type=Path, default=Path("results"))
     r.add_argument("--case", choices=["A", "B", "all"], default="all")
+    r.add_argument("--robot", default=None, metavar="NAME|FILE",
+                   help="a spatial robot (ipanema2): Case S and a stiffness sweep instead of the paper's cases")
     r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a parameter in every run (e.g. sim.dt=1e-4 for paper mode's 0.1 ms stepping)")
     return p
@@ -170,6 +172,24 @@ def _reproduce(args) -> int:
 
     # Fail on an unusable output folder before minutes of simulation, not after.
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.robot is not None:
+        import cdpr_env
+
+        if cdpr_env.robot_description(args.robot)["kind"] == "spatial":
+            from cdpr_env import reproduce_spatial
+
+            if args.set or args.case != "all":
+                raise InvalidParameterError(
+                    "invalid value for parameter 'robot': a spatial reproduction takes no --set or --case")
+            main_runs, sweep = reproduce_spatial.run_all(args.robot, progress=progress_bar)
+            reproduce_spatial.write_outputs(args.robot, main_runs, sweep, args.out)
+            print(reproduce_spatial.summary_markdown(args.robot, main_runs, sweep))
+            print(f"results written to {args.out}/")
+            return 0
+        if args.robot != "kntu_planar":
+            raise InvalidParameterError(
+                "invalid value for parameter 'robot': the paper reproduction runs the paper's robot; "
+                "give a spatial robot or leave --robot out")
     cases = ("A", "B") if args.case == "all" else (args.case,)
     results = run_all(cases, progress=progress_bar, settings=_parse_set(args.set))
     write_outputs(results, args.out)

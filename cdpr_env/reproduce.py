@@ -165,20 +165,10 @@ def summary_markdown(results: dict[str, SimResult]) -> str:
 
 
 def write_outputs(results: dict[str, SimResult], out: Path) -> list[Path]:
-    """Every output file, written first into a staging folder beside ``out``
-    and then moved in with interrupts held off, so that ``out`` never mixes
-    files of two runs (an interrupted run leaves the previous one intact)."""
-    import os
-    import shutil
-    import signal
-    import tempfile
-
+    """Every output file of the paper reproduction (see :func:`publish`)."""
     from cdpr_env import plots
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.staging-"))
-    try:
+    def build(stage: Path) -> list[str]:
         names = []
         for key, r in results.items():
             header, data = r.csv_rows()
@@ -189,6 +179,26 @@ def write_outputs(results: dict[str, SimResult], out: Path) -> list[Path]:
         for name, key, plot in plots.PAPER_FIGURES:
             if key in results:
                 names.append(plot(results[key], stage / name).name)
+        return names
+
+    return publish(out, build)
+
+
+def publish(out: Path, build: Callable[[Path], list[str]]) -> list[Path]:
+    """Run ``build(stage)``, which writes files into a staging folder beside
+    ``out`` and returns their names, then move them into ``out`` with
+    interrupts held off, so that ``out`` never mixes files of two runs (an
+    interrupted run leaves the previous one intact)."""
+    import os
+    import shutil
+    import signal
+    import tempfile
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.staging-"))
+    try:
+        names = build(stage)
         main_thread = threading_main()
         if main_thread:
             old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})

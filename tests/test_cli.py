@@ -128,3 +128,19 @@ def test_open_loop_on_the_command_line(tmp_path, capsys):
                         "controller")]:
         bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", *argv], capture_output=True, text=True)
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and word in bad.stderr, bad.stderr
+
+
+def test_spatial_reproduction_writes_its_outputs(tmp_path):
+    out = tmp_path / "ipanema2"
+    assert main(["reproduce", "--robot", "ipanema2", "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"S_composite.csv", "S_adaptive_robust.csv", "metrics.json", "summary.md",
+            "figS1_pose_composite.png", "figS2_tensions_composite.png", "figS3_sweep.png"} <= names
+    m = json.loads((out / "metrics.json").read_text())
+    sweep = [k for k in m if k.startswith("sweep/composite/")]
+    assert len(sweep) == 5 and all(not m[k]["diverged"] for k in sweep)
+    assert "Does the fast term decide stability?" in (out / "summary.md").read_text()
+    # The planar reproduction refuses other robots instead of ignoring them.
+    bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "reproduce", "--robot", "ipanema2",
+                          "--set", "plant.m=3", "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1
