@@ -1,6 +1,7 @@
 """The spatial reproduction: Case S on a spatial robot (docs/spatial_mode.md)
-with the composite law and its adaptive-robust baseline, plus a stiffness
-sweep of both: does the fast term still decide stability on this robot?
+under the four laws, plus a stiffness sweep of the composite law and its
+adaptive-robust baseline: does the fast term still decide stability on this
+robot?
 
 Writes into ``out``: one CSV per main run, ``metrics.json`` (keys
 ``"S/composite"``, ``"sweep/composite/K=1e+04"``, ...), ``summary.md`` and
@@ -18,14 +19,15 @@ import numpy as np
 from cdpr_env.io import write_csv, write_json, write_text
 from cdpr_env.robot import SPATIAL_CONTROLLERS, RobotResult, robot_description, simulate_robot
 
-#: The stiffness sweep (N/m).
+#: The stiffness sweep (N/m), and the laws it compares.
 SWEEP = (1e4, 3e4, 1e5, 3e5, 1e6)
+SWEEP_CONTROLLERS = ("composite", "adaptive_robust")
 
 
 def run_all(robot: str = "ipanema2", duration: float = 20.0,
             progress: Callable[[int, int, str], None] | None = None):
     jobs = [("S", c, None) for c in SPATIAL_CONTROLLERS]
-    jobs += [("sweep", c, k) for c in SPATIAL_CONTROLLERS for k in SWEEP]
+    jobs += [("sweep", c, k) for c in SWEEP_CONTROLLERS for k in SWEEP]
     main, sweep = {}, {}
     for i, (kind, ctrl, k) in enumerate(jobs):
         label = f"S/{ctrl}" if k is None else f"sweep/{ctrl}/K={k:.0e}"

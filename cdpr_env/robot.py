@@ -117,7 +117,7 @@ def holding_torques(robot: str | os.PathLike) -> np.ndarray:
 
 #: Spatial reference cases (docs/spatial_mode.md): Case S, K = 5e4 N/m.
 SPATIAL_CASES = ("S",)
-SPATIAL_CONTROLLERS = ("composite", "adaptive_robust")
+SPATIAL_CONTROLLERS = ("composite", "adaptive_robust", "composite_pid", "composite_ctc")
 #: Error metrics skip the first 5 s, as the planar ones do.
 TRANSIENT_S = 5.0
 
@@ -133,7 +133,8 @@ class RobotResult:
     """A closed-loop run on a spatial robot, one row per control period from
     ``t = 0``. ``pose``, ``pose_ref``: ``x, y, z, qw, qx, qy, qz``; ``q``:
     drum angles (rad); ``tension``: cable tensions (N); ``u``: drum torques
-    (N m); ``rho``: adaptive gains in force (``x, y, z, rx, ry, rz``);
+    (N m); ``rho``: adaptive gains in force (``x, y, z, rx, ry, rz``; NaN
+    for the non-adaptive laws);
     ``feasible``: the tension distribution found tensions in ``[t_min,
     t_max]`` that period."""
 
@@ -167,24 +168,29 @@ class RobotResult:
     def csv_rows(self) -> tuple[list[str], np.ndarray]:
         """Header and rows of the CSV export: ``t``, the pose, the reference
         pose (suffix ``_d``), tensions ``t1..tm``, drum angles ``q1..qm``,
-        torques ``u1..um`` and ``rho`` per error axis."""
+        torques ``u1..um``, ``rho`` per error axis, and ``feasible`` (1 when
+        the tension distribution found tensions in bounds that period, 0 when
+        it fell back to the clamped solution)."""
         m = self.tension.shape[1]
         header = (["t", *self.pose_names, *(f"{n}_d" for n in self.pose_names)]
                   + [f"t{i + 1}" for i in range(m)] + [f"q{i + 1}" for i in range(m)]
                   + [f"u{i + 1}" for i in range(m)]
-                  + [f"rho_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")])
+                  + [f"rho_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")] + ["feasible"])
         data = np.column_stack([self.t, self.pose, self.pose_ref, self.tension, self.q, self.u,
-                                self.rho])
+                                self.rho, self.feasible.astype(np.float64)])
         return header, data
 
     def metrics(self) -> dict[str, Any]:
         """Position RMS and max error per axis (m) and orientation error angle
         (rad) over ``t >= 5 s`` (``None`` for a diverged run), tensions, and
         the periods whose tension distribution was infeasible."""
+        from cdpr_env.simulation import _finite_or_none
+
         late = self.t >= TRANSIENT_S
         ok = self.diverged is None and bool(late.any())
         e, a = self.position_error[late], self.orientation_error[late]
-        return {
+        adaptive = len(self.rho) > 0 and not np.isnan(self.rho[-1]).all()
+        return _finite_or_none({
             "diverged": self.diverged is not None, "reason": self.diverged or "",
             "t_end": float(self.t[-1]) if len(self.t) else 0.0,
             "rms_position_error_after_5s": np.sqrt(np.mean(e ** 2, axis=0)).tolist() if ok else None,
@@ -193,16 +199,16 @@ class RobotResult:
             "max_orientation_error_after_5s": float(a.max()) if ok else None,
             "min_tension": float(self.tension.min()), "max_tension": float(self.tension.max()),
             "infeasible_periods": int((~self.feasible).sum()),
-            "final_rho": self.rho[-1].tolist() if len(self.rho) else None,
+            "final_rho": self.rho[-1].tolist() if adaptive else None,
             "wall_s": self.wall_s,
-        }
+        })
 
 
 def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S",
                    controller: str = "composite", *, duration: float = 20.0,
                    stiffness: float | None = None, dt: float = 0.0) -> RobotResult:
-    """Run a spatial robot's reference case under ``controller`` (the composite
-    law or the adaptive robust baseline, gains of docs/spatial_mode.md);
+    """Run a spatial robot's reference case under ``controller`` (one of
+    :data:`SPATIAL_CONTROLLERS`, gains of docs/spatial_mode.md);
     ``stiffness`` (N/m) replaces the true plant's cable stiffness."""
     import time
 

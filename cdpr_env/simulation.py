@@ -191,7 +191,7 @@ def simulate(
         robot: a shipped robot name or a robot file path (docs/robot_files.md).
             A planar robot's file sets the plant and model (``settings`` apply
             on top); a spatial one (``"ipanema2"``) runs ``case="S"`` with
-            ``composite`` or ``adaptive_robust`` and returns a
+            any of the four controllers and returns a
             :class:`cdpr_env.robot.RobotResult` (``settings`` and
             ``trajectory`` are not taken there yet).
 

@@ -36,6 +36,13 @@ pub struct SpatialGains {
     pub rho0: Vector6<f64>,
     pub rho_min: Vector6<f64>,
     pub rho_max: Vector6<f64>,
+    /// `composite_ctc`: outer-loop stiffness and damping (1/s^2, 1/s).
+    pub ctc_kp: Vector6<f64>,
+    pub ctc_kd: Vector6<f64>,
+    /// `composite_pid`: drum-side gains (N m per m or rad, per m s, per m/s).
+    pub pid_kp: Vector6<f64>,
+    pub pid_ki: Vector6<f64>,
+    pub pid_kd: Vector6<f64>,
 }
 
 impl SpatialGains {
@@ -56,7 +63,55 @@ impl SpatialGains {
             rho0: tr(0.1, 0.01),
             rho_min: Vector6::repeat(1e-3),
             rho_max: Vector6::repeat(5.0),
+            // As the planar robot's: critically damped at 10 rad/s, the
+            // bandwidth of Lambda.
+            ctc_kp: Vector6::repeat(100.0),
+            ctc_kd: Vector6::repeat(20.0),
+            // The planar PID's poles (near 8 rad/s, Ki / Kp = 0.5 1/s) on this
+            // robot's drum-side equivalent mass and inertia (about 1.5 kg m
+            // and 0.5 kg m^2 m against the planar robot's 35 and 0.8).
+            pid_kp: tr(86.0, 32.0),
+            pid_ki: tr(43.0, 16.0),
+            pid_kd: tr(21.0, 8.0),
         }
+    }
+}
+
+/// The laws on a spatial robot, by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpatialLaw {
+    /// The paper's adaptive robust law with the fast term (`composite`) or
+    /// without it (`adaptive_robust`).
+    Adaptive { fast_term: bool },
+    /// Inverse dynamics on the nominal model plus the fast term.
+    Ctc,
+    /// Gravity compensation and PID plus the fast term.
+    Pid,
+}
+
+/// Names accepted by [`SpatialLaw::from_name`].
+pub const SPATIAL_CONTROLLER_NAMES: &str =
+    "composite, adaptive_robust, composite_pid, composite_ctc";
+
+impl SpatialLaw {
+    pub fn from_name(name: &str) -> Result<Self> {
+        Ok(match name {
+            "composite" => SpatialLaw::Adaptive { fast_term: true },
+            "adaptive_robust" => SpatialLaw::Adaptive { fast_term: false },
+            "composite_ctc" => SpatialLaw::Ctc,
+            "composite_pid" => SpatialLaw::Pid,
+            other => {
+                return Err(CdprError::UnknownChoice {
+                    what: "controller".into(),
+                    name: other.into(),
+                    expected: SPATIAL_CONTROLLER_NAMES.into(),
+                })
+            }
+        })
+    }
+
+    fn fast_term(self) -> bool {
+        !matches!(self, SpatialLaw::Adaptive { fast_term: false })
     }
 }
 
@@ -107,13 +162,15 @@ pub struct SpatialOutput<const M: usize> {
     pub feasible: bool,
 }
 
-/// The composite law (`fast_term`) or the adaptive robust baseline.
+/// One of the laws of [`SpatialLaw`] on a spatial robot.
 #[derive(Debug, Clone, Copy)]
 pub struct SpatialComposite<const M: usize> {
     model: SpatialRobot<M>,
     pub gains: SpatialGains,
-    fast_term: bool,
+    law: SpatialLaw,
     pub rho: Vector6<f64>,
+    /// `composite_pid`'s integral of the generalised pose error.
+    integral: Vector6<f64>,
     t_min: f64,
     t_max: f64,
     /// The tension distribution's active bounds last period (a warm start).
@@ -124,15 +181,16 @@ impl<const M: usize> SpatialComposite<M> {
     pub fn new(
         model: SpatialRobot<M>,
         gains: SpatialGains,
-        fast_term: bool,
+        law: SpatialLaw,
         t_min: f64,
         t_max: f64,
     ) -> Self {
         SpatialComposite {
             model,
             gains,
-            fast_term,
+            law,
             rho: gains.rho0,
+            integral: Vector6::zeros(),
             t_min,
             t_max,
             active: tension::ActiveSet::default(),
@@ -182,9 +240,41 @@ impl<const M: usize> SpatialComposite<M> {
         let ceq = Vector6::new(0.0, 0.0, 0.0, gyro[0], gyro[1], gyro[2]) * rr
             + k.jac.tr_mul(&md.im.component_mul(&(jd * xr))) / rr;
         let neq = Vector6::new(0.0, 0.0, md.m * md.g * rr, 0.0, 0.0, 0.0);
-        let kd = g.k + self.rho;
-        let robust = Vector6::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
-        let f = meq + ceq + neq - robust;
+        // Pose error and its rate in the generalised frame (angular parts in
+        // the body frame), for the laws without a sliding surface.
+        let ea = rot.transpose() * e_r;
+        let wa = rot.transpose() * w_err;
+        let err = Vector6::new(p_err[0], p_err[1], p_err[2], ea[0], ea[1], ea[2]);
+        let derr = Vector6::new(v_err[0], v_err[1], v_err[2], wa[0], wa[1], wa[2]);
+        let f = match self.law {
+            SpatialLaw::Adaptive { .. } => {
+                let kd = g.k + self.rho;
+                let robust = Vector6::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
+                meq + ceq + neq - robust
+            }
+            SpatialLaw::Ctc => {
+                // Commanded acceleration, world, then body for the rotation
+                // (the body rate's derivative is R^T times the world one's).
+                let a = r.acc
+                    - g.ctc_kd.fixed_rows::<3>(0).component_mul(&v_err)
+                    - g.ctc_kp.fixed_rows::<3>(0).component_mul(&p_err);
+                let al = rot.transpose()
+                    * (r.alpha
+                        - g.ctc_kd.fixed_rows::<3>(3).component_mul(&w_err)
+                        - g.ctc_kp.fixed_rows::<3>(3).component_mul(&e_r));
+                let v = Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]);
+                let xi = m.twist();
+                let gyro_a = m.w.cross(&(md.inertia * m.w));
+                let ceq_a = Vector6::new(0.0, 0.0, 0.0, gyro_a[0], gyro_a[1], gyro_a[2]) * rr
+                    + k.jac.tr_mul(&md.im.component_mul(&(jd * xi))) / rr;
+                mp(&v) * rr + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr + ceq_a + neq
+            }
+            SpatialLaw::Pid => {
+                neq - g.pid_kp.component_mul(&err)
+                    - g.pid_ki.component_mul(&self.integral)
+                    - g.pid_kd.component_mul(&derr)
+            }
+        };
         // J^T u = F with u = -r t: tensions with J^T t = -F / r, in bounds.
         let w = k.jac.transpose();
         let lo = SVector::<f64, M>::repeat(self.t_min);
@@ -197,11 +287,17 @@ impl<const M: usize> SpatialComposite<M> {
             Err(_) => (lo, false),
         };
         let mut u = -t * rr;
-        if self.fast_term {
+        if self.law.fast_term() {
             let stretch_rate = k.jac * m.twist() - m.qd * rr;
             u += stretch_rate * g.kv;
         }
+        if self.law == SpatialLaw::Pid {
+            self.integral += err * dt;
+        }
         for i in 0..6 {
+            if !matches!(self.law, SpatialLaw::Adaptive { .. }) {
+                break;
+            }
             let a = s[i].abs();
             let sgn = if a > g.eps[i] {
                 1.0
@@ -239,7 +335,7 @@ pub struct SpatialRun {
     pub diverged: Option<&'static str>,
 }
 
-/// Run `controller` (`composite` or `adaptive_robust`) on Case S for
+/// Run `controller` (one of [`SPATIAL_CONTROLLER_NAMES`]) on Case S for
 /// `duration` s, the plant's cables at `stiffness` (N/m; `None`: the file's).
 pub fn run_case_s(
     file: &RobotFile,
@@ -248,17 +344,7 @@ pub fn run_case_s(
     stiffness: Option<f64>,
     dt: f64,
 ) -> Result<SpatialRun> {
-    let fast = match controller {
-        "composite" => true,
-        "adaptive_robust" => false,
-        other => {
-            return Err(CdprError::UnknownChoice {
-                what: "controller for a spatial robot".into(),
-                name: other.into(),
-                expected: "composite, adaptive_robust".into(),
-            })
-        }
-    };
+    let law = SpatialLaw::from_name(controller)?;
     if !(duration > 0.0 && duration <= 3600.0) {
         return Err(CdprError::invalid(
             "duration",
@@ -272,7 +358,7 @@ pub fn run_case_s(
         ));
     }
     match file.cables() {
-        8 => run_m::<8>(file, fast, duration, stiffness, dt),
+        8 => run_m::<8>(file, law, duration, stiffness, dt),
         m => Err(CdprError::invalid(
             &file.source,
             format!("spatial robots with {m} cables are not supported yet (8 are)"),
@@ -282,7 +368,7 @@ pub fn run_case_s(
 
 fn run_m<const M: usize>(
     file: &RobotFile,
-    fast: bool,
+    law: SpatialLaw,
     duration: f64,
     stiffness: Option<f64>,
     dt: f64,
@@ -319,7 +405,7 @@ fn run_m<const M: usize>(
     let mut ctrl = SpatialComposite::new(
         nominal,
         SpatialGains::ipanema2(),
-        fast,
+        law,
         file.t_min,
         file.t_max,
     );
@@ -343,7 +429,11 @@ fn run_m<const M: usize>(
     for k in 0..periods {
         let t = k as f64 * control_dt;
         let r = case_s(t, &truth.home);
-        let rho_now = ctrl.rho;
+        let rho_now = if matches!(law, SpatialLaw::Adaptive { .. }) {
+            ctrl.rho
+        } else {
+            Vector6::repeat(f64::NAN)
+        };
         let o = ctrl.update(&s, &r, control_dt);
         out.t.push(t);
         out.pose.extend_from_slice(s.p.as_slice());

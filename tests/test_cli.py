@@ -102,7 +102,8 @@ def test_spatial_robot_on_the_command_line(tmp_path, capsys):
     rows = list(csv.reader(csv_path.read_text().splitlines()))
     assert rows[0][:8] == ["t", "x", "y", "z", "qw", "qx", "qy", "qz"] and "qz_d" in rows[0]
     assert [c for c in rows[0] if c.startswith("q") and c[1:].isdigit()] == [f"q{i}" for i in range(1, 9)]
-    assert len(rows) == 6000 + 1
+    assert len(rows) == 6000 + 1 and rows[0][-1] == "feasible"
+    assert all(r[-1] == "1.0" for r in rows[1:])
     tension = np.array([[float(r[rows[0].index(f"t{i}")]) for i in range(1, 9)] for r in rows[1:]])
     assert math.isclose(tension.min(), m["min_tension"], rel_tol=1e-12)
 
@@ -124,8 +125,7 @@ def test_open_loop_on_the_command_line(tmp_path, capsys):
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "torques" in bad.stderr
     assert not (tmp_path / "never.csv").exists()
     for argv, word in [(["simulate", "--robot", str(tmp_path / "none.toml")], "robot"),
-                       (["simulate", "--robot", "ipanema2", "--controller", "composite_ctc"],
-                        "controller")]:
+                       (["simulate", "--robot", "ipanema2", "--case", "A"], "case")]:
         bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", *argv], capture_output=True, text=True)
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and word in bad.stderr, bad.stderr
 

@@ -1,6 +1,8 @@
 """The spatial plant and robot files against an independent NumPy reference."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -138,6 +140,18 @@ def test_planar_robot_file_in_simulate_is_paper_mode():
     with pytest.raises(cdpr_env.InvalidParameterError, match="planar"):
         cdpr_env.simulate("S", robot="kntu_planar")
     with pytest.raises(cdpr_env.UnknownParameterError, match="controller"):
-        cdpr_env.simulate("S", "composite_pid", robot="ipanema2")
+        cdpr_env.simulate("S", "lqr", robot="ipanema2")
+    with pytest.raises(cdpr_env.UnknownParameterError, match="case"):
+        cdpr_env.simulate("A", robot="ipanema2")
     with pytest.raises(cdpr_env.InvalidParameterError, match="settings"):
         cdpr_env.simulate("S", robot="ipanema2", settings={"plant.m": 3})
+
+
+@pytest.mark.parametrize("controller", ["composite_pid", "composite_ctc"])
+def test_baselines_with_the_fast_term_run_case_s(controller):
+    r = cdpr_env.simulate_robot("ipanema2", "S", controller)
+    m = r.metrics()
+    assert r.t[-1] > 19.99 and not m["diverged"], m["reason"]
+    assert m["min_tension"] > 0.0 and np.isnan(r.rho).all() and m["final_rho"] is None
+    json.dumps(m, allow_nan=False)
+    assert max(m["rms_position_error_after_5s"]) < 0.02
