@@ -23,6 +23,7 @@ from cdpr_env.robot import (
     simulate_robot,
 )
 from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
+from cdpr_env.workspace import WorkspaceResult, workspace
 
 __version__ = "0.1.0"
 
@@ -62,6 +63,7 @@ __all__ = [
     "SimResult",
     "SingularGeometryError",
     "UnknownParameterError",
+    "WorkspaceResult",
     "holding_torques",
     "initial_condition",
     "open_loop",
@@ -69,4 +71,5 @@ __all__ = [
     "robot_description",
     "simulate",
     "simulate_robot",
+    "workspace",
 ]

@@ -157,3 +157,11 @@ def spatial_simulate(
     dt: float = 0.0,
 ) -> dict[str, Any]: ...
 def planar_settings(robot: str) -> list[tuple[str, list[float]]]: ...
+def workspace(
+    robot: str,
+    kind: str,
+    positions: F64,
+    orientation: list[float],
+    model: str = "true",
+    margins: bool = True,
+) -> tuple[npt.NDArray[np.bool_], F64]: ...

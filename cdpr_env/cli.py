@@ -67,6 +67,18 @@ def _build_parser() -> argparse.ArgumentParser:
     o.add_argument("--control-dt", type=float, default=1e-3)
     o.add_argument("--dt", type=float, default=0.0, help="RK4 step (0: automatic)")
     o.add_argument("--csv", type=Path, help="write t, the pose, tensions and drum angles per period")
+    w = sub.add_parser("workspace", help="wrench-closure or wrench-feasible workspace on a grid")
+    w.add_argument("--robot", required=True, metavar="NAME|FILE")
+    w.add_argument("--kind", choices=["closure", "feasible"], default="closure")
+    w.add_argument("--grid", required=True, metavar="X0:X1:DX,Y0:Y1:DY[,Z0:Z1:DZ]",
+                   help="one start:stop:step per axis (two for a planar robot, three for a spatial one); "
+                        "write --grid=-4:4:0.1,... when it starts with a minus")
+    w.add_argument("--orientation", default=None, metavar="PHI|QW,QX,QY,QZ",
+                   help="fixed orientation (default: the home orientation)")
+    w.add_argument("--model", choices=["true", "nominal"], default="true",
+                   help="the simulated plant's geometry and mass (default) or the controller's model")
+    w.add_argument("--no-margins", action="store_true", help="yes/no only (much faster)")
+    w.add_argument("--csv", type=Path, help="write x,y[,z],inside,margin per point")
     sub.add_parser("bench", help="benchmarks (from a source checkout); args after 'bench' go to it",
                    add_help=False)
     r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
@@ -102,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
             return _simulate(args)
         if args.command == "open-loop":
             return _open_loop(args)
+        if args.command == "workspace":
+            return _workspace(args)
         return _reproduce(args)
     except CdprError as e:
         print(f"cdpr-sim: error: {e}", file=sys.stderr)
@@ -164,6 +178,35 @@ def _open_loop(args) -> int:
            "min_tension": float(r.tension.min()), "max_tension": float(r.tension.max()),
            "holding_torques": r.holding.tolist()}
     print(json.dumps(out, indent=2, allow_nan=False))
+    return 0
+
+
+def _workspace(args) -> int:
+    import cdpr_env
+    from cdpr_env.io import write_csv
+
+    def numbers(text: str, what: str) -> list[float]:
+        try:
+            return [float(v) for v in text.split(",")]
+        except ValueError:
+            raise InvalidParameterError(
+                f"invalid value for parameter '{what}': {text!r} is not a number list") from None
+
+    grid = []
+    for axis in args.grid.split(","):
+        parts = axis.split(":")
+        if len(parts) != 3:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'grid': {axis!r} is not start:stop:step")
+        grid.append(numbers(",".join(parts), "grid"))
+    o = numbers(args.orientation, "orientation") if args.orientation else None
+    ws = cdpr_env.workspace(args.robot, args.kind, grid=grid, orientation=o, model=args.model,
+                            margins=not args.no_margins)
+    if args.csv:
+        write_csv(args.csv, *ws.csv_rows())
+    print(json.dumps({"robot": args.robot, "kind": args.kind, "model": args.model,
+                      "points": int(len(ws.points)), "inside": int(ws.inside.sum()),
+                      "wall_s": ws.wall_s}, indent=2))
     return 0
 
 

@@ -25,6 +25,7 @@ pub mod spatial;
 pub mod spatial_control;
 pub mod tension;
 pub mod trajectory;
+pub mod workspace;
 
 #[cfg(feature = "python")]
 mod python;

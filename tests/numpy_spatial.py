@@ -187,3 +187,36 @@ class Composite:
         sgn = np.sign(a - self.eps)
         self.rho = np.clip(self.rho + dt * a * sgn * self.rho / self.gamma, self.rho_min, self.rho_max)
         return u
+
+
+def closure_by_null_space_angles(W):
+    """Wrench closure of an n x (n + 2) structure matrix: full rank, and the
+    rows of a null-space basis (2-vectors, one per cable) lie in an open
+    half-plane, i.e. the largest angular gap between them exceeds pi (the
+    combinatoric null-space test for redundancy two)."""
+    u, sv, vt = np.linalg.svd(W)
+    if sv.min() < 1e-9 * sv.max():
+        return False
+    N = vt[W.shape[0]:].T  # m x 2
+    ang = np.sort(np.arctan2(N[:, 1], N[:, 0]))
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]]))
+    return gaps.max() > np.pi + 1e-9
+
+
+def feasible_by_enumeration(W, f, lo, hi):
+    """Some t in [lo, hi] with W t = f: try every set of up to m - n cables
+    held at a bound, least squares on the rest (the minimum-norm optimum, when
+    one exists, is among these candidates)."""
+    n, m = W.shape
+    for k in range(m - n + 1):
+        for fixed in itertools.combinations(range(m), k):
+            for at in itertools.product((lo, hi), repeat=k):
+                t = np.zeros(m)
+                t[list(fixed)] = at
+                free = [i for i in range(m) if i not in fixed]
+                sol, *_ = np.linalg.lstsq(W[:, free], f - W @ t, rcond=None)
+                t[free] = sol
+                if (np.linalg.norm(W @ t - f) <= 1e-8 * max(1.0, np.linalg.norm(f))
+                        and t.min() >= lo - 1e-7 and t.max() <= hi + 1e-7):
+                    return True
+    return False

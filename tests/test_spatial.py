@@ -155,3 +155,51 @@ def test_baselines_with_the_fast_term_run_case_s(controller):
     assert m["min_tension"] > 0.0 and np.isnan(r.rho).all() and m["final_rho"] is None
     json.dumps(m, allow_nan=False)
     assert max(m["rms_position_error_after_5s"]) < 0.02
+
+
+def test_workspace_agrees_with_independent_tests_at_random_poses():
+    from numpy_spatial import closure_by_null_space_angles, feasible_by_enumeration
+
+    d = cdpr_env.robot_description("ipanema2")
+    ref = Spatial(d)
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-5, 5, 150), rng.uniform(-4, 4, 150), rng.uniform(0.5, 5.5, 150)])
+    close = cdpr_env.workspace("ipanema2", "closure", points=pts)
+    feas = cdpr_env.workspace("ipanema2", "feasible", points=pts)
+    g = np.array([0, 0, -ref.m * ref.g, 0, 0, 0])
+    checked = 0
+    for p, c, cm, fe, fm in zip(pts, close.inside, close.margin, feas.inside, feas.margin):
+        _, J = ref.lengths(p, ID)
+        if cm > 1e-4 or not c:  # skip the few points on the boundary itself
+            assert c == closure_by_null_space_angles(J.T), p
+        if abs(fm) > 1e-3:
+            assert fe == feasible_by_enumeration(J.T, g, d["t_min"], d["t_max"]), p
+            checked += 1
+    assert checked > 100 and 0 < close.inside.sum() < len(pts) and 0 < feas.inside.sum() < len(pts)
+
+
+def test_workspace_grid_csv_and_errors(tmp_path, capsys):
+    from cdpr_env.cli import main
+
+    out = tmp_path / "ws.csv"
+    assert main(["workspace", "--robot", "kntu_planar", "--kind", "feasible",
+                 "--grid=-1.2:1.2:0.1,-1.2:1.2:0.1", "--csv", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == "x,y,inside,margin" and len(lines) == 25 * 25 + 1
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["points"] == 625 and 0 < summary["inside"] < 625
+    ws = cdpr_env.workspace("kntu_planar", "feasible", grid=[(-1.2, 1.2, 0.1), (-1.2, 1.2, 0.1)])
+    assert ws.inside.sum() == summary["inside"]
+    # The anchors are at +-1.1. Above the top ones every cable pulls down, as
+    # gravity does; beside the frame every cable pulls the same way in x:
+    # nothing there is feasible. Below the bottom ones the platform hangs from
+    # all four cables, and some of those poses are.
+    x, y = ws.points[:, 0], ws.points[:, 1]
+    assert not ws.inside[(y > 1.1) | (np.abs(x) > 1.1 + 0.15)].any()
+    assert ws.inside[y < -1.1].any()
+    for kw, match in [(dict(grid=[(0, 1, 0.1)]), "axes"), (dict(grid=[(1, 0, 0.1), (0, 1, 0.1)]), "start"),
+                      (dict(points=np.zeros((3, 3))), "points"), (dict(), "exactly one")]:
+        with pytest.raises(cdpr_env.InvalidParameterError, match=match):
+            cdpr_env.workspace("kntu_planar", "closure", **kw)
+    with pytest.raises(cdpr_env.UnknownParameterError, match="workspace kind"):
+        cdpr_env.workspace("kntu_planar", "reachable", points=[[0, 0]])

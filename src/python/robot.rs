@@ -165,3 +165,47 @@ pub(crate) fn planar_settings(robot: &str) -> PyResult<Vec<(String, Vec<f64>)>> 
     f.planar_config(f.truth.stiffness[0]).map_err(to_py)?;
     Ok(f.planar_settings())
 }
+
+/// `(inside, margin)` arrays of a workspace evaluation.
+type WorkspaceArrays<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<f64>>);
+
+/// Wrench closure or feasibility at `positions` (rows of 2 or 3) and a fixed
+/// orientation; `(inside, margin)` arrays.
+#[pyfunction]
+#[pyo3(signature = (robot, kind, positions, orientation, model="true", margins=true))]
+pub(crate) fn workspace<'py>(
+    py: Python<'py>,
+    robot: &str,
+    kind: &str,
+    positions: PyReadonlyArray2<'py, f64>,
+    orientation: Vec<f64>,
+    model: &str,
+    margins: bool,
+) -> PyResult<WorkspaceArrays<'py>> {
+    use crate::workspace::{evaluate, Model, WorkspaceKind};
+    let f = load(robot)?;
+    let kind = WorkspaceKind::from_name(kind).map_err(to_py)?;
+    let model = match model {
+        "true" => Model::True,
+        "nominal" => Model::Nominal,
+        other => {
+            return Err(to_py(CdprError::UnknownChoice {
+                what: "model".into(),
+                name: other.into(),
+                expected: "true, nominal".into(),
+            }))
+        }
+    };
+    let p = positions
+        .as_slice()
+        .map_err(|_| not_contiguous("positions"))?;
+    let r = py
+        .detach(|| evaluate(&f, kind, model, p, &orientation, margins))
+        .map_err(to_py)?;
+    let inside: Vec<bool> = r.iter().map(|x| x.inside).collect();
+    let margin: Vec<f64> = r.iter().map(|x| x.margin).collect();
+    Ok((
+        PyArray1::from_vec(py, inside),
+        PyArray1::from_vec(py, margin),
+    ))
+}

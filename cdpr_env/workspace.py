@@ -1,0 +1,108 @@
+"""Workspace analysis of any robot file (docs/workspace.md): wrench closure
+and wrench feasibility on a grid of positions at a fixed orientation, with
+the margin at every point.
+
+    ws = cdpr_env.workspace("ipanema2", "closure",
+                            grid=[(-4, 4, 0.1), (-3, 3, 0.1), (2, 4, 1)])
+    ws.points[ws.inside]          # the positions in wrench closure
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from cdpr_env import _core
+from cdpr_env.robot import _spec, robot_description
+
+KINDS = ("closure", "feasible")
+#: At most this many grid points per call (a 0.1 m grid over a 10 m cube).
+MAX_POINTS = 1_000_000
+
+
+@dataclass(frozen=True)
+class WorkspaceResult:
+    robot: str
+    kind: str
+    model: str
+    orientation: np.ndarray
+    #: ``(n, 2)`` (planar: x, y) or ``(n, 3)`` (spatial: x, y, z), m.
+    points: np.ndarray
+    inside: np.ndarray
+    #: closure: the least tension of a wrench-free set with the largest at 1
+    #: (0 outside); feasible: tension-limit margin (N), negative outside;
+    #: NaN when computed with ``margins=False``.
+    margin: np.ndarray
+    wall_s: float
+
+    def csv_rows(self) -> tuple[list[str], np.ndarray]:
+        axes = ["x", "y"] if self.points.shape[1] == 2 else ["x", "y", "z"]
+        return [*axes, "inside", "margin"], np.column_stack(
+            [self.points, self.inside.astype(np.float64), self.margin])
+
+
+def grid_points(grid: Sequence[Sequence[float]]) -> np.ndarray:
+    """Every point of ``grid``, one ``(start, stop, step)`` per axis, both ends
+    included (up to round-off in ``step``), the last axis varying fastest."""
+    axes = []
+    for i, g in enumerate(grid):
+        try:
+            a, b, h = (float(v) for v in g)
+        except (TypeError, ValueError):
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'grid': axis {i} must be (start, stop, step), got {g!r}") from None
+        if not all(np.isfinite([a, b, h])) or h <= 0 or b < a:
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'grid': axis {i} needs start <= stop and step > 0, got {g!r}")
+        n = int(np.floor((b - a) / h + 1e-9)) + 1
+        if n > MAX_POINTS:
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'grid': axis {i} has {n} points")
+        axes.append(a + h * np.arange(n))
+    total = int(np.prod([len(x) for x in axes]))
+    if total > MAX_POINTS:
+        raise _core.InvalidParameterError(
+            f"invalid value for parameter 'grid': {total} points, at most {MAX_POINTS}")
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.column_stack([m.ravel() for m in mesh])
+
+
+def workspace(robot: str | os.PathLike, kind: str = "closure", *,
+              grid: Sequence[Sequence[float]] | None = None, points=None,
+              orientation=None, model: str = "true", margins: bool = True) -> WorkspaceResult:
+    """Wrench closure (``kind="closure"``) or wrench feasibility against
+    gravity with tensions in the file's ``[t_min, t_max]``
+    (``kind="feasible"``) at ``points`` (``(n, 2)`` planar, ``(n, 3)``
+    spatial) or every point of ``grid``; ``orientation`` is ``phi`` (rad) or a
+    quaternion ``(qw, qx, qy, qz)`` (default: the home orientation); ``model``
+    ``"true"`` (the simulated plant, default) or ``"nominal"``; ``margins=False``
+    skips the margins' bisection (NaN) for the yes/no alone, about 20 times
+    faster."""
+    import time
+
+    spec = _spec(robot)
+    d = robot_description(spec)
+    dim = 2 if d["kind"] == "planar" else 3
+    if (grid is None) == (points is None):
+        raise _core.InvalidParameterError(
+            "invalid value for parameter 'grid': give exactly one of grid and points")
+    if grid is not None:
+        if len(grid) != dim:
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'grid': {len(grid)} axes, {d['name']} needs {dim}")
+        pts = grid_points(grid)
+    else:
+        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        if pts.ndim != 2 or pts.shape[1] != dim:
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'points': expected (n, {dim}), got shape {pts.shape}")
+    if orientation is None:
+        orientation = [0.0] if dim == 2 else [1.0, 0.0, 0.0, 0.0]
+    o = np.atleast_1d(np.asarray(orientation, dtype=np.float64)).tolist()
+    t0 = time.perf_counter()
+    inside, margin = _core.workspace(spec, kind, np.ascontiguousarray(pts), o, model, bool(margins))
+    return WorkspaceResult(robot=spec, kind=kind, model=model, orientation=np.array(o),
+                           points=pts, inside=inside, margin=margin,
+                           wall_s=time.perf_counter() - t0)
