@@ -60,71 +60,107 @@ def errors(r: SimResult, path: Path) -> Path:
             m = np.abs(e[late, i]).max()
             ax.set_ylim(-1.3 * m, 1.3 * m)
     axs[-1].set_xlabel("t (s)")
-    _title(fig, r, "tracking errors (y-range from t = 2 s)")
+    _title(fig, r, "tracking errors (axes scaled to the errors after the first 2 s)")
     return _save(fig, path)
+
+
+#: Units of rho, those of the drum-side force F (r times a force or a moment).
+RHO_UNITS = ("N m", "N m", "N m^2")
 
 
 def rho(r: SimResult, path: Path) -> Path:
     fig, axs = _subplots(3, 1, figsize=(7, 6.5), sharex=True)
     for i, ax in enumerate(axs):
         ax.plot(r.t, r.rho[:, i], lw=1.2)
-        ax.set_ylabel(f"rho_{('x', 'y', 'phi')[i]}")
+        ax.set_ylabel(f"rho_{('x', 'y', 'phi')[i]} ({RHO_UNITS[i]})")
         ax.grid(alpha=0.3)
     axs[-1].set_xlabel("t (s)")
     _title(fig, r, "adaptation of the gains rho")
     return _save(fig, path)
 
 
-def tensions(r: SimResult, path: Path) -> Path:
-    fig, ax = _subplots(figsize=(7, 3.8))
+def t_min(r: SimResult) -> float:
+    """The internal-force floor of the run (Table 1's 5 N unless set)."""
+    for name, v in r.settings or []:
+        if name == "ctrl.t_min":
+            return float(v[0])
+    return 5.0
+
+
+def _tension_panel(ax, r: SimResult) -> None:
     for i in range(4):
         ax.plot(r.t, r.tension[:, i], lw=1.0, label=f"cable {i + 1}")
+    ax.axhline(t_min(r), color="k", ls=":", lw=1.0, label=f"t_min = {t_min(r):g} N")
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("t (s)")
     ax.set_ylabel("tension (N)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=4)
+    # Beside the axes, where it covers no data.
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def tensions(r: SimResult, path: Path) -> Path:
+    fig, ax = _subplots(figsize=(8, 3.8))
+    _tension_panel(ax, r)
+    ax.set_xlabel("t (s)")
     _title(fig, r, "cable tensions")
     return _save(fig, path)
 
 
 def xy(r: SimResult, path: Path) -> Path:
-    """Planar path (a) and orientation (b), as the paper's Case B figures."""
-    fig, (a, b) = _subplots(1, 2, figsize=(10, 4.2))
-    a.plot(r.x_ref[:, 0], r.x_ref[:, 1], "k--", lw=1.2, label="reference")
+    """Planar path (a), orientation (b) and position error (c), as the paper's
+    Case B figures, with the error on its own scale."""
+    fig, (a, b, c) = _subplots(1, 3, figsize=(13, 4.2))
     a.plot(r.x[:, 0], r.x[:, 1], lw=1.0, label="simulated")
+    a.plot(r.x_ref[:, 0], r.x_ref[:, 1], "k--", lw=1.2, label="reference", zorder=3)
+    if r.diverged:
+        # Keep the reference in view: a diverging path would squash it.
+        lo, hi = r.x_ref[:, :2].min(axis=0), r.x_ref[:, :2].max(axis=0)
+        pad = 0.5 * (hi - lo).max() + 0.05
+        a.set_xlim(lo[0] - pad, hi[0] + pad)
+        a.set_ylim(lo[1] - pad, hi[1] + pad)
+    else:
+        a.set_aspect("equal", adjustable="datalim")
     a.set_xlabel("x (m)")
     a.set_ylabel("y (m)")
-    a.set_aspect("equal", adjustable="datalim")
     a.grid(alpha=0.3)
-    a.legend(fontsize=8)
-    b.plot(r.t, r.x_ref[:, 2], "k--", lw=1.2)
-    b.plot(r.t, r.x[:, 2], lw=1.0)
+    a.legend(fontsize=8, loc="upper right")
+    b.plot(r.t, r.x[:, 2], lw=1.0, label="simulated")
+    b.plot(r.t, r.x_ref[:, 2], "k--", lw=1.2, label="reference", zorder=3)
+    b.ticklabel_format(axis="y", useOffset=False)
+    lo = min(r.x[:, 2].min(), r.x_ref[:, 2].min())
+    hi = max(r.x[:, 2].max(), r.x_ref[:, 2].max())
+    if hi - lo < 0.01:
+        # Round-off about a constant reference must not look like motion.
+        mid = 0.5 * (hi + lo)
+        b.set_ylim(mid - 0.01, mid + 0.01)
     b.set_xlabel("t (s)")
     b.set_ylabel(AXES[2])
     b.grid(alpha=0.3)
-    _title(fig, r, "(a) XY path, (b) orientation")
+    c.plot(r.t, 1e3 * np.hypot(r.error[:, 0], r.error[:, 1]), lw=1.0)
+    late = r.window(2.0)
+    if late.any():
+        c.set_ylim(0.0, 1.3e3 * np.hypot(r.error[late, 0], r.error[late, 1]).max())
+    c.set_xlabel("t (s)")
+    c.set_ylabel("position error |e_xy| (mm)")
+    c.grid(alpha=0.3)
+    _title(fig, r, "(a) XY path, (b) orientation, (c) position error (scaled after 2 s)")
     return _save(fig, path)
 
 
 def errors_and_tensions(r: SimResult, path: Path) -> Path:
-    fig, (a, b) = _subplots(2, 1, figsize=(7, 6.5), sharex=True)
+    fig, (a, b) = _subplots(2, 1, figsize=(8, 6.5), sharex=True)
     for i, name in enumerate(("x", "y")):
-        a.plot(r.t, r.error[:, i], lw=1.0, label=f"error {name}")
+        a.plot(r.t, 1e3 * r.error[:, i], lw=1.0, label=f"error {name}")
     late = r.window(2.0)
     if late.any():
-        m = np.abs(r.error[late, :2]).max()
+        m = 1e3 * np.abs(r.error[late, :2]).max()
         a.set_ylim(-1.3 * m, 1.3 * m)
-    a.set_ylabel("error (m)")
-    a.legend(fontsize=8)
+    a.set_ylabel("error (mm)")
+    a.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     a.grid(alpha=0.3)
-    for i in range(4):
-        b.plot(r.t, r.tension[:, i], lw=1.0, label=f"cable {i + 1}")
-    b.set_ylabel("tension (N)")
+    _tension_panel(b, r)
     b.set_xlabel("t (s)")
-    b.legend(fontsize=8, ncol=4)
-    b.grid(alpha=0.3)
-    _title(fig, r, "(a) tracking errors, (b) cable tensions")
+    _title(fig, r, "(a) tracking errors (scaled after 2 s), (b) cable tensions")
     return _save(fig, path)
 
 
