@@ -3,11 +3,12 @@
 The physics and the controllers live in the Rust extension ``cdpr_env._core``;
 this package re-exports what users need.
 """
-from cdpr_env._core import (
+from cdpr_env._core import (  # __version__ is Cargo.toml's, the one source
     CdprError,
     InvalidParameterError,
     SingularGeometryError,
     UnknownParameterError,
+    __version__,
     initial_condition,
     parameter_names,
 )
@@ -24,8 +25,6 @@ from cdpr_env.robot import (
 )
 from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
 from cdpr_env.workspace import WorkspaceResult, workspace
-
-__version__ = "0.1.0"
 
 
 def _register() -> None:

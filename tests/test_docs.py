@@ -25,3 +25,12 @@ def test_relative_links_resolve(page):
         assert (page.parent / target).exists(), f"{page.name}: {target}"
     # Nothing outside the repository is cited.
     assert "SPEC.md" not in page.read_text() and "../shared" not in page.read_text()
+
+
+def test_one_version_everywhere():
+    import cdpr_env
+    from importlib.metadata import version
+
+    cargo = re.search(r'(?m)^version = "([^"]+)"', (ROOT / "Cargo.toml").read_text()).group(1)
+    cff = re.search(r"(?m)^version: (\S+)", (ROOT / "CITATION.cff").read_text()).group(1)
+    assert cdpr_env.__version__ == cargo == cff == version("cdpr_env")

@@ -839,6 +839,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(robot::workspace, m)?)?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;
     m.add("GAIN_NAMES", GAIN_NAMES.to_vec())?;
     m.add("PLANT_NAMES", CableEnv::PLANT_NAMES.to_vec())?;
