@@ -39,11 +39,15 @@ $(PY):
 	$(PY) -m pip install --upgrade pip
 
 # Editable install: the built extension lands beside cdpr_env/ (release build).
+# The extension is abi3 (cdpr_env/_core.abi3.so); a version-specific one left
+# by an older build would be imported before it, so it goes first.
 $(STAMP): pyproject.toml $(RUST_SRC) | $(PY)
+	rm -f cdpr_env/_core.cpython-*.so
 	$(PY) -m pip install -e ".[test,train]"
 	touch $@ $(BASE_STAMP)
 
 $(BASE_STAMP): pyproject.toml $(RUST_SRC) | $(PY)
+	rm -f cdpr_env/_core.cpython-*.so
 	$(PY) -m pip install -e .
 	touch $@
 
