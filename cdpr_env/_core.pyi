@@ -156,7 +156,9 @@ def spatial_simulate(
     duration: float = 20.0,
     stiffness: float | None = None,
     dt: float = 0.0,
+    settings: Settings = ...,
 ) -> dict[str, Any]: ...
+def spatial_parameter_names() -> list[str]: ...
 def planar_settings(robot: str) -> list[tuple[str, list[float]]]: ...
 def workspace(
     robot: str,

@@ -204,11 +204,22 @@ class RobotResult:
         })
 
 
+def spatial_parameter_names() -> list[str]:
+    """Setting names a spatial robot's run takes: ``plant.*`` and ``model.*``
+    (``m``, ``inertia``, ``r``, ``Im``, ``K``, ``damping``, ``anchors``,
+    ``attach``), ``ctrl.t_min``, ``ctrl.t_max``, the gains (``ctrl.Kv``,
+    ``ctrl.Lambda``, ... six-vectors ``x, y, z, rx, ry, rz`` take 1 or 6
+    values) and ``sim.dt``."""
+    return list(_core.spatial_parameter_names())
+
+
 def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S",
                    controller: str = "composite", *, duration: float = 20.0,
-                   stiffness: float | None = None, dt: float = 0.0) -> RobotResult:
+                   stiffness: float | None = None, dt: float = 0.0,
+                   settings=None) -> RobotResult:
     """Run a spatial robot's reference case under ``controller`` (one of
-    :data:`SPATIAL_CONTROLLERS`, gains of docs/spatial_mode.md);
+    :data:`SPATIAL_CONTROLLERS`, gains of docs/spatial_mode.md; ``settings``
+    ``{name: value}`` from :func:`spatial_parameter_names`, applied in order);
     ``stiffness`` (N/m) replaces the true plant's cable stiffness."""
     import time
 
@@ -217,8 +228,11 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
             f"unknown case '{case}' for a spatial robot (expected one of: S)")
     spec = _spec(robot)
     t0 = time.perf_counter()
+    from cdpr_env.simulation import _as_pairs
+
     r = _core.spatial_simulate(spec, controller, float(duration),
-                               None if stiffness is None else float(stiffness), float(dt))
+                               None if stiffness is None else float(stiffness), float(dt),
+                               _as_pairs(settings))
     wall = time.perf_counter() - t0
     return RobotResult(robot=spec, case=case, controller=controller,
                        stiffness=None if stiffness is None else float(stiffness),

@@ -192,8 +192,9 @@ def simulate(
             A planar robot's file sets the plant and model (``settings`` apply
             on top); a spatial one (``"ipanema2"``) runs ``case="S"`` with
             any of the four controllers and returns a
-            :class:`cdpr_env.robot.RobotResult` (``settings`` and
-            ``trajectory`` are not taken there yet).
+            :class:`cdpr_env.robot.RobotResult`; its ``settings`` names are
+            :func:`cdpr_env.robot.spatial_parameter_names` (``trajectory``
+            is not taken there yet).
 
     Raises:
         CdprError: a subclass of ``ValueError`` naming the bad parameter.
@@ -203,12 +204,11 @@ def simulate(
 
         spec = robots._spec(robot)
         if robots.robot_description(spec)["kind"] == "spatial":
-            if settings or trajectory is not None or trajectory_params:
+            if trajectory is not None or trajectory_params:
                 raise InvalidParameterError(
-                    "invalid value for parameter 'settings': a spatial robot takes no settings, "
-                    "trajectory or trajectory_params yet (edit its robot file)")
+                    "invalid value for parameter 'trajectory': a spatial robot runs Case S only, for now")
             return robots.simulate_robot(spec, case, controller, duration=duration,
-                                         stiffness=stiffness)
+                                         stiffness=stiffness, settings=settings)
         if case == "S":
             raise InvalidParameterError(
                 f"invalid value for parameter 'case': 'S' needs a spatial robot, {robot!r} is planar")

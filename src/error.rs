@@ -60,9 +60,17 @@ fn suggestion(name: &str, known: &str) -> String {
             (d, *n)
         })
         .min();
-    match best {
-        Some((d, n)) if d <= 2 => format!(" (did you mean '{n}'?)"),
-        _ => format!(" (known: {known})"),
+    if let Some((_, n)) = best.filter(|(d, _)| *d <= 2) {
+        return format!(" (did you mean '{n}'?)");
+    }
+    // A known name that the given one extends (`plant.mass` for `plant.m`).
+    let prefix = names
+        .iter()
+        .filter(|n| n.contains('.') && lower.starts_with(&n.to_lowercase()))
+        .max_by_key(|n| n.len());
+    match prefix {
+        Some(n) => format!(" (did you mean '{n}'?)"),
+        None => format!(" (known: {known})"),
     }
 }
 
@@ -98,6 +106,11 @@ mod tests {
         );
         let e = CdprError::UnknownParameter {
             name: "plant.mass".into(),
+            known: "ctrl.Kv, plant.m".into(),
+        };
+        assert!(e.to_string().contains("did you mean 'plant.m'"), "{e}");
+        let e = CdprError::UnknownParameter {
+            name: "geometry.xA".into(),
             known: "ctrl.Kv, plant.m".into(),
         };
         assert!(e.to_string().contains("known: ctrl.Kv, plant.m"), "{e}");

@@ -349,6 +349,119 @@ impl RobotFile {
         ))
     }
 
+    /// Set one robot setting by name on a spatial robot: `plant.*` (the true
+    /// plant) or `model.*` (the controller's), with `m`, `inertia` (3 or 9
+    /// values), `r`, `Im`, `K`, `damping` (1 or one per cable), `anchors` and
+    /// `attach` (3 per cable); then `t_min`, `t_max` as `ctrl.t_min`,
+    /// `ctrl.t_max`. The home pose is checked again afterwards.
+    pub fn set_spatial(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        let m = self.cables();
+        let bad_len = |expected: String| CdprError::WrongLength {
+            name: name.into(),
+            expected,
+            got: v.len(),
+        };
+        let finite_pos =
+            |x: f64, zero_ok: bool| x.is_finite() && (x > 0.0 || (zero_ok && x == 0.0));
+        let check = |zero_ok: bool| -> Result<()> {
+            match v.iter().find(|&&x| !finite_pos(x, zero_ok)) {
+                Some(x) => Err(CdprError::invalid(
+                    name,
+                    format!(
+                        "must be a finite number {} 0, got {x:?}",
+                        if zero_ok { ">=" } else { ">" }
+                    ),
+                )),
+                None => Ok(()),
+            }
+        };
+        let per_cable = |zero_ok: bool| -> Result<Vec<f64>> {
+            check(zero_ok)?;
+            match v.len() {
+                1 => Ok(vec![v[0]; m]),
+                n if n == m => Ok(v.to_vec()),
+                _ => Err(bad_len(format!("1 or {m}"))),
+            }
+        };
+        match name {
+            "ctrl.t_min" => {
+                let x = crate::params::scalar(name, v)?;
+                if !(x >= 0.0 && x < self.t_max) {
+                    return Err(CdprError::invalid(
+                        name,
+                        format!("must be in [0, t_max), got {x:?}"),
+                    ));
+                }
+                self.t_min = x;
+            }
+            "ctrl.t_max" => {
+                let x = crate::params::scalar(name, v)?;
+                if x.is_nan() || x <= self.t_min {
+                    return Err(CdprError::invalid(
+                        name,
+                        format!("must be above t_min, got {x:?}"),
+                    ));
+                }
+                self.t_max = x;
+            }
+            _ => {
+                let (section, field) = name.split_once('.').unwrap_or(("", name));
+                let body = match section {
+                    "plant" => &mut self.truth,
+                    "model" => &mut self.nominal,
+                    _ => return Err(unknown_spatial(name)),
+                };
+                match field {
+                    "m" => {
+                        check(false)?;
+                        body.mass = crate::params::scalar(name, v)?;
+                    }
+                    "r" => {
+                        check(false)?;
+                        body.drum_radius = crate::params::scalar(name, v)?;
+                    }
+                    "inertia" => {
+                        check(true)?;
+                        body.inertia = match v.len() {
+                            3 => vec![v[0], 0.0, 0.0, 0.0, v[1], 0.0, 0.0, 0.0, v[2]],
+                            9 => v.to_vec(),
+                            _ => return Err(bad_len("3 or 9".into())),
+                        };
+                        let i = Matrix3::from_row_slice(&body.inertia);
+                        if (i - i.transpose()).amax() > 1e-12 * i.amax() || i.cholesky().is_none() {
+                            return Err(CdprError::invalid(
+                                name,
+                                "must be symmetric positive definite",
+                            ));
+                        }
+                    }
+                    "Im" => body.drum_inertia = per_cable(false)?,
+                    "K" => body.stiffness = per_cable(false)?,
+                    "damping" => body.damping = per_cable(true)?,
+                    "anchors" | "attach" => {
+                        if v.len() != 3 * m {
+                            return Err(bad_len(format!("{} (3 per cable)", 3 * m)));
+                        }
+                        if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                            return Err(CdprError::invalid(
+                                name,
+                                format!("must be finite, got {x:?}"),
+                            ));
+                        }
+                        let pts = v.chunks_exact(3).map(|c| c.to_vec()).collect();
+                        if field == "anchors" {
+                            body.anchors = pts;
+                        } else {
+                            body.attach = pts;
+                        }
+                    }
+                    _ => return Err(unknown_spatial(name)),
+                }
+            }
+        }
+        self.check_home()
+    }
+
     /// The true and nominal spatial robots with `M` cables.
     pub fn spatial<const M: usize>(&self) -> Result<(SpatialRobot<M>, SpatialRobot<M>)> {
         if self.kind != Kind::Spatial || self.cables() != M {
@@ -449,6 +562,50 @@ impl RobotFile {
         }
         c.validate().map_err(wrap)?;
         Ok(c)
+    }
+}
+
+/// Names [`RobotFile::set_spatial`] takes, and the gains of
+/// `spatial_control::SpatialGains::set`.
+pub const SPATIAL_SETTING_NAMES: [&str; 32] = [
+    "plant.m",
+    "plant.inertia",
+    "plant.r",
+    "plant.Im",
+    "plant.K",
+    "plant.damping",
+    "plant.anchors",
+    "plant.attach",
+    "model.m",
+    "model.inertia",
+    "model.r",
+    "model.Im",
+    "model.K",
+    "model.damping",
+    "model.anchors",
+    "model.attach",
+    "ctrl.t_min",
+    "ctrl.t_max",
+    "ctrl.Kv",
+    "ctrl.Lambda",
+    "ctrl.k",
+    "ctrl.Gamma",
+    "ctrl.eps",
+    "ctrl.rho0",
+    "ctrl.rho_min",
+    "ctrl.rho_max",
+    "ctc.Kp",
+    "ctc.Kd",
+    "pid.Kp",
+    "pid.Ki",
+    "pid.Kd",
+    "sim.dt",
+];
+
+pub(crate) fn unknown_spatial(name: &str) -> CdprError {
+    CdprError::UnknownParameter {
+        name: name.into(),
+        known: SPATIAL_SETTING_NAMES.join(", "),
     }
 }
 

@@ -77,6 +77,66 @@ impl SpatialGains {
     }
 }
 
+impl SpatialGains {
+    /// Set one gain by name (`ctrl.Kv`, `ctrl.Lambda`, `ctrl.k`, `ctrl.Gamma`,
+    /// `ctrl.eps`, `ctrl.rho0`, `ctrl.rho_min`, `ctrl.rho_max`, `ctc.Kp`,
+    /// `ctc.Kd`, `pid.Kp`, `pid.Ki`, `pid.Kd`); six-vectors take 1 or 6 values.
+    pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
+            if !(name == "ctrl.rho_max" && *x == f64::INFINITY) {
+                return Err(CdprError::invalid(
+                    name,
+                    format!("must be finite and >= 0, got {x:?}"),
+                ));
+            }
+        }
+        let six = || -> Result<Vector6<f64>> {
+            match v.len() {
+                1 => Ok(Vector6::repeat(v[0])),
+                6 => Ok(Vector6::from_column_slice(v)),
+                n => Err(CdprError::WrongLength {
+                    name: name.into(),
+                    expected: "1 or 6".into(),
+                    got: n,
+                }),
+            }
+        };
+        let positive = |x: &Vector6<f64>| -> Result<()> {
+            if x.iter().all(|&a| a > 0.0) {
+                Ok(())
+            } else {
+                Err(CdprError::invalid(name, "must be > 0"))
+            }
+        };
+        match name {
+            "ctrl.Kv" => self.kv = crate::params::scalar(name, v)?,
+            "ctrl.Lambda" => self.lambda = six()?,
+            "ctrl.k" => self.k = six()?,
+            "ctrl.Gamma" => {
+                self.gamma = six()?;
+                positive(&self.gamma)?;
+            }
+            "ctrl.eps" => {
+                self.eps = six()?;
+                positive(&self.eps)?;
+            }
+            "ctrl.rho0" => self.rho0 = six()?,
+            "ctrl.rho_min" => self.rho_min = six()?,
+            "ctrl.rho_max" => self.rho_max = six()?,
+            "ctc.Kp" => self.ctc_kp = six()?,
+            "ctc.Kd" => self.ctc_kd = six()?,
+            "pid.Kp" => self.pid_kp = six()?,
+            "pid.Ki" => self.pid_ki = six()?,
+            "pid.Kd" => self.pid_kd = six()?,
+            _ => return Err(crate::robot_file::unknown_spatial(name)),
+        }
+        if (0..6).any(|i| self.rho_min[i] > self.rho_max[i]) {
+            return Err(CdprError::invalid(name, "rho_min must not exceed rho_max"));
+        }
+        Ok(())
+    }
+}
+
 /// The laws on a spatial robot, by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SpatialLaw {
@@ -343,8 +403,28 @@ pub fn run_case_s(
     duration: f64,
     stiffness: Option<f64>,
     dt: f64,
+    settings: &[(String, Vec<f64>)],
 ) -> Result<SpatialRun> {
     let law = SpatialLaw::from_name(controller)?;
+    // Settings in order: robot fields on a copy of the file, gains on the
+    // defaults; `sim.dt` as the `dt` argument.
+    let mut file = file.clone();
+    let mut gains = SpatialGains::ipanema2();
+    let mut dt = dt;
+    for (name, v) in settings {
+        if name.starts_with("plant.")
+            || name.starts_with("model.")
+            || name == "ctrl.t_min"
+            || name == "ctrl.t_max"
+        {
+            file.set_spatial(name, v)?;
+        } else if name == "sim.dt" {
+            dt = crate::params::scalar(name, v)?;
+        } else {
+            gains.set(name, v)?;
+        }
+    }
+    let file = &file;
     if !(duration > 0.0 && duration <= 3600.0) {
         return Err(CdprError::invalid(
             "duration",
@@ -358,7 +438,7 @@ pub fn run_case_s(
         ));
     }
     match file.cables() {
-        8 => run_m::<8>(file, law, duration, stiffness, dt),
+        8 => run_m::<8>(file, law, gains, duration, stiffness, dt),
         m => Err(CdprError::invalid(
             &file.source,
             format!("spatial robots with {m} cables are not supported yet (8 are)"),
@@ -369,6 +449,7 @@ pub fn run_case_s(
 fn run_m<const M: usize>(
     file: &RobotFile,
     law: SpatialLaw,
+    gains: SpatialGains,
     duration: f64,
     stiffness: Option<f64>,
     dt: f64,
@@ -402,13 +483,7 @@ fn run_m<const M: usize>(
         ));
     }
     let h = control_dt / n as f64;
-    let mut ctrl = SpatialComposite::new(
-        nominal,
-        SpatialGains::ipanema2(),
-        law,
-        file.t_min,
-        file.t_max,
-    );
+    let mut ctrl = SpatialComposite::new(nominal, gains, law, file.t_min, file.t_max);
     let periods = (duration / control_dt).round() as usize;
     let mut out = SpatialRun {
         cables: M,
@@ -488,7 +563,7 @@ mod tests {
     #[test]
     fn composite_tracks_case_s_with_every_cable_in_tension() {
         let f = RobotFile::shipped("ipanema2").unwrap();
-        let run = run_case_s(&f, "composite", 20.0, None, 0.0).unwrap();
+        let run = run_case_s(&f, "composite", 20.0, None, 0.0, &[]).unwrap();
         assert!(run.diverged.is_none(), "{:?}", run.diverged);
         assert_eq!(run.t.len(), 20_000);
         assert!(run.tension.iter().all(|&t| t > 0.0));
@@ -501,5 +576,36 @@ mod tests {
             })
             .fold(0.0, f64::max);
         assert!(worst < 0.01, "{worst}");
+    }
+}
+
+#[cfg(test)]
+mod settings_tests {
+    use super::*;
+
+    #[test]
+    fn settings_reach_the_plant_the_model_and_the_gains() {
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        let base = run_case_s(&f, "composite", 1.0, None, 0.0, &[]).unwrap();
+        // The nominal model set to the true plant's mass: a different run.
+        let s = [("model.m".to_string(), vec![12.0])];
+        let other = run_case_s(&f, "composite", 1.0, None, 0.0, &s).unwrap();
+        assert_ne!(base.pose, other.pose);
+        // Kv = 0 is the adaptive_robust law.
+        let bare = run_case_s(&f, "adaptive_robust", 1.0, None, 0.0, &[]).unwrap();
+        let s = [("ctrl.Kv".to_string(), vec![0.0])];
+        let kv0 = run_case_s(&f, "composite", 1.0, None, 0.0, &s).unwrap();
+        assert_eq!(bare.pose, kv0.pose);
+        for (name, v, what) in [
+            ("plant.mass", vec![1.0], "did you mean 'plant.m'"),
+            ("plant.K", vec![1.0, 2.0], "1 or 8"),
+            ("plant.anchors", vec![0.0; 9], "24"),
+            ("ctrl.Lambda", vec![1.0; 4], "1 or 6"),
+            ("ctrl.eps", vec![0.0], "> 0"),
+            ("plant.m", vec![f64::NAN], "plant.m"),
+        ] {
+            let e = run_case_s(&f, "composite", 1.0, None, 0.0, &[(name.into(), v)]).unwrap_err();
+            assert!(e.to_string().contains(what), "{name}: {e}");
+        }
     }
 }

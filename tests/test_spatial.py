@@ -143,8 +143,15 @@ def test_planar_robot_file_in_simulate_is_paper_mode():
         cdpr_env.simulate("S", "lqr", robot="ipanema2")
     with pytest.raises(cdpr_env.UnknownParameterError, match="case"):
         cdpr_env.simulate("A", robot="ipanema2")
-    with pytest.raises(cdpr_env.InvalidParameterError, match="settings"):
-        cdpr_env.simulate("S", robot="ipanema2", settings={"plant.m": 3})
+    # Settings by name on the spatial robot too, with a suggestion for typos.
+    heavy = cdpr_env.simulate("S", robot="ipanema2", duration=2.0, settings={"plant.m": 13.0})
+    base = cdpr_env.simulate("S", robot="ipanema2", duration=2.0)
+    assert not np.array_equal(heavy.pose, base.pose)
+    with pytest.raises(cdpr_env.UnknownParameterError, match="did you mean 'ctrl.Kv'"):
+        cdpr_env.simulate("S", robot="ipanema2", settings={"ctrl.kv": 3})
+    with pytest.raises(cdpr_env.InvalidParameterError, match="trajectory"):
+        cdpr_env.simulate("S", robot="ipanema2", trajectory="circle")
+    assert "plant.anchors" in cdpr_env.robot.spatial_parameter_names()
 
 
 @pytest.mark.parametrize("controller", ["composite_pid", "composite_ctc"])

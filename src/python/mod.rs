@@ -837,6 +837,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(robot::spatial_simulate, m)?)?;
     m.add_function(wrap_pyfunction!(robot::planar_settings, m)?)?;
     m.add_function(wrap_pyfunction!(robot::workspace, m)?)?;
+    m.add_function(wrap_pyfunction!(robot::spatial_parameter_names, m)?)?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -121,7 +121,7 @@ pub(crate) fn open_loop<'py>(
 
 /// Case S on a spatial robot under `controller`; a dict of arrays.
 #[pyfunction]
-#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0))]
+#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new()))]
 pub(crate) fn spatial_simulate<'py>(
     py: Python<'py>,
     robot: &str,
@@ -129,6 +129,7 @@ pub(crate) fn spatial_simulate<'py>(
     duration: f64,
     stiffness: Option<f64>,
     dt: f64,
+    settings: Vec<(String, Vec<f64>)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let f = load(robot)?;
     if f.kind != Kind::Spatial {
@@ -139,7 +140,9 @@ pub(crate) fn spatial_simulate<'py>(
     }
     let controller = controller.to_string();
     let run = py
-        .detach(|| crate::spatial_control::run_case_s(&f, &controller, duration, stiffness, dt))
+        .detach(|| {
+            crate::spatial_control::run_case_s(&f, &controller, duration, stiffness, dt, &settings)
+        })
         .map_err(to_py)?;
     let rows = run.t.len();
     let m = run.cables;
@@ -208,4 +211,10 @@ pub(crate) fn workspace<'py>(
         PyArray1::from_vec(py, inside),
         PyArray1::from_vec(py, margin),
     ))
+}
+
+/// Setting names a spatial robot's run takes.
+#[pyfunction]
+pub(crate) fn spatial_parameter_names() -> Vec<&'static str> {
+    crate::robot_file::SPATIAL_SETTING_NAMES.to_vec()
 }
