@@ -91,6 +91,43 @@ def single_simulation(quick: bool) -> list[dict]:
     ]
 
 
+def spatial_simulation(quick: bool) -> list[dict]:
+    """Case S on the IPAnema 2 (composite), the core against the independent
+    NumPy plant and law of tests/numpy_spatial.py, both at a 0.5 ms RK4 step;
+    the reference runs 1 s and is scaled to the core's duration."""
+    import numpy as np
+    import numpy_spatial as sref
+
+    import cdpr_env
+
+    dur = 4.0 if quick else 20.0
+    core, _ = best(lambda: cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=dur,
+                                                   dt=5e-4), 3)
+    auto, _ = best(lambda: cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=dur), 5)
+    d = cdpr_env.robot_description("ipanema2")
+    plant, model = sref.Spatial(d, "true"), sref.Spatial(d, "nominal")
+    ctrl = sref.Composite(model, d["t_min"])
+    q0 = cdpr_env.open_loop("ipanema2", np.zeros((1, 8))).q[0]
+    x = np.concatenate([plant.home, [1.0, 0, 0, 0], np.zeros(6), q0, np.zeros(8)])
+    ref_dur = 1.0
+    t0 = time.perf_counter()
+    for k in range(int(ref_dur / 1e-3)):
+        u = ctrl.update(x, sref.case_s(k * 1e-3, plant.home), 1e-3)
+        for _ in range(2):
+            x = plant.rk4(x, u, 5e-4)
+    numpy_s = (time.perf_counter() - t0) * dur / ref_dur
+    return [
+        {"workload": f"spatial simulation, Case S {dur:g} s, composite, IPAnema 2, K = 5e4, "
+                     "both at a 0.5 ms step (Python simulate_robot(), arrays included)",
+         "figure": f"{core * 1e3:.1f} ms = {dur / core:.0f}x real time, "
+                   f"{core / (dur / 1e-3) * 1e6:.2f} us per control period",
+         "reference": f"NumPy reference {numpy_s:.1f} s (1 s run, scaled)", "ratio": numpy_s / core},
+        {"workload": f"spatial simulation, Case S {dur:g} s, composite, automatic step (1 ms here)",
+         "figure": f"{auto * 1e3:.1f} ms = {dur / auto:.0f}x real time",
+         "reference": f"NumPy reference {numpy_s:.1f} s (0.5 ms step)", "ratio": numpy_s / auto},
+    ]
+
+
 def batched_core(quick: bool) -> list[dict]:
     rows = []
     sizes = (1, 64, 1024) if quick else (1, 64, 1024, 4096)
@@ -170,7 +207,7 @@ def vector_vs_sync(quick: bool) -> list[dict]:
 
 SECTIONS = {
     "accuracy": accuracy_table, "single": single_simulation, "batched": batched_core,
-    "env": single_env_step, "vector": vector_vs_sync,
+    "env": single_env_step, "vector": vector_vs_sync, "spatial": spatial_simulation,
 }
 
 
