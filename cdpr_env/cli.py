@@ -79,6 +79,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="the simulated plant's geometry and mass (default) or the controller's model")
     w.add_argument("--no-margins", action="store_true", help="yes/no only (much faster)")
     w.add_argument("--csv", type=Path, help="write x,y[,z],inside,margin per point")
+    pp = sub.add_parser("params", help="every parameter with its default, unit, range and meaning")
+    pp.add_argument("pattern", nargs="?", default=None,
+                    help="only names containing this (case-insensitive), or matching it as a glob (ctrl.*)")
     sub.add_parser("bench", help="benchmarks (from a source checkout); args after 'bench' go to it",
                    add_help=False)
     r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
@@ -116,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             return _open_loop(args)
         if args.command == "workspace":
             return _workspace(args)
+        if args.command == "params":
+            return _params(args)
         return _reproduce(args)
     except CdprError as e:
         print(f"cdpr-sim: error: {e}", file=sys.stderr)
@@ -207,6 +212,32 @@ def _workspace(args) -> int:
     print(json.dumps({"robot": args.robot, "kind": args.kind, "model": args.model,
                       "points": int(len(ws.points)), "inside": int(ws.inside.sum()),
                       "wall_s": ws.wall_s}, indent=2))
+    return 0
+
+
+def _params(args) -> int:
+    import fnmatch
+
+    from cdpr_env import _core
+
+    rows = _core.parameter_table()
+    if args.pattern:
+        pat = args.pattern.lower()
+        rows = [r for r in rows if pat in r[0].lower() or fnmatch.fnmatch(r[0].lower(), pat)]
+        if not rows:
+            raise InvalidParameterError(f"invalid value for parameter 'pattern': no parameter matches {args.pattern!r}")
+
+    def fmt(v: list[float]) -> str:
+        if len(set(v)) == 1:
+            return f"{v[0]:g}"
+        return ",".join(f"{x:g}" for x in v)
+
+    print("paper mode's planar robot; `simulate --set NAME=VALUE` (a scalar broadcasts). "
+          "Spatial robots: cdpr_env.robot.spatial_parameter_names().")
+    print("| name | default | unit | range | meaning |")
+    print("|---|---|---|---|---|")
+    for name, default, unit, rng, meaning in rows:
+        print(f"| {name} | {fmt(default)} | {unit} | {rng} | {meaning} |")
     return 0
 
 

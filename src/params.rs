@@ -584,3 +584,470 @@ mod tests {
             .contains("sim.control_dt"));
     }
 }
+
+/// What `cdpr-sim params` prints for each name of [`PARAMETER_NAMES`], in
+/// the same order: unit, the range [`SimConfig::validate`] enforces (a test
+/// sets a value below each lower bound and checks it is refused), meaning.
+pub struct ParamInfo {
+    pub name: &'static str,
+    pub unit: &'static str,
+    /// Lower bound and whether it is included (`None`: no bound checked here).
+    pub lower: Option<(f64, bool)>,
+    pub range: &'static str,
+    pub meaning: &'static str,
+}
+
+macro_rules! p {
+    ($n:expr, $u:expr, $lo:expr, $r:expr, $m:expr) => {
+        ParamInfo {
+            name: $n,
+            unit: $u,
+            lower: $lo,
+            range: $r,
+            meaning: $m,
+        }
+    };
+}
+
+const GT0: Option<(f64, bool)> = Some((0.0, false));
+const GE0: Option<(f64, bool)> = Some((0.0, true));
+
+/// The parameter table (names, units, ranges, meanings).
+pub const PARAMETER_INFO: &[ParamInfo] = &[
+    p!(
+        "plant.m",
+        "kg",
+        Some((1e-6, true)),
+        "[1e-6, 1e6]",
+        "true platform mass"
+    ),
+    p!(
+        "plant.Iz",
+        "kg m^2",
+        Some((1e-9, true)),
+        "[1e-9, 1e6]",
+        "true platform inertia about its centre"
+    ),
+    p!(
+        "plant.Im",
+        "kg m^2",
+        Some((1e-9, true)),
+        "[1e-9, 1e6] per cable",
+        "true motor and drum inertia"
+    ),
+    p!(
+        "plant.r",
+        "m",
+        Some((1e-6, true)),
+        "[1e-6, 1e3]",
+        "true drum radius"
+    ),
+    p!(
+        "plant.xA",
+        "m",
+        None,
+        "> 0 (wrench closure at home)",
+        "width of the true anchor rectangle"
+    ),
+    p!(
+        "plant.yA",
+        "m",
+        None,
+        "> 0 (wrench closure at home)",
+        "height of the true anchor rectangle"
+    ),
+    p!(
+        "plant.R_B",
+        "m",
+        None,
+        "wrench closure at home",
+        "half-length of the true platform (attachment points)"
+    ),
+    p!(
+        "plant.anchors",
+        "m",
+        None,
+        "wrench closure at home",
+        "true anchors, x1 y1 ... x4 y4"
+    ),
+    p!(
+        "plant.attach",
+        "m",
+        None,
+        "wrench closure at home",
+        "true attachment points (platform frame), x1 y1 ... x4 y4"
+    ),
+    p!(
+        "plant.Fd",
+        "N s/m, N m s",
+        GE0,
+        ">= 0 per axis",
+        "true viscous friction on x, y, phi"
+    ),
+    p!(
+        "plant.g",
+        "m/s^2",
+        None,
+        "finite",
+        "gravity on the true plant, along -y"
+    ),
+    p!("plant.K", "N/m", GT0, "> 0 per cable", "cable stiffness"),
+    p!(
+        "plant.damping",
+        "N s/m",
+        GE0,
+        ">= 0 per cable",
+        "viscous damping of the cable stretch rate"
+    ),
+    p!(
+        "plant.bilateral",
+        "0/1",
+        None,
+        "0 or 1",
+        "1: the paper's linear spring that may push; 0: slack cables carry nothing"
+    ),
+    p!(
+        "plant.Fs",
+        "N, N m",
+        GE0,
+        ">= 0 per axis",
+        "Coulomb friction level on x, y, phi"
+    ),
+    p!(
+        "plant.Fs_vel",
+        "m/s",
+        GT0,
+        "> 0",
+        "smoothing speed of the Coulomb friction"
+    ),
+    p!(
+        "plant.Td",
+        "N, N m",
+        None,
+        "finite",
+        "constant external wrench on x, y, phi"
+    ),
+    p!(
+        "plant.Td_amp",
+        "N, N m",
+        None,
+        "finite",
+        "amplitude of the sinusoidal external wrench"
+    ),
+    p!(
+        "plant.Td_freq",
+        "Hz",
+        GE0,
+        ">= 0",
+        "frequency of the sinusoidal external wrench"
+    ),
+    p!(
+        "model.m",
+        "kg",
+        Some((1e-6, true)),
+        "[1e-6, 1e6]",
+        "nominal platform mass (the controller's)"
+    ),
+    p!(
+        "model.Iz",
+        "kg m^2",
+        Some((1e-9, true)),
+        "[1e-9, 1e6]",
+        "nominal platform inertia"
+    ),
+    p!(
+        "model.Im",
+        "kg m^2",
+        Some((1e-9, true)),
+        "[1e-9, 1e6] per cable",
+        "nominal motor and drum inertia"
+    ),
+    p!(
+        "model.r",
+        "m",
+        Some((1e-6, true)),
+        "[1e-6, 1e3]",
+        "nominal drum radius"
+    ),
+    p!(
+        "model.xA",
+        "m",
+        None,
+        "> 0 (wrench closure at home)",
+        "width of the nominal anchor rectangle"
+    ),
+    p!(
+        "model.yA",
+        "m",
+        None,
+        "> 0 (wrench closure at home)",
+        "height of the nominal anchor rectangle"
+    ),
+    p!(
+        "model.R_B",
+        "m",
+        None,
+        "wrench closure at home",
+        "half-length of the nominal platform"
+    ),
+    p!(
+        "model.anchors",
+        "m",
+        None,
+        "wrench closure at home",
+        "nominal anchors, x1 y1 ... x4 y4"
+    ),
+    p!(
+        "model.attach",
+        "m",
+        None,
+        "wrench closure at home",
+        "nominal attachment points"
+    ),
+    p!(
+        "model.Fd",
+        "N s/m, N m s",
+        GE0,
+        ">= 0 per axis",
+        "nominal viscous friction"
+    ),
+    p!(
+        "model.g",
+        "m/s^2",
+        None,
+        "finite",
+        "gravity in the nominal model"
+    ),
+    p!(
+        "ctrl.Kv",
+        "N m s/m",
+        GE0,
+        ">= 0 per drum",
+        "fast-term gain of Kv (L1dot - L2dot)"
+    ),
+    p!(
+        "ctrl.Lambda",
+        "1/s",
+        GT0,
+        "> 0 per axis",
+        "sliding-surface slope"
+    ),
+    p!(
+        "ctrl.k",
+        "N m",
+        GE0,
+        ">= 0 per axis",
+        "fixed part of the robust gain k + rho"
+    ),
+    p!(
+        "ctrl.Gamma",
+        "1",
+        GT0,
+        "> 0 per axis",
+        "adaptation constant of law (9)"
+    ),
+    p!(
+        "ctrl.eps",
+        "m/s, rad/s",
+        GT0,
+        "> 0 per axis",
+        "boundary-layer width of tanh(S / eps)"
+    ),
+    p!(
+        "ctrl.rho0",
+        "N m",
+        GE0,
+        ">= 0 per axis",
+        "initial adaptive gain"
+    ),
+    p!(
+        "ctrl.rho_min",
+        "N m",
+        GE0,
+        ">= 0 per axis",
+        "lower projection bound of rho"
+    ),
+    p!(
+        "ctrl.rho_max",
+        "N m",
+        None,
+        ">= ctrl.rho_min (inf: unbounded)",
+        "upper projection bound of rho"
+    ),
+    p!(
+        "ctrl.t_min",
+        "N",
+        GE0,
+        ">= 0",
+        "internal-force floor of every commanded tension"
+    ),
+    p!(
+        "pid.Kp",
+        "N m per m or rad",
+        GE0,
+        ">= 0 per axis",
+        "composite_pid proportional gain"
+    ),
+    p!(
+        "pid.Ki",
+        "N m per m s",
+        GE0,
+        ">= 0 per axis",
+        "composite_pid integral gain"
+    ),
+    p!(
+        "pid.Kd",
+        "N m per m/s",
+        GE0,
+        ">= 0 per axis",
+        "composite_pid derivative gain"
+    ),
+    p!(
+        "ctc.Kp",
+        "1/s^2",
+        GE0,
+        ">= 0 per axis",
+        "composite_ctc outer-loop stiffness"
+    ),
+    p!(
+        "ctc.Kd",
+        "1/s",
+        GE0,
+        ">= 0 per axis",
+        "composite_ctc outer-loop damping"
+    ),
+    p!(
+        "sim.dt",
+        "s",
+        GE0,
+        ">= 0; control_dt / dt a whole number",
+        "RK4 step (0: from the stiffest mode)"
+    ),
+    p!(
+        "sim.control_dt",
+        "s",
+        GT0,
+        "> 0",
+        "control period (zero-order hold)"
+    ),
+    p!(
+        "init.min_tension",
+        "N",
+        GT0,
+        "> 0",
+        "smallest tension of the pretensioned initial state"
+    ),
+];
+
+impl SimConfig {
+    /// The value of setting `name` (as `set` takes it: one value per axis,
+    /// cable or coordinate).
+    pub fn get(&self, name: &str) -> Result<Vec<f64>> {
+        let (group, field) = name.split_once('.').unwrap_or(("", name));
+        let robot = |p: &RobotParams| -> Option<Vec<f64>> {
+            Some(match field {
+                "m" => vec![p.m],
+                "Iz" => vec![p.iz],
+                "Im" => p.im.as_slice().to_vec(),
+                "r" => vec![p.r],
+                "xA" => vec![p.xa],
+                "yA" => vec![p.ya],
+                "R_B" => vec![p.rb],
+                "anchors" => p.geometry.anchors.iter().flat_map(|a| [a.x, a.y]).collect(),
+                "attach" => p.geometry.attach.iter().flat_map(|a| [a.x, a.y]).collect(),
+                "Fd" => p.fd.as_slice().to_vec(),
+                "g" => vec![p.g],
+                _ => return None,
+            })
+        };
+        let g = &self.gains;
+        let v = match group {
+            "plant" => robot(&self.plant).or_else(|| {
+                Some(match field {
+                    "K" => self.cable.stiffness.as_slice().to_vec(),
+                    "damping" => self.cable.damping.as_slice().to_vec(),
+                    "bilateral" => vec![f64::from(u8::from(self.cable.bilateral))],
+                    "Fs" => self.extras.fs.as_slice().to_vec(),
+                    "Fs_vel" => vec![self.extras.fs_vel],
+                    "Td" => self.extras.td.as_slice().to_vec(),
+                    "Td_amp" => self.extras.td_amp.as_slice().to_vec(),
+                    "Td_freq" => vec![self.extras.td_freq],
+                    _ => return None,
+                })
+            }),
+            "model" => robot(&self.model),
+            _ => Some(match name {
+                "ctrl.Kv" => g.kv.as_slice().to_vec(),
+                "ctrl.Lambda" => g.lambda.as_slice().to_vec(),
+                "ctrl.k" => g.k.as_slice().to_vec(),
+                "ctrl.Gamma" => g.gamma.as_slice().to_vec(),
+                "ctrl.eps" => g.eps.as_slice().to_vec(),
+                "ctrl.rho0" => g.rho0.as_slice().to_vec(),
+                "ctrl.rho_min" => g.rho_min.as_slice().to_vec(),
+                "ctrl.rho_max" => g.rho_max.as_slice().to_vec(),
+                "ctrl.t_min" => vec![g.t_min],
+                "pid.Kp" => g.pid_kp.as_slice().to_vec(),
+                "pid.Ki" => g.pid_ki.as_slice().to_vec(),
+                "pid.Kd" => g.pid_kd.as_slice().to_vec(),
+                "ctc.Kp" => g.ctc_kp.as_slice().to_vec(),
+                "ctc.Kd" => g.ctc_kd.as_slice().to_vec(),
+                "sim.dt" => vec![self.dt],
+                "sim.control_dt" => vec![self.control_dt],
+                "init.min_tension" => vec![self.init_min_tension],
+                _ => return Err(unknown(name)),
+            }),
+        };
+        v.ok_or_else(|| unknown(name))
+    }
+}
+
+#[cfg(test)]
+mod table_tests {
+    use super::*;
+
+    #[test]
+    fn the_table_covers_every_name_in_order() {
+        let names: Vec<&str> = PARAMETER_INFO.iter().map(|p| p.name).collect();
+        assert_eq!(names, PARAMETER_NAMES);
+    }
+
+    #[test]
+    fn get_returns_what_set_stored_for_every_name() {
+        let c = SimConfig::paper(1e3);
+        for name in PARAMETER_NAMES {
+            let v = c.get(name).unwrap();
+            let mut d = c;
+            d.set(name, &v).unwrap();
+            assert_eq!(d.get(name).unwrap(), v, "{name}");
+            assert_eq!(d, c, "{name}: setting the value it had changed the config");
+        }
+        assert!(c.get("plant.nope").is_err());
+    }
+
+    #[test]
+    fn every_lower_bound_in_the_table_is_enforced() {
+        for p in PARAMETER_INFO {
+            let Some((lo, inclusive)) = p.lower else {
+                continue;
+            };
+            let below = if inclusive {
+                lo - lo.abs().max(1e-12) * 0.5
+            } else {
+                lo
+            };
+            let below = if inclusive && lo == 0.0 { -1e-9 } else { below };
+            let mut c = SimConfig::paper(1e3);
+            let n = c.get(p.name).unwrap().len();
+            c.set(p.name, &vec![below; n]).unwrap();
+            let e = c.validate().expect_err(p.name);
+            assert!(e.to_string().contains(p.name), "{}: {e}", p.name);
+            // The lowest value the table allows passes (where the bound is
+            // inclusive and the value alone decides).
+            if inclusive && !p.name.starts_with("sim.") {
+                let mut ok = SimConfig::paper(1e3);
+                ok.set(p.name, &vec![lo.max(1e-9); n]).unwrap();
+                ok.validate().unwrap_or_else(|e| panic!("{}: {e}", p.name));
+            }
+        }
+    }
+}

@@ -144,3 +144,17 @@ def test_spatial_reproduction_writes_its_outputs(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "reproduce", "--robot", "ipanema2",
                           "--set", "plant.m=3", "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1
+
+
+def test_params_lists_every_parameter_with_its_default(capsys):
+    from cdpr_env import _core, parameter_names
+
+    assert main(["params"]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| ") and not line.startswith("| name")]
+    assert [r.split(" | ")[0][2:] for r in rows] == parameter_names()
+    assert "| ctrl.Kv | 600 | N m s/m |" in out
+    assert main(["params", "ctc.*"]) == 0
+    assert capsys.readouterr().out.count("| ctc.") == 2
+    defaults = {name: d for name, d, *_ in _core.parameter_table()}
+    assert defaults["plant.m"] == [3.0] and defaults["model.m"] == [2.5]

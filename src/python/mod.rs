@@ -246,6 +246,34 @@ fn env_size_bytes() -> usize {
 }
 
 /// Every parameter name accepted in `settings`.
+/// Every planar parameter with its paper-mode default (Case A stiffness),
+/// unit, range and meaning: `[(name, default, unit, range, meaning)]`.
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn parameter_table() -> PyResult<
+    Vec<(
+        &'static str,
+        Vec<f64>,
+        &'static str,
+        &'static str,
+        &'static str,
+    )>,
+> {
+    let c = SimConfig::paper(1000.0);
+    crate::params::PARAMETER_INFO
+        .iter()
+        .map(|p| {
+            Ok((
+                p.name,
+                c.get(p.name).map_err(to_py)?,
+                p.unit,
+                p.range,
+                p.meaning,
+            ))
+        })
+        .collect()
+}
+
 #[pyfunction]
 fn parameter_names() -> Vec<&'static str> {
     PARAMETER_NAMES.to_vec()
@@ -828,6 +856,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(initial_condition, m)?)?;
     m.add_function(wrap_pyfunction!(parameter_names, m)?)?;
+    m.add_function(wrap_pyfunction!(parameter_table, m)?)?;
     m.add_function(wrap_pyfunction!(_env_from_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(env_size_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(hold_spectral_radius, m)?)?;
