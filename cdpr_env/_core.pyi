@@ -1,5 +1,5 @@
 """Type stubs of the Rust extension (kept by hand)."""
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -30,6 +30,7 @@ def simulate(
     stiffness: float,
     settings: Settings = ...,
     trajectory_params: dict[str, list[float]] = ...,
+    progress: Callable[[float], object] | None = None,
 ) -> dict[str, Any]:
     """Keys: t (n,), state (n, 14), x_ref (n, 3), tension (n, 4), rho (n, 3),
     u (n, 4), diverged (bool), reason (str | None), t_end (float),

@@ -143,12 +143,24 @@ def _simulate(args) -> int:
         spatial = (args.robot is not None
                    and cdpr_env.robot_description(args.robot)["kind"] == "spatial")
         case = "S" if spatial else "A"
+    # A progress bar on a terminal, for runs that take more than a moment.
+    bar = None
+    if sys.stderr.isatty() and args.duration >= 1000.0:
+        from cdpr_env.reproduce import progress_bar
+
+        def bar(t: float) -> None:
+            progress_bar(min(int(t), int(args.duration)), int(args.duration), "simulated s")
+
     r = simulate(case, args.controller, duration=args.duration,
                  stiffness=args.stiffness, settings=_parse_set(args.set),
                  trajectory=args.trajectory, trajectory_params=dict(_parse_set(args.param)),
-                 robot=args.robot)
+                 robot=args.robot, progress=bar)
+    if bar is not None:
+        bar(args.duration)
     metrics = r.metrics()
     if args.csv:
+        if sys.stderr.isatty() and len(r.t) > 200_000:
+            print(f"cdpr-sim: writing {len(r.t):,} rows to {args.csv}", file=sys.stderr, flush=True)
         write_csv(args.csv, *r.csv_rows())
     if args.json:
         write_json(args.json, metrics)

@@ -172,6 +172,7 @@ def simulate(
     trajectory: str | None = None,
     trajectory_params: Mapping[str, Values] | None = None,
     robot: str | None = None,
+    progress=None,
 ):
     """Run one closed-loop simulation in paper mode unless told otherwise.
 
@@ -188,6 +189,9 @@ def simulate(
             or ``minjerk``; overrides the case's trajectory.
         trajectory_params: e.g. ``{"centre": [0, 0, 0], "radius": 0.2,
             "period": 10}`` for ``circle``.
+        progress: called as ``progress(simulated_seconds)`` every 20,000
+            control periods of a planar run (what the command line's
+            progress bar uses).
         robot: a shipped robot name or a robot file path (docs/robot_files.md).
             A planar robot's file sets the plant and model (``settings`` apply
             on top); a spatial one (``"ipanema2"``) runs ``case="S"`` with
@@ -239,7 +243,7 @@ def simulate(
             f"invalid value for parameter 'duration': {duration!r} is not a number"
         ) from None
     start = time.perf_counter()
-    out = _core.simulate(controller, traj_name, duration, k, pairs, tparams)
+    out = _core.simulate(controller, traj_name, duration, k, pairs, tparams, progress)
     wall = time.perf_counter() - start
     adaptive = controller in ("composite", "adaptive_robust")
     return SimResult(

@@ -94,3 +94,17 @@ def test_stubs_name_every_public_core_function():
     stubbed |= {t.id for n in tree.body if isinstance(n, ast.AnnAssign) for t in [n.target]}
     public = {n for n in dir(_core) if not n.startswith("__")}
     assert public <= stubbed, sorted(public - stubbed)
+
+
+def test_progress_callback_reports_simulated_time_and_can_interrupt():
+    import cdpr_env
+
+    seen = []
+    r = cdpr_env.simulate("B", duration=70.0, progress=seen.append)
+    assert not r.diverged and seen == [20.0, 40.0, 60.0]
+
+    def stop(t):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        cdpr_env.simulate("B", duration=70.0, progress=stop)

@@ -101,7 +101,8 @@ fn table<'py, const W: usize>(
 
 /// Run one closed-loop simulation; returns a dict of arrays and the run's outcome.
 #[pyfunction]
-#[pyo3(signature = (controller, trajectory, duration, stiffness, settings=Vec::new(), trajectory_params=HashMap::new()))]
+#[pyo3(signature = (controller, trajectory, duration, stiffness, settings=Vec::new(), trajectory_params=HashMap::new(), progress=None))]
+#[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
     controller: &str,
@@ -110,6 +111,7 @@ fn simulate<'py>(
     stiffness: f64,
     settings: Vec<(String, Vec<f64>)>,
     trajectory_params: HashMap<String, Vec<f64>>,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let kind = ControllerKind::from_name(controller).map_err(to_py)?;
     let traj = build_trajectory(trajectory, &trajectory_params)?;
@@ -117,16 +119,28 @@ fn simulate<'py>(
     let mut sim = Simulation::new(config, kind, traj).map_err(to_py)?;
     // Ctrl-C reaches Python only while it holds the GIL: every 20,000 periods
     // (a few ms of work) the run takes it back to look.
+    // The same stop also reports progress, `progress(simulated seconds)`.
     let mut interrupt: Option<PyErr> = None;
+    let control_dt = config.control_dt;
+    let mut calls = 0u64;
     let (rec, core_s) = py
         .detach(|| {
             let t0 = std::time::Instant::now();
             let stop = || {
-                Python::attach(|py| match py.check_signals() {
-                    Ok(()) => false,
-                    Err(e) => {
-                        interrupt = Some(e);
-                        true
+                calls += 1;
+                Python::attach(|py| {
+                    let checked = py.check_signals().and_then(|()| match &progress {
+                        Some(cb) => cb
+                            .call1(py, (calls as f64 * 20_000.0 * control_dt,))
+                            .map(|_| ()),
+                        None => Ok(()),
+                    });
+                    match checked {
+                        Ok(()) => false,
+                        Err(e) => {
+                            interrupt = Some(e);
+                            true
+                        }
                     }
                 })
             };
