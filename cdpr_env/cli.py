@@ -82,7 +82,7 @@ def _build_parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("params", help="every parameter with its default, unit, range and meaning")
     pp.add_argument("pattern", nargs="?", default=None,
                     help="only names containing this (case-insensitive), or matching it as a glob (ctrl.*)")
-    sub.add_parser("bench", help="benchmarks (from a source checkout); args after 'bench' go to it",
+    sub.add_parser("bench", help="benchmarks; args after 'bench' go to it (--quick, --only, --json)",
                    add_help=False)
     r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
     r.add_argument("--out", type=Path, default=Path("results"))
@@ -95,16 +95,9 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _bench(rest: list[str]) -> int:
-    import importlib.util
+    from cdpr_env import bench
 
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench.py"
-    if not path.exists():
-        print("cdpr-sim: error: bench needs a source checkout (benchmarks/bench.py)", file=sys.stderr)
-        return 2
-    spec = importlib.util.spec_from_file_location("cdpr_bench", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.main(rest)
+    return bench.main(rest)
 
 
 def main(argv: list[str] | None = None) -> int:

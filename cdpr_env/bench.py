@@ -1,8 +1,12 @@
 """Benchmarks of the core and the environments. Every row is measured in this
 one process beside its reference (these machines are shared and noisy: read the
-ratios). Run from a checkout:
+ratios):
 
-    .venv/bin/cdpr-sim bench [--json FILE] [--quick]
+    .venv/bin/cdpr-sim bench [--json FILE] [--quick] [--only SECTION]
+
+The rows against the independent NumPy implementations need them from a
+source checkout (``tests/numpy_reference.py``, ``tests/numpy_spatial.py``);
+from an installed package those rows are skipped with a note.
 
 Rust-side micro-benchmarks: ``cargo bench --bench micro``.
 """
@@ -17,14 +21,19 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-
 import gymnasium as gym  # noqa: E402
 
-import numpy_reference as ref  # noqa: E402
 from cdpr_env import _core, simulate  # noqa: E402
 from cdpr_env.env import CableRobotEnv  # noqa: E402
 from cdpr_env.vector import CableRobotVectorEnv  # noqa: E402
+
+TESTS = Path(__file__).resolve().parent.parent / "tests"
+if (TESTS / "numpy_reference.py").exists():
+    sys.path.insert(0, str(TESTS))
+    import numpy_reference as ref  # noqa: E402
+else:  # an installed package: no NumPy reference
+    ref = None
+NO_REFERENCE = "NumPy reference: needs a source checkout (skipped)"
 
 ENV_KW = dict(action_mode="gains", task="case_b", episode_seconds=10.0)
 #: Integrator settings compared in the accuracy table; 0 is the default (auto).
@@ -74,6 +83,13 @@ def single_simulation(quick: bool) -> list[dict]:
     core, _ = core_time("composite", "case_b", dur, 1e4, 0.0, repeats=5)
     same_step, _ = core_time("composite", "case_b", dur, 1e4, 1e-4, repeats=3)
     api, _ = best(lambda: simulate("B", "composite", duration=dur), 5)
+    if ref is None:
+        return [{"workload": f"single simulation, Case B {dur:g} s, composite, K = 1e4 (Rust core)",
+                 "figure": f"{core * 1e3:.1f} ms = {dur / core:.0f}x real time",
+                 "reference": NO_REFERENCE, "ratio": float("nan")},
+                {"workload": f"single simulation, Case B {dur:g} s (Python simulate(), arrays included)",
+                 "figure": f"{api * 1e3:.1f} ms = {dur / api:.0f}x real time",
+                 "reference": NO_REFERENCE, "ratio": float("nan")}]
     t0 = time.perf_counter()
     ref.run(K=10000.0, traj=ref.case_b, duration=dur)
     numpy_s = time.perf_counter() - t0
@@ -95,15 +111,17 @@ def spatial_simulation(quick: bool) -> list[dict]:
     """Case S on the IPAnema 2 (composite), the core against the independent
     NumPy plant and law of tests/numpy_spatial.py, both at a 0.5 ms RK4 step;
     the reference runs 1 s and is scaled to the core's duration."""
-    import numpy as np
-    import numpy_spatial as sref
-
     import cdpr_env
 
     dur = 4.0 if quick else 20.0
     core, _ = best(lambda: cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=dur,
                                                    dt=5e-4), 3)
     auto, _ = best(lambda: cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=dur), 5)
+    if ref is None:
+        return [{"workload": f"spatial simulation, Case S {dur:g} s, composite, automatic step",
+                 "figure": f"{auto * 1e3:.1f} ms = {dur / auto:.0f}x real time",
+                 "reference": NO_REFERENCE, "ratio": float("nan")}]
+    import numpy_spatial as sref
     d = cdpr_env.robot_description("ipanema2")
     plant, model = sref.Spatial(d, "true"), sref.Spatial(d, "nominal")
     ctrl = sref.Composite(model, d["t_min"])
