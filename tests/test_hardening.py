@@ -397,3 +397,26 @@ def test_item15_errors_are_typed_and_name_the_parameter():
     with pytest.raises(InvalidParameterError) as exc:
         cdpr_env.simulate("A", duration=0.1, settings={"sim.control_dt": 1e-300})
     assert len(str(exc.value)) < 200, str(exc.value)
+
+
+def test_item7_ctrl_c_stops_a_long_batched_bench():
+    """SIGINT during CoreBatch._bench (what cdpr-sim bench times) ends it
+    with KeyboardInterrupt instead of waiting for the whole run."""
+    import signal
+    import threading
+    import time
+
+    from cdpr_env import _core
+
+    b = _core.CoreBatch(seeds=[0] * 64, num_threads=1)
+    timer = threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT))
+    t0 = time.perf_counter()
+    timer.start()
+    try:
+        b._bench(1_000_000)  # minutes of work
+        raise AssertionError("not interrupted")
+    except KeyboardInterrupt:
+        pass
+    finally:
+        timer.cancel()
+    assert time.perf_counter() - t0 < 10.0

@@ -793,20 +793,32 @@ impl CoreBatch {
     }
 
     /// Benchmark helper: `steps` batched steps with zero actions, entirely in
-    /// Rust into internal buffers; wall seconds.
+    /// Rust into internal buffers; wall seconds. The GIL is taken back every
+    /// few steps (outside the timed part) so that Ctrl-C stops a long run.
     fn _bench(&mut self, py: Python<'_>, steps: usize) -> PyResult<f64> {
         let b = &mut self.b;
         let (n, (d, a)) = (b.len(), b.dims());
-        py.detach(|| {
-            let mut out = crate::batch::OwnedBuffers::new(n, d);
-            let act = vec![0.0; n * a];
-            let t0 = std::time::Instant::now();
-            for _ in 0..steps {
-                b.step(&act, out.views())?;
-            }
-            Ok(t0.elapsed().as_secs_f64())
-        })
-        .map_err(to_py)
+        let mut out = crate::batch::OwnedBuffers::new(n, d);
+        let act = vec![0.0; n * a];
+        // About 2e5 env-steps between signal checks.
+        let chunk = (200_000 / n.max(1)).max(1);
+        let mut total = 0.0;
+        let mut done = 0;
+        while done < steps {
+            let k = chunk.min(steps - done);
+            total += py
+                .detach(|| {
+                    let t0 = std::time::Instant::now();
+                    for _ in 0..k {
+                        b.step(&act, out.views())?;
+                    }
+                    Ok(t0.elapsed().as_secs_f64())
+                })
+                .map_err(to_py)?;
+            py.check_signals()?;
+            done += k;
+        }
+        Ok(total)
     }
 
     /// Every sub-env's episode plant, `(n, 6)` in the order of
