@@ -12,7 +12,7 @@ STAMP  := $(VENV)/.installed
 BASE_STAMP := $(VENV)/.installed-base
 RUST_SRC := $(shell find src -name '*.rs') Cargo.toml $(wildcard Cargo.lock) $(wildcard cdpr_env/robots/*.toml)
 
-.PHONY: demo test test-rust test-python lint bench clean
+.PHONY: demo test test-rust test-python lint bench dist clean
 
 demo: $(BASE_STAMP)
 	$(VENV)/bin/cdpr-sim reproduce --out results
@@ -50,6 +50,12 @@ $(BASE_STAMP): pyproject.toml $(RUST_SRC) | $(PY)
 	rm -f cdpr_env/_core.cpython-*.so
 	$(PY) -m pip install -e .
 	touch $@
+
+# The abi3 wheel and the sdist into dist/ (maturin installed into .venv for the sdist).
+dist: $(BASE_STAMP)
+	$(PY) -m pip wheel . --no-deps -q -w dist
+	$(PY) -m pip install -q "maturin>=1.16,<2"
+	$(VENV)/bin/maturin sdist -o dist
 
 clean:
 	rm -rf $(VENV) target results cdpr_env/_core*.so

@@ -70,8 +70,9 @@ def _as_pairs(settings: Settings | None) -> list[tuple[str, list[float]]]:
 class SimResult:
     """One run, sampled once per control period from ``t = 0`` to :attr:`t_end`.
 
-    Arrays have one row per sample. ``x``, ``x_ref``: pose ``[x (m), y (m),
-    phi (rad)]``; ``tension``: cable tensions (N, positive pulling); ``u``: motor
+    Arrays have one row per sample. ``x``, ``x_ref`` (also ``pose``,
+    ``pose_ref``, the names a spatial run's result uses): pose ``[x (m), y (m),
+    phi (rad)]``; ``q``: drum angles (rad); ``tension``: cable tensions (N, positive pulling); ``u``: motor
     torques (N m, negative while holding a cable in tension); ``rho``: adaptive
     gains in force (``None`` for non-adaptive controllers).
     """
@@ -94,6 +95,19 @@ class SimResult:
     @property
     def x(self) -> np.ndarray:
         return self.state[:, 0:3]
+
+    #: Pose column names, as :class:`cdpr_env.robot.RobotResult` has them.
+    pose_names = ("x", "y", "phi")
+
+    @property
+    def pose(self) -> np.ndarray:
+        """The pose, under the name the spatial result uses (same as ``x``)."""
+        return self.x
+
+    @property
+    def pose_ref(self) -> np.ndarray:
+        """The reference pose (same as ``x_ref``)."""
+        return self.x_ref
 
     @property
     def xd(self) -> np.ndarray:

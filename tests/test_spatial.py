@@ -210,3 +210,12 @@ def test_workspace_grid_csv_and_errors(tmp_path, capsys):
             cdpr_env.workspace("kntu_planar", "closure", **kw)
     with pytest.raises(cdpr_env.UnknownParameterError, match="workspace kind"):
         cdpr_env.workspace("kntu_planar", "reachable", points=[[0, 0]])
+
+
+def test_planar_and_spatial_results_share_the_array_names():
+    a = cdpr_env.simulate("B", duration=1.0)
+    b = cdpr_env.simulate("S", robot="ipanema2", duration=1.0)
+    for r, width, m in ((a, 3, 4), (b, 7, 8)):
+        assert r.pose.shape[1] == r.pose_ref.shape[1] == len(r.pose_names) == width
+        assert r.q.shape[1] == r.tension.shape[1] == r.u.shape[1] == m
+    np.testing.assert_array_equal(a.pose, a.x)
