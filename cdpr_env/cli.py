@@ -126,11 +126,26 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def _check_outputs(*paths) -> None:
+    """Fail on an output path that cannot be written before any work, not after:
+    its folder is created (as the writers do) and must be writable."""
+    import os
+
+    for p in paths:
+        if p is None:
+            continue
+        folder = Path(os.path.realpath(p)).parent
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK):
+            raise PermissionError(f"cannot write into {folder} (for {p})")
+
+
 def _simulate(args) -> int:
     import cdpr_env
     from cdpr_env.io import write_csv, write_json
     from cdpr_env.simulation import simulate
 
+    _check_outputs(args.csv, args.json)
     case = args.case
     if case is None:
         spatial = (args.robot is not None
@@ -168,6 +183,7 @@ def _open_loop(args) -> int:
     from cdpr_env.io import write_csv
     from cdpr_env.robot import read_torques
 
+    _check_outputs(args.csv)
     d = cdpr_env.robot_description(args.robot)
     m = d["cables"]
     if args.torques is not None:
@@ -202,6 +218,7 @@ def _workspace(args) -> int:
             raise InvalidParameterError(
                 f"invalid value for parameter '{what}': {text!r} is not a number list") from None
 
+    _check_outputs(args.csv)
     grid = []
     for axis in args.grid.split(","):
         parts = axis.split(":")

@@ -158,3 +158,16 @@ def test_params_lists_every_parameter_with_its_default(capsys):
     assert capsys.readouterr().out.count("| ctc.") == 2
     defaults = {name: d for name, d, *_ in _core.parameter_table()}
     assert defaults["plant.m"] == [3.0] and defaults["model.m"] == [2.5]
+
+
+def test_unwritable_outputs_fail_before_any_work(tmp_path):
+    import time
+
+    for argv in (["simulate", "--duration", "3000", "--csv", "/proc/nope/run.csv"],
+                 ["open-loop", "--robot", "ipanema2", "--csv", "/proc/nope/o.csv"],
+                 ["workspace", "--robot", "kntu_planar", "--grid=-1:1:0.1,-1:1:0.1",
+                  "--csv", "/proc/nope/w.csv"]):
+        t0 = time.perf_counter()
+        bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", *argv], capture_output=True, text=True)
+        assert bad.returncode != 0 and bad.stderr.count("\n") == 1, bad.stderr
+        assert time.perf_counter() - t0 < 10.0  # a 3000 s run with a CSV would take far longer
