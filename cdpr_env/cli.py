@@ -277,7 +277,8 @@ def _reproduce(args) -> int:
             if args.set or args.case != "all":
                 raise InvalidParameterError(
                     "invalid value for parameter 'robot': a spatial reproduction takes no --set or --case")
-            main_runs, sweep = reproduce_spatial.run_all(args.robot, progress=progress_bar)
+            bar = progress_bar if sys.stderr.isatty() else None
+            main_runs, sweep = reproduce_spatial.run_all(args.robot, progress=bar)
             reproduce_spatial.write_outputs(args.robot, main_runs, sweep, args.out)
             print(reproduce_spatial.summary_markdown(args.robot, main_runs, sweep))
             print(f"results written to {args.out}/")
@@ -287,7 +288,8 @@ def _reproduce(args) -> int:
                 "invalid value for parameter 'robot': the paper reproduction runs the paper's robot; "
                 "give a spatial robot or leave --robot out")
     cases = ("A", "B") if args.case == "all" else (args.case,)
-    results = run_all(cases, progress=progress_bar, settings=_parse_set(args.set))
+    results = run_all(cases, progress=progress_bar if sys.stderr.isatty() else None,
+                      settings=_parse_set(args.set))
     write_outputs(results, args.out)
     print(summary_markdown(results))
     print(f"results written to {args.out}/")
