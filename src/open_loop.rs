@@ -106,7 +106,9 @@ fn substeps(fixed: Option<usize>, omega: f64, control_dt: f64) -> Result<usize> 
 pub fn run(file: &RobotFile, torques: &[f64], control_dt: f64, dt: f64) -> Result<OpenLoopRun> {
     let (rows, fixed) = check(file, torques, control_dt, dt)?;
     match (file.kind, file.cables()) {
-        (Kind::Spatial, 8) => run_spatial::<8>(file, torques, rows, control_dt, fixed),
+        (Kind::Spatial, _) => {
+            crate::with_spatial_cables!(file, run_spatial(file, torques, rows, control_dt, fixed))
+        }
         (Kind::Planar, 4) => run_planar(file, torques, rows, control_dt, fixed),
         (k, m) => Err(CdprError::invalid(
             &file.source,

@@ -324,14 +324,16 @@ impl RobotFile {
     fn check_home(&self) -> Result<()> {
         match self.kind {
             Kind::Spatial => {
-                let (truth, nominal) = self.spatial_robots_dyn()?;
-                for (sec, r) in [("true", truth), ("nominal", nominal)] {
-                    r.check_home(self.t_min, self.t_max).map_err(|e| {
-                        CdprError::SingularGeometry {
-                            name: format!("{}: {sec}", self.source),
-                            detail: format!("home pose {:?}: {e}", self.home),
-                        }
-                    })?;
+                for (sec, b) in [("true", &self.truth), ("nominal", &self.nominal)] {
+                    crate::with_spatial_cables!(self, check_home_m(self, b)).map_err(
+                        |e| match e {
+                            CdprError::InvalidParameter { .. } => e,
+                            e => CdprError::SingularGeometry {
+                                name: format!("{}: {sec}", self.source),
+                                detail: format!("home pose {:?}: {e}", self.home),
+                            },
+                        },
+                    )?;
                 }
                 Ok(())
             }
@@ -340,13 +342,6 @@ impl RobotFile {
                 Ok(())
             }
         }
-    }
-
-    fn spatial_robots_dyn(&self) -> Result<(AnySpatial, AnySpatial)> {
-        Ok((
-            AnySpatial::new(self, &self.truth)?,
-            AnySpatial::new(self, &self.nominal)?,
-        ))
     }
 
     /// Set one robot setting by name on a spatial robot: `plant.*` (the true
@@ -609,32 +604,42 @@ pub(crate) fn unknown_spatial(name: &str) -> CdprError {
     }
 }
 
-/// A spatial robot of the sizes the loader supports, for checks that run
-/// before the caller picks the concrete instance.
-enum AnySpatial {
-    M8(SpatialRobot<8>),
-}
+/// Cable counts of the spatial instances compiled in: 6 DOF with a
+/// redundancy of 1 to 4 (the tension distribution's range).
+pub const SPATIAL_CABLES: &str = "7, 8, 9 or 10";
 
-impl AnySpatial {
-    fn new(file: &RobotFile, b: &Body) -> Result<Self> {
-        match file.cables() {
-            8 => Ok(AnySpatial::M8(file.spatial_body(b))),
-            m => Err(CdprError::invalid(
-                &format!("{}: true.anchors", file.source),
-                format!("spatial robots with {m} cables are not supported yet (8 are)"),
+/// Call `$f::<M>($args)` for the spatial instance with `$m` cables, or an
+/// error naming the file for a count that has none. The concrete robot is
+/// chosen here, once, and everything below runs on fixed sizes.
+#[macro_export]
+macro_rules! with_spatial_cables {
+    ($file:expr, $f:ident ( $($arg:expr),* $(,)? )) => {
+        match $file.cables() {
+            7 => $f::<7>($($arg),*),
+            8 => $f::<8>($($arg),*),
+            9 => $f::<9>($($arg),*),
+            10 => $f::<10>($($arg),*),
+            m => Err($crate::error::CdprError::invalid(
+                &format!("{}: true.anchors", $file.source),
+                format!(
+                    "spatial robots with {m} cables are not supported ({} are)",
+                    $crate::robot_file::SPATIAL_CABLES
+                ),
             )),
         }
-    }
+    };
+}
 
-    fn check_home(&self, t_min: f64, t_max: f64) -> Result<()> {
-        match self {
-            AnySpatial::M8(r) => {
-                SpatialPlant::new(*r)?;
-                r.static_tensions(&r.home, &Quat::new(1.0, 0.0, 0.0, 0.0), t_min, t_max)
-                    .map(|_| ())
-            }
-        }
-    }
+fn check_home_m<const M: usize>(file: &RobotFile, b: &Body) -> Result<()> {
+    let r: SpatialRobot<M> = file.spatial_body(b);
+    SpatialPlant::new(r)?;
+    r.static_tensions(
+        &r.home,
+        &Quat::new(1.0, 0.0, 0.0, 0.0),
+        file.t_min,
+        file.t_max,
+    )
+    .map(|_| ())
 }
 
 /// The shipped IPAnema 2: `(true plant, nominal model)`.

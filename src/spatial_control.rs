@@ -437,13 +437,7 @@ pub fn run_case_s(
             format!("must be >= 0, got {dt:?}"),
         ));
     }
-    match file.cables() {
-        8 => run_m::<8>(file, law, gains, duration, stiffness, dt),
-        m => Err(CdprError::invalid(
-            &file.source,
-            format!("spatial robots with {m} cables are not supported yet (8 are)"),
-        )),
-    }
+    crate::with_spatial_cables!(file, run_m(file, law, gains, duration, stiffness, dt))
 }
 
 fn run_m<const M: usize>(

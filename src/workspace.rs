@@ -200,7 +200,7 @@ pub fn evaluate(
         Model::Nominal => &file.nominal,
     };
     match (file.kind, file.cables()) {
-        (Kind::Spatial, 8) => {
+        (Kind::Spatial, _) => {
             if orientation.len() != 4 || orientation.iter().all(|&v| v == 0.0) {
                 return Err(CdprError::invalid(
                     "orientation",
@@ -208,26 +208,10 @@ pub fn evaluate(
                 ));
             }
             check_positions(positions, 3)?;
-            let (truth, nominal) = file.spatial::<8>()?;
-            let r = if model == Model::True { truth } else { nominal };
-            let quat = Quat::from_column_slice(orientation);
-            let f = r.gravity_wrench();
-            let mut hint = ActiveSet::default();
-            Ok(positions
-                .chunks_exact(3)
-                .map(|p| {
-                    let k = r.kinematics(&Vector3::new(p[0], p[1], p[2]), &quat);
-                    classify(
-                        kind,
-                        &k.jac.transpose(),
-                        &f,
-                        file.t_min,
-                        file.t_max,
-                        margins,
-                        &mut hint,
-                    )
-                })
-                .collect())
+            crate::with_spatial_cables!(
+                file,
+                evaluate_spatial(file, kind, model, positions, orientation, margins)
+            )
         }
         (Kind::Planar, 4) => {
             if orientation.len() != 1 {
@@ -266,6 +250,36 @@ pub fn evaluate(
             format!("workspace analysis of {k:?} robots with {m} cables is not supported yet"),
         )),
     }
+}
+
+fn evaluate_spatial<const M: usize>(
+    file: &RobotFile,
+    kind: WorkspaceKind,
+    model: Model,
+    positions: &[f64],
+    orientation: &[f64],
+    margins: bool,
+) -> Result<Vec<PointResult>> {
+    let (truth, nominal) = file.spatial::<M>()?;
+    let r = if model == Model::True { truth } else { nominal };
+    let quat = Quat::from_column_slice(orientation);
+    let f = r.gravity_wrench();
+    let mut hint = ActiveSet::default();
+    Ok(positions
+        .chunks_exact(3)
+        .map(|p| {
+            let k = r.kinematics(&Vector3::new(p[0], p[1], p[2]), &quat);
+            classify(
+                kind,
+                &k.jac.transpose(),
+                &f,
+                file.t_min,
+                file.t_max,
+                margins,
+                &mut hint,
+            )
+        })
+        .collect())
 }
 
 fn check_positions(p: &[f64], dim: usize) -> Result<()> {

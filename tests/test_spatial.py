@@ -219,3 +219,32 @@ def test_planar_and_spatial_results_share_the_array_names():
         assert r.pose.shape[1] == r.pose_ref.shape[1] == len(r.pose_names) == width
         assert r.q.shape[1] == r.tension.shape[1] == r.u.shape[1] == m
     np.testing.assert_array_equal(a.pose, a.x)
+
+
+def _ipanema_variant(tmp_path, name, extra_anchor_true, extra_anchor_nominal, extra_attach):
+    src = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text()
+    t = src.replace("[-4.0, -3.0, 1.0],\n]", "[-4.0, -3.0, 1.0],\n" + extra_anchor_nominal + "\n]")
+    t = t.replace("[-4.2, -3.15, 1.0],\n]", "[-4.2, -3.15, 1.0],\n" + extra_anchor_true + "\n]")
+    t = t.replace("[-0.75, -0.10,   0.25],\n]", "[-0.75, -0.10,   0.25],\n" + extra_attach + "\n]")
+    p = tmp_path / name
+    p.write_text(t)
+    return p
+
+
+def test_spatial_robots_with_other_cable_counts(tmp_path):
+    # Ten cables: two more upper cables at the middle of the long edges.
+    ten = _ipanema_variant(tmp_path, "ten.toml", "[0.0, 3.15, 5.0], [0.0, -3.15, 5.0],",
+                           "[0.0, 3.0, 5.0], [0.0, -3.0, 5.0],", "[0.0, 0.125, -0.25], [0.0, -0.125, -0.25],")
+    assert cdpr_env.robot_description(ten)["cables"] == 10
+    m = cdpr_env.simulate("S", robot=ten, duration=8.0).metrics()
+    assert not m["diverged"] and m["min_tension"] > 0 and max(m["rms_position_error_after_5s"]) < 0.01
+    hold = cdpr_env.holding_torques(ten)
+    run = cdpr_env.open_loop(ten, np.tile(hold, (100, 1)))
+    assert run.tension.shape == (101, 10) and np.abs(run.pose[-1, :3] - [0, 0, 3.5]).max() < 1e-9
+    assert cdpr_env.workspace(ten, "feasible", points=[[0, 0, 3.5]]).inside[0]
+    # Eleven: redundancy 5, beyond the compiled instances; the error says so.
+    eleven = _ipanema_variant(tmp_path, "eleven.toml", "[0.0, 3.15, 5.0], [0.0, -3.15, 5.0], [3.0, 0.0, 5.0],",
+                              "[0.0, 3.0, 5.0], [0.0, -3.0, 5.0], [3.0, 0.0, 5.0],",
+                              "[0.0, 0.125, -0.25], [0.0, -0.125, -0.25], [0.5, 0.0, -0.25],")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="11 cables are not supported"):
+        cdpr_env.robot_description(eleven)
