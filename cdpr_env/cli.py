@@ -79,6 +79,7 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="the simulated plant's geometry and mass (default) or the controller's model")
     w.add_argument("--no-margins", action="store_true", help="yes/no only (much faster)")
     w.add_argument("--csv", type=Path, help="write x,y[,z],inside,margin per point")
+    w.add_argument("--png", type=Path, help="draw the margin map (one panel per z level for a spatial robot)")
     pp = sub.add_parser("params", help="every parameter with its default, unit, range and meaning")
     pp.add_argument("pattern", nargs="?", default=None,
                     help="only names containing this (case-insensitive), or matching it as a glob (ctrl.*)")
@@ -218,7 +219,7 @@ def _workspace(args) -> int:
             raise InvalidParameterError(
                 f"invalid value for parameter '{what}': {text!r} is not a number list") from None
 
-    _check_outputs(args.csv)
+    _check_outputs(args.csv, args.png)
     grid = []
     for axis in args.grid.split(","):
         parts = axis.split(":")
@@ -231,6 +232,10 @@ def _workspace(args) -> int:
                             margins=not args.no_margins)
     if args.csv:
         write_csv(args.csv, *ws.csv_rows())
+    if args.png:
+        if args.no_margins:
+            raise InvalidParameterError("invalid value for parameter 'png': the map needs the margins")
+        ws.figure(args.png)
     print(json.dumps({"robot": args.robot, "kind": args.kind, "model": args.model,
                       "points": int(len(ws.points)), "inside": int(ws.inside.sum()),
                       "wall_s": ws.wall_s}, indent=2))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -36,6 +37,40 @@ class WorkspaceResult:
     #: NaN when computed with ``margins=False``.
     margin: np.ndarray
     wall_s: float
+
+    def figure(self, path) -> Path:
+        """A map of the margin over the grid: one panel for a planar robot,
+        one per ``z`` level (up to six) for a spatial one; points outside are
+        grey, the anchors are drawn as squares. Needs grid points."""
+        from cdpr_env.plots import _subplots
+
+        d = robot_description(self.robot)
+        anchors = np.asarray(d["true" if self.model == "true" else "nominal"]["anchors"])
+        pts = self.points
+        levels = [None] if pts.shape[1] == 2 else sorted(set(np.round(pts[:, 2], 9)))[:6]
+        fig, axs = _subplots(1, len(levels), figsize=(4.6 * len(levels), 4.2), squeeze=False)
+        label = ("closure margin (least / largest tension)" if self.kind == "closure"
+                 else "tension-limit margin (N)")
+        m = np.where(self.inside, self.margin, np.nan)
+        finite = m[np.isfinite(m)]
+        vmax = float(finite.max()) if finite.size else 1.0
+        for j, (ax, z) in enumerate(zip(axs[0], levels)):
+            sel = np.ones(len(pts), bool) if z is None else np.isclose(pts[:, 2], z)
+            out = sel & ~self.inside
+            ax.scatter(pts[out, 0], pts[out, 1], s=6, c="0.85", marker="s", linewidths=0)
+            inside = sel & self.inside
+            sc = ax.scatter(pts[inside, 0], pts[inside, 1], s=8, c=m[inside], cmap="viridis",
+                            vmin=0.0, vmax=vmax, marker="s", linewidths=0)
+            ax.plot(anchors[:, 0], anchors[:, 1], "ks", ms=5)
+            ax.set_aspect("equal")
+            ax.set_xlabel("x (m)")
+            if j == 0:
+                ax.set_ylabel("y (m)")
+            ax.set_title(f"z = {z:g} m" if z is not None else d["name"], fontsize=10)
+        fig.colorbar(sc, ax=list(axs[0]), label=label, shrink=0.9)
+        fig.suptitle(f"{d['name']}: wrench-{'closure' if self.kind == 'closure' else 'feasible'} "
+                     f"workspace ({self.model} model; grey: outside)", fontsize=11)
+        return _save_no_tight(fig, Path(path))
 
     def csv_rows(self) -> tuple[list[str], np.ndarray]:
         axes = ["x", "y"] if self.points.shape[1] == 2 else ["x", "y", "z"]
@@ -106,3 +141,9 @@ def workspace(robot: str | os.PathLike, kind: str = "closure", *,
     return WorkspaceResult(robot=spec, kind=kind, model=model, orientation=np.array(o),
                            points=pts, inside=inside, margin=margin,
                            wall_s=time.perf_counter() - t0)
+
+
+def _save_no_tight(fig, path: Path) -> Path:
+    # A colour bar shared by several panels does not go with tight_layout.
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    return path

@@ -189,8 +189,13 @@ def test_workspace_grid_csv_and_errors(tmp_path, capsys):
     from cdpr_env.cli import main
 
     out = tmp_path / "ws.csv"
+    png = tmp_path / "ws.png"
     assert main(["workspace", "--robot", "kntu_planar", "--kind", "feasible",
-                 "--grid=-1.2:1.2:0.1,-1.2:1.2:0.1", "--csv", str(out)]) == 0
+                 "--grid=-1.2:1.2:0.1,-1.2:1.2:0.1", "--csv", str(out), "--png", str(png)]) == 0
+    assert png.stat().st_size > 5000
+    spatial_png = cdpr_env.workspace("ipanema2", "closure", grid=[(-4, 4, 0.5), (-3, 3, 0.5), (2, 4, 1)]
+                                     ).figure(tmp_path / "s.png")
+    assert spatial_png.stat().st_size > 5000
     lines = out.read_text().splitlines()
     assert lines[0] == "x,y,inside,margin" and len(lines) == 25 * 25 + 1
     summary = json.loads(capsys.readouterr().out)
