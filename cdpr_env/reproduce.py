@@ -169,10 +169,7 @@ def write_outputs(results: dict[str, SimResult], out: Path) -> list[Path]:
     from cdpr_env import plots
 
     def build(stage: Path) -> list[str]:
-        names = []
-        for key, r in results.items():
-            header, data = r.csv_rows()
-            names.append(write_csv(stage / f"{key.replace('/', '_')}.csv", header, data).name)
+        names = write_run_csvs(stage, results)
         names.append(write_json(stage / "metrics.json",
                                 {k: r.metrics() for k, r in results.items()}).name)
         names.append(write_text(stage / "summary.md", summary_markdown(results)).name)
@@ -182,6 +179,13 @@ def write_outputs(results: dict[str, SimResult], out: Path) -> list[Path]:
         return names
 
     return publish(out, build)
+
+
+def write_run_csvs(stage: Path, runs: dict) -> list[str]:
+    """One CSV per run (``"A/composite"`` -> ``A_composite.csv``), from each
+    result's ``csv_rows()``; the file names."""
+    return [write_csv(stage / f"{key.replace('/', '_')}.csv", *r.csv_rows()).name
+            for key, r in runs.items()]
 
 
 def publish(out: Path, build: Callable[[Path], list[str]]) -> list[Path]:

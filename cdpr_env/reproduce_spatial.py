@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from cdpr_env.io import write_csv, write_json, write_text
+from cdpr_env.io import write_json, write_text
 from cdpr_env.robot import SPATIAL_CONTROLLERS, RobotResult, robot_description, simulate_robot
 
 #: The stiffness sweep (N/m), and the laws it compares.
@@ -123,15 +123,12 @@ def _figures(main: dict, sweep: dict, stage: Path, t_min: float) -> list[str]:
 
 
 def write_outputs(robot: str, main: dict, sweep: dict, out: Path) -> list[Path]:
-    from cdpr_env.reproduce import publish
+    from cdpr_env.reproduce import publish, write_run_csvs
 
     t_min = robot_description(robot)["t_min"]
 
     def build(stage: Path) -> list[str]:
-        names = []
-        for key, r in main.items():
-            header, data = r.csv_rows()
-            names.append(write_csv(stage / f"{key.replace('/', '_')}.csv", header, data).name)
+        names = write_run_csvs(stage, main)
         names.append(write_json(stage / "metrics.json",
                                 {k: r.metrics() for k, r in {**main, **sweep}.items()}).name)
         names.append(write_text(stage / "summary.md", summary_markdown(robot, main, sweep)).name)

@@ -89,7 +89,10 @@ fn check(
     Ok((rows, fixed))
 }
 
-fn substeps(fixed: Option<usize>, omega: f64, control_dt: f64) -> Result<usize> {
+/// RK4 steps per control period: `fixed`, or from the stiffest mode `omega`
+/// (`h omega <= AUTO_H_OMEGA`, as the planar core chooses), at most
+/// `MAX_SUBSTEPS`.
+pub(crate) fn substeps(fixed: Option<usize>, omega: f64, control_dt: f64) -> Result<usize> {
     let n = fixed.unwrap_or_else(|| ((control_dt * omega / AUTO_H_OMEGA).ceil() as usize).max(1));
     if n > MAX_SUBSTEPS {
         return Err(CdprError::invalid(
@@ -150,7 +153,6 @@ fn run_spatial<const M: usize>(
     ] {
         reserve(v, (rows + 1) * w)?;
     }
-    let (lo, hi) = bounding_box(&truth.anchors);
     let record = |out: &mut OpenLoopRun, t: f64, s: &SpatialState<M>| {
         out.t.push(t);
         out.pose.extend_from_slice(s.p.as_slice());
@@ -164,15 +166,7 @@ fn run_spatial<const M: usize>(
         for _ in 0..n {
             s = spatial::rk4_step(&plant, &s, &u, h);
         }
-        let reason = if !s.is_finite() {
-            Some("non_finite")
-        } else if (0..3).any(|i| s.p[i] < lo[i] || s.p[i] > hi[i]) {
-            Some("left_workspace")
-        } else if spatial::orientation_error(&s.quat, &id).norm() > std::f64::consts::FRAC_PI_2 {
-            Some("rotation_beyond_pi_over_2")
-        } else {
-            None
-        };
+        let reason = plant.divergence(&s);
         if reason.is_some() {
             out.diverged = reason;
             break;
@@ -180,18 +174,6 @@ fn run_spatial<const M: usize>(
         record(&mut out, (k + 1) as f64 * control_dt, &s);
     }
     Ok(out)
-}
-
-fn bounding_box<const M: usize>(a: &[nalgebra::Vector3<f64>; M]) -> ([f64; 3], [f64; 3]) {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for p in a {
-        for i in 0..3 {
-            lo[i] = lo[i].min(p[i]);
-            hi[i] = hi[i].max(p[i]);
-        }
-    }
-    (lo, hi)
 }
 
 fn run_planar(

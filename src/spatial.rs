@@ -258,6 +258,8 @@ pub struct SpatialPlant<const M: usize> {
     l0: SVector<f64, M>,
     inv_inertia: Matrix3<f64>,
     damped: bool,
+    /// The anchors' bounding box `(lo, hi)`: where the centre of mass must stay.
+    anchor_box: (Vector3<f64>, Vector3<f64>),
 }
 
 impl<const M: usize> SpatialPlant<M> {
@@ -268,12 +270,39 @@ impl<const M: usize> SpatialPlant<M> {
         let l0 = robot
             .kinematics(&robot.home, &Quat::new(1.0, 0.0, 0.0, 0.0))
             .lengths;
+        let lo = robot
+            .anchors
+            .iter()
+            .fold(Vector3::repeat(f64::INFINITY), |b, a| b.inf(a));
+        let hi = robot
+            .anchors
+            .iter()
+            .fold(Vector3::repeat(f64::NEG_INFINITY), |b, a| b.sup(a));
         Ok(SpatialPlant {
             robot,
             l0,
             inv_inertia,
             damped: robot.damping.iter().any(|&c| c != 0.0),
+            anchor_box: (lo, hi),
         })
+    }
+
+    /// Why state `s` counts as diverged (docs/spatial_mode.md), if it does:
+    /// `non_finite`, `left_workspace` (the centre of mass outside the
+    /// anchors' bounding box) or `rotation_beyond_pi_over_2` (from home).
+    pub fn divergence(&self, s: &SpatialState<M>) -> Option<&'static str> {
+        let (lo, hi) = &self.anchor_box;
+        if !s.is_finite() {
+            Some("non_finite")
+        } else if (0..3).any(|i| s.p[i] < lo[i] || s.p[i] > hi[i]) {
+            Some("left_workspace")
+        } else if orientation_error(&s.quat, &Quat::new(1.0, 0.0, 0.0, 0.0)).norm()
+            > std::f64::consts::FRAC_PI_2
+        {
+            Some("rotation_beyond_pi_over_2")
+        } else {
+            None
+        }
     }
 
     pub fn robot(&self) -> &SpatialRobot<M> {

@@ -295,10 +295,16 @@ impl<const M: usize> SpatialComposite<M> {
             let a = md.inertia * Vector3::new(x[3], x[4], x[5]);
             Vector6::new(md.m * x[0], md.m * x[1], md.m * x[2], a[0], a[1], a[2])
         };
-        let meq = mp(&xrd) * rr + k.jac.tr_mul(&md.im.component_mul(&(k.jac * xrd))) / rr;
-        let gyro = Vector3::new(xr[3], xr[4], xr[5]).cross(&(md.inertia * m.w));
-        let ceq = Vector6::new(0.0, 0.0, 0.0, gyro[0], gyro[1], gyro[2]) * rr
-            + k.jac.tr_mul(&md.im.component_mul(&(jd * xr))) / rr;
+        // Meq v and Ceq v (gyroscopic term in the angular part), applied to
+        // vectors rather than formed, as the planar ModelTerms does.
+        let meq_times =
+            |v: &Vector6<f64>| mp(v) * rr + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr;
+        let iw = md.inertia * m.w;
+        let ceq_times = |v: &Vector6<f64>| {
+            let gyro = Vector3::new(v[3], v[4], v[5]).cross(&iw);
+            Vector6::new(0.0, 0.0, 0.0, gyro[0], gyro[1], gyro[2]) * rr
+                + k.jac.tr_mul(&md.im.component_mul(&(jd * v))) / rr
+        };
         let neq = Vector6::new(0.0, 0.0, md.m * md.g * rr, 0.0, 0.0, 0.0);
         // Pose error and its rate in the generalised frame (angular parts in
         // the body frame), for the laws without a sliding surface.
@@ -310,7 +316,7 @@ impl<const M: usize> SpatialComposite<M> {
             SpatialLaw::Adaptive { .. } => {
                 let kd = g.k + self.rho;
                 let robust = Vector6::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
-                meq + ceq + neq - robust
+                meq_times(&xrd) + ceq_times(&xr) + neq - robust
             }
             SpatialLaw::Ctc => {
                 // Commanded acceleration, world, then body for the rotation
@@ -323,11 +329,7 @@ impl<const M: usize> SpatialComposite<M> {
                         - g.ctc_kd.fixed_rows::<3>(3).component_mul(&w_err)
                         - g.ctc_kp.fixed_rows::<3>(3).component_mul(&e_r));
                 let v = Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]);
-                let xi = m.twist();
-                let gyro_a = m.w.cross(&(md.inertia * m.w));
-                let ceq_a = Vector6::new(0.0, 0.0, 0.0, gyro_a[0], gyro_a[1], gyro_a[2]) * rr
-                    + k.jac.tr_mul(&md.im.component_mul(&(jd * xi))) / rr;
-                mp(&v) * rr + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr + ceq_a + neq
+                meq_times(&v) + ceq_times(&m.twist()) + neq
             }
             SpatialLaw::Pid => {
                 neq - g.pid_kp.component_mul(&err)
@@ -354,20 +356,17 @@ impl<const M: usize> SpatialComposite<M> {
         if self.law == SpatialLaw::Pid {
             self.integral += err * dt;
         }
-        for i in 0..6 {
-            if !matches!(self.law, SpatialLaw::Adaptive { .. }) {
-                break;
+        if matches!(self.law, SpatialLaw::Adaptive { .. }) {
+            for i in 0..6 {
+                self.rho[i] = crate::control::law9_step(
+                    self.rho[i],
+                    s[i],
+                    g.eps[i],
+                    g.gamma[i],
+                    (g.rho_min[i], g.rho_max[i]),
+                    dt,
+                );
             }
-            let a = s[i].abs();
-            let sgn = if a > g.eps[i] {
-                1.0
-            } else if a < g.eps[i] {
-                -1.0
-            } else {
-                0.0
-            };
-            let rate = a * sgn * self.rho[i] / g.gamma[i];
-            self.rho[i] = (self.rho[i] + dt * rate).clamp(g.rho_min[i], g.rho_max[i]);
         }
         SpatialOutput {
             u,
@@ -462,20 +461,8 @@ fn run_m<const M: usize>(
     let id = Quat::new(1.0, 0.0, 0.0, 0.0);
     let (mut s, _) = plant.equilibrium(&truth.home, &id, file.t_min)?;
     let control_dt = 1e-3;
-    let n = if dt > 0.0 {
-        ((control_dt / dt).round() as usize).max(1)
-    } else {
-        ((control_dt * plant.stiffest_mode(&s) / crate::sim::AUTO_H_OMEGA).ceil() as usize).max(1)
-    };
-    if n > crate::sim::MAX_SUBSTEPS {
-        return Err(CdprError::invalid(
-            if dt > 0.0 { "dt" } else { "stiffness" },
-            format!(
-                "needs {n} RK4 steps per control period (at most {})",
-                crate::sim::MAX_SUBSTEPS
-            ),
-        ));
-    }
+    let fixed = (dt > 0.0).then(|| ((control_dt / dt).round() as usize).max(1));
+    let n = crate::open_loop::substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
     let h = control_dt / n as f64;
     let mut ctrl = SpatialComposite::new(nominal, gains, law, file.t_min, file.t_max);
     let periods = (duration / control_dt).round() as usize;
@@ -483,17 +470,6 @@ fn run_m<const M: usize>(
         cables: M,
         substeps: n,
         ..Default::default()
-    };
-    let (lo, hi) = {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for a in &truth.anchors {
-            for i in 0..3 {
-                lo[i] = lo[i].min(a[i]);
-                hi[i] = hi[i].max(a[i]);
-            }
-        }
-        (lo, hi)
     };
     for k in 0..periods {
         let t = k as f64 * control_dt;
@@ -517,15 +493,7 @@ fn run_m<const M: usize>(
         for _ in 0..n {
             s = spatial::rk4_step(&plant, &s, &o.u, h);
         }
-        let reason = if !s.is_finite() {
-            Some("non_finite")
-        } else if (0..3).any(|i| s.p[i] < lo[i] || s.p[i] > hi[i]) {
-            Some("left_workspace")
-        } else if spatial::orientation_error(&s.quat, &id).norm() > std::f64::consts::FRAC_PI_2 {
-            Some("rotation_beyond_pi_over_2")
-        } else {
-            None
-        };
+        let reason = plant.divergence(&s);
         if reason.is_some() {
             out.diverged = reason;
             break;

@@ -39,18 +39,15 @@ impl Controller for AdaptiveRobust {
         let robust = Pose::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
         let f = terms.meq_times(&xrdd) + terms.ceq_times(&xrd) + terms.neq - robust;
         let out = terms.torques(&f, &self.model, g, m, self.fast_term, s);
-        // Law (9), forward Euler over one period, projected onto [rho_min, rho_max].
         for i in 0..3 {
-            let a = s[i].abs();
-            let sgn = if a > g.eps[i] {
-                1.0
-            } else if a < g.eps[i] {
-                -1.0
-            } else {
-                0.0
-            };
-            let rate = a * sgn * self.rho[i] / g.gamma[i];
-            self.rho[i] = (self.rho[i] + dt * rate).clamp(g.rho_min[i], g.rho_max[i]);
+            self.rho[i] = law9_step(
+                self.rho[i],
+                s[i],
+                g.eps[i],
+                g.gamma[i],
+                (g.rho_min[i], g.rho_max[i]),
+                dt,
+            );
         }
         out
     }
@@ -64,4 +61,21 @@ impl Controller for AdaptiveRobust {
     fn gains(&self) -> &Gains {
         &self.gains
     }
+}
+
+/// Law (9) for one axis, forward Euler over one period `dt` and projected
+/// onto `bounds = (rho_min, rho_max)`: `rho` grows at `|S| rho / Gamma` while
+/// `|S|` is outside the boundary layer `eps` and decays at that rate inside.
+#[inline]
+pub fn law9_step(rho: f64, s: f64, eps: f64, gamma: f64, bounds: (f64, f64), dt: f64) -> f64 {
+    let a = s.abs();
+    let sgn = if a > eps {
+        1.0
+    } else if a < eps {
+        -1.0
+    } else {
+        0.0
+    };
+    let rate = a * sgn * rho / gamma;
+    (rho + dt * rate).clamp(bounds.0, bounds.1)
 }
