@@ -55,6 +55,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="reference instead of the case's (the case still sets the default stiffness)")
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="reference parameter, e.g. radius=0.1 or centre=0,0,0 (repeatable)")
+    s.add_argument("--tension-method", choices=["min_norm", "closed_form"], default=None,
+                   help="a spatial robot's tension distribution (default min_norm: exact minimum "
+                        "2-norm; closed_form: Pott's improved closed-form method)")
     s.add_argument("--csv", type=Path, help="write one row per control period")
     s.add_argument("--json", type=Path, help="write the run's metrics")
     o = sub.add_parser("open-loop", help="hold a torque schedule on a robot's true plant")
@@ -163,7 +166,7 @@ def _simulate(args) -> int:
     r = simulate(case, args.controller, duration=args.duration,
                  stiffness=args.stiffness, settings=_parse_set(args.set),
                  trajectory=args.trajectory, trajectory_params=dict(_parse_set(args.param)),
-                 robot=args.robot, progress=bar)
+                 robot=args.robot, progress=bar, tension_method=args.tension_method)
     if bar is not None:
         bar(args.duration)
     metrics = r.metrics()

@@ -7,6 +7,8 @@ A policy directory holds ``policy.json``::
     {"kind": "sb3", "algo": "ppo", "action_mode": "gains", "model": "model.zip",
      "obs_normalization": "obs_normalization.npz" or null,
      "action_offset": [b0, ..., b4] or null, ...}
+    {"kind": "linear", "action_mode": "gains", "features": "v1",
+     "center": [c0, ..., c4], "weights": [[w00, ...], ...] (5 x 15), ...}
 
 plus, for ``sb3``, the model file and the observation statistics (mean, var,
 epsilon, clip) that ``VecNormalize`` kept during training, stored as arrays
@@ -14,6 +16,12 @@ rather than a pickle so that loading runs no code from the file. With an
 ``action_offset`` (an agent trained around a constant, e.g. the tuned gains)
 the env's action is ``clip(offset + model action, -1, 1)``. Other keys
 (``revision``, ``config``, ``created``) record where the policy came from.
+
+A ``linear`` policy is a gain schedule linear in a few features of the
+observation, squashed into the action box:
+``a = tanh(atanh(center) + weights @ schedule_features(obs))`` (``center`` is
+the action at zero features, so zero weights give that constant exactly).
+``training/train_es.py`` learns them by evolution strategies.
 """
 from __future__ import annotations
 
@@ -59,6 +67,72 @@ def constant(name: str, action, action_mode: str = "gains", controller: str = "c
                   controller, {"kind": "constant", "action": a.tolist()})
 
 
+#: The features of a ``linear`` schedule ("v1"), each of order one, from a
+#: CableRobot-v1 gains-mode observation (entries unsquashed first).
+SCHEDULE_FEATURES = (
+    "reference speed |v_d,xy| / 0.2 m/s",
+    "reference angular rate |w_d| / 0.2 rad/s",
+    "ln(1 + |e_xy| / 1 cm)",
+    "ln(1 + |e_phi| / 0.01 rad)",
+    "ln(1 + |S| / 0.1)",
+    "log10(K / 1e4)",
+    "mean ln(rho) / 5",
+    "episode phase t / T",
+    "tension shortfall max(0, 30 N - min t_i) / 10 N",
+    "ln(1 + max |L1dot_i - L2dot_i| / 10 cm/s)",
+    "gain action in force: Lambda", "k", "eps", "Gamma", "Kv",
+)
+#: Largest |center| entry: atanh must stay finite.
+_CENTER_MAX = 0.999
+
+
+def schedule_features(obs: np.ndarray) -> np.ndarray:
+    """``(n, 15)`` features (:data:`SCHEDULE_FEATURES`) of ``(n, 33)`` planar
+    CableRobot-v1 gains-mode observations."""
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.ndim != 2 or obs.shape[1] != 33:
+        raise InvalidParameterError(
+            f"invalid value for parameter 'obs': a linear schedule needs (n, 33) gains-mode "
+            f"observations, got shape {obs.shape}")
+    # The env squashes every entry by 10 tanh(x / 10); undo it.
+    o = 10.0 * np.arctanh(np.clip(obs / 10.0, -0.9999999, 0.9999999))
+    f = np.empty((len(o), len(SCHEDULE_FEATURES)))
+    f[:, 0] = np.hypot(o[:, 23], o[:, 24]) / 0.2
+    f[:, 1] = np.abs(o[:, 25]) / 0.2
+    f[:, 2] = np.log1p(np.hypot(o[:, 0], o[:, 1]))
+    f[:, 3] = np.log1p(np.abs(o[:, 2]))
+    f[:, 4] = np.log1p(np.linalg.norm(o[:, 6:9], axis=1))
+    f[:, 5] = o[:, 26]
+    f[:, 6] = o[:, 9:12].mean(axis=1)
+    f[:, 7] = o[:, 27]
+    f[:, 8] = np.maximum(0.0, 30.0 - 300.0 * o[:, 12:16].min(axis=1)) / 10.0
+    f[:, 9] = np.log1p(np.abs(o[:, 16:20]).max(axis=1))
+    f[:, 10:15] = o[:, 28:33]
+    return f
+
+
+def linear(name: str, center, weights) -> Policy:
+    """A gains-mode schedule ``tanh(atanh(center) + weights @ features(obs))``."""
+    c = np.asarray(center, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    nf = len(SCHEDULE_FEATURES)
+    if c.shape != (5,) or not np.all(np.isfinite(c)) or np.any(np.abs(c) > _CENTER_MAX):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'center': {center!r} is not a 5-vector in "
+            f"[-{_CENTER_MAX}, {_CENTER_MAX}]")
+    if w.shape != (5, nf) or not np.all(np.isfinite(w)):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'weights': expected a finite 5 x {nf} matrix, "
+            f"got shape {w.shape}")
+    z0 = np.arctanh(c)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.tanh(z0 + schedule_features(obs) @ w.T).astype(np.float32)
+
+    return Policy(name, "gains", act, meta={"kind": "linear", "features": "v1",
+                                             "center": c.tolist(), "weights": w.tolist()})
+
+
 def paper() -> Policy:
     """The zero gain action: Table 1's gains (bounded adaptation in v1)."""
     return constant("paper", np.zeros(5), "gains")
@@ -93,9 +167,16 @@ def load_dir(path: str | Path, name: str | None = None) -> Policy:
         p = constant(name, meta.get("action"), mode)
     elif kind == "sb3":
         p = _load_sb3(path, meta, name)
+    elif kind == "linear":
+        if mode != "gains" or meta.get("features") != "v1":
+            raise InvalidParameterError(
+                f"invalid value for parameter 'features' in {path / POLICY_FILE}: a linear policy "
+                f"needs action_mode 'gains' and features 'v1'")
+        p = linear(name, meta.get("center"), meta.get("weights"))
     else:
         raise InvalidParameterError(
-            f"invalid value for parameter 'kind' in {path / POLICY_FILE}: {kind!r} (expected constant or sb3)")
+            f"invalid value for parameter 'kind' in {path / POLICY_FILE}: {kind!r} "
+            f"(expected constant, sb3 or linear)")
     p.meta = {**meta, **p.meta}
     dt = meta.get("agent_dt", 0.02)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0 < dt <= 100):

@@ -141,6 +141,7 @@ class RobotResult:
     robot: str
     case: str
     controller: str
+    tension_method: str
     stiffness: float | None
     t: np.ndarray
     pose: np.ndarray
@@ -199,6 +200,7 @@ class RobotResult:
             "max_orientation_error_after_5s": float(a.max()) if ok else None,
             "min_tension": float(self.tension.min()), "max_tension": float(self.tension.max()),
             "infeasible_periods": int((~self.feasible).sum()),
+            "tension_method": self.tension_method,
             "final_rho": self.rho[-1].tolist() if adaptive else None,
             "wall_s": self.wall_s,
         })
@@ -216,11 +218,14 @@ def spatial_parameter_names() -> list[str]:
 def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S",
                    controller: str = "composite", *, duration: float = 20.0,
                    stiffness: float | None = None, dt: float = 0.0,
-                   settings=None) -> RobotResult:
+                   settings=None, tension_method: str = "min_norm") -> RobotResult:
     """Run a spatial robot's reference case under ``controller`` (one of
     :data:`SPATIAL_CONTROLLERS`, gains of docs/spatial_mode.md; ``settings``
     ``{name: value}`` from :func:`spatial_parameter_names`, applied in order);
-    ``stiffness`` (N/m) replaces the true plant's cable stiffness."""
+    ``stiffness`` (N/m) replaces the true plant's cable stiffness;
+    ``tension_method`` is ``"min_norm"`` (exact minimum 2-norm tensions in
+    ``[t_min, t_max]``) or ``"closed_form"`` (Pott's improved closed-form
+    method, docs/spatial_mode.md)."""
     import time
 
     if case != "S":
@@ -232,8 +237,9 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
 
     r = _core.spatial_simulate(spec, controller, float(duration),
                                None if stiffness is None else float(stiffness), float(dt),
-                               _as_pairs(settings))
+                               _as_pairs(settings), str(tension_method))
     wall = time.perf_counter() - t0
     return RobotResult(robot=spec, case=case, controller=controller,
+                       tension_method=str(tension_method),
                        stiffness=None if stiffness is None else float(stiffness),
                        wall_s=wall, **r)

@@ -187,6 +187,7 @@ def simulate(
     trajectory_params: Mapping[str, Values] | None = None,
     robot: str | None = None,
     progress=None,
+    tension_method: str | None = None,
 ):
     """Run one closed-loop simulation in paper mode unless told otherwise.
 
@@ -213,6 +214,11 @@ def simulate(
             :class:`cdpr_env.robot.RobotResult`; its ``settings`` names are
             :func:`cdpr_env.robot.spatial_parameter_names` (``trajectory``
             is not taken there yet).
+        tension_method: a spatial robot's tension distribution,
+            ``"min_norm"`` (the default: the exact minimum 2-norm tensions
+            within the limits) or ``"closed_form"`` (Pott's improved
+            closed-form method). The planar robot's internal-force step is
+            the paper's and takes none.
 
     Raises:
         CdprError: a subclass of ``ValueError`` naming the bad parameter.
@@ -226,10 +232,15 @@ def simulate(
                 raise InvalidParameterError(
                     "invalid value for parameter 'trajectory': a spatial robot runs Case S only, for now")
             return robots.simulate_robot(spec, case, controller, duration=duration,
-                                         stiffness=stiffness, settings=settings)
+                                         stiffness=stiffness, settings=settings,
+                                         tension_method=tension_method or "min_norm")
         if case == "S":
             raise InvalidParameterError(
                 f"invalid value for parameter 'case': 'S' needs a spatial robot, {robot!r} is planar")
+    if tension_method is not None:
+        raise InvalidParameterError(
+            "invalid value for parameter 'tension_method': a planar robot's internal-force step is "
+            "the paper's (give a spatial robot, or leave tension_method out)")
         settings = [*_core.planar_settings(spec), *_as_pairs(settings)]
     if case is not None:
         if case not in CASES:

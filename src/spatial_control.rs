@@ -235,6 +235,8 @@ pub struct SpatialComposite<const M: usize> {
     t_max: f64,
     /// The tension distribution's active bounds last period (a warm start).
     active: tension::ActiveSet,
+    /// How commanded tensions are distributed over the cables.
+    pub tension_method: tension::TensionMethod,
 }
 
 impl<const M: usize> SpatialComposite<M> {
@@ -254,6 +256,7 @@ impl<const M: usize> SpatialComposite<M> {
             t_min,
             t_max,
             active: tension::ActiveSet::default(),
+            tension_method: tension::TensionMethod::MinNorm,
         }
     }
 
@@ -341,8 +344,14 @@ impl<const M: usize> SpatialComposite<M> {
         let w = k.jac.transpose();
         let lo = SVector::<f64, M>::repeat(self.t_min);
         let hi = SVector::<f64, M>::repeat(self.t_max);
-        let (t, feasible) = match tension::min_norm_warm(&w, &(-f / rr), &lo, &hi, &mut self.active)
-        {
+        let wrench = -f / rr;
+        let dist = match self.tension_method {
+            tension::TensionMethod::MinNorm => {
+                tension::min_norm_warm(&w, &wrench, &lo, &hi, &mut self.active)
+            }
+            tension::TensionMethod::ClosedForm => tension::closed_form(&w, &wrench, &lo, &hi),
+        };
+        let (t, feasible) = match dist {
             Ok(d) => (d.tensions, d.feasible),
             // A singular pose: hold the floor rather than produce NaN; the
             // divergence check ends such runs.
@@ -395,7 +404,9 @@ pub struct SpatialRun {
 }
 
 /// Run `controller` (one of [`SPATIAL_CONTROLLER_NAMES`]) on Case S for
-/// `duration` s, the plant's cables at `stiffness` (N/m; `None`: the file's).
+/// `duration` s, the plant's cables at `stiffness` (N/m; `None`: the file's),
+/// its tensions distributed by `tension_method` (one of
+/// [`tension::TENSION_METHOD_NAMES`]).
 pub fn run_case_s(
     file: &RobotFile,
     controller: &str,
@@ -403,8 +414,16 @@ pub fn run_case_s(
     stiffness: Option<f64>,
     dt: f64,
     settings: &[(String, Vec<f64>)],
+    tension_method: &str,
 ) -> Result<SpatialRun> {
     let law = SpatialLaw::from_name(controller)?;
+    let method = tension::TensionMethod::from_name(tension_method).ok_or_else(|| {
+        CdprError::UnknownChoice {
+            what: "tension_method".into(),
+            name: tension_method.into(),
+            expected: tension::TENSION_METHOD_NAMES.into(),
+        }
+    })?;
     // Settings in order: robot fields on a copy of the file, gains on the
     // defaults; `sim.dt` as the `dt` argument.
     let mut file = file.clone();
@@ -436,13 +455,17 @@ pub fn run_case_s(
             format!("must be >= 0, got {dt:?}"),
         ));
     }
-    crate::with_spatial_cables!(file, run_m(file, law, gains, duration, stiffness, dt))
+    crate::with_spatial_cables!(
+        file,
+        run_m(file, law, gains, method, duration, stiffness, dt)
+    )
 }
 
 fn run_m<const M: usize>(
     file: &RobotFile,
     law: SpatialLaw,
     gains: SpatialGains,
+    method: tension::TensionMethod,
     duration: f64,
     stiffness: Option<f64>,
     dt: f64,
@@ -465,6 +488,7 @@ fn run_m<const M: usize>(
     let n = crate::open_loop::substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
     let h = control_dt / n as f64;
     let mut ctrl = SpatialComposite::new(nominal, gains, law, file.t_min, file.t_max);
+    ctrl.tension_method = method;
     let periods = (duration / control_dt).round() as usize;
     let mut out = SpatialRun {
         cables: M,
@@ -525,7 +549,7 @@ mod tests {
     #[test]
     fn composite_tracks_case_s_with_every_cable_in_tension() {
         let f = RobotFile::shipped("ipanema2").unwrap();
-        let run = run_case_s(&f, "composite", 20.0, None, 0.0, &[]).unwrap();
+        let run = run_case_s(&f, "composite", 20.0, None, 0.0, &[], "min_norm").unwrap();
         assert!(run.diverged.is_none(), "{:?}", run.diverged);
         assert_eq!(run.t.len(), 20_000);
         assert!(run.tension.iter().all(|&t| t > 0.0));
@@ -539,6 +563,24 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst < 0.01, "{worst}");
     }
+
+    #[test]
+    fn closed_form_distribution_tracks_case_s_and_is_selectable() {
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        let qp = run_case_s(&f, "composite", 5.0, None, 0.0, &[], "min_norm").unwrap();
+        let cf = run_case_s(&f, "composite", 5.0, None, 0.0, &[], "closed_form").unwrap();
+        assert!(cf.diverged.is_none() && cf.feasible.iter().all(|&b| b));
+        // A different distribution (mid-range tensions, higher than the
+        // minimum-norm ones), the same wrench: the poses agree closely.
+        let mean = |r: &SpatialRun| r.tension.iter().sum::<f64>() / r.tension.len() as f64;
+        assert!(mean(&cf) > mean(&qp) + 1.0, "{} {}", mean(&cf), mean(&qp));
+        let gap = (0..qp.pose.len())
+            .map(|i| (qp.pose[i] - cf.pose[i]).abs())
+            .fold(0.0, f64::max);
+        assert!(gap < 5e-3, "{gap}");
+        let e = run_case_s(&f, "composite", 1.0, None, 0.0, &[], "pott").unwrap_err();
+        assert!(e.to_string().contains("closed_form"), "{e}");
+    }
 }
 
 #[cfg(test)]
@@ -548,15 +590,15 @@ mod settings_tests {
     #[test]
     fn settings_reach_the_plant_the_model_and_the_gains() {
         let f = RobotFile::shipped("ipanema2").unwrap();
-        let base = run_case_s(&f, "composite", 1.0, None, 0.0, &[]).unwrap();
+        let base = run_case_s(&f, "composite", 1.0, None, 0.0, &[], "min_norm").unwrap();
         // The nominal model set to the true plant's mass: a different run.
         let s = [("model.m".to_string(), vec![12.0])];
-        let other = run_case_s(&f, "composite", 1.0, None, 0.0, &s).unwrap();
+        let other = run_case_s(&f, "composite", 1.0, None, 0.0, &s, "min_norm").unwrap();
         assert_ne!(base.pose, other.pose);
         // Kv = 0 is the adaptive_robust law.
-        let bare = run_case_s(&f, "adaptive_robust", 1.0, None, 0.0, &[]).unwrap();
+        let bare = run_case_s(&f, "adaptive_robust", 1.0, None, 0.0, &[], "min_norm").unwrap();
         let s = [("ctrl.Kv".to_string(), vec![0.0])];
-        let kv0 = run_case_s(&f, "composite", 1.0, None, 0.0, &s).unwrap();
+        let kv0 = run_case_s(&f, "composite", 1.0, None, 0.0, &s, "min_norm").unwrap();
         assert_eq!(bare.pose, kv0.pose);
         for (name, v, what) in [
             ("plant.mass", vec![1.0], "did you mean 'plant.m'"),
@@ -566,7 +608,16 @@ mod settings_tests {
             ("ctrl.eps", vec![0.0], "> 0"),
             ("plant.m", vec![f64::NAN], "plant.m"),
         ] {
-            let e = run_case_s(&f, "composite", 1.0, None, 0.0, &[(name.into(), v)]).unwrap_err();
+            let e = run_case_s(
+                &f,
+                "composite",
+                1.0,
+                None,
+                0.0,
+                &[(name.into(), v)],
+                "min_norm",
+            )
+            .unwrap_err();
             assert!(e.to_string().contains(what), "{name}: {e}");
         }
     }

@@ -14,6 +14,14 @@
 //! such set of at most `d` bounds and keeps the feasible point of least norm
 //! (for `d = 2` and `m = 8`: 137 projections of at most 2 x 2). It is meant for
 //! small redundancy, `d <= MAX_REDUNDANCY`.
+//!
+//! A second method, [`closed_form`], is the improved closed-form method (A.
+//! Pott, "An improved force distribution algorithm for over-constrained
+//! cable-driven parallel robots", Computational Kinematics 2013), the default
+//! of CASPR and WireX: it is cheaper (at most `m - n + 1` solves of an
+//! `n x n` system) but neither exact nor complete: its tensions lie closest
+//! to the middle of the bounds, not to zero, and it can report no solution
+//! where one exists. [`TensionMethod`] selects one of the two by name.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -44,6 +52,113 @@ pub enum TensionError {
     Singular,
     /// `m - n` is larger than [`MAX_REDUNDANCY`] or not positive.
     Redundancy,
+}
+
+/// The tension distribution a controller uses, by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TensionMethod {
+    /// [`min_norm_warm`]: the exact minimum 2-norm tensions.
+    #[default]
+    MinNorm,
+    /// [`closed_form`]: Pott's improved closed-form method.
+    ClosedForm,
+}
+
+/// Names accepted by [`TensionMethod::from_name`].
+pub const TENSION_METHOD_NAMES: &str = "min_norm, closed_form";
+
+impl TensionMethod {
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "min_norm" => Some(TensionMethod::MinNorm),
+            "closed_form" => Some(TensionMethod::ClosedForm),
+            _ => None,
+        }
+    }
+}
+
+/// Pott's improved closed-form tension distribution for `W t = f`,
+/// `lo <= t <= hi` (finite bounds):
+///
+/// 1. with the free cables' mid-range tensions `t_m = (lo + hi) / 2`, take
+///    `t = t_m + W^+ (f - W t_m)` (the solution nearest `t_m`);
+/// 2. if every free tension is within its bounds, stop;
+/// 3. otherwise fix the cable that violates its bounds the most at that
+///    bound, move its force to the right-hand side, and repeat with one cable
+///    fewer, as long as more cables than DOF remain.
+///
+/// At most `m - n + 1` rounds, each an `n x n` Cholesky solve; no
+/// allocation. When the rounds run out, or the remaining cables no longer
+/// span the wrench space, the result is not feasible: the last round's
+/// tensions clamped to the bounds.
+pub fn closed_form<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+) -> Result<Distribution<M>, TensionError> {
+    if M <= N || M > MAX_CABLES {
+        return Err(TensionError::Redundancy);
+    }
+    let scale = lo
+        .iter()
+        .chain(hi.iter())
+        .filter(|v| v.is_finite())
+        .fold(1.0f64, |s, v| s.max(v.abs()));
+    let tol = FEAS_TOL * scale;
+    let mut fixed = [false; MAX_CABLES];
+    let mut t = (lo + hi) * 0.5;
+    let mut rhs = *f;
+    let mut free = M;
+    let clamped = |t: &SVector<f64, M>| t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)));
+    loop {
+        // W_free W_free^T and the residual the free cables must supply.
+        let mut a = SMatrix::<f64, N, N>::zeros();
+        let mut r = rhs;
+        for i in (0..M).filter(|&i| !fixed[i]) {
+            let c = w.column(i);
+            a += c * c.transpose();
+            r -= c * (0.5 * (lo[i] + hi[i]));
+        }
+        let Some(chol) = a.cholesky() else {
+            return if free == M {
+                Err(TensionError::Singular)
+            } else {
+                Ok(Distribution {
+                    tensions: clamped(&t),
+                    feasible: false,
+                })
+            };
+        };
+        let y = chol.solve(&r);
+        if !y.iter().all(|v| v.is_finite()) {
+            return Err(TensionError::Singular);
+        }
+        let mut worst: Option<(usize, f64)> = None;
+        for i in (0..M).filter(|&i| !fixed[i]) {
+            t[i] = 0.5 * (lo[i] + hi[i]) + w.column(i).dot(&y);
+            let v = (lo[i] - t[i]).max(t[i] - hi[i]);
+            if v > tol && worst.is_none_or(|(_, b)| v > b) {
+                worst = Some((i, v));
+            }
+        }
+        let Some((i, _)) = worst else {
+            return Ok(Distribution {
+                tensions: clamped(&t),
+                feasible: true,
+            });
+        };
+        if free == N {
+            return Ok(Distribution {
+                tensions: clamped(&t),
+                feasible: false,
+            });
+        }
+        t[i] = if t[i] < lo[i] { lo[i] } else { hi[i] };
+        rhs -= w.column(i) * t[i];
+        fixed[i] = true;
+        free -= 1;
+    }
 }
 
 /// Minimum 2-norm tensions with `W t = f` and `lo <= t <= hi`.
@@ -386,6 +501,72 @@ mod tests {
         let sq = SMatrix::<f64, 3, 3>::identity();
         let z3 = SVector::<f64, 3>::zeros();
         assert_eq!(min_norm(&sq, &z3, &z3, &z3), Err(TensionError::Redundancy));
+    }
+
+    #[test]
+    fn closed_form_balances_the_wrench_within_bounds_or_says_it_cannot() {
+        let mut rng = Rng::new(21);
+        let lo = SVector::<f64, 8>::repeat(10.0);
+        let hi = SVector::<f64, 8>::repeat(400.0);
+        let (mut both, mut cf_only_fails) = (0, 0);
+        for _ in 0..300 {
+            let (w, f) = random_problem(&mut rng);
+            let cf = closed_form(&w, &f, &lo, &hi).unwrap();
+            let qp = min_norm(&w, &f, &lo, &hi).unwrap();
+            assert!(cf.tensions.iter().all(|&v| (10.0..=400.0).contains(&v)));
+            if cf.feasible {
+                // Only where a solution exists, and it is one.
+                assert!(qp.feasible);
+                assert!((w * cf.tensions - f).norm() < 1e-8 * f.norm().max(1.0));
+                // Never shorter than the exact minimum-norm optimum.
+                assert!(cf.tensions.norm() >= qp.tensions.norm() - 1e-9);
+                both += 1;
+            } else if qp.feasible {
+                cf_only_fails += 1;
+            }
+        }
+        assert!(both >= 50, "only {both} feasible");
+        // Incomplete, as Pott says: some feasible problems it misses (counted,
+        // not asserted, beyond being a minority).
+        assert!(
+            cf_only_fails < both,
+            "{cf_only_fails} misses against {both}"
+        );
+    }
+
+    #[test]
+    fn closed_form_without_active_bounds_is_the_mid_range_projection() {
+        let mut rng = Rng::new(4);
+        let w = SMatrix::<f64, 6, 8>::from_fn(|_, _| rng.range(-1.0, 1.0));
+        let lo = SVector::<f64, 8>::repeat(0.0);
+        let hi = SVector::<f64, 8>::repeat(200.0);
+        // The wrench of a tension near the middle: no bound becomes active.
+        let t0 = SVector::<f64, 8>::from_fn(|_, _| rng.range(90.0, 110.0));
+        let f = w * t0;
+        let d = closed_form(&w, &f, &lo, &hi).unwrap();
+        let tm = SVector::<f64, 8>::repeat(100.0);
+        let expect = tm + w.pseudo_inverse(1e-12).unwrap() * (f - w * tm);
+        assert!(d.feasible && (d.tensions - expect).norm() < 1e-9);
+    }
+
+    #[test]
+    fn closed_form_errors_and_infeasible_ceiling() {
+        let w = SMatrix::<f64, 6, 8>::zeros();
+        let z8 = SVector::<f64, 8>::zeros();
+        assert_eq!(
+            closed_form(&w, &SVector::<f64, 6>::zeros(), &z8, &z8),
+            Err(TensionError::Singular)
+        );
+        let mut rng = Rng::new(5);
+        let (w, f) = random_problem(&mut rng);
+        let hi = SVector::<f64, 8>::repeat(1e-3);
+        let d = closed_form(&w, &f, &z8, &hi).unwrap();
+        assert!(!d.feasible && d.tensions.iter().all(|&v| (0.0..=1e-3).contains(&v)));
+        assert_eq!(
+            TensionMethod::from_name("closed_form"),
+            Some(TensionMethod::ClosedForm)
+        );
+        assert_eq!(TensionMethod::from_name("pott"), None);
     }
 
     #[test]

@@ -104,6 +104,31 @@ def min_norm_tensions(W, f, lo):
     return best
 
 
+def closed_form_tensions(W, f, lo, hi):
+    """Pott's improved closed form, written from its description: the
+    pseudo-inverse solution nearest the mid-range tensions; while a tension
+    is out of bounds and cables remain beyond the DOF, the worst violator is
+    held at its bound and the rest solved again. ``None`` where it fails."""
+    m = W.shape[1]
+    held = {}
+    while True:
+        free = [i for i in range(m) if i not in held]
+        mid = np.full(len(free), 0.5 * (lo + hi))
+        rhs = f - sum((W[:, i] * v for i, v in held.items()), np.zeros(W.shape[0]))
+        tf = mid + np.linalg.pinv(W[:, free]) @ (rhs - W[:, free] @ mid)
+        viol = np.maximum(lo - tf, tf - hi)
+        if viol.max() <= 1e-9 * hi:
+            t = np.empty(m)
+            t[free] = tf
+            for i, v in held.items():
+                t[i] = v
+            return t
+        if len(free) == W.shape[0]:
+            return None
+        j = int(np.argmax(viol))
+        held[free[j]] = lo if tf[j] < lo else hi
+
+
 def quat_mul(a, b):
     w1, v1 = a[0], np.asarray(a[1:])
     w2, v2 = b[0], np.asarray(b[1:])
@@ -138,9 +163,10 @@ def case_s(t, home):
 class Composite:
     """The composite law on the nominal model, written from docs/spatial_mode.md."""
 
-    def __init__(self, model: Spatial, t_min, kv=70.0, fast=True):
+    def __init__(self, model: Spatial, t_min, kv=70.0, fast=True, t_max=None):
         tr = lambda a, b: np.array([a, a, a, b, b, b], float)  # noqa: E731
         self.md, self.t_min, self.kv, self.fast = model, t_min, kv, fast
+        self.t_max = t_max  # with a ceiling: Pott's closed form instead of the minimum norm
         self.lam = np.full(6, 10.0)
         self.k, self.gamma, self.eps = tr(2.0, 1.0), tr(0.25, 0.05), tr(0.05, 0.1)
         self.rho = tr(0.1, 0.01)
@@ -179,7 +205,8 @@ class Composite:
         ceq = r * np.concatenate([np.zeros(3), np.cross(xr[3:], md.I @ w)]) + J.T @ (md.Im * (Jd @ xr)) / r
         neq = r * np.array([0, 0, md.m * md.g, 0, 0, 0])
         F = meq + ceq + neq - (self.k + self.rho) * np.tanh(S / self.eps)
-        t = min_norm_tensions(J.T, -F / r, self.t_min)
+        t = (min_norm_tensions(J.T, -F / r, self.t_min) if self.t_max is None
+             else closed_form_tensions(J.T, -F / r, self.t_min, self.t_max))
         u = -r * t
         if self.fast:
             u = u + self.kv * (J @ np.concatenate([v, w]) - r * thd)

@@ -133,6 +133,39 @@ def test_composite_law_agrees_with_the_reference_over_two_seconds():
     assert core.pose[-1, 1] > 0.2
 
 
+def test_closed_form_tension_distribution_agrees_with_the_reference():
+    d = cdpr_env.robot_description("ipanema2")
+    plant, model = Spatial(d, "true"), Spatial(d, "nominal")
+    ctrl = Composite(model, d["t_min"], t_max=d["t_max"])
+    core = cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=0.5, dt=5e-4,
+                                   tension_method="closed_form")
+    qp = cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=0.5, dt=5e-4)
+    assert core.feasible.all() and core.metrics()["tension_method"] == "closed_form"
+    # Mid-range tensions, well above the minimum-norm ones.
+    assert core.tension[-1].mean() > qp.tension[-1].mean() + 10.0
+    x = np.concatenate([plant.home, ID, np.zeros(6), core.q[0], np.zeros(8)])
+    for k in range(len(core.t)):
+        assert np.abs(x[:7] - core.pose[k]).max() < 1e-6
+        u = ctrl.update(x, case_s(core.t[k], plant.home), 1e-3)
+        np.testing.assert_allclose(core.u[k], u, rtol=1e-6, atol=1e-6)
+        for _ in range(2):
+            x = plant.rk4(x, u, 5e-4)
+
+
+def test_tension_method_choice_and_errors(capsys):
+    from cdpr_env.cli import main
+
+    r = cdpr_env.simulate("S", robot="ipanema2", duration=1.0, tension_method="closed_form")
+    assert r.tension_method == "closed_form" and not r.metrics()["diverged"]
+    with pytest.raises(cdpr_env.UnknownParameterError, match="min_norm, closed_form"):
+        cdpr_env.simulate_robot("ipanema2", tension_method="pott")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'tension_method'"):
+        cdpr_env.simulate("A", duration=0.1, tension_method="closed_form")
+    assert main(["simulate", "--robot", "ipanema2", "--duration", "1", "--tension-method",
+                 "closed_form"]) == 0
+    assert json.loads(capsys.readouterr().out)["tension_method"] == "closed_form"
+
+
 def test_planar_robot_file_in_simulate_is_paper_mode():
     a = cdpr_env.simulate("B", robot="kntu_planar", duration=3.0)
     b = cdpr_env.simulate("B", duration=3.0)

@@ -204,6 +204,78 @@ def test_markdown_groups_seed_families():
     assert res["policies"]["paper"]["groups"]["K=1e5"]["episodes"] == 2
 
 
+def squash(x):
+    return 10.0 * np.tanh(np.asarray(x, float) / 10.0)
+
+
+def test_schedule_features_follow_their_definitions():
+    raw = np.zeros(33)
+    raw[0:3] = [3.0, 4.0, 2.0]                 # e = 3 cm, 4 cm, 0.02 rad
+    raw[6:9] = [0.0, 3.0, 4.0]                 # |S| / 0.1 = 5
+    raw[9:12] = [-1.0, -0.5, 0.0]              # ln(rho) / 5
+    raw[12:16] = [0.05, 0.2, 0.3, 0.4]         # 15 N is the smallest tension
+    raw[16:20] = [0.5, -2.0, 1.0, 0.0]         # 20 cm/s the largest stretch rate
+    raw[23:26] = [0.06, -0.08, 0.1]            # 0.1 m/s, 0.1 rad/s
+    raw[26], raw[27] = -0.5, 0.25
+    raw[28:33] = [0.1, -0.2, 0.3, -0.4, 0.5]
+    f = policies.schedule_features(squash(raw)[None].astype(np.float32))[0]
+    expect = [0.5, 0.5, np.log(6.0), np.log(3.0), np.log(6.0), -0.5, -0.5, 0.25, 1.5, np.log(3.0),
+              0.1, -0.2, 0.3, -0.4, 0.5]
+    assert f.shape == (len(policies.SCHEDULE_FEATURES),)
+    np.testing.assert_allclose(f, expect, rtol=1e-5, atol=1e-6)
+    with pytest.raises(InvalidParameterError, match="'obs'"):
+        policies.schedule_features(np.zeros((2, 31)))
+
+
+def test_schedule_features_of_a_real_episode():
+    env = CableRobotEnvV1(episode_seconds=2.0)
+    obs, _ = env.reset(seed=4, options={"stiffness": 3e3})
+    for _ in range(10):
+        obs, *_ = env.step(np.full(5, 0.5, np.float32))
+    f = policies.schedule_features(obs[None])[0]
+    assert f[5] == pytest.approx(np.log10(0.3), abs=1e-6)
+    assert f[7] == pytest.approx(10 * env.agent_dt / 2.0, abs=1e-6)
+    np.testing.assert_allclose(f[10:15], 0.5, atol=1e-6)      # reached within the rate limit
+    assert np.all(np.isfinite(f))
+
+
+def test_linear_policy_with_zero_weights_is_its_center():
+    center = [0.5, -0.3, 0.2, 0.9, -0.6]
+    eps = episodes(3.0)
+    lin = evaluation.run_policy(policies.linear("lin", center, np.zeros((5, 15))), eps)
+    const = evaluation.run_policy(policies.constant("c", center), eps)
+    for a, b in zip(lin, const):
+        assert a["tracking_cost"] == b["tracking_cost"] and a["return"] == b["return"]
+    # Weights on the tension shortfall change the actions only where a cable runs low.
+    w = np.zeros((5, 15))
+    w[4, 8] = 1.0
+    act = policies.linear("w", center, w).act
+    obs = np.zeros((2, 33), np.float32)
+    obs[:, 12:16] = 0.5                       # 150 N in every cable
+    obs[1, 12] = squash(10.0 / 300.0)         # 10 N: 2 below the knee
+    a = act(obs)
+    assert a[0, 4] == pytest.approx(-0.6, abs=1e-6)
+    assert a[1, 4] == pytest.approx(np.tanh(np.arctanh(-0.6) + 2.0), abs=1e-5)
+
+
+def test_linear_policy_directory_and_errors(tmp_path):
+    w = np.zeros((5, 15))
+    w[0, 0] = 0.1
+    d = tmp_path / "lin"
+    d.mkdir()
+    meta = {"kind": "linear", "action_mode": "gains", "features": "v1",
+            "center": [0.1, 0.2, 0.3, 0.4, 0.5], "weights": w.tolist()}
+    (d / "policy.json").write_text(json.dumps(meta))
+    p = policies.resolve(str(d))
+    assert p.meta["kind"] == "linear" and p.action_mode == "gains"
+    assert np.asarray(p.act(np.zeros((3, 33), np.float32))).shape == (3, 5)
+    for change, field in (({"weights": [[0.0] * 14] * 5}, "weights"), ({"center": [1.0] * 5}, "center"),
+                          ({"features": "v2"}, "features"), ({"action_mode": "residual"}, "features")):
+        (d / "policy.json").write_text(json.dumps({**meta, **change}))
+        with pytest.raises(InvalidParameterError, match=f"'{field}'"):
+            policies.resolve(str(d))
+
+
 def test_residual_variant_is_registered():
     env = gym.make("cdpr_env/CableRobotResidual-v1")
     assert env.action_space.shape == (3,) and env.spec.max_episode_steps == 1000
@@ -247,6 +319,14 @@ def test_smoke_tune_train_evaluate(tmp_path):
     assert (tmp_path / "eval" / "evaluation.md").read_text().count("|") > 10
     assert (tmp_path / "eval" / "error_distributions.png").stat().st_size > 1000
     assert (tmp_path / "eval" / "rollout.png").stat().st_size > 1000
+    for extra, kind in (([], "linear"), (["--constant-only"], "constant")):
+        run_script(TRAINING / "train_es.py", "--generations", 2, "--popsize", 2, "--episodes", 2,
+                   "--episode-seconds", 2, "--eval-every", 1, "--validation", suite, *extra,
+                   "--run-dir", tmp_path / f"es_run_{kind}", "--out", tmp_path / f"es_{kind}", cwd=tmp_path)
+        es = json.loads((tmp_path / f"es_{kind}" / "policy.json").read_text())
+        assert es["kind"] == kind and es["training"]["episodes_simulated"] == 2 * 3 * 2
+        assert (tmp_path / f"es_{kind}" / "validation.csv").read_text().count("\n") == 4
+        assert policies.resolve(str(tmp_path / f"es_{kind}")).meta["kind"] == kind
     bad = subprocess.run([sys.executable, TRAINING / "evaluate.py", "--suite", tmp_path / "nope.json",
                           "--policy", "paper", "--out", tmp_path / "e2"], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "suite" in bad.stderr

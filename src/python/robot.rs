@@ -121,7 +121,9 @@ pub(crate) fn open_loop<'py>(
 
 /// Case S on a spatial robot under `controller`; a dict of arrays.
 #[pyfunction]
-#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new()))]
+#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new(), tension_method="min_norm"))]
+// One argument per Python keyword argument.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn spatial_simulate<'py>(
     py: Python<'py>,
     robot: &str,
@@ -130,6 +132,7 @@ pub(crate) fn spatial_simulate<'py>(
     stiffness: Option<f64>,
     dt: f64,
     settings: Vec<(String, Vec<f64>)>,
+    tension_method: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let f = load(robot)?;
     if f.kind != Kind::Spatial {
@@ -139,9 +142,18 @@ pub(crate) fn spatial_simulate<'py>(
         )));
     }
     let controller = controller.to_string();
+    let method = tension_method.to_string();
     let run = py
         .detach(|| {
-            crate::spatial_control::run_case_s(&f, &controller, duration, stiffness, dt, &settings)
+            crate::spatial_control::run_case_s(
+                &f,
+                &controller,
+                duration,
+                stiffness,
+                dt,
+                &settings,
+                &method,
+            )
         })
         .map_err(to_py)?;
     let rows = run.t.len();
