@@ -5,6 +5,7 @@
 use crate::env::{CableEnv, EnvConfig, ResetOptions, StepInfo};
 use crate::error::{CdprError, Result};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// When a finished sub-env restarts.
@@ -121,6 +122,9 @@ pub struct BatchEnv {
     pool_pid: u32,
     obs_dim: usize,
     act_dim: usize,
+    /// A step was stopped part-way ([`BatchEnv::step_until`]): the envs are
+    /// mid-step until the next [`BatchEnv::reset`].
+    interrupted: bool,
 }
 
 fn build_pool(threads: usize) -> Result<rayon::ThreadPool> {
@@ -151,7 +155,16 @@ impl BatchEnv {
             pool_pid: std::process::id(),
             obs_dim,
             act_dim,
+            interrupted: false,
         })
+    }
+
+    /// Control periods one step of every env simulates together.
+    pub fn periods_per_step(&self) -> u64 {
+        self.envs
+            .iter()
+            .map(|e| u64::from(e.cfg.periods_per_step))
+            .sum()
     }
 
     /// The thread pool, rebuilt first if this process is a fork of the one
@@ -218,6 +231,7 @@ impl BatchEnv {
         })?;
         self.envs = envs;
         self.needs_reset.iter_mut().for_each(|r| *r = false);
+        self.interrupted = false;
         Ok(())
     }
 
@@ -236,6 +250,25 @@ impl BatchEnv {
     /// Step every env with its row of `actions`. All actions are checked before
     /// any env moves, so a refused batch changes nothing.
     pub fn step(&mut self, actions: &[f64], out: StepBuffers<'_>) -> Result<()> {
+        static NEVER: AtomicBool = AtomicBool::new(false);
+        self.step_until(actions, out, &NEVER).map(|_| ())
+    }
+
+    /// As [`Self::step`], giving up soon after `stop` is set (every env looks
+    /// at it every 1024 control periods): then `Ok(false)`, the outputs are
+    /// not meaningful and every step is refused until [`Self::reset`].
+    pub fn step_until(
+        &mut self,
+        actions: &[f64],
+        out: StepBuffers<'_>,
+        stop: &AtomicBool,
+    ) -> Result<bool> {
+        if self.interrupted {
+            return Err(CdprError::invalid(
+                "step",
+                "the previous step was interrupted before every sub-env finished it; call reset() first",
+            ));
+        }
         let (d, a) = (self.obs_dim, self.act_dim);
         self.check_rows("actions", actions.len(), a)?;
         self.check_rows("obs", out.obs.len(), d)?;
@@ -270,7 +303,10 @@ impl BatchEnv {
                     info_row(e.last_info(), info);
                     return Ok(());
                 }
-                let s = e.step(act);
+                let (s, finished) = e.step_until(act, stop);
+                if !finished {
+                    return Ok(());
+                }
                 e.observe(obs);
                 *rew = s.reward;
                 *term = s.terminated;
@@ -292,10 +328,9 @@ impl BatchEnv {
         let pool = self.live_pool()?;
         let envs = &mut self.envs;
         let resets = &mut self.needs_reset;
-        if envs.len() < PARALLEL_FROM || pool.current_num_threads() == 1 {
+        let done = if envs.len() < PARALLEL_FROM || pool.current_num_threads() == 1 {
             // Waking a pool costs more than a few envs' work; the result is the same.
-            return envs
-                .iter_mut()
+            envs.iter_mut()
                 .zip(resets.iter_mut())
                 .zip(actions.chunks(a))
                 .zip(out.obs.chunks_mut(d))
@@ -309,24 +344,33 @@ impl BatchEnv {
                     |(((((((((e, n), act), obs), fin), rew), term), trunc), has), info)| {
                         work((e, n, act, obs, fin, rew, term, trunc, has, info))
                     },
-                );
+                )
+        } else {
+            pool.install(|| {
+                (
+                    envs.par_iter_mut(),
+                    resets.par_iter_mut(),
+                    actions.par_chunks(a),
+                    out.obs.par_chunks_mut(d),
+                    out.final_obs.par_chunks_mut(d),
+                    out.reward.par_iter_mut(),
+                    out.terminated.par_iter_mut(),
+                    out.truncated.par_iter_mut(),
+                    out.has_final.par_iter_mut(),
+                    out.info.par_chunks_mut(nc),
+                )
+                    .into_par_iter()
+                    .try_for_each(work)
+            })
+        };
+        done?;
+        if stop.load(Ordering::Relaxed) {
+            // Some envs may have finished their step, others not: none of
+            // the outputs describes a whole batched step.
+            self.interrupted = true;
+            return Ok(false);
         }
-        pool.install(|| {
-            (
-                envs.par_iter_mut(),
-                resets.par_iter_mut(),
-                actions.par_chunks(a),
-                out.obs.par_chunks_mut(d),
-                out.final_obs.par_chunks_mut(d),
-                out.reward.par_iter_mut(),
-                out.terminated.par_iter_mut(),
-                out.truncated.par_iter_mut(),
-                out.has_final.par_iter_mut(),
-                out.info.par_chunks_mut(nc),
-            )
-                .into_par_iter()
-                .try_for_each(work)
-        })
+        Ok(true)
     }
 }
 
@@ -372,6 +416,27 @@ mod tests {
             trace.push(out.reward[0] as f32);
         }
         trace
+    }
+
+    #[test]
+    fn a_stopped_step_is_refused_until_reset() {
+        let cfg = EnvConfig::paper(ActionMode::Gains, Task::Random);
+        let mut b = BatchEnv::new(cfg, &[1, 2, 3], Autoreset::NextStep, 1).unwrap();
+        let (d, a) = b.dims();
+        let mut out = OwnedBuffers::new(3, d);
+        b.seed(&[1, 2, 3]).unwrap();
+        b.reset(&ResetOptions::default(), &mut out.obs).unwrap();
+        let fresh = out.obs.clone();
+        let act = vec![0.0; 3 * a];
+        let stop = AtomicBool::new(true);
+        assert!(!b.step_until(&act, out.views(), &stop).unwrap());
+        let e = b.step(&act, out.views()).unwrap_err();
+        assert!(e.to_string().contains("reset()"), "{e}");
+        b.seed(&[1, 2, 3]).unwrap();
+        b.reset(&ResetOptions::default(), &mut out.obs).unwrap();
+        assert_eq!(out.obs, fresh);
+        let go = AtomicBool::new(false);
+        assert!(b.step_until(&act, out.views(), &go).unwrap());
     }
 
     #[test]

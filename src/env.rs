@@ -122,6 +122,12 @@ pub const MAX_PENALTY: f64 = 1e9;
 /// Most control periods per agent step (100 s at 1 kHz): one `step` call's cost.
 pub const MAX_PERIODS_PER_STEP: u32 = 100_000;
 
+/// Control periods between looks at a step's stop flag ([`CableEnv::step_until`]).
+const STOP_CHECK_PERIODS: usize = 1024;
+
+/// A stop flag nobody sets, for steps that run to the end.
+static NEVER: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// Largest observation-noise std (m, rad): 1 m is 100 times the error scale.
 pub const OBS_NOISE_LIMIT: f64 = 1.0;
 
@@ -957,6 +963,17 @@ impl CableEnv {
 
     /// One agent step. The action must already be valid ([`Self::check_action`]).
     pub fn step(&mut self, a: &[f64]) -> StepInfo {
+        self.step_until(a, &NEVER).0
+    }
+
+    /// As [`Self::step`], but looking at `stop` every 1024 control periods
+    /// (and before the first): once it is set the step gives up and returns
+    /// `false`, leaving the episode part-way through a step, to be reset.
+    pub fn step_until(
+        &mut self,
+        a: &[f64],
+        stop: &std::sync::atomic::AtomicBool,
+    ) -> (StepInfo, bool) {
         let chatter = self.apply_action(a);
         let t_min = self.sim.config.gains.t_min.max(1e-9);
         let dt = self.sim.config.control_dt;
@@ -973,7 +990,12 @@ impl CableEnv {
         let mut max_tension = f64::NEG_INFINITY;
         let mut reason = Termination::None;
         let mut n = 0;
+        let mut finished = true;
         for _ in 0..self.cfg.periods_per_step {
+            if n % STOP_CHECK_PERIODS == 0 && stop.load(std::sync::atomic::Ordering::Relaxed) {
+                finished = false;
+                break;
+            }
             self.sim.advance();
             n += 1;
             let s = &self.sim.state;
@@ -1019,7 +1041,7 @@ impl CableEnv {
             }
         }
         self.steps += 1;
-        let n = n as f64;
+        let n = n.max(1) as f64;
         let terminated = reason != Termination::None;
         let termination_cost = if !terminated {
             0.0
@@ -1066,7 +1088,7 @@ impl CableEnv {
             mse: sq_error.map(|v| v / n),
             gains: self.applied_gains(),
         };
-        self.last
+        (self.last, finished)
     }
 
     /// Cable stretch rates `L1dot - L2dot` (m/s) as the controller estimates them.

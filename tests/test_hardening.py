@@ -420,3 +420,28 @@ def test_item7_ctrl_c_stops_a_long_batched_bench():
     finally:
         timer.cancel()
     assert time.perf_counter() - t0 < 10.0
+
+
+def test_item7_ctrl_c_stops_one_long_batched_step():
+    """SIGINT inside one batched step (64 envs x 100 s agent steps: 6.4 million
+    control periods, seconds of work) ends it within a fraction of a second;
+    the env then asks for a reset, after which it is as new."""
+    import signal
+    import time
+
+    venv = CableRobotVectorEnvV1(64, agent_dt=100.0, episode_seconds=200.0, num_threads=1)
+    fresh, _ = venv.reset(seed=0)
+    timer = threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT))
+    t0 = time.perf_counter()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            venv.step(np.zeros((64, 5), np.float32))
+    finally:
+        timer.cancel()
+    assert time.perf_counter() - t0 < 2.0
+    with pytest.raises(InvalidParameterError, match=r"reset\(\)"):
+        venv.step(np.zeros((64, 5), np.float32))
+    again, _ = venv.reset(seed=0)
+    np.testing.assert_array_equal(again, fresh)
+    venv.close()

@@ -20,6 +20,11 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyString};
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Batched steps of at least this many control periods (all envs together,
+/// about a quarter of a second) watch for Ctrl-C while they run.
+const WATCHED_STEP_PERIODS: u64 = 400_000;
 
 create_exception!(
     cdpr_env,
@@ -789,7 +794,33 @@ impl CoreBatch {
                 .map_err(|_| not_contiguous("has_final"))?,
         };
         let (b, a) = (&mut self.b, &self.actions);
-        py.detach(|| b.step(a, out)).map_err(to_py)
+        if b.periods_per_step() < WATCHED_STEP_PERIODS {
+            return py.detach(|| b.step(a, out)).map_err(to_py);
+        }
+        // A long step runs on a helper thread while this one looks for
+        // Ctrl-C every 20 ms, so that an interrupt stops it within a fraction
+        // of a second (the envs are then to be reset).
+        let stop = AtomicBool::new(false);
+        let mut signal: Option<PyErr> = None;
+        let done = py.detach(|| {
+            std::thread::scope(|scope| {
+                let h = scope.spawn(|| b.step_until(a, out, &stop));
+                while !h.is_finished() {
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                    if signal.is_none() {
+                        if let Err(e) = Python::attach(|py| py.check_signals()) {
+                            signal = Some(e);
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                    }
+                }
+                h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
+            })
+        });
+        match (signal, done) {
+            (Some(e), _) => Err(e),
+            (None, r) => r.map(|_| ()).map_err(to_py),
+        }
     }
 
     /// Benchmark helper: `steps` batched steps with zero actions, entirely in
