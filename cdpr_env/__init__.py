@@ -23,6 +23,7 @@ from cdpr_env.robot import (
     robot_description,
     simulate_robot,
 )
+from cdpr_env.mjcf import to_mjcf
 from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
 from cdpr_env.workspace import WorkspaceResult, workspace
 
@@ -70,5 +71,6 @@ __all__ = [
     "robot_description",
     "simulate",
     "simulate_robot",
+    "to_mjcf",
     "workspace",
 ]

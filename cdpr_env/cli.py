@@ -83,6 +83,10 @@ def _build_parser() -> argparse.ArgumentParser:
     w.add_argument("--no-margins", action="store_true", help="yes/no only (much faster)")
     w.add_argument("--csv", type=Path, help="write x,y[,z],inside,margin per point")
     w.add_argument("--png", type=Path, help="draw the margin map (one panel per z level for a spatial robot)")
+    x = sub.add_parser("export-mjcf", help="the robot as a MuJoCo model (MJCF) on stdout or --out")
+    x.add_argument("--robot", required=True, metavar="NAME|FILE")
+    x.add_argument("--timestep", type=float, default=None, help="the model's RK4 step (default 1e-4 s)")
+    x.add_argument("--out", type=Path, help="write the MJCF here instead of stdout")
     pp = sub.add_parser("params", help="every parameter with its default, unit, range and meaning")
     pp.add_argument("pattern", nargs="?", default=None,
                     help="only names containing this (case-insensitive), or matching it as a glob (ctrl.*)")
@@ -118,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
             return _workspace(args)
         if args.command == "params":
             return _params(args)
+        if args.command == "export-mjcf":
+            return _export_mjcf(args)
         return _reproduce(args)
     except CdprError as e:
         print(f"cdpr-sim: error: {e}", file=sys.stderr)
@@ -128,6 +134,19 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("cdpr-sim: interrupted", file=sys.stderr)
         return 130
+
+
+def _export_mjcf(args) -> int:
+    from cdpr_env import mjcf
+    from cdpr_env.io import write_text
+
+    _check_outputs(args.out)
+    xml = mjcf.to_mjcf(args.robot, mjcf.DEFAULT_TIMESTEP if args.timestep is None else args.timestep)
+    if args.out:
+        write_text(args.out, xml)
+    else:
+        sys.stdout.write(xml)
+    return 0
 
 
 def _check_outputs(*paths) -> None:

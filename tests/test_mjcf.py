@@ -1,0 +1,77 @@
+"""The MuJoCo export against the core: the same equilibrium, the same
+open-loop motion, slack cables included."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import cdpr_env
+
+mujoco = pytest.importorskip("mujoco")
+
+
+def load(robot):
+    model = mujoco.MjModel.from_xml_string(cdpr_env.to_mjcf(robot))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    return model, data
+
+
+def tensions(model, data):
+    return model.tendon_stiffness * np.maximum(data.ten_length - model.tendon_lengthspring[:, 1], 0.0)
+
+
+@pytest.mark.parametrize("robot", ["ipanema2", "kntu_planar"])
+def test_home_keyframe_is_the_cores_equilibrium(robot):
+    model, data = load(robot)
+    mujoco.mj_forward(model, data)
+    ref = cdpr_env.open_loop(robot, np.zeros((1, model.nu)))
+    np.testing.assert_allclose(tensions(model, data), ref.tension[0], rtol=1e-9)
+    np.testing.assert_allclose(data.ctrl, cdpr_env.holding_torques(robot), rtol=1e-12)
+    # At rest and balanced: no acceleration anywhere (platform and drums).
+    assert np.abs(data.qacc).max() < 1e-8
+
+
+@pytest.mark.parametrize("robot, reverse, periods", [("ipanema2", 3.0, 300), ("kntu_planar", 10.0, 1000)])
+def test_open_loop_motion_agrees_with_the_core_with_a_slack_cable(robot, reverse, periods):
+    model, data = load(robot)
+    hold = cdpr_env.holding_torques(robot)
+    torques = np.tile(hold, (periods, 1))
+    torques[:, 0] = -reverse * hold[0]      # drum 0 pays out: its cable goes slack
+    torques[:, 1] *= 1.3
+    ref = cdpr_env.open_loop(robot, torques, dt=model.opt.timestep)   # the same RK4 step
+    n = 3 if model.nq == 3 + model.nu else 7
+    steps = int(round(1e-3 / model.opt.timestep))
+    slack = 0
+    for k in range(len(torques)):
+        data.ctrl[:] = torques[k]
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        np.testing.assert_allclose(data.qpos[:n], ref.pose[k + 1], atol=1e-8)
+        t = tensions(model, data)
+        np.testing.assert_allclose(t, ref.tension[k + 1], atol=1e-6 * max(1.0, ref.tension[k + 1].max()))
+        slack += t[0] == 0.0
+    assert slack > 50                       # the dead band was exercised
+    # The platform moved well beyond the tolerance.
+    assert np.abs(ref.pose[-1][:2] - ref.pose[0][:2]).max() > 1e-3
+
+
+def test_export_command_and_errors(tmp_path):
+    run = [sys.executable, "-m", "cdpr_env.cli", "export-mjcf"]
+    out = subprocess.run(run + ["--robot", "ipanema2"], capture_output=True, text=True, check=True)
+    assert mujoco.MjModel.from_xml_string(out.stdout).ntendon == 8
+    f = tmp_path / "planar.xml"
+    subprocess.run(run + ["--robot", "kntu_planar", "--out", str(f), "--timestep", "5e-4"], check=True)
+    m = mujoco.MjModel.from_xml_path(str(f))
+    assert m.ntendon == 4 and m.opt.timestep == 5e-4
+    # A robot file by path: its numbers reach the model.
+    src = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text().replace("mass = 12.0", "mass = 13.5")
+    (tmp_path / "heavy.toml").write_text(src)
+    heavy = mujoco.MjModel.from_xml_string(cdpr_env.to_mjcf(tmp_path / "heavy.toml"))
+    assert heavy.body("platform").mass[0] == 13.5
+    for args, word in ((["--robot", "nope"], "robot"), (["--robot", "ipanema2", "--timestep", "1"], "timestep")):
+        bad = subprocess.run(run + args, capture_output=True, text=True)
+        assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and word in bad.stderr
