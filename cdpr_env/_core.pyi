@@ -169,5 +169,6 @@ def workspace(
     orientation: list[float],
     model: str = "true",
     margins: bool = True,
+    wrench: list[float] = ...,
 ) -> tuple[npt.NDArray[np.bool_], F64]: ...
 def parameter_table() -> list[tuple[str, list[float], str, str, str]]: ...

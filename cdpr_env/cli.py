@@ -81,6 +81,9 @@ def _build_parser() -> argparse.ArgumentParser:
     w.add_argument("--model", choices=["true", "nominal"], default="true",
                    help="the simulated plant's geometry and mass (default) or the controller's model")
     w.add_argument("--no-margins", action="store_true", help="yes/no only (much faster)")
+    w.add_argument("--wrench", default=None, metavar="LO:HI,...",
+                   help="feasible only: a box of external wrenches (world frame, N and N m), one "
+                        "lo:hi per DOF (Fx,Fy,Mz planar; Fx,Fy,Fz,Mx,My,Mz spatial)")
     w.add_argument("--csv", type=Path, help="write x,y[,z],inside,margin per point")
     w.add_argument("--png", type=Path, help="draw the margin map (one panel per z level for a spatial robot)")
     x = sub.add_parser("export-mjcf", help="the robot as a MuJoCo model (MJCF) on stdout or --out")
@@ -250,8 +253,17 @@ def _workspace(args) -> int:
                 f"invalid value for parameter 'grid': {axis!r} is not start:stop:step")
         grid.append(numbers(",".join(parts), "grid"))
     o = numbers(args.orientation, "orientation") if args.orientation else None
+    box = None
+    if args.wrench is not None:
+        box = []
+        for axis in args.wrench.split(","):
+            parts = axis.split(":")
+            if len(parts) != 2:
+                raise InvalidParameterError(
+                    f"invalid value for parameter 'wrench': {axis!r} is not lo:hi")
+            box.append(numbers(",".join(parts), "wrench"))
     ws = cdpr_env.workspace(args.robot, args.kind, grid=grid, orientation=o, model=args.model,
-                            margins=not args.no_margins)
+                            margins=not args.no_margins, wrench=box)
     if args.csv:
         write_csv(args.csv, *ws.csv_rows())
     if args.png:

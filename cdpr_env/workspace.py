@@ -37,6 +37,8 @@ class WorkspaceResult:
     #: NaN when computed with ``margins=False``.
     margin: np.ndarray
     wall_s: float
+    #: the external wrench box, ``(dof, 2)`` rows ``(lo, hi)``, or None.
+    wrench: np.ndarray | None = None
 
     def figure(self, path) -> Path:
         """A map of the margin over the grid: one panel for a planar robot,
@@ -106,7 +108,8 @@ def grid_points(grid: Sequence[Sequence[float]]) -> np.ndarray:
 
 def workspace(robot: str | os.PathLike, kind: str = "closure", *,
               grid: Sequence[Sequence[float]] | None = None, points=None,
-              orientation=None, model: str = "true", margins: bool = True) -> WorkspaceResult:
+              orientation=None, model: str = "true", margins: bool = True,
+              wrench=None) -> WorkspaceResult:
     """Wrench closure (``kind="closure"``) or wrench feasibility against
     gravity with tensions in the file's ``[t_min, t_max]``
     (``kind="feasible"``) at ``points`` (``(n, 2)`` planar, ``(n, 3)``
@@ -114,7 +117,11 @@ def workspace(robot: str | os.PathLike, kind: str = "closure", *,
     quaternion ``(qw, qx, qy, qz)`` (default: the home orientation); ``model``
     ``"true"`` (the simulated plant, default) or ``"nominal"``; ``margins=False``
     skips the margins' bisection (NaN) for the yes/no alone, about 20 times
-    faster."""
+    faster. ``wrench`` (feasibility only) is a box of external wrenches on
+    the platform at its centre of mass, world frame: ``(dof, 2)`` rows
+    ``(lo, hi)`` for ``Fx, Fy, Mz`` (planar) or ``Fx, Fy, Fz, Mx, My, Mz``
+    (spatial), N and N m; a point is inside when tensions in the limits hold
+    gravity plus every wrench of the box (tested at its vertices)."""
     import time
 
     spec = _spec(robot)
@@ -136,11 +143,24 @@ def workspace(robot: str | os.PathLike, kind: str = "closure", *,
     if orientation is None:
         orientation = [0.0] if dim == 2 else [1.0, 0.0, 0.0, 0.0]
     o = np.atleast_1d(np.asarray(orientation, dtype=np.float64)).tolist()
+    box: list[float] = []
+    if wrench is not None:
+        try:
+            w = np.asarray(wrench, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'wrench': {wrench!r} is not a number array") from None
+        if w.shape != (d["dof"], 2):
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'wrench': expected ({d['dof']}, 2) rows (lo, hi), "
+                f"got shape {w.shape}")
+        box = w.ravel().tolist()
     t0 = time.perf_counter()
-    inside, margin = _core.workspace(spec, kind, np.ascontiguousarray(pts), o, model, bool(margins))
+    inside, margin = _core.workspace(spec, kind, np.ascontiguousarray(pts), o, model, bool(margins), box)
     return WorkspaceResult(robot=spec, kind=kind, model=model, orientation=np.array(o),
                            points=pts, inside=inside, margin=margin,
-                           wall_s=time.perf_counter() - t0)
+                           wall_s=time.perf_counter() - t0,
+                           wrench=None if not box else np.asarray(box).reshape(-1, 2))
 
 
 def _save_no_tight(fig, path: Path) -> Path:

@@ -7,9 +7,13 @@
 //!   margin is `max min_i t_i` over such tensions scaled to `max_i t_i = 1`
 //!   (in `[CLOSURE_FLOOR, 1]` inside; 0 outside or at a singular pose).
 //! - **Wrench feasibility**: tensions in `[t_min, t_max]` hold the platform at
-//!   rest against gravity (`W t = w_g`). The margin (N) is the largest `s` with
-//!   tensions in `[t_min + s, t_max - s]` inside, and minus the smallest `s`
-//!   with tensions in `[t_min - s, t_max + s]` outside.
+//!   rest against gravity (`W t = w_g`), and against gravity plus every
+//!   external wrench of a box when one is given: as the wrenches that bounded
+//!   tensions supply form a convex set (a zonotope), the box is inside it
+//!   exactly when its vertices are, so each vertex is tested. The margin (N)
+//!   is the largest `s` with tensions in `[t_min + s, t_max - s]` (for every
+//!   vertex) inside, and minus the smallest `s` with tensions in
+//!   `[t_min - s, t_max + s]` outside.
 //!
 //! Both are decided by the exact minimum-norm tension distribution of
 //! [`crate::tension`] (a feasibility oracle), the margins by bisection on the
@@ -65,6 +69,61 @@ pub struct PointResult {
     pub margin: f64,
 }
 
+/// Most wrenches tested at one pose: the vertices of a six-dimensional box.
+const MAX_WRENCHES: usize = 64;
+
+/// The wrenches the cables must supply at one pose: gravity plus each vertex
+/// of the external wrench box (gravity alone without a box).
+struct Wrenches<const N: usize> {
+    w: [SVector<f64, N>; MAX_WRENCHES],
+    len: usize,
+}
+
+impl<const N: usize> Wrenches<N> {
+    /// `bx`: `[lo_0, hi_0, lo_1, hi_1, ...]` (empty: none); `to_generalised`
+    /// maps a world-frame wrench to the structure matrix's coordinates.
+    fn new(
+        gravity: &SVector<f64, N>,
+        bx: &[f64],
+        to_generalised: impl Fn(&SVector<f64, N>) -> SVector<f64, N>,
+    ) -> Self {
+        let mut out = Wrenches {
+            w: [*gravity; MAX_WRENCHES],
+            len: 1,
+        };
+        if bx.len() != 2 * N {
+            return out;
+        }
+        // Only the axes whose range is not a single value double the count.
+        let free: Vec<usize> = (0..N).filter(|&i| bx[2 * i] < bx[2 * i + 1]).collect();
+        out.len = 1 << free.len();
+        for v in 0..out.len {
+            let mut e = SVector::<f64, N>::from_fn(|i, _| bx[2 * i]);
+            for (bit, &i) in free.iter().enumerate() {
+                if v >> bit & 1 == 1 {
+                    e[i] = bx[2 * i + 1];
+                }
+            }
+            out.w[v] = gravity + to_generalised(&e);
+        }
+        out
+    }
+
+    fn all(&self) -> &[SVector<f64, N>] {
+        &self.w[..self.len]
+    }
+}
+
+fn feasible_all<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    fs: &[SVector<f64, N>],
+    lo: f64,
+    hi: f64,
+    hint: &mut ActiveSet,
+) -> bool {
+    fs.iter().all(|f| feasible(w, f, lo, hi, hint))
+}
+
 fn feasible<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,
@@ -90,11 +149,11 @@ fn bisect(mut a: f64, mut b: f64, mut ok: impl FnMut(f64) -> bool) -> f64 {
     a
 }
 
-/// Closure or feasibility of structure matrix `w` (gravity wrench `f`).
+/// Closure or feasibility of structure matrix `w` (the wrenches `fs` to supply).
 fn classify<const N: usize, const M: usize>(
     kind: WorkspaceKind,
     w: &SMatrix<f64, N, M>,
-    f: &SVector<f64, N>,
+    fs: &[SVector<f64, N>],
     t_min: f64,
     t_max: f64,
     margins: bool,
@@ -139,7 +198,7 @@ fn classify<const N: usize, const M: usize>(
         }
         WorkspaceKind::Feasible => {
             let span = 0.5 * (t_max - t_min);
-            let inside = feasible(w, f, t_min, t_max, hint);
+            let inside = feasible_all(w, fs, t_min, t_max, hint);
             if !margins {
                 return PointResult {
                     inside,
@@ -147,13 +206,15 @@ fn classify<const N: usize, const M: usize>(
                 };
             }
             if inside {
-                if feasible(w, f, t_min + span, t_max - span, hint) {
+                if feasible_all(w, fs, t_min + span, t_max - span, hint) {
                     return PointResult {
                         inside: true,
                         margin: span,
                     };
                 }
-                let m = bisect(0.0, span, |s| feasible(w, f, t_min + s, t_max - s, hint));
+                let m = bisect(0.0, span, |s| {
+                    feasible_all(w, fs, t_min + s, t_max - s, hint)
+                });
                 PointResult {
                     inside: true,
                     margin: m,
@@ -163,7 +224,7 @@ fn classify<const N: usize, const M: usize>(
                 // margin then says how far the pose is from feasibility).
                 let mut hi = span.max(1.0);
                 let mut tries = 0;
-                while !feasible(w, f, t_min - hi, t_max + hi, hint) {
+                while !feasible_all(w, fs, t_min - hi, t_max + hi, hint) {
                     hi *= 4.0;
                     tries += 1;
                     if tries > 40 {
@@ -174,7 +235,9 @@ fn classify<const N: usize, const M: usize>(
                     }
                 }
                 // The smallest widening that works, as a negative margin.
-                let m = bisect(-hi, 0.0, |s| feasible(w, f, t_min + s, t_max - s, hint));
+                let m = bisect(-hi, 0.0, |s| {
+                    feasible_all(w, fs, t_min + s, t_max - s, hint)
+                });
                 PointResult {
                     inside: false,
                     margin: m,
@@ -187,6 +250,9 @@ fn classify<const N: usize, const M: usize>(
 /// Evaluate `positions` (rows of 2 for a planar robot, 3 for a spatial one)
 /// at orientation `orientation` (`phi` in rad, or a quaternion
 /// `(qw, qx, qy, qz)`); without `margins` only the yes/no (margins NaN).
+/// `wrench` (feasibility only; empty for none) is a box of external wrenches
+/// on the platform at its centre of mass, world frame, `[lo, hi]` per DOF in
+/// order (`Fx, Fy, Mz` planar; `Fx, Fy, Fz, Mx, My, Mz` spatial; N and N m).
 pub fn evaluate(
     file: &RobotFile,
     kind: WorkspaceKind,
@@ -194,11 +260,41 @@ pub fn evaluate(
     positions: &[f64],
     orientation: &[f64],
     margins: bool,
+    wrench: &[f64],
 ) -> Result<Vec<PointResult>> {
     let body = match model {
         Model::True => &file.truth,
         Model::Nominal => &file.nominal,
     };
+    let dof = if file.kind == Kind::Spatial { 6 } else { 3 };
+    if !wrench.is_empty() {
+        if kind != WorkspaceKind::Feasible {
+            return Err(CdprError::invalid(
+                "wrench",
+                "an external wrench box applies to the feasible workspace only",
+            ));
+        }
+        if wrench.len() != 2 * dof {
+            return Err(CdprError::WrongLength {
+                name: "wrench".into(),
+                expected: format!("{} (lo, hi per DOF)", 2 * dof),
+                got: wrench.len(),
+            });
+        }
+        if let Some(i) = (0..dof).find(|&i| {
+            !(wrench[2 * i].is_finite() && wrench[2 * i + 1].is_finite())
+                || wrench[2 * i] > wrench[2 * i + 1]
+        }) {
+            return Err(CdprError::invalid(
+                "wrench",
+                format!(
+                    "axis {i}: expected finite lo <= hi, got {:?}, {:?}",
+                    wrench[2 * i],
+                    wrench[2 * i + 1]
+                ),
+            ));
+        }
+    }
     match (file.kind, file.cables()) {
         (Kind::Spatial, _) => {
             if orientation.len() != 4 || orientation.iter().all(|&v| v == 0.0) {
@@ -210,7 +306,7 @@ pub fn evaluate(
             check_positions(positions, 3)?;
             crate::with_spatial_cables!(
                 file,
-                evaluate_spatial(file, kind, model, positions, orientation, margins)
+                evaluate_spatial(file, kind, model, positions, orientation, margins, wrench)
             )
         }
         (Kind::Planar, 4) => {
@@ -226,8 +322,9 @@ pub fn evaluate(
                 anchors: std::array::from_fn(|i| pt(i, &body.anchors)),
                 attach: std::array::from_fn(|i| pt(i, &body.attach)),
             };
-            // At rest J^T t = -G with the planar core's G = [0, m g, 0].
+            // At rest J^T t = -G + w_ext with the planar core's G = [0, m g, 0].
             let f = Pose::new(0.0, -body.mass * file.gravity, 0.0);
+            let fs = Wrenches::new(&f, wrench, |e| *e);
             let mut hint = ActiveSet::default();
             Ok(positions
                 .chunks_exact(2)
@@ -236,7 +333,7 @@ pub fn evaluate(
                     classify(
                         kind,
                         &k.jac.transpose(),
-                        &f,
+                        fs.all(),
                         file.t_min,
                         file.t_max,
                         margins,
@@ -259,11 +356,17 @@ fn evaluate_spatial<const M: usize>(
     positions: &[f64],
     orientation: &[f64],
     margins: bool,
+    wrench: &[f64],
 ) -> Result<Vec<PointResult>> {
     let (truth, nominal) = file.spatial::<M>()?;
     let r = if model == Model::True { truth } else { nominal };
     let quat = Quat::from_column_slice(orientation);
-    let f = r.gravity_wrench();
+    // The generalised force is [F (world), M (platform frame)].
+    let rt = crate::spatial::rotation(&quat).transpose();
+    let fs = Wrenches::new(&r.gravity_wrench(), wrench, |e| {
+        let m = rt * Vector3::new(e[3], e[4], e[5]);
+        SVector::<f64, 6>::new(e[0], e[1], e[2], m[0], m[1], m[2])
+    });
     let mut hint = ActiveSet::default();
     Ok(positions
         .chunks_exact(3)
@@ -272,7 +375,7 @@ fn evaluate_spatial<const M: usize>(
             classify(
                 kind,
                 &k.jac.transpose(),
-                &f,
+                fs.all(),
                 file.t_min,
                 file.t_max,
                 margins,
@@ -309,8 +412,8 @@ mod tests {
         } else {
             &[1.0, 0.0, 0.0, 0.0]
         };
-        let r = evaluate(&f, kind, Model::True, p, o, true).unwrap()[0];
-        let quick = evaluate(&f, kind, Model::True, p, o, false).unwrap()[0];
+        let r = evaluate(&f, kind, Model::True, p, o, true, &[]).unwrap()[0];
+        let quick = evaluate(&f, kind, Model::True, p, o, false, &[]).unwrap()[0];
         assert_eq!(r.inside, quick.inside);
         r
     }
@@ -358,6 +461,7 @@ mod tests {
             &xs,
             &[1.0, 0.0, 0.0, 0.0],
             true,
+            &[],
         )
         .unwrap();
         let first_out = r
@@ -366,6 +470,68 @@ mod tests {
             .expect("leaves the workspace");
         assert!(first_out > 3);
         assert!(r[first_out - 1].margin < r[0].margin);
+    }
+
+    #[test]
+    fn a_wrench_box_is_as_feasible_as_its_worst_vertex() {
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        let home = [0.0, 0.0, 3.5];
+        let id = [1.0, 0.0, 0.0, 0.0];
+        let kind = WorkspaceKind::Feasible;
+        let at = |w: &[f64]| evaluate(&f, kind, Model::True, &home, &id, true, w).unwrap()[0];
+        let bare = at(&[]);
+        // A box of one point is a constant wrench; none at all is gravity alone.
+        let zero = at(&[0.0; 12]);
+        assert_eq!(bare, zero);
+        // A box: its margin is the least over its vertices, each tested alone.
+        let mut bx = [0.0; 12];
+        bx[0] = -20.0;
+        bx[1] = 20.0; // Fx
+        bx[10] = -5.0;
+        bx[11] = 5.0; // Mz
+        let boxed = at(&bx);
+        let mut worst = f64::INFINITY;
+        for (fx, mz) in [(-20.0, -5.0), (-20.0, 5.0), (20.0, -5.0), (20.0, 5.0)] {
+            let mut v = [0.0; 12];
+            v[0] = fx;
+            v[1] = fx;
+            v[10] = mz;
+            v[11] = mz;
+            worst = worst.min(at(&v).margin);
+        }
+        assert!(
+            boxed.inside && (boxed.margin - worst).abs() < 1e-4,
+            "{boxed:?} {worst}"
+        );
+        assert!(boxed.margin < bare.margin);
+        // Pulling down hard enough leaves the feasible set (t_max = 2000 N).
+        let mut down = [0.0; 12];
+        down[4] = -2e4;
+        down[5] = -2e4;
+        assert!(!at(&down).inside);
+        for (bad, what) in [
+            (vec![0.0; 5], "12"),
+            (
+                vec![1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                "lo <= hi",
+            ),
+        ] {
+            let e = evaluate(&f, kind, Model::True, &home, &id, true, &bad).unwrap_err();
+            assert!(e.to_string().contains(what), "{e}");
+        }
+        let e = evaluate(
+            &f,
+            WorkspaceKind::Closure,
+            Model::True,
+            &home,
+            &id,
+            true,
+            &bx,
+        );
+        assert!(e
+            .unwrap_err()
+            .to_string()
+            .contains("feasible workspace only"));
     }
 
     #[test]
@@ -378,6 +544,7 @@ mod tests {
             &[0.0, 1.0],
             &[1.0, 0.0, 0.0, 0.0],
             true,
+            &[],
         );
         assert!(e.unwrap_err().to_string().contains("positions"));
         let e = evaluate(
@@ -387,6 +554,7 @@ mod tests {
             &[0.0, 0.0, 3.5],
             &[0.0],
             true,
+            &[],
         );
         assert!(e.unwrap_err().to_string().contains("orientation"));
     }

@@ -218,6 +218,40 @@ def test_workspace_agrees_with_independent_tests_at_random_poses():
     assert checked > 100 and 0 < close.inside.sum() < len(pts) and 0 < feas.inside.sum() < len(pts)
 
 
+def test_wrench_box_feasibility_agrees_with_the_reference():
+    """Inside with a box: every wrench of the box is held with tensions in the
+    limits (random wrenches of the box, the independent enumeration test);
+    outside with it but inside without: some vertex of the box is not."""
+    import itertools
+
+    from numpy_spatial import feasible_by_enumeration
+
+    d = cdpr_env.robot_description("ipanema2")
+    ref = Spatial(d)
+    box = 10 * np.array([[-30, 30], [-30, 30], [-60, 20], [-5, 5], [-5, 5], [-8, 8]], float)
+    rng = np.random.default_rng(3)
+    pts = np.column_stack([rng.uniform(-3.8, 3.8, 60), rng.uniform(-2.8, 2.8, 60), rng.uniform(1.5, 4.8, 60)])
+    ws = cdpr_env.workspace("ipanema2", "feasible", points=pts, wrench=box)
+    bare = cdpr_env.workspace("ipanema2", "feasible", points=pts)
+    assert ws.inside.sum() >= 5 and (bare.inside & ~ws.inside).sum() >= 3
+    assert not (ws.inside & ~bare.inside).any()            # a box only takes points away
+    assert np.all(ws.margin[ws.inside] <= bare.margin[ws.inside] + 1e-6)
+    g = np.array([0, 0, -ref.m * ref.g, 0, 0, 0])
+    held = lambda J, e: feasible_by_enumeration(J.T, g + e, d["t_min"], d["t_max"])  # noqa: E731
+    for p, inside, m in zip(pts, ws.inside, ws.margin):
+        _, J = ref.lengths(p, ID)                            # identity orientation: world = body
+        if abs(m) < 1e-3:
+            continue
+        if inside:
+            assert all(held(J, rng.uniform(box[:, 0], box[:, 1])) for _ in range(10)), p
+        elif feasible_by_enumeration(J.T, g, d["t_min"], d["t_max"]):
+            assert not all(held(J, np.array(v)) for v in itertools.product(*box)), p
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'wrench'"):
+        cdpr_env.workspace("ipanema2", "feasible", points=pts, wrench=box[:5])
+    with pytest.raises(cdpr_env.InvalidParameterError, match="feasible workspace only"):
+        cdpr_env.workspace("ipanema2", "closure", points=pts, wrench=box)
+
+
 def test_workspace_grid_csv_and_errors(tmp_path, capsys):
     from cdpr_env.cli import main
 
@@ -286,3 +320,17 @@ def test_spatial_robots_with_other_cable_counts(tmp_path):
                               "[0.0, 0.125, -0.25], [0.0, -0.125, -0.25], [0.5, 0.0, -0.25],")
     with pytest.raises(cdpr_env.InvalidParameterError, match="11 cables are not supported"):
         cdpr_env.robot_description(eleven)
+
+
+def test_workspace_command_takes_a_wrench_box(capsys):
+    from cdpr_env.cli import main
+
+    cmd = ["workspace", "--robot", "ipanema2", "--kind", "feasible", "--grid=-3.5:3.5:0.5,-2.5:2.5:0.5,2:4:1"]
+    assert main(cmd) == 0
+    bare = json.loads(capsys.readouterr().out)["inside"]
+    assert main(cmd + ["--wrench=-300:300,-300:300,-600:200,-50:50,-50:50,-80:80"]) == 0
+    boxed = json.loads(capsys.readouterr().out)["inside"]
+    assert 0 < boxed < bare
+    for bad in ("--wrench=-10:10", "--wrench=1:0,0:0,0:0,0:0,0:0,0:0", "--wrench=a:b,0:0,0:0,0:0,0:0,0:0"):
+        assert main(cmd + [bad]) == 2
+        assert "'wrench'" in capsys.readouterr().err

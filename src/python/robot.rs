@@ -187,7 +187,9 @@ type WorkspaceArrays<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<f64
 /// Wrench closure or feasibility at `positions` (rows of 2 or 3) and a fixed
 /// orientation; `(inside, margin)` arrays.
 #[pyfunction]
-#[pyo3(signature = (robot, kind, positions, orientation, model="true", margins=true))]
+#[pyo3(signature = (robot, kind, positions, orientation, model="true", margins=true, wrench=Vec::new()))]
+// One argument per Python keyword argument.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn workspace<'py>(
     py: Python<'py>,
     robot: &str,
@@ -196,6 +198,7 @@ pub(crate) fn workspace<'py>(
     orientation: Vec<f64>,
     model: &str,
     margins: bool,
+    wrench: Vec<f64>,
 ) -> PyResult<WorkspaceArrays<'py>> {
     use crate::workspace::{evaluate, Model, WorkspaceKind};
     let f = load(robot)?;
@@ -215,7 +218,7 @@ pub(crate) fn workspace<'py>(
         .as_slice()
         .map_err(|_| not_contiguous("positions"))?;
     let r = py
-        .detach(|| evaluate(&f, kind, model, p, &orientation, margins))
+        .detach(|| evaluate(&f, kind, model, p, &orientation, margins, &wrench))
         .map_err(to_py)?;
     let inside: Vec<bool> = r.iter().map(|x| x.inside).collect();
     let margin: Vec<f64> = r.iter().map(|x| x.margin).collect();
