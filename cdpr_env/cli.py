@@ -86,6 +86,8 @@ def _build_parser() -> argparse.ArgumentParser:
                         "lo:hi per DOF (Fx,Fy,Mz planar; Fx,Fy,Fz,Mx,My,Mz spatial)")
     w.add_argument("--csv", type=Path, help="write x,y[,z],inside,margin per point")
     w.add_argument("--png", type=Path, help="draw the margin map (one panel per z level for a spatial robot)")
+    w.add_argument("--cloud", type=Path, metavar="PNG",
+                   help="a spatial robot: draw the poses inside as a 3-D point cloud")
     x = sub.add_parser("export-mjcf", help="the robot as a MuJoCo model (MJCF) on stdout or --out")
     x.add_argument("--robot", required=True, metavar="NAME|FILE")
     x.add_argument("--timestep", type=float, default=None, help="the model's RK4 step (default 1e-4 s)")
@@ -244,7 +246,7 @@ def _workspace(args) -> int:
             raise InvalidParameterError(
                 f"invalid value for parameter '{what}': {text!r} is not a number list") from None
 
-    _check_outputs(args.csv, args.png)
+    _check_outputs(args.csv, args.png, args.cloud)
     grid = []
     for axis in args.grid.split(","):
         parts = axis.split(":")
@@ -270,6 +272,8 @@ def _workspace(args) -> int:
         if args.no_margins:
             raise InvalidParameterError("invalid value for parameter 'png': the map needs the margins")
         ws.figure(args.png)
+    if args.cloud:
+        ws.point_cloud(args.cloud)
     print(json.dumps({"robot": args.robot, "kind": args.kind, "model": args.model,
                       "points": int(len(ws.points)), "inside": int(ws.inside.sum()),
                       "wall_s": ws.wall_s}, indent=2))

@@ -74,6 +74,52 @@ class WorkspaceResult:
                      f"workspace ({self.model} model; grey: outside)", fontsize=11)
         return _save_no_tight(fig, Path(path))
 
+    def point_cloud(self, path, max_points: int = 20_000) -> Path:
+        """A 3-D view of a spatial robot's workspace: the poses inside as a
+        point cloud coloured by margin (at most ``max_points``, evenly
+        thinned), the anchors as squares and the frame's edges (anchor box)
+        as lines."""
+        from cdpr_env.plots import _subplots
+
+        d = robot_description(self.robot)
+        if self.points.shape[1] != 3:
+            raise _core.InvalidParameterError(
+                "invalid value for parameter 'point_cloud': a planar robot's workspace is a map "
+                "(use figure())")
+        if not isinstance(max_points, int) or max_points < 1:
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'max_points': {max_points!r} (a positive integer)")
+        anchors = np.asarray(d["true" if self.model == "true" else "nominal"]["anchors"])
+        fig, ax = _subplots(1, 1, figsize=(7.5, 6.0), subplot_kw={"projection": "3d"})
+        idx = np.flatnonzero(self.inside)
+        if len(idx) > max_points:
+            idx = idx[np.linspace(0, len(idx) - 1, max_points).astype(int)]
+        pts = self.points[idx]
+        m = self.margin[idx]
+        colour = m if np.isfinite(m).all() and len(m) else "tab:blue"
+        sc = ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=colour, s=3, cmap="viridis",
+                        depthshade=False, linewidths=0)
+        ax.scatter(anchors[:, 0], anchors[:, 1], anchors[:, 2], c="k", marker="s", s=25)
+        lo, hi = anchors.min(axis=0), anchors.max(axis=0)
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                            for z in (lo[2], hi[2])])
+        for i in range(8):
+            for j in range(i + 1, 8):
+                if np.count_nonzero(corners[i] != corners[j]) == 1:
+                    ax.plot(*corners[[i, j]].T, color="0.6", lw=0.8)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.set_box_aspect(np.maximum(hi - lo, 1e-3))
+        if not isinstance(colour, str):
+            label = ("closure margin (least / largest tension)" if self.kind == "closure"
+                     else "tension-limit margin (N)")
+            fig.colorbar(sc, ax=ax, label=label, shrink=0.7, pad=0.12)
+        ax.set_title(f"{d['name']}: wrench-{'closure' if self.kind == 'closure' else 'feasible'} "
+                     f"workspace, {int(self.inside.sum())} of {len(self.points)} poses inside",
+                     fontsize=10)
+        return _save_no_tight(fig, Path(path))
+
     def csv_rows(self) -> tuple[list[str], np.ndarray]:
         axes = ["x", "y"] if self.points.shape[1] == 2 else ["x", "y", "z"]
         return [*axes, "inside", "margin"], np.column_stack(

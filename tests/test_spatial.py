@@ -334,3 +334,14 @@ def test_workspace_command_takes_a_wrench_box(capsys):
     for bad in ("--wrench=-10:10", "--wrench=1:0,0:0,0:0,0:0,0:0,0:0", "--wrench=a:b,0:0,0:0,0:0,0:0,0:0"):
         assert main(cmd + [bad]) == 2
         assert "'wrench'" in capsys.readouterr().err
+
+
+def test_workspace_point_cloud(tmp_path):
+    ws = cdpr_env.workspace("ipanema2", "feasible", grid=[(-4, 4, 0.5), (-3, 3, 0.5), (1.5, 4.5, 0.5)])
+    out = ws.point_cloud(tmp_path / "cloud.png", max_points=500)
+    assert out.stat().st_size > 5000
+    planar = cdpr_env.workspace("kntu_planar", "closure", grid=[(-1, 1, 0.5), (-1, 1, 0.5)])
+    with pytest.raises(cdpr_env.InvalidParameterError, match="planar"):
+        planar.point_cloud(tmp_path / "p.png")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'max_points'"):
+        ws.point_cloud(tmp_path / "c.png", max_points=0)
