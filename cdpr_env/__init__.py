@@ -25,7 +25,7 @@ from cdpr_env.robot import (
 )
 from cdpr_env.mjcf import to_mjcf
 from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
-from cdpr_env.workspace import WorkspaceResult, workspace
+from cdpr_env.workspace import WorkspaceResult, orientation_range, workspace
 
 
 def _register() -> None:
@@ -67,6 +67,7 @@ __all__ = [
     "holding_torques",
     "initial_condition",
     "open_loop",
+    "orientation_range",
     "parameter_names",
     "robot_description",
     "simulate",

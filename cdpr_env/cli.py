@@ -73,7 +73,7 @@ def _build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("workspace", help="wrench-closure or wrench-feasible workspace on a grid")
     w.add_argument("--robot", required=True, metavar="NAME|FILE")
     w.add_argument("--kind", choices=["closure", "feasible"], default="closure")
-    w.add_argument("--grid", required=True, metavar="X0:X1:DX,Y0:Y1:DY[,Z0:Z1:DZ]",
+    w.add_argument("--grid", default=None, metavar="X0:X1:DX,Y0:Y1:DY[,Z0:Z1:DZ]",
                    help="one start:stop:step per axis (two for a planar robot, three for a spatial one); "
                         "write --grid=-4:4:0.1,... when it starts with a minus")
     w.add_argument("--orientation", default=None, metavar="PHI|QW,QX,QY,QZ",
@@ -86,6 +86,9 @@ def _build_parser() -> argparse.ArgumentParser:
                         "lo:hi per DOF (Fx,Fy,Mz planar; Fx,Fy,Fz,Mx,My,Mz spatial)")
     w.add_argument("--csv", type=Path, help="write x,y[,z],inside,margin per point")
     w.add_argument("--png", type=Path, help="draw the margin map (one panel per z level for a spatial robot)")
+    w.add_argument("--at", default=None, metavar="X,Y[,Z]",
+                   help="instead of --grid: the orientation range at this position, about each "
+                        "axis (x, y, z; z only for a planar robot), in degrees")
     w.add_argument("--cloud", type=Path, metavar="PNG",
                    help="a spatial robot: draw the poses inside as a 3-D point cloud")
     x = sub.add_parser("export-mjcf", help="the robot as a MuJoCo model (MJCF) on stdout or --out")
@@ -247,14 +250,8 @@ def _workspace(args) -> int:
                 f"invalid value for parameter '{what}': {text!r} is not a number list") from None
 
     _check_outputs(args.csv, args.png, args.cloud)
-    grid = []
-    for axis in args.grid.split(","):
-        parts = axis.split(":")
-        if len(parts) != 3:
-            raise InvalidParameterError(
-                f"invalid value for parameter 'grid': {axis!r} is not start:stop:step")
-        grid.append(numbers(",".join(parts), "grid"))
-    o = numbers(args.orientation, "orientation") if args.orientation else None
+    if (args.grid is None) == (args.at is None):
+        raise InvalidParameterError("invalid value for parameter 'grid': give exactly one of --grid and --at")
     box = None
     if args.wrench is not None:
         box = []
@@ -264,6 +261,30 @@ def _workspace(args) -> int:
                 raise InvalidParameterError(
                     f"invalid value for parameter 'wrench': {axis!r} is not lo:hi")
             box.append(numbers(",".join(parts), "wrench"))
+    if args.at is not None:
+        import math
+
+        from cdpr_env.workspace import orientation_range
+
+        if args.csv or args.png or args.cloud:
+            raise InvalidParameterError("invalid value for parameter 'at': --csv, --png and --cloud need --grid")
+        at = numbers(args.at, "at")
+        planar = cdpr_env.robot_description(args.robot)["kind"] == "planar"
+        ranges = {ax: [math.degrees(v) for v in orientation_range(
+            args.robot, args.kind, position=at, axis=ax, model=args.model, wrench=box)]
+            for ax in (("z",) if planar else ("x", "y", "z"))}
+        print(json.dumps({"robot": args.robot, "kind": args.kind, "model": args.model, "at": at,
+                          "orientation_range_deg": {k: (None if math.isnan(v[0]) else v)
+                                                    for k, v in ranges.items()}}, indent=2))
+        return 0
+    grid = []
+    for axis in args.grid.split(","):
+        parts = axis.split(":")
+        if len(parts) != 3:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'grid': {axis!r} is not start:stop:step")
+        grid.append(numbers(",".join(parts), "grid"))
+    o = numbers(args.orientation, "orientation") if args.orientation else None
     ws = cdpr_env.workspace(args.robot, args.kind, grid=grid, orientation=o, model=args.model,
                             margins=not args.no_margins, wrench=box)
     if args.csv:

@@ -209,6 +209,62 @@ def workspace(robot: str | os.PathLike, kind: str = "closure", *,
                            wrench=None if not box else np.asarray(box).reshape(-1, 2))
 
 
+#: Rotation axes of :func:`orientation_range` (world frame).
+AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+def orientation_range(robot: str | os.PathLike, kind: str = "closure", *, position=None,
+                      axis: str = "z", model: str = "true", wrench=None,
+                      max_angle: float = np.pi, step: float = np.radians(1.0),
+                      tol: float = 1e-7) -> tuple[float, float]:
+    """The range of rotations ``(lo, hi)`` (rad, ``lo <= 0 <= hi``) about
+    ``axis`` (``"x"``, ``"y"``, ``"z"``, world frame, applied to the home
+    orientation; a planar robot turns about ``z`` only) through which the
+    platform at ``position`` (default: home) stays inside the ``kind``
+    workspace: a scan outwards from 0 in ``step`` increments up to
+    ``max_angle``, then bisection to ``tol`` at each end. A side that stays
+    inside up to ``max_angle`` reports ``+-max_angle``; ``(nan, nan)`` when
+    the home orientation itself is outside."""
+    spec = _spec(robot)
+    d = robot_description(spec)
+    planar = d["kind"] == "planar"
+    if axis not in AXES or (planar and axis != "z"):
+        raise _core.InvalidParameterError(
+            f"invalid value for parameter 'axis': {axis!r} (expected "
+            f"{'z for a planar robot' if planar else 'x, y or z'})")
+    for name, v, lo, hi in (("max_angle", max_angle, 1e-6, np.pi), ("step", step, 1e-6, np.pi),
+                            ("tol", tol, 1e-12, 1e-2)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi):
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter '{name}': {v!r} (rad, in [{lo:g}, {hi:g}])")
+    p = np.asarray(d["home"] if position is None else position, dtype=np.float64).reshape(1, -1)
+    u = np.asarray(AXES[axis])
+
+    def inside(theta: float) -> bool:
+        o = [theta] if planar else [np.cos(theta / 2), *(np.sin(theta / 2) * u)]
+        return bool(workspace(spec, kind, points=p, orientation=o, model=model, margins=False,
+                              wrench=wrench).inside[0])
+
+    if not inside(0.0):
+        return (float("nan"), float("nan"))
+    ends = []
+    for sign in (-1.0, 1.0):
+        a = 0.0
+        while a < max_angle:
+            b = min(a + step, max_angle)
+            if not inside(sign * b):
+                while b - a > tol:
+                    mid = 0.5 * (a + b)
+                    if inside(sign * mid):
+                        a = mid
+                    else:
+                        b = mid
+                break
+            a = b
+        ends.append(sign * a)
+    return (ends[0], ends[1])
+
+
 def _save_no_tight(fig, path: Path) -> Path:
     # A colour bar shared by several panels does not go with tight_layout.
     fig.savefig(path, dpi=110, bbox_inches="tight")

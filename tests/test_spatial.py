@@ -345,3 +345,37 @@ def test_workspace_point_cloud(tmp_path):
         planar.point_cloud(tmp_path / "p.png")
     with pytest.raises(cdpr_env.InvalidParameterError, match="'max_points'"):
         ws.point_cloud(tmp_path / "c.png", max_points=0)
+
+
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_orientation_range_ends_agree_with_the_reference(axis):
+    from numpy_spatial import closure_by_null_space_angles
+
+    d = cdpr_env.robot_description("ipanema2")
+    ref = Spatial(d)
+    p = np.array([0.8, -0.4, 3.2])
+    lo, hi = cdpr_env.orientation_range("ipanema2", "closure", position=p, axis=axis)
+    assert -np.pi < lo < 0 < hi < np.pi
+    u = np.eye(3)["xyz".index(axis)]
+    q = lambda a: np.concatenate([[np.cos(a / 2)], np.sin(a / 2) * u])  # noqa: E731
+    for end in (lo, hi):
+        inner, outer = end - 1e-4 * np.sign(end), end + 1e-4 * np.sign(end)
+        assert closure_by_null_space_angles(ref.lengths(p, q(inner))[1].T)
+        assert not closure_by_null_space_angles(ref.lengths(p, q(outer))[1].T)
+    assert np.isnan(cdpr_env.orientation_range("ipanema2", position=[9.0, 0.0, 3.0], axis=axis)).all()
+
+
+def test_orientation_range_command_and_errors(capsys):
+    from cdpr_env.cli import main
+
+    assert main(["workspace", "--robot", "kntu_planar", "--kind", "feasible", "--at", "0.2,0.1"]) == 0
+    out = json.loads(capsys.readouterr().out)["orientation_range_deg"]
+    lo, hi = out["z"]
+    assert lo < 0 < hi and set(out) == {"z"}
+    assert np.isclose(np.radians(hi), cdpr_env.orientation_range("kntu_planar", "feasible", position=[0.2, 0.1])[1])
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'axis'"):
+        cdpr_env.orientation_range("kntu_planar", axis="x")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'step'"):
+        cdpr_env.orientation_range("ipanema2", step=0.0)
+    assert main(["workspace", "--robot", "ipanema2"]) == 2
+    assert main(["workspace", "--robot", "ipanema2", "--at", "0,0,3", "--csv", "x.csv"]) == 2
