@@ -25,8 +25,9 @@ The model (docs/robot_files.md, "MuJoCo export"):
   control holding it there.
 
 Not modelled: what a robot file does not describe (the planar paper mode's
-friction and disturbance settings), cable damping only while the cable is
-taut (MuJoCo damps a tendon's length rate whether slack or not), and the
+friction and disturbance settings), an axial stiffness `EA` (exported as the
+constant `K = EA / L0` at home: MuJoCo's tendon stiffness is constant), cable
+damping only while the cable is taut (MuJoCo damps a tendon's length rate whether slack or not), and the
 controllers: MuJoCo runs what you give it.
 """
 from __future__ import annotations

@@ -62,7 +62,10 @@ struct RawBody {
     inertia: OneOrMany,
     drum_radius: f64,
     drum_inertia: OneOrMany,
-    stiffness: OneOrMany,
+    #[serde(default)]
+    stiffness: Option<OneOrMany>,
+    #[serde(default)]
+    axial_stiffness: Option<OneOrMany>,
     #[serde(default)]
     damping: Option<OneOrMany>,
     anchors: Vec<Vec<f64>>,
@@ -103,7 +106,10 @@ pub struct Body {
     pub inertia: Vec<f64>,
     pub drum_radius: f64,
     pub drum_inertia: Vec<f64>,
+    /// `K_i` (N/m); for a cable given by `axial`, `EA_i / L0_i` at home.
     pub stiffness: Vec<f64>,
+    /// `EA_i` (N), 0 where the cable is given by `stiffness`.
+    pub axial: Vec<f64>,
     pub damping: Vec<f64>,
     pub anchors: Vec<Vec<f64>>,
     pub attach: Vec<Vec<f64>>,
@@ -262,12 +268,54 @@ impl RobotFile {
                     ))
                 }
             };
+            let (stiffness, axial) =
+                match (&b.stiffness, &b.axial_stiffness) {
+                    (Some(k), None) => (per_cable("stiffness", k, false)?, vec![0.0; m]),
+                    (None, Some(ea)) => {
+                        if kind == Kind::Planar {
+                            return Err(CdprError::invalid(
+                                &field(&f("axial_stiffness")),
+                                "the planar core takes a constant stiffness; give 'stiffness'",
+                            ));
+                        }
+                        let ea = per_cable("axial_stiffness", ea, false)?;
+                        // K at home, for what needs one number per cable.
+                        let k = (0..m)
+                            .map(|i| {
+                                let l0: f64 = (0..dim)
+                                    .map(|j| {
+                                        let d = raw.home.position.get(j).copied().unwrap_or(0.0)
+                                            + b.attach
+                                                .get(i)
+                                                .and_then(|a| a.get(j))
+                                                .copied()
+                                                .unwrap_or(0.0)
+                                            - b.anchors
+                                                .get(i)
+                                                .and_then(|a| a.get(j))
+                                                .copied()
+                                                .unwrap_or(0.0);
+                                        d * d
+                                    })
+                                    .sum::<f64>()
+                                    .sqrt();
+                                ea[i] / l0.max(1e-9)
+                            })
+                            .collect();
+                        (k, ea)
+                    }
+                    _ => return Err(CdprError::invalid(
+                        &field(&f("stiffness")),
+                        "give exactly one of 'stiffness' (K, N/m) and 'axial_stiffness' (EA, N)",
+                    )),
+                };
             Ok(Body {
                 mass: positive(&f("mass"), b.mass)?,
                 inertia,
                 drum_radius: positive(&f("drum_radius"), b.drum_radius)?,
                 drum_inertia: per_cable("drum_inertia", &b.drum_inertia, false)?,
-                stiffness: per_cable("stiffness", &b.stiffness, false)?,
+                stiffness,
+                axial,
                 damping: per_cable(
                     "damping",
                     b.damping.as_ref().unwrap_or(&OneOrMany::One(0.0)),
@@ -431,7 +479,13 @@ impl RobotFile {
                         }
                     }
                     "Im" => body.drum_inertia = per_cable(false)?,
-                    "K" => body.stiffness = per_cable(false)?,
+                    "K" => {
+                        body.stiffness = per_cable(false)?;
+                        body.axial = vec![0.0; m];
+                    }
+                    "EA" => {
+                        body.axial = per_cable(false)?;
+                    }
                     "damping" => body.damping = per_cable(true)?,
                     "anchors" | "attach" => {
                         if v.len() != 3 * m {
@@ -485,6 +539,7 @@ impl RobotFile {
             r: b.drum_radius,
             im: SVector::from_fn(|i, _| b.drum_inertia[i]),
             stiffness: SVector::from_fn(|i, _| b.stiffness[i]),
+            axial: SVector::from_fn(|i, _| b.axial[i]),
             damping: SVector::from_fn(|i, _| b.damping[i]),
             g: self.gravity,
             home: v3(&self.home),
@@ -562,12 +617,13 @@ impl RobotFile {
 
 /// Names [`RobotFile::set_spatial`] takes, and the gains of
 /// `spatial_control::SpatialGains::set`.
-pub const SPATIAL_SETTING_NAMES: [&str; 32] = [
+pub const SPATIAL_SETTING_NAMES: [&str; 34] = [
     "plant.m",
     "plant.inertia",
     "plant.r",
     "plant.Im",
     "plant.K",
+    "plant.EA",
     "plant.damping",
     "plant.anchors",
     "plant.attach",
@@ -576,6 +632,7 @@ pub const SPATIAL_SETTING_NAMES: [&str; 32] = [
     "model.r",
     "model.Im",
     "model.K",
+    "model.EA",
     "model.damping",
     "model.anchors",
     "model.attach",
@@ -720,6 +777,50 @@ mod tests {
             let e = RobotFile::parse(&text, "my.toml").unwrap_err().to_string();
             assert!(e.contains("my.toml") && e.contains(field), "{field}: {e}");
         }
+    }
+
+    #[test]
+    fn axial_stiffness_instead_of_stiffness() {
+        let text = broken("stiffness = 5.0e4", "axial_stiffness = 2.5e5");
+        let f = RobotFile::parse(&text, "ea.toml").unwrap();
+        let (_, nominal) = f.spatial::<8>().unwrap();
+        assert!(nominal.axial.iter().all(|&v| v == 2.5e5));
+        // K at home is EA / L0.
+        let l0 = nominal.kinematics(
+            &nominal.home,
+            &crate::spatial::Quat::new(1.0, 0.0, 0.0, 0.0),
+        );
+        for i in 0..8 {
+            assert!((f.nominal.stiffness[i] - 2.5e5 / l0.lengths[i]).abs() < 1e-9);
+        }
+        for (text, why) in [
+            (
+                broken(
+                    "stiffness = 5.0e4",
+                    "axial_stiffness = 2.5e5\nstiffness = 5.0e4",
+                ),
+                "exactly one",
+            ),
+            (broken("stiffness = 5.0e4", ""), "exactly one"),
+            (
+                broken("stiffness = 5.0e4", "axial_stiffness = -1.0"),
+                "axial_stiffness",
+            ),
+        ] {
+            let e = RobotFile::parse(&text, "my.toml").unwrap_err().to_string();
+            assert!(e.contains("my.toml") && e.contains(why), "{why}: {e}");
+        }
+        let planar = SHIPPED[0]
+            .1
+            .replacen("stiffness = 1.0e3", "axial_stiffness = 1.0e3", 1);
+        let e = RobotFile::parse(&planar, "p.toml").unwrap_err().to_string();
+        assert!(e.contains("axial_stiffness") && e.contains("planar"), "{e}");
+        // By name, as a setting: EA on, then K back.
+        let mut g = RobotFile::shipped("ipanema2").unwrap();
+        g.set_spatial("plant.EA", &[3e5]).unwrap();
+        assert!(g.truth.axial.iter().all(|&v| v == 3e5));
+        g.set_spatial("plant.K", &[4e4]).unwrap();
+        assert!(g.truth.axial.iter().all(|&v| v == 0.0));
     }
 
     #[test]

@@ -69,8 +69,12 @@ pub struct SpatialRobot<const M: usize> {
     pub r: f64,
     /// Drum-side inertia per cable (kg m^2).
     pub im: SVector<f64, M>,
-    /// Cable stiffness `K_i` (N/m).
+    /// Cable stiffness `K_i` (N/m), where `axial` is zero.
     pub stiffness: SVector<f64, M>,
+    /// Axial stiffness `EA_i` (N), or 0: where positive the cable's stiffness
+    /// is `EA_i / L2_i`, its unstretched length `L2_i` changing as the drum
+    /// turns, and `stiffness` is not used.
+    pub axial: SVector<f64, M>,
     /// Viscous damping of the stretch rate (N s/m).
     pub damping: SVector<f64, M>,
     /// Gravity (m/s^2), along `-z`.
@@ -328,12 +332,34 @@ impl<const M: usize> SpatialPlant<M> {
         )
     }
 
-    /// Tensions (N): `K e + c ed` for a taut cable (never pushing), 0 when slack.
+    /// Each cable's stiffness (N/m) at drum angles `q`: `K_i`, or
+    /// `EA_i / L2_i` for a cable given by its axial stiffness.
     #[inline]
-    pub fn tensions_from(&self, e: &SVector<f64, M>, ed: &SVector<f64, M>) -> SVector<f64, M> {
+    pub fn stiffness_at(&self, q: &SVector<f64, M>) -> SVector<f64, M> {
+        let p = &self.robot;
+        SVector::from_fn(|i, _| {
+            if p.axial[i] > 0.0 {
+                // A cable paid out to (almost) nothing: the divergence check
+                // ends such runs; here only a finite number matters.
+                p.axial[i] / (p.r * q[i] + self.l0[i]).max(1e-6)
+            } else {
+                p.stiffness[i]
+            }
+        })
+    }
+
+    /// Tensions (N): `K e + c ed` for a taut cable (never pushing), 0 when
+    /// slack; `kq` from [`Self::stiffness_at`].
+    #[inline]
+    pub fn tensions_from(
+        &self,
+        e: &SVector<f64, M>,
+        ed: &SVector<f64, M>,
+        kq: &SVector<f64, M>,
+    ) -> SVector<f64, M> {
         SVector::from_fn(|i, _| {
             if e[i] > 0.0 {
-                (self.robot.stiffness[i] * e[i] + self.robot.damping[i] * ed[i]).max(0.0)
+                (kq[i] * e[i] + self.robot.damping[i] * ed[i]).max(0.0)
             } else {
                 0.0
             }
@@ -343,7 +369,7 @@ impl<const M: usize> SpatialPlant<M> {
     pub fn tensions(&self, s: &SpatialState<M>) -> SVector<f64, M> {
         let k = self.robot.kinematics(&s.p, &s.quat);
         let (e, ed) = self.stretch(&k, s);
-        self.tensions_from(&e, &ed)
+        self.tensions_from(&e, &ed, &self.stiffness_at(&s.q))
     }
 
     /// Time derivative of the state under drum torques `u` (N m).
@@ -352,10 +378,11 @@ impl<const M: usize> SpatialPlant<M> {
         let k = p.kinematics(&s.p, &s.quat);
         let r = p.r;
         let e = k.lengths - (s.q * r + self.l0);
+        let kq = self.stiffness_at(&s.q);
         let t = if self.damped {
-            self.tensions_from(&e, &(k.jac * s.twist() - s.qd * r))
+            self.tensions_from(&e, &(k.jac * s.twist() - s.qd * r), &kq)
         } else {
-            self.tensions_from(&e, &SVector::zeros())
+            self.tensions_from(&e, &SVector::zeros(), &kq)
         };
         // Cable forces pull B_i towards A_i: -J^T t (world force, body moment).
         let wrench = -(k.jac.transpose() * t);
@@ -387,7 +414,7 @@ impl<const M: usize> SpatialPlant<M> {
         }
         minv.fixed_view_mut::<3, 3>(3, 3)
             .copy_from(&self.inv_inertia);
-        let sk = p.stiffness.map(f64::sqrt);
+        let sk = self.stiffness_at(&s.q).map(f64::sqrt);
         let mut a = k.jac * minv * k.jac.transpose();
         for i in 0..M {
             a[(i, i)] += p.r * p.r / p.im[i];
@@ -407,14 +434,17 @@ impl<const M: usize> SpatialPlant<M> {
     }
 
     /// Mechanical energy minus the work potential of constant torques `u` (J);
-    /// conserved for an undamped plant under constant `u`.
+    /// conserved for an undamped plant under constant `u` with constant
+    /// cable stiffness. (With an axial stiffness, `EA / (2 L2) e^2` is the
+    /// spring's energy but the drum feels the tension `t`, not `-dV/dL2 = t +
+    /// t^2 / (2 EA)`, as in the usual cable-robot model: conserved to the
+    /// order of the strain only.)
     pub fn energy(&self, s: &SpatialState<M>, u: &SVector<f64, M>) -> f64 {
         let p = &self.robot;
         let k = p.kinematics(&s.p, &s.quat);
         let (e, _) = self.stretch(&k, s);
-        let spring: f64 = (0..M)
-            .map(|i| 0.5 * p.stiffness[i] * e[i].max(0.0).powi(2))
-            .sum();
+        let kq = self.stiffness_at(&s.q);
+        let spring: f64 = (0..M).map(|i| 0.5 * kq[i] * e[i].max(0.0).powi(2)).sum();
         0.5 * p.m * s.v.norm_squared()
             + 0.5 * s.w.dot(&(p.inertia * s.w))
             + p.m * p.g * s.p[2]
@@ -439,8 +469,16 @@ impl<const M: usize> SpatialPlant<M> {
         let quat = Quat::new(quat.w, quat.i, quat.j, quat.k);
         let t = rb.static_tensions(p, &quat, t_min, f64::INFINITY)?;
         let k = rb.kinematics(p, &quat);
-        // t = K (L1 - r q - L0)  =>  q = (L1 - t / K - L0) / r.
-        let q = (k.lengths - t.component_div(&rb.stiffness) - self.l0) / rb.r;
+        // t = K (L1 - L2), L2 = r q + L0  =>  L2 = L1 - t / K; with an axial
+        // stiffness t = EA (L1 - L2) / L2  =>  L2 = L1 EA / (EA + t).
+        let l2 = SVector::<f64, M>::from_fn(|i, _| {
+            if rb.axial[i] > 0.0 {
+                k.lengths[i] * rb.axial[i] / (rb.axial[i] + t[i])
+            } else {
+                k.lengths[i] - t[i] / rb.stiffness[i]
+            }
+        });
+        let q = (l2 - self.l0) / rb.r;
         let s = SpatialState {
             p: *p,
             quat,
@@ -567,10 +605,41 @@ mod tests {
     }
 
     #[test]
+    fn axial_stiffness_gives_ea_over_the_unstretched_length() {
+        let (mut truth, _) = ipanema2();
+        truth.axial = SVector::from_fn(|i, _| 2e5 + 1e4 * i as f64);
+        let plant = SpatialPlant::new(truth).unwrap();
+        let (s, u) = plant
+            .equilibrium(&truth.home, &Quat::from(ID), 20.0)
+            .unwrap();
+        // Still an exact equilibrium, with the same minimum-norm tensions.
+        let d = plant.derivative(&s, &u);
+        assert!(d.v.amax() < 1e-9 && d.w.amax() < 1e-9 && d.qd.amax() < 1e-9);
+        let t = plant.tensions(&s);
+        assert!((t[0] - 112.965).abs() < 0.01 && (t[4] - 20.0).abs() < 1e-9);
+        // t = EA (L1 - L2) / L2 per cable, L2 from the drum angle.
+        let k = truth.kinematics(&s.p, &s.quat);
+        for i in 0..8 {
+            let l2 = truth.r * s.q[i] + plant.l0[i];
+            let expect = truth.axial[i] * (k.lengths[i] - l2) / l2;
+            assert!(
+                (t[i] - expect).abs() < 1e-9 * expect,
+                "{i}: {} {expect}",
+                t[i]
+            );
+        }
+        // Paying out cable lowers the stiffness.
+        let mut longer = s;
+        longer.q[0] += 2.0;
+        assert!(plant.stiffness_at(&longer.q)[0] < plant.stiffness_at(&s.q)[0]);
+    }
+
+    #[test]
     fn energy_is_conserved_under_constant_torques() {
         let (mut truth, _) = ipanema2();
         for k in [5e4, 1e6] {
             truth.stiffness = SVector::repeat(k);
+            truth.axial = SVector::zeros();
             let plant = SpatialPlant::new(truth).unwrap();
             // Pretensioned to 200 N, so that the perturbation keeps every cable taut.
             let (s0, u) = plant

@@ -479,6 +479,7 @@ fn run_m<const M: usize>(
             ));
         }
         truth.stiffness = SVector::repeat(k);
+        truth.axial = SVector::zeros();
     }
     let plant = SpatialPlant::new(truth)?;
     let id = Quat::new(1.0, 0.0, 0.0, 0.0);

@@ -34,6 +34,7 @@ class Spatial:
         self.m, self.I = b["mass"], np.asarray(b["inertia"])
         self.r, self.Im = b["drum_radius"], np.asarray(b["drum_inertia"])
         self.K, self.c = np.asarray(b["stiffness"]), np.asarray(b["damping"])
+        self.EA = np.asarray(b.get("axial_stiffness", np.zeros(len(self.K))))
         self.g, self.home = d["gravity"], np.asarray(d["home"], float)
         self.n = len(self.A)
         self.L0 = self.lengths(self.home, np.array([1.0, 0, 0, 0]))[0]
@@ -57,9 +58,11 @@ class Spatial:
     def tensions(self, x):
         p, q, v, w, th, thd = self.unpack(x)
         L, J = self.lengths(p, q)
-        e = L - (self.r * th + self.L0)
+        L2 = self.r * th + self.L0
+        e = L - L2
         ed = J @ np.concatenate([v, w]) - self.r * thd
-        t = np.where(e > 0, np.maximum(self.K * e + self.c * ed, 0.0), 0.0)
+        K = np.where(self.EA > 0, self.EA / L2, self.K)   # EA / L2 where the file gives EA
+        t = np.where(e > 0, np.maximum(K * e + self.c * ed, 0.0), 0.0)
         return t, J
 
     def deriv(self, x, u):

@@ -61,6 +61,40 @@ def test_open_loop_run_agrees_with_the_reference():
     assert np.abs(run.pose[-1, :3] - ref.home).max() > 1e-4
 
 
+def test_axial_stiffness_robot_agrees_with_the_reference(tmp_path):
+    """A robot file with EA instead of K: the core's open-loop run against the
+    reference, whose stiffness is EA / L2 with L2 from the drum angle."""
+    src = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text()
+    i = src.index("[true]")
+    ea = src[:i] + src[i:].replace("stiffness = 5.0e4", "axial_stiffness = [2.0e5, 2.2e5, 2.4e5, 2.6e5, "
+                                   "2.0e5, 2.2e5, 2.4e5, 2.6e5]", 1)
+    f = tmp_path / "ea.toml"
+    f.write_text(ea)
+    d = cdpr_env.robot_description(f)
+    assert d["true"]["axial_stiffness"][1] == 2.2e5 and not d["nominal"]["axial_stiffness"].any()
+    ref = Spatial(d)
+    hold = holding(str(f))
+    steps, dt = 500, 1e-3
+    tt = np.arange(steps) * dt
+    torques = hold + 0.3 * np.sin(2 * np.pi * 2.0 * tt[:, None] + np.arange(8)[None, :])
+    run = cdpr_env.open_loop(f, torques, control_dt=dt, dt=2.5e-4)
+    t0, _ = ref.tensions(np.concatenate([ref.home, ID, np.zeros(6), run.q[0], np.zeros(8)]))
+    np.testing.assert_allclose(run.tension[0], t0, rtol=1e-9)   # the same equilibrium
+    x = np.concatenate([ref.home, ID, np.zeros(6), run.q[0], np.zeros(8)])
+    worst = 0.0
+    for k in range(steps):
+        for _ in range(4):
+            x = ref.rk4(x, torques[k], 2.5e-4)
+        worst = max(worst, np.abs(x[:7] - run.pose[k + 1]).max(), np.abs(x[13:21] - run.q[k + 1]).max())
+    assert worst < 1e-9, worst
+    assert np.abs(run.pose[-1, :3] - ref.home).max() > 1e-3
+    # Case S runs on it too, and "plant.EA" is a setting by name.
+    r = cdpr_env.simulate("S", robot=f, duration=2.0)
+    assert not r.metrics()["diverged"]
+    soft = cdpr_env.simulate("S", robot="ipanema2", duration=2.0, settings={"plant.EA": 1e5})
+    assert not np.array_equal(soft.pose, cdpr_env.simulate("S", robot="ipanema2", duration=2.0).pose)
+
+
 def test_planar_robot_file_runs_the_planar_plant():
     d = cdpr_env.robot_description("kntu_planar")
     assert (d["kind"], d["dof"], d["cables"]) == ("planar", 3, 4)

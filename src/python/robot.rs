@@ -45,6 +45,7 @@ fn body<'py>(py: Python<'py>, b: &Body, kind: Kind) -> PyResult<Bound<'py, PyDic
     d.set_item("drum_radius", b.drum_radius)?;
     d.set_item("drum_inertia", PyArray1::from_slice(py, &b.drum_inertia))?;
     d.set_item("stiffness", PyArray1::from_slice(py, &b.stiffness))?;
+    d.set_item("axial_stiffness", PyArray1::from_slice(py, &b.axial))?;
     d.set_item("damping", PyArray1::from_slice(py, &b.damping))?;
     d.set_item("anchors", pts(&b.anchors)?)?;
     d.set_item("attach", pts(&b.attach)?)?;
