@@ -320,11 +320,11 @@ def test_smoke_tune_train_evaluate(tmp_path):
     assert (tmp_path / "eval" / "error_distributions.png").stat().st_size > 1000
     assert (tmp_path / "eval" / "rollout.png").stat().st_size > 1000
     for extra, kind in (([], "linear"), (["--constant-only"], "constant")):
-        run_script(TRAINING / "train_es.py", "--generations", 2, "--popsize", 2, "--episodes", 2,
+        run_script(TRAINING / "train_es.py", "--generations", 2, "--popsize", 4, "--episodes", 2,
                    "--episode-seconds", 2, "--eval-every", 1, "--validation", suite, *extra,
                    "--run-dir", tmp_path / f"es_run_{kind}", "--out", tmp_path / f"es_{kind}", cwd=tmp_path)
         es = json.loads((tmp_path / f"es_{kind}" / "policy.json").read_text())
-        assert es["kind"] == kind and es["training"]["episodes_simulated"] == 2 * 3 * 2
+        assert es["kind"] == kind and es["training"]["episodes_simulated"] == 2 * 5 * 2
         assert (tmp_path / f"es_{kind}" / "validation.csv").read_text().count("\n") == 4
         assert policies.resolve(str(tmp_path / f"es_{kind}")).meta["kind"] == kind
     bad = subprocess.run([sys.executable, TRAINING / "evaluate.py", "--suite", tmp_path / "nope.json",

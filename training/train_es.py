@@ -10,7 +10,8 @@ observation (reference speed, error sizes, stiffness, adaptive gains, tension
 shortfall, cable stretch rate and the gains in force; the list is
 ``cdpr_env.policies.SCHEDULE_FEATURES``), started at the tuned constant
 (``--start``, zero weights). CMA-ES (the ``cmaes`` package) searches
-``center`` (as an offset of its ``atanh``) and ``W``:
+``center`` (as an offset of its ``atanh``) and the columns of ``W`` for the
+features in ``--features`` (the others stay zero):
 
 - every generation draws ``--episodes`` fresh training episodes (randomised
   plants, references and stiffness; seeds from 1,000,000 + 100,000 x
@@ -49,6 +50,11 @@ from cdpr_env.io import write_json  # noqa: E402
 
 SEED_BASE, SEED_STRIDE = 1_000_000, 100_000
 NF = len(policies.SCHEDULE_FEATURES)
+#: Features searched by default (indices into SCHEDULE_FEATURES): the
+#: reference, the errors, the stiffness, the phase, the tension shortfall and
+#: the stretch rate. Left out: |S| (the errors again), ln(rho) and the gains
+#: in force, which feed the schedule's own output back into it.
+DEFAULT_FEATURES = (0, 1, 2, 3, 5, 7, 8, 9)
 
 
 def cost(policy, episodes, threads: int) -> tuple[float, dict]:
@@ -56,10 +62,13 @@ def cost(policy, episodes, threads: int) -> tuple[float, dict]:
     return s["tracking_cost"] + TERMINATION_COST * s["terminated"] / s["episodes"], s
 
 
-def decode(theta: np.ndarray, z0: np.ndarray, constant_only: bool) -> tuple[np.ndarray, np.ndarray]:
-    """CMA-ES parameters to ``(center, weights)``."""
+def decode(theta: np.ndarray, z0: np.ndarray, features) -> tuple[np.ndarray, np.ndarray]:
+    """CMA-ES parameters to ``(center, weights)``: 5 centre offsets, then a
+    5 x len(features) block of weights (none for a constant)."""
     center = np.clip(np.tanh(z0 + theta[:5]), -0.999, 0.999)
-    w = np.zeros((5, NF)) if constant_only else theta[5:].reshape(5, NF)
+    w = np.zeros((5, NF))
+    if features:
+        w[:, list(features)] = theta[5:].reshape(5, len(features))
     return center, w
 
 
@@ -77,6 +86,9 @@ def main(argv=None) -> int:
     p.add_argument("--sigma", type=float, default=0.1, help="initial CMA-ES step")
     p.add_argument("--start", default="fixed_gains", help="constant policy to start from")
     p.add_argument("--constant-only", action="store_true", help="tune a constant (no features)")
+    p.add_argument("--features", default=",".join(map(str, DEFAULT_FEATURES)),
+                   help="indices into cdpr_env.policies.SCHEDULE_FEATURES the schedule may use "
+                        f"(default {','.join(map(str, DEFAULT_FEATURES))}; 'all' for every one)")
     p.add_argument("--eval-every", type=int, default=5)
     p.add_argument("--validation", type=Path, default=HERE / "suites" / "validation.json")
     p.add_argument("--out", type=Path, default=None)
@@ -94,6 +106,17 @@ def main(argv=None) -> int:
     if not (a.sigma > 0):
         print("error: invalid value for parameter '--sigma': must be > 0", file=sys.stderr)
         return 2
+    try:
+        features = tuple(range(NF)) if a.features == "all" else tuple(
+            sorted({int(v) for v in a.features.split(",")}))
+        if not features or not all(0 <= f < NF for f in features):
+            raise ValueError
+    except ValueError:
+        print(f"error: invalid value for parameter '--features': {a.features!r} "
+              f"(comma-separated indices in 0 .. {NF - 1}, or 'all')", file=sys.stderr)
+        return 2
+    if a.constant_only:
+        features = ()
     from cmaes import CMA
 
     tag = f"es_{'constant' if a.constant_only else 'gains'}_seed{a.seed}"
@@ -107,13 +130,13 @@ def main(argv=None) -> int:
         return 2
     z0 = np.arctanh(np.clip(np.asarray(start.meta["action"], float), -0.999, 0.999))
     validation = evaluation.load_suite(a.validation)
-    dim = 5 if a.constant_only else 5 + 5 * NF
+    dim = 5 + 5 * len(features)
     opt = CMA(mean=np.zeros(dim), sigma=a.sigma, population_size=a.popsize, seed=a.seed)
 
     t0 = time.perf_counter()
     learn_s, periods = 0.0, 0
     best_val, _ = cost(start, validation, a.threads)
-    best = (0, *decode(np.zeros(dim), z0, a.constant_only))
+    best = (0, *decode(np.zeros(dim), z0, features))
     rows = [{"generation": 0, "episodes_seen": 0, "train_ratio": 1.0, "validation_cost": best_val}]
     print(f"generation 0 (start {a.start}): validation cost {best_val:.4f}", flush=True)
     for g in range(1, a.generations + 1):
@@ -124,7 +147,7 @@ def main(argv=None) -> int:
         told = []
         for _ in range(opt.population_size):
             x = opt.ask()
-            v, _ = cost(to_policy("candidate", *decode(x, z0, a.constant_only), a.constant_only),
+            v, _ = cost(to_policy("candidate", *decode(x, z0, features), a.constant_only),
                         eps, a.threads)
             told.append((x, v / ref))
         opt.tell(told)
@@ -134,7 +157,7 @@ def main(argv=None) -> int:
         row = {"generation": g, "episodes_seen": g * a.episodes, "train_ratio": ratios[len(ratios) // 2],
                "validation_cost": ""}
         if g % a.eval_every == 0 or g == a.generations:
-            center, w = decode(opt.mean, z0, a.constant_only)
+            center, w = decode(opt.mean, z0, features)
             v, _ = cost(to_policy("mean", center, w, a.constant_only), validation, a.threads)
             row["validation_cost"] = v
             if v < best_val:
@@ -154,7 +177,8 @@ def main(argv=None) -> int:
     if a.constant_only:
         meta.update(kind="constant", action=center.tolist())
     else:
-        meta.update(kind="linear", features="v1", center=center.tolist(), weights=w.tolist())
+        meta.update(kind="linear", features="v1", center=center.tolist(), weights=w.tolist(),
+                    features_used=list(features))
     wall = time.perf_counter() - t0
     write_json(out / policies.POLICY_FILE, {
         **meta, "algo": "cma-es (parameter space)", "start": a.start, "seed": a.seed,
