@@ -54,6 +54,25 @@ pub enum TensionError {
     Redundancy,
 }
 
+/// `W W^T` as good as singular: its Cholesky factor's diagonal spans more
+/// than 1e7 (a condition number above 1e14), where a solve is round-off.
+fn ill_conditioned<const N: usize>(chol: &nalgebra::Cholesky<f64, nalgebra::Const<N>>) -> bool {
+    let d = chol.l_dirty().diagonal();
+    let (mx, mn) = d.iter().fold((0.0f64, f64::INFINITY), |(a, b), &v| {
+        (a.max(v.abs()), b.min(v.abs()))
+    });
+    !(mn > 1e-7 * mx)
+}
+
+/// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
+fn supplies<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    t: &SVector<f64, M>,
+    f: &SVector<f64, N>,
+) -> bool {
+    (w * t - f).norm() <= 1e-7 * (f.norm() + w.norm() * t.norm()) + 1e-9 * w.norm()
+}
+
 /// The tension distribution a controller uses, by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum TensionMethod {
@@ -120,7 +139,7 @@ pub fn closed_form<const N: usize, const M: usize>(
             a += c * c.transpose();
             r -= c * (0.5 * (lo[i] + hi[i]));
         }
-        let Some(chol) = a.cholesky() else {
+        let Some(chol) = a.cholesky().filter(|c| !ill_conditioned(c)) else {
             return if free == M {
                 Err(TensionError::Singular)
             } else {
@@ -143,9 +162,10 @@ pub fn closed_form<const N: usize, const M: usize>(
             }
         }
         let Some((i, _)) = worst else {
+            let tensions = clamped(&t);
             return Ok(Distribution {
-                tensions: clamped(&t),
-                feasible: true,
+                feasible: supplies(w, &tensions, f),
+                tensions,
             });
         };
         if free == N {
@@ -197,7 +217,10 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     }
     let d = M - N;
     let wwt = w * w.transpose();
-    let chol = wwt.cholesky().ok_or(TensionError::Singular)?;
+    let chol = wwt
+        .cholesky()
+        .filter(|c| !ill_conditioned(c))
+        .ok_or(TensionError::Singular)?;
     let tp = w.transpose() * chol.solve(f);
     if !tp.iter().all(|v| v.is_finite()) {
         return Err(TensionError::Singular);
@@ -299,10 +322,13 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
             for k in 0..d {
                 t += basis[k] * l[k];
             }
-            // Round-off may leave a bound crossed by ~1e-12.
+            // Round-off may leave a bound crossed by ~1e-12; a clamp that
+            // moves the wrench (bounds far narrower than the tolerance)
+            // is no solution.
+            let tensions = t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)));
             Ok(Distribution {
-                tensions: t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a))),
-                feasible: true,
+                feasible: supplies(w, &tensions, f),
+                tensions,
             })
         }
         None => Ok(Distribution {
@@ -567,6 +593,33 @@ mod tests {
             Some(TensionMethod::ClosedForm)
         );
         assert_eq!(TensionMethod::from_name("pott"), None);
+    }
+
+    #[test]
+    fn a_structure_matrix_of_round_off_is_never_called_feasible() {
+        // What the fuzz target found: W with entries near 1e-91 passed the
+        // Cholesky test, and bounds far narrower than the feasibility
+        // tolerance let a clamped solution that misses the wrench through.
+        let mut rng = Rng::new(9);
+        let (w, _) = random_problem(&mut rng);
+        let tiny = w * 1e-91;
+        let f = SVector::<f64, 6>::new(0.0, 0.0, 0.0, 0.0, 0.0, 14.6);
+        let lo = SVector::<f64, 8>::zeros();
+        let hi = SVector::<f64, 8>::repeat(4.5e-91);
+        for d in [
+            min_norm(&tiny, &f, &lo, &hi),
+            closed_form(&tiny, &f, &lo, &hi),
+        ] {
+            assert!(matches!(d, Err(TensionError::Singular)) || !d.unwrap().feasible);
+        }
+        // A sound W with bounds narrower than the tolerance: feasible only
+        // if the wrench is met.
+        let f = w * SVector::<f64, 8>::repeat(1e-12);
+        let hi = SVector::<f64, 8>::repeat(1e-13);
+        for d in [min_norm(&w, &f, &lo, &hi), closed_form(&w, &f, &lo, &hi)] {
+            let d = d.unwrap();
+            assert!(!d.feasible || (w * d.tensions - f).norm() <= 1e-6 * f.norm() + 1e-9);
+        }
     }
 
     #[test]
