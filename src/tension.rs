@@ -61,7 +61,8 @@ fn ill_conditioned<const N: usize>(chol: &nalgebra::Cholesky<f64, nalgebra::Cons
     let (mx, mn) = d.iter().fold((0.0f64, f64::INFINITY), |(a, b), &v| {
         (a.max(v.abs()), b.min(v.abs()))
     });
-    !(mn > 1e-7 * mx)
+    // NaN on the diagonal counts as singular too.
+    mn.is_nan() || mx.is_nan() || mn <= 1e-7 * mx
 }
 
 /// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
