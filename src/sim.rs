@@ -200,7 +200,10 @@ impl Simulation {
                 return Err(bad("adaptive gain rho"));
             }
         }
+        self.trajectory.validate()?;
         let r = self.trajectory.eval(self.time());
+        // The cached reference is derived data too: recomputed, not read.
+        self.reference = r;
         if !(r
             .pos
             .iter()
@@ -493,5 +496,36 @@ mod tests {
         let mut sim = Simulation::new(c, ControllerKind::Composite, Trajectory::CaseA).unwrap();
         let e = sim.run(0.0).unwrap_err();
         assert!(e.to_string().contains("duration"));
+    }
+
+    #[test]
+    fn restored_reference_and_trajectory_are_checked_not_trusted() {
+        // What the pickle fuzzer found: a cached reference read from the bytes
+        // (y at 2.7e154) gave an infinite reward on the next step.
+        let c = SimConfig::paper(1e4);
+        let circle = Trajectory::Circle {
+            centre: Pose::zeros(),
+            radius: 0.1,
+            period: 5.0,
+            phase: 0.0,
+        };
+        let mut sim = Simulation::new(c, ControllerKind::Composite, circle).unwrap();
+        for _ in 0..30 {
+            sim.step();
+        }
+        let good = sim.reference;
+        let mut r = sim.clone();
+        r.reference.pos[1] = 2.7e154;
+        r.check_restored().unwrap();
+        assert_eq!(r.reference.pos, good.pos);
+        let mut far = sim.clone();
+        far.trajectory = Trajectory::Circle {
+            centre: Pose::new(0.0, 1e154, 0.0),
+            radius: 0.1,
+            period: 5.0,
+            phase: 0.0,
+        };
+        let e = far.check_restored().unwrap_err().to_string();
+        assert!(e.contains("trajectory.centre"), "{e}");
     }
 }

@@ -62,7 +62,71 @@ pub const PHASE_LIMIT: f64 = 1e3;
 /// Names accepted by [`Trajectory::from_name`].
 pub const TRAJECTORY_NAMES: &str = "case_a, case_b, setpoint, circle, lissajous, minjerk";
 
+fn check3(key: &str, p: &Pose, limit: f64) -> Result<()> {
+    match p.iter().find(|x| !(x.is_finite() && x.abs() <= limit)) {
+        Some(x) => Err(CdprError::invalid(
+            &format!("trajectory.{key}"),
+            format!("must be finite with |value| <= {limit:?}, got {x:?}"),
+        )),
+        None => Ok(()),
+    }
+}
+
+fn check1(key: &str, v: f64, (lo, hi): (f64, f64)) -> Result<()> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(CdprError::invalid(
+            &format!("trajectory.{key}"),
+            format!("must be in [{lo:?}, {hi:?}], got {v:?}"),
+        ))
+    }
+}
+
 impl Trajectory {
+    /// Every parameter within the bounds [`Self::from_name`] enforces: for a
+    /// trajectory that did not come from it (restored from bytes).
+    pub fn validate(&self) -> Result<()> {
+        let (length, time) = (LENGTH_LIMIT, (MIN_TIME_SCALE, TIME_LIMIT));
+        match self {
+            Trajectory::CaseA | Trajectory::CaseB => Ok(()),
+            Trajectory::Setpoint { pose } => check3("pose", pose, length),
+            Trajectory::Circle {
+                centre,
+                radius,
+                period,
+                phase,
+            } => {
+                check3("centre", centre, length)?;
+                check1("radius", *radius, (f64::MIN_POSITIVE, length))?;
+                check1("period", *period, time)?;
+                check1("phase", *phase, (-PHASE_LIMIT, PHASE_LIMIT))
+            }
+            Trajectory::Lissajous {
+                centre,
+                amp,
+                freq,
+                phase,
+            } => {
+                check3("centre", centre, length)?;
+                check3("amp", amp, length)?;
+                check3("freq", freq, MAX_FREQ)?;
+                check3("phase", phase, PHASE_LIMIT)
+            }
+            Trajectory::MinJerk {
+                start,
+                goal,
+                t0,
+                duration,
+            } => {
+                check3("start", start, length)?;
+                check3("goal", goal, length)?;
+                check1("t0", *t0, (-TIME_LIMIT, TIME_LIMIT))?;
+                check1("duration", *duration, time)
+            }
+        }
+    }
+
     /// Build from a name and a lookup of named parameters (missing ones take
     /// defaults: origin, radius 0.2 m, period 10 s, ...).
     pub fn from_name(name: &str, get: &dyn Fn(&str) -> Option<Vec<f64>>) -> Result<Self> {
@@ -77,13 +141,8 @@ impl Trajectory {
                 Some(v) if v.len() == 1 => Pose::repeat(v[0]),
                 Some(_) => return Err(bad(key, "needs 1 or 3 finite values".into())),
             };
-            match p.iter().find(|x| !(x.is_finite() && x.abs() <= limit)) {
-                Some(x) => Err(bad(
-                    key,
-                    format!("must be finite with |value| <= {limit}, got {x:?}"),
-                )),
-                None => Ok(p),
-            }
+            check3(key, &p, limit)?;
+            Ok(p)
         };
         let p1 = |key: &str, default: f64, (lo, hi): (f64, f64)| -> Result<f64> {
             let v = match get(key) {
@@ -91,11 +150,8 @@ impl Trajectory {
                 Some(v) if v.len() == 1 => v[0],
                 Some(_) => return Err(bad(key, "needs 1 value".into())),
             };
-            if v.is_finite() && (lo..=hi).contains(&v) {
-                Ok(v)
-            } else {
-                Err(bad(key, format!("must be in [{lo}, {hi}], got {v:?}")))
-            }
+            check1(key, v, (lo, hi))?;
+            Ok(v)
         };
         let length = LENGTH_LIMIT;
         let time = (MIN_TIME_SCALE, TIME_LIMIT);

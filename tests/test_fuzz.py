@@ -82,3 +82,61 @@ def test_fuzz_env_arguments_and_actions(kw, action):
         assert finite(obs, [r]), (kw, a)
         if term or trunc:
             break
+
+
+@FUZZ
+@given(stiffness=st.one_of(st.none(), nasty),
+       plant=st.dictionaries(st.sampled_from(["plant.m", "plant.Iz", "plant.Im", "plant.Fd", "plant.K",
+                                              "sim.dt", "ctrl.Kv", "plant.nope"]), nasty, max_size=2),
+       trajectory=st.one_of(st.none(), st.sampled_from(["circle", "lissajous", "minjerk", "setpoint",
+                                                        "case_b", "spiral"]),
+                            st.fixed_dictionaries({"name": st.sampled_from(["circle", "minjerk"]),
+                                                   "period": nasty})))
+def test_fuzz_reset_options(stiffness, plant, trajectory):
+    """Any reset options: a reset to finite observations, or a typed error after
+    which the env still resets and steps."""
+    env = CableRobotEnvV1(episode_seconds=0.2)
+    opts = {"plant": plant}
+    if stiffness is not None:
+        opts["stiffness"] = stiffness
+    if trajectory is not None:
+        opts["trajectory"] = trajectory
+    try:
+        obs, _ = env.reset(seed=1, options=opts)
+    except CdprError:
+        obs, _ = env.reset(seed=1)
+    assert finite(obs)
+    obs, r, *_ = env.step(np.zeros(5, np.float32))
+    assert finite(obs, [r])
+
+
+@FUZZ
+@given(flips=st.lists(st.tuples(st.integers(min_value=0), st.integers(min_value=0, max_value=255)),
+                      min_size=1, max_size=4))
+def test_fuzz_pickled_bytes(flips):
+    """A pickled env's state with bytes changed: a typed error, or an env that
+    steps to finite numbers."""
+    import pickle
+
+    from cdpr_env import _core
+
+    env = CableRobotEnvV1(episode_seconds=1.0)
+    env.reset(seed=0)
+    env.step(np.full(5, 0.3, np.float32))
+    raw = bytearray(pickle.loads(pickle.dumps(env.unwrapped._core)).__reduce__()[1][0])
+    for pos, value in flips:
+        raw[pos % len(raw)] = value
+    try:
+        e = _core._env_from_bytes(bytes(raw))
+    except CdprError:
+        return
+    try:
+        e.step(np.zeros(5))
+        dim = 5
+    except CdprError:                 # the bytes switched it to residual actions
+        dim = 3
+    for _ in range(3):
+        obs, r, term, trunc, _ = e.step(np.zeros(dim))
+        assert finite(obs, [r])
+        if term or trunc:
+            break

@@ -445,3 +445,10 @@ def test_item7_ctrl_c_stops_one_long_batched_step():
     again, _ = venv.reset(seed=0)
     np.testing.assert_array_equal(again, fresh)
     venv.close()
+
+
+def test_item15_reference_limits_print_short():
+    with pytest.raises(InvalidParameterError) as e:
+        cdpr_env.simulate(None, trajectory="circle", trajectory_params={"radius": 1e154})
+    msg = str(e.value)
+    assert "trajectory.radius" in msg and "2.2250738585072014e-308" in msg and len(msg) < 120, msg
