@@ -60,6 +60,7 @@ def _build_parser() -> argparse.ArgumentParser:
                         "2-norm; closed_form: Pott's improved closed-form method)")
     s.add_argument("--csv", type=Path, help="write one row per control period")
     s.add_argument("--json", type=Path, help="write the run's metrics")
+    s.add_argument("--gif", type=Path, help="a spatial robot: the run as an animated GIF (the whole run in about 5 s)")
     o = sub.add_parser("open-loop", help="hold a torque schedule on a robot's true plant")
     o.add_argument("--robot", required=True, metavar="NAME|FILE")
     o.add_argument("--torques", type=Path, metavar="CSV",
@@ -176,7 +177,7 @@ def _simulate(args) -> int:
     from cdpr_env.io import write_csv, write_json
     from cdpr_env.simulation import simulate
 
-    _check_outputs(args.csv, args.json)
+    _check_outputs(args.csv, args.json, args.gif)
     case = args.case
     if case is None:
         spatial = (args.robot is not None
@@ -203,6 +204,16 @@ def _simulate(args) -> int:
         write_csv(args.csv, *r.csv_rows())
     if args.json:
         write_json(args.json, metrics)
+    if args.gif:
+        from cdpr_env import video
+        from cdpr_env.robot import RobotResult
+
+        if not isinstance(r, RobotResult):
+            raise InvalidParameterError(
+                "invalid value for parameter 'gif': a spatial robot's run only (planar runs: "
+                "cdpr_env.video.record_episode on the env)")
+        # About 40 frames: the whole run in 5 s.
+        video.animate_run(r, args.gif, fps=8, speed=min(max(args.duration / 5.0, 0.05), 100.0))
     print(json.dumps(metrics, indent=2, allow_nan=False))
     return 0
 

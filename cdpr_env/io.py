@@ -16,7 +16,7 @@ def _umask() -> int:
     return mask
 
 
-def _atomic(path: Path, write) -> Path:
+def _atomic(path: Path, write, binary: bool = False) -> Path:
     """Regular files (new, existing, or behind a symlink) are replaced
     atomically, with the mode an ordinary ``open`` would give (the existing
     file's, or ``0o666`` less the umask); the symlink itself stays. Anything
@@ -24,7 +24,7 @@ def _atomic(path: Path, write) -> Path:
     path = Path(path)
     target = Path(os.path.realpath(path))
     if target.exists() and not target.is_file():
-        with open(target, "w", newline="") as f:
+        with (open(target, "wb") if binary else open(target, "w", newline="")) as f:
             write(f)
         return path
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -32,7 +32,7 @@ def _atomic(path: Path, write) -> Path:
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
         os.chmod(tmp, mode)
-        with os.fdopen(fd, "w", newline="") as f:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as f:
             write(f)
         os.replace(tmp, target)
     except BaseException:
