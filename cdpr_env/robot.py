@@ -218,26 +218,36 @@ def spatial_parameter_names() -> list[str]:
 def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S",
                    controller: str = "composite", *, duration: float = 20.0,
                    stiffness: float | None = None, dt: float = 0.0,
-                   settings=None, tension_method: str = "min_norm") -> RobotResult:
+                   settings=None, tension_method: str = "min_norm",
+                   trajectory: str | None = None, trajectory_params=None) -> RobotResult:
     """Run a spatial robot's reference case under ``controller`` (one of
     :data:`SPATIAL_CONTROLLERS`, gains of docs/spatial_mode.md; ``settings``
     ``{name: value}`` from :func:`spatial_parameter_names`, applied in order);
     ``stiffness`` (N/m) replaces the true plant's cable stiffness;
     ``tension_method`` is ``"min_norm"`` (exact minimum 2-norm tensions in
     ``[t_min, t_max]``) or ``"closed_form"`` (Pott's improved closed-form
-    method, docs/spatial_mode.md)."""
+    method, docs/spatial_mode.md). ``trajectory`` (``setpoint``, ``circle``,
+    ``lissajous``, ``minjerk``, with ``trajectory_params`` as for the planar
+    robot) replaces Case S: the planar family's ``x``, ``y`` about the home
+    position, at the home height, and its third coordinate as a yaw about
+    ``z``."""
     import time
 
-    if case != "S":
+    if trajectory is not None:
+        case = trajectory
+    elif case != "S":
         raise _core.UnknownParameterError(
             f"unknown case '{case}' for a spatial robot (expected one of: S)")
     spec = _spec(robot)
     t0 = time.perf_counter()
     from cdpr_env.simulation import _as_pairs
 
+    from cdpr_env.simulation import _trajectory_params
+
     r = _core.spatial_simulate(spec, controller, float(duration),
                                None if stiffness is None else float(stiffness), float(dt),
-                               _as_pairs(settings), str(tension_method))
+                               _as_pairs(settings), str(tension_method), trajectory,
+                               _trajectory_params(trajectory_params))
     wall = time.perf_counter() - t0
     return RobotResult(robot=spec, case=case, controller=controller,
                        tension_method=str(tension_method),

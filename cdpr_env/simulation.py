@@ -42,6 +42,11 @@ def as_numbers(value: Any, name: str) -> np.ndarray:
             f"invalid value for parameter '{name}': expected real numbers, got {value!r}") from None
 
 
+def _trajectory_params(params) -> dict[str, list[float]]:
+    return {str(key): np.atleast_1d(np.asarray(v, dtype=np.float64)).tolist()
+            for key, v in (params or {}).items()}
+
+
 def _as_pairs(settings: Settings | None) -> list[tuple[str, list[float]]]:
     if settings is None:
         return []
@@ -212,8 +217,8 @@ def simulate(
             on top); a spatial one (``"ipanema2"``) runs ``case="S"`` with
             any of the four controllers and returns a
             :class:`cdpr_env.robot.RobotResult`; its ``settings`` names are
-            :func:`cdpr_env.robot.spatial_parameter_names` (``trajectory``
-            is not taken there yet).
+            :func:`cdpr_env.robot.spatial_parameter_names`; a ``trajectory``
+            there replaces Case S (:func:`cdpr_env.robot.simulate_robot`).
         tension_method: a spatial robot's tension distribution,
             ``"min_norm"`` (the default: the exact minimum 2-norm tensions
             within the limits) or ``"closed_form"`` (Pott's improved
@@ -228,20 +233,18 @@ def simulate(
 
         spec = robots._spec(robot)
         if robots.robot_description(spec)["kind"] == "spatial":
-            if trajectory is not None or trajectory_params:
-                raise InvalidParameterError(
-                    "invalid value for parameter 'trajectory': a spatial robot runs Case S only, for now")
-            return robots.simulate_robot(spec, case, controller, duration=duration,
-                                         stiffness=stiffness, settings=settings,
-                                         tension_method=tension_method or "min_norm")
+            return robots.simulate_robot(spec, "S" if case is None else case, controller,
+                                         duration=duration, stiffness=stiffness, settings=settings,
+                                         tension_method=tension_method or "min_norm",
+                                         trajectory=trajectory, trajectory_params=trajectory_params)
         if case == "S":
             raise InvalidParameterError(
                 f"invalid value for parameter 'case': 'S' needs a spatial robot, {robot!r} is planar")
+        settings = [*_core.planar_settings(spec), *_as_pairs(settings)]
     if tension_method is not None:
         raise InvalidParameterError(
             "invalid value for parameter 'tension_method': a planar robot's internal-force step is "
             "the paper's (give a spatial robot, or leave tension_method out)")
-        settings = [*_core.planar_settings(spec), *_as_pairs(settings)]
     if case is not None:
         if case not in CASES:
             raise UnknownParameterError(
@@ -257,10 +260,7 @@ def simulate(
     traj_name = trajectory or traj_name
     k = float(k_default if stiffness is None else stiffness)
     pairs = _as_pairs(settings)
-    tparams = {
-        str(key): np.atleast_1d(np.asarray(v, dtype=np.float64)).tolist()
-        for key, v in (trajectory_params or {}).items()
-    }
+    tparams = _trajectory_params(trajectory_params)
     try:
         duration = float(duration)
     except (TypeError, ValueError):

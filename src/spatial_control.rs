@@ -213,6 +213,21 @@ pub fn case_s(t: f64, home: &Vector3<f64>) -> SpatialReference {
     }
 }
 
+/// A planar reference family (`crate::trajectory`) as a spatial reference:
+/// its `x`, `y` about the home position's, at the home height, and its third
+/// coordinate as a yaw about `z` (the home orientation turned by it).
+pub fn lift(r: &crate::trajectory::Reference, home: &Vector3<f64>) -> SpatialReference {
+    let (s, c) = (0.5 * r.pos[2]).sin_cos();
+    SpatialReference {
+        pos: Vector3::new(home.x + r.pos[0], home.y + r.pos[1], home.z),
+        vel: Vector3::new(r.vel[0], r.vel[1], 0.0),
+        acc: Vector3::new(r.acc[0], r.acc[1], 0.0),
+        quat: Quat::new(c, 0.0, 0.0, s),
+        omega: Vector3::new(0.0, 0.0, r.vel[2]),
+        alpha: Vector3::new(0.0, 0.0, r.acc[2]),
+    }
+}
+
 /// The controller's output for one period.
 #[derive(Debug, Clone, Copy)]
 pub struct SpatialOutput<const M: usize> {
@@ -416,6 +431,31 @@ pub fn run_case_s(
     settings: &[(String, Vec<f64>)],
     tension_method: &str,
 ) -> Result<SpatialRun> {
+    run_spatial(
+        file,
+        controller,
+        duration,
+        stiffness,
+        dt,
+        settings,
+        tension_method,
+        None,
+    )
+}
+
+/// As [`run_case_s`], on `trajectory` ([`lift`]ed to the robot's home)
+/// instead of Case S when one is given.
+#[allow(clippy::too_many_arguments)]
+pub fn run_spatial(
+    file: &RobotFile,
+    controller: &str,
+    duration: f64,
+    stiffness: Option<f64>,
+    dt: f64,
+    settings: &[(String, Vec<f64>)],
+    tension_method: &str,
+    trajectory: Option<crate::trajectory::Trajectory>,
+) -> Result<SpatialRun> {
     let law = SpatialLaw::from_name(controller)?;
     let method = tension::TensionMethod::from_name(tension_method).ok_or_else(|| {
         CdprError::UnknownChoice {
@@ -457,10 +497,11 @@ pub fn run_case_s(
     }
     crate::with_spatial_cables!(
         file,
-        run_m(file, law, gains, method, duration, stiffness, dt)
+        run_m(file, law, gains, method, duration, stiffness, dt, trajectory)
     )
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_m<const M: usize>(
     file: &RobotFile,
     law: SpatialLaw,
@@ -469,6 +510,7 @@ fn run_m<const M: usize>(
     duration: f64,
     stiffness: Option<f64>,
     dt: f64,
+    trajectory: Option<crate::trajectory::Trajectory>,
 ) -> Result<SpatialRun> {
     let (mut truth, nominal) = file.spatial::<M>()?;
     if let Some(k) = stiffness {
@@ -498,7 +540,10 @@ fn run_m<const M: usize>(
     };
     for k in 0..periods {
         let t = k as f64 * control_dt;
-        let r = case_s(t, &truth.home);
+        let r = match &trajectory {
+            None => case_s(t, &truth.home),
+            Some(tr) => lift(&tr.eval(t), &truth.home),
+        };
         let rho_now = if matches!(law, SpatialLaw::Adaptive { .. }) {
             ctrl.rho
         } else {
@@ -545,6 +590,63 @@ mod tests {
         }
         let r0 = case_s(0.0, &home);
         assert_eq!(r0.pos, home);
+    }
+
+    #[test]
+    fn lifted_references_are_consistent_and_tracked() {
+        use crate::trajectory::Trajectory;
+        let home = Vector3::new(0.2, -0.1, 3.5);
+        let circle = Trajectory::Circle {
+            centre: crate::geometry::Pose::new(0.1, 0.0, 0.05),
+            radius: 0.3,
+            period: 8.0,
+            phase: 0.0,
+        };
+        let liss = Trajectory::Lissajous {
+            centre: crate::geometry::Pose::zeros(),
+            amp: crate::geometry::Pose::new(0.3, 0.2, 0.1),
+            freq: crate::geometry::Pose::new(0.1, 0.15, 0.2),
+            phase: crate::geometry::Pose::zeros(),
+        };
+        for tr in [circle, liss] {
+            for &t in &[0.7, 3.3, 11.0] {
+                let h = 1e-6;
+                let at = |t: f64| lift(&tr.eval(t), &home);
+                let (a, b, c) = (at(t - h), at(t), at(t + h));
+                assert!(((c.pos - a.pos) / (2.0 * h) - b.vel).amax() < 1e-6);
+                assert!(((c.vel - a.vel) / (2.0 * h) - b.acc).amax() < 1e-6);
+                let e = spatial::orientation_error(&c.quat, &a.quat) / (2.0 * h);
+                assert!((e - b.omega).amax() < 1e-6);
+                assert!(((c.omega - a.omega) / (2.0 * h) - b.alpha).amax() < 1e-6);
+                assert_eq!(b.pos.z, home.z);
+            }
+        }
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        let run = run_spatial(
+            &f,
+            "composite",
+            10.0,
+            None,
+            0.0,
+            &[],
+            "min_norm",
+            Some(liss),
+        )
+        .unwrap();
+        assert!(run.diverged.is_none(), "{:?}", run.diverged);
+        let worst = (5000..10_000)
+            .map(|k| {
+                (0..3)
+                    .map(|i| (run.pose[7 * k + i] - run.pose_ref[7 * k + i]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 0.02, "{worst}");
+        // The reference really moved: x spans most of its amplitude.
+        let xs: Vec<f64> = (0..10_000).map(|k| run.pose_ref[7 * k]).collect();
+        let span = xs.iter().cloned().fold(f64::MIN, f64::max)
+            - xs.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(span > 0.4, "{span}");
     }
 
     #[test]

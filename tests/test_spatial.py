@@ -200,6 +200,18 @@ def test_tension_method_choice_and_errors(capsys):
     assert json.loads(capsys.readouterr().out)["tension_method"] == "closed_form"
 
 
+def test_a_planar_robot_file_sets_the_simulated_plant(tmp_path):
+    src = (cdpr_env.ROBOTS_DIR / "kntu_planar.toml").read_text()
+    i = src.index("[true]")
+    f = tmp_path / "heavy.toml"
+    f.write_text(src[:i] + src[i:].replace("mass = 3.0", "mass = 3.6", 1))
+    heavy = cdpr_env.simulate("B", robot=f, duration=3.0)
+    base = cdpr_env.simulate("B", robot="kntu_planar", duration=3.0)
+    assert not np.array_equal(heavy.state, base.state)
+    same = cdpr_env.simulate("B", duration=3.0, settings={"plant.m": 3.6})
+    np.testing.assert_array_equal(heavy.state, same.state)
+
+
 def test_planar_robot_file_in_simulate_is_paper_mode():
     a = cdpr_env.simulate("B", robot="kntu_planar", duration=3.0)
     b = cdpr_env.simulate("B", duration=3.0)
@@ -216,8 +228,16 @@ def test_planar_robot_file_in_simulate_is_paper_mode():
     assert not np.array_equal(heavy.pose, base.pose)
     with pytest.raises(cdpr_env.UnknownParameterError, match="did you mean 'ctrl.Kv'"):
         cdpr_env.simulate("S", robot="ipanema2", settings={"ctrl.kv": 3})
-    with pytest.raises(cdpr_env.InvalidParameterError, match="trajectory"):
-        cdpr_env.simulate("S", robot="ipanema2", trajectory="circle")
+    # A planar family as the spatial reference: x, y about home, yaw from phi.
+    c = cdpr_env.simulate("S", robot="ipanema2", trajectory="circle", duration=6.0,
+                          trajectory_params={"radius": 0.3, "period": 6.0, "centre": [0.1, 0.0, 0.05]})
+    assert c.case == "circle" and not c.metrics()["diverged"]
+    home = cdpr_env.robot_description("ipanema2")["home"]
+    np.testing.assert_allclose(c.pose_ref[0, :3], [home[0] + 0.4, home[1], home[2]], atol=1e-12)
+    np.testing.assert_allclose(c.pose_ref[0, 3:], [np.cos(0.025), 0, 0, np.sin(0.025)], atol=1e-12)
+    assert np.abs(c.pose[3000:, :2] - c.pose_ref[3000:, :2]).max() < 0.02
+    with pytest.raises(cdpr_env.UnknownParameterError, match="radus"):
+        cdpr_env.simulate("S", robot="ipanema2", trajectory="circle", trajectory_params={"radus": 0.3})
     assert "plant.anchors" in cdpr_env.robot.spatial_parameter_names()
 
 

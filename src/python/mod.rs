@@ -75,7 +75,10 @@ fn build_config(stiffness: f64, settings: &[(String, Vec<f64>)]) -> PyResult<Sim
     Ok(c)
 }
 
-fn build_trajectory(name: &str, params: &HashMap<String, Vec<f64>>) -> PyResult<Trajectory> {
+pub(crate) fn build_trajectory(
+    name: &str,
+    params: &HashMap<String, Vec<f64>>,
+) -> PyResult<Trajectory> {
     if let Some(known) = Trajectory::param_names(name) {
         let mut keys: Vec<&String> = params.keys().collect();
         keys.sort();

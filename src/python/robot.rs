@@ -122,7 +122,7 @@ pub(crate) fn open_loop<'py>(
 
 /// Case S on a spatial robot under `controller`; a dict of arrays.
 #[pyfunction]
-#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new(), tension_method="min_norm"))]
+#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new(), tension_method="min_norm", trajectory=None, trajectory_params=std::collections::HashMap::new()))]
 // One argument per Python keyword argument.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn spatial_simulate<'py>(
@@ -134,8 +134,13 @@ pub(crate) fn spatial_simulate<'py>(
     dt: f64,
     settings: Vec<(String, Vec<f64>)>,
     tension_method: &str,
+    trajectory: Option<&str>,
+    trajectory_params: std::collections::HashMap<String, Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let f = load(robot)?;
+    let traj = trajectory
+        .map(|name| super::build_trajectory(name, &trajectory_params))
+        .transpose()?;
     if f.kind != Kind::Spatial {
         return Err(to_py(CdprError::invalid(
             "robot",
@@ -146,7 +151,7 @@ pub(crate) fn spatial_simulate<'py>(
     let method = tension_method.to_string();
     let run = py
         .detach(|| {
-            crate::spatial_control::run_case_s(
+            crate::spatial_control::run_spatial(
                 &f,
                 &controller,
                 duration,
@@ -154,6 +159,7 @@ pub(crate) fn spatial_simulate<'py>(
                 dt,
                 &settings,
                 &method,
+                traj,
             )
         })
         .map_err(to_py)?;
