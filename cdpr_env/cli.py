@@ -178,10 +178,14 @@ def _simulate(args) -> int:
     from cdpr_env.simulation import simulate
 
     _check_outputs(args.csv, args.json, args.gif)
+    spatial = (args.robot is not None
+               and cdpr_env.robot_description(args.robot)["kind"] == "spatial")
+    if args.gif and not spatial:
+        raise InvalidParameterError(
+            "invalid value for parameter 'gif': a spatial robot's run only (planar runs: "
+            "cdpr_env.video.record_episode on the env)")
     case = args.case
     if case is None:
-        spatial = (args.robot is not None
-                   and cdpr_env.robot_description(args.robot)["kind"] == "spatial")
         case = "S" if spatial else "A"
     # A progress bar on a terminal, for runs that take more than a moment.
     bar = None

@@ -26,7 +26,8 @@ The model (docs/robot_files.md, "MuJoCo export"):
 
 Not modelled: what a robot file does not describe (the planar paper mode's
 friction and disturbance settings), an axial stiffness `EA` (exported as the
-constant `K = EA / L0` at home: MuJoCo's tendon stiffness is constant), cable
+constant `K = EA / L2` of the home state: MuJoCo's tendon stiffness is
+constant), cable
 damping only while the cable is taut (MuJoCo damps a tendon's length rate whether slack or not), and the
 controllers: MuJoCo runs what you give it.
 """
@@ -82,6 +83,12 @@ def to_mjcf(robot: str | os.PathLike = "ipanema2", timestep: float = DEFAULT_TIM
     init = _core.open_loop(spec, np.zeros((1, m)), 1e-3, 0.0)
     q0, hold = np.asarray(init["q"][0]), np.asarray(init["holding"])
     l0 = np.linalg.norm(home + attach - anchors, axis=1)   # home orientation: identity
+    # A cable given by EA has K = EA / L2; MuJoCo's tendon stiffness is
+    # constant, so it takes K at the home state, (EA + t) / L1 there, which
+    # balances the keyframe exactly.
+    axial = np.broadcast_to(np.asarray(p.get("axial_stiffness", np.zeros(m)), float), (m,))
+    t0 = np.asarray(init["tension"][0], float)
+    k = np.where(axial > 0, (axial + t0) / l0, k)
     lo, hi = anchors.min(axis=0), anchors.max(axis=0)
     behind = 0.5 * float(np.linalg.norm(hi - lo))          # c: drum distance behind the anchor
     g = float(d["gravity"])

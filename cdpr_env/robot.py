@@ -226,15 +226,18 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
     ``stiffness`` (N/m) replaces the true plant's cable stiffness;
     ``tension_method`` is ``"min_norm"`` (exact minimum 2-norm tensions in
     ``[t_min, t_max]``) or ``"closed_form"`` (Pott's improved closed-form
-    method, docs/spatial_mode.md). ``trajectory`` (``setpoint``, ``circle``,
-    ``lissajous``, ``minjerk``, with ``trajectory_params`` as for the planar
-    robot) replaces Case S: the planar family's ``x``, ``y`` about the home
-    position, at the home height, and its third coordinate as a yaw about
-    ``z``."""
+    method, docs/spatial_mode.md). ``trajectory`` (any planar reference:
+    ``setpoint``, ``circle``, ``lissajous``, ``minjerk``, ``case_a``,
+    ``case_b``, with ``trajectory_params`` as for the planar robot) replaces
+    Case S: its ``x``, ``y`` about the home position, at the home height, and
+    its third coordinate as a yaw about ``z``."""
     import time
 
     if trajectory is not None:
         case = trajectory
+    elif trajectory_params:
+        raise _core.InvalidParameterError(
+            "invalid value for parameter 'trajectory_params': given without a trajectory")
     elif case != "S":
         raise _core.UnknownParameterError(
             f"unknown case '{case}' for a spatial robot (expected one of: S)")

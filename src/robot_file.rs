@@ -449,6 +449,7 @@ impl RobotFile {
             }
             _ => {
                 let (section, field) = name.split_once('.').unwrap_or(("", name));
+                let home = self.home.clone();
                 let body = match section {
                     "plant" => &mut self.truth,
                     "model" => &mut self.nominal,
@@ -485,6 +486,17 @@ impl RobotFile {
                     }
                     "EA" => {
                         body.axial = per_cable(false)?;
+                        // K at home, EA / L0, as a file with EA reports it.
+                        for i in 0..m {
+                            let l0: f64 = (0..3)
+                                .map(|j| {
+                                    let d = home[j] + body.attach[i][j] - body.anchors[i][j];
+                                    d * d
+                                })
+                                .sum::<f64>()
+                                .sqrt();
+                            body.stiffness[i] = body.axial[i] / l0.max(1e-9);
+                        }
                     }
                     "damping" => body.damping = per_cable(true)?,
                     "anchors" | "attach" => {
@@ -819,6 +831,9 @@ mod tests {
         let mut g = RobotFile::shipped("ipanema2").unwrap();
         g.set_spatial("plant.EA", &[3e5]).unwrap();
         assert!(g.truth.axial.iter().all(|&v| v == 3e5));
+        let (truth, _) = g.spatial::<8>().unwrap();
+        let l = truth.kinematics(&truth.home, &crate::spatial::Quat::new(1.0, 0.0, 0.0, 0.0));
+        assert!((g.truth.stiffness[0] - 3e5 / l.lengths[0]).abs() < 1e-9);
         g.set_spatial("plant.K", &[4e4]).unwrap();
         assert!(g.truth.axial.iter().all(|&v| v == 0.0));
     }

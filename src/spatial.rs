@@ -233,6 +233,9 @@ impl<const M: usize> SpatialRobot<M> {
                     p.as_slice()
                 ),
             },
+            tension::TensionError::Unbounded => {
+                CdprError::invalid("t_max", "the tension distribution needs finite limits")
+            }
             tension::TensionError::Redundancy => CdprError::invalid(
                 "cables",
                 format!(

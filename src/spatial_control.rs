@@ -483,6 +483,15 @@ pub fn run_spatial(
         }
     }
     let file = &file;
+    if method == tension::TensionMethod::ClosedForm && !file.t_max.is_finite() {
+        return Err(CdprError::invalid(
+            "tension_method",
+            format!(
+                "closed_form starts from the mid-range tensions and needs a finite t_max, got {:?}",
+                file.t_max
+            ),
+        ));
+    }
     if !(duration > 0.0 && duration <= 3600.0) {
         return Err(CdprError::invalid(
             "duration",
@@ -683,6 +692,10 @@ mod tests {
         assert!(gap < 5e-3, "{gap}");
         let e = run_case_s(&f, "composite", 1.0, None, 0.0, &[], "pott").unwrap_err();
         assert!(e.to_string().contains("closed_form"), "{e}");
+        let open = [("ctrl.t_max".to_string(), vec![f64::INFINITY])];
+        let e = run_case_s(&f, "composite", 1.0, None, 0.0, &open, "closed_form").unwrap_err();
+        assert!(e.to_string().contains("finite t_max"), "{e}");
+        assert!(run_case_s(&f, "composite", 1.0, None, 0.0, &open, "min_norm").is_ok());
     }
 }
 

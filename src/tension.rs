@@ -52,6 +52,8 @@ pub enum TensionError {
     Singular,
     /// `m - n` is larger than [`MAX_REDUNDANCY`] or not positive.
     Redundancy,
+    /// [`closed_form`] was given an infinite bound.
+    Unbounded,
 }
 
 /// `W W^T` as good as singular: its Cholesky factor's diagonal spans more
@@ -119,6 +121,10 @@ pub fn closed_form<const N: usize, const M: usize>(
 ) -> Result<Distribution<M>, TensionError> {
     if M <= N || M > MAX_CABLES {
         return Err(TensionError::Redundancy);
+    }
+    if !lo.iter().chain(hi.iter()).all(|v| v.is_finite()) {
+        // The mid-range tensions it starts from need finite bounds.
+        return Err(TensionError::Unbounded);
     }
     let scale = lo
         .iter()
@@ -260,11 +266,12 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
         rhs[i] = hi[i] - tp[i];
         rhs[i + M] = tp[i] - lo[i];
     }
+    // Round-off scales with the tensions involved (the floor and the
+    // particular solution), not with a ceiling that may be far above them.
     let scale = lo
         .iter()
-        .chain(hi.iter())
         .filter(|v| v.is_finite())
-        .fold(1.0f64, |s, v| s.max(v.abs()));
+        .fold(1.0f64 + tp.amax(), |s, v| s.max(v.abs()));
     let tol = FEAS_TOL * scale;
     let feasible = |l: &[f64; MAX_REDUNDANCY]| -> bool {
         (0..2 * M).all(|j| {
@@ -594,6 +601,13 @@ mod tests {
             Some(TensionMethod::ClosedForm)
         );
         assert_eq!(TensionMethod::from_name("pott"), None);
+        let inf = SVector::<f64, 8>::repeat(f64::INFINITY);
+        assert_eq!(closed_form(&w, &f, &z8, &inf), Err(TensionError::Unbounded));
+        // The exact method takes a ceiling far above the tensions.
+        let lo = SVector::<f64, 8>::repeat(10.0);
+        let d = min_norm(&w, &f, &lo, &SVector::<f64, 8>::repeat(1e12)).unwrap();
+        let d0 = min_norm(&w, &f, &lo, &inf).unwrap();
+        assert!(d.feasible && (d.tensions - d0.tensions).norm() < 1e-6);
     }
 
     #[test]

@@ -75,3 +75,17 @@ def test_export_command_and_errors(tmp_path):
     for args, word in ((["--robot", "nope"], "robot"), (["--robot", "ipanema2", "--timestep", "1"], "timestep")):
         bad = subprocess.run(run + args, capture_output=True, text=True)
         assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and word in bad.stderr
+
+
+def test_axial_stiffness_robot_keyframe_is_balanced(tmp_path):
+    src = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text()
+    i = src.index("[true]")
+    f = tmp_path / "ea.toml"
+    f.write_text(src[:i] + src[i:].replace("stiffness = 5.0e4", "axial_stiffness = 2.0e5", 1))
+    model = mujoco.MjModel.from_xml_string(cdpr_env.to_mjcf(f))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    ref = cdpr_env.open_loop(f, np.zeros((1, 8)))
+    np.testing.assert_allclose(tensions(model, data), ref.tension[0], rtol=1e-9)
+    assert np.abs(data.qacc).max() < 1e-8

@@ -238,6 +238,8 @@ def test_planar_robot_file_in_simulate_is_paper_mode():
     assert np.abs(c.pose[3000:, :2] - c.pose_ref[3000:, :2]).max() < 0.02
     with pytest.raises(cdpr_env.UnknownParameterError, match="radus"):
         cdpr_env.simulate("S", robot="ipanema2", trajectory="circle", trajectory_params={"radus": 0.3})
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'trajectory_params'"):
+        cdpr_env.simulate("S", robot="ipanema2", trajectory_params={"radius": 0.3})
     assert "plant.anchors" in cdpr_env.robot.spatial_parameter_names()
 
 
@@ -300,6 +302,24 @@ def test_wrench_box_feasibility_agrees_with_the_reference():
             assert all(held(J, rng.uniform(box[:, 0], box[:, 1])) for _ in range(10)), p
         elif feasible_by_enumeration(J.T, g, d["t_min"], d["t_max"]):
             assert not all(held(J, np.array(v)) for v in itertools.product(*box)), p
+    # At a turned orientation the box's moments are world-frame: the
+    # structure matrix's moment rows are platform-frame, so they turn too.
+    a = 0.4
+    q = np.array([np.cos(a / 2), 0.0, np.sin(a / 2) * 0.6, np.sin(a / 2) * 0.8])
+    from numpy_spatial import rot
+
+    R = rot(q)
+    mbox = np.array([[0, 0], [0, 0], [0, 0], [-80, 80], [-40, 40], [0, 0]], float)
+    turned = cdpr_env.workspace("ipanema2", "feasible", points=pts[:30], orientation=q, wrench=mbox)
+    checked = 0
+    for p, inside, m in zip(pts[:30], turned.inside, turned.margin):
+        if abs(m) < 1e-3:
+            continue
+        _, J = ref.lengths(p, q)
+        vert = [np.r_[0, 0, 0, R.T @ np.array([mx, my, 0.0])] for mx in (-80, 80) for my in (-40, 40)]
+        assert inside == all(held(J, v) for v in vert), p
+        checked += 1
+    assert checked >= 20 and 0 < turned.inside.sum() < 30
     with pytest.raises(cdpr_env.InvalidParameterError, match="'wrench'"):
         cdpr_env.workspace("ipanema2", "feasible", points=pts, wrench=box[:5])
     with pytest.raises(cdpr_env.InvalidParameterError, match="feasible workspace only"):

@@ -79,7 +79,7 @@ def to_policy(name: str, center: np.ndarray, w: np.ndarray, constant_only: bool)
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--generations", type=int, default=60)
+    p.add_argument("--generations", type=int, default=80)
     p.add_argument("--popsize", type=int, default=16)
     p.add_argument("--episodes", type=int, default=48, help="fresh training episodes per generation")
     p.add_argument("--episode-seconds", type=float, default=20.0)
