@@ -484,20 +484,7 @@ impl RobotFile {
                         body.stiffness = per_cable(false)?;
                         body.axial = vec![0.0; m];
                     }
-                    "EA" => {
-                        body.axial = per_cable(false)?;
-                        // K at home, EA / L0, as a file with EA reports it.
-                        for i in 0..m {
-                            let l0: f64 = (0..3)
-                                .map(|j| {
-                                    let d = home[j] + body.attach[i][j] - body.anchors[i][j];
-                                    d * d
-                                })
-                                .sum::<f64>()
-                                .sqrt();
-                            body.stiffness[i] = body.axial[i] / l0.max(1e-9);
-                        }
-                    }
+                    "EA" => body.axial = per_cable(false)?,
                     "damping" => body.damping = per_cable(true)?,
                     "anchors" | "attach" => {
                         if v.len() != 3 * m {
@@ -517,6 +504,20 @@ impl RobotFile {
                         }
                     }
                     _ => return Err(unknown_spatial(name)),
+                }
+                // A cable given by EA reports K at home, EA / L0, as a file
+                // with EA does: kept up to date whatever was set.
+                for i in 0..m {
+                    if body.axial[i] > 0.0 {
+                        let l0: f64 = (0..3)
+                            .map(|j| {
+                                let d = home[j] + body.attach[i][j] - body.anchors[i][j];
+                                d * d
+                            })
+                            .sum::<f64>()
+                            .sqrt();
+                        body.stiffness[i] = body.axial[i] / l0.max(1e-9);
+                    }
                 }
             }
         }
@@ -831,6 +832,12 @@ mod tests {
         let mut g = RobotFile::shipped("ipanema2").unwrap();
         g.set_spatial("plant.EA", &[3e5]).unwrap();
         assert!(g.truth.axial.iter().all(|&v| v == 3e5));
+        let (truth, _) = g.spatial::<8>().unwrap();
+        let l = truth.kinematics(&truth.home, &crate::spatial::Quat::new(1.0, 0.0, 0.0, 0.0));
+        assert!((g.truth.stiffness[0] - 3e5 / l.lengths[0]).abs() < 1e-9);
+        // Moving the anchors moves K at home with them.
+        let wider: Vec<f64> = g.truth.anchors.iter().flatten().map(|v| v * 1.1).collect();
+        g.set_spatial("plant.anchors", &wider).unwrap();
         let (truth, _) = g.spatial::<8>().unwrap();
         let l = truth.kinematics(&truth.home, &crate::spatial::Quat::new(1.0, 0.0, 0.0, 0.0));
         assert!((g.truth.stiffness[0] - 3e5 / l.lengths[0]).abs() < 1e-9);
