@@ -461,7 +461,7 @@ class CableRobotEnvV1(CableRobotEnv):
     | Argument | Default | Meaning |
     |----------|---------|---------|
     | ``certified`` | ``True`` | map gain actions onto the certified set |
-    | ``stiffness_range`` | ``(1e3, 1e5)`` | with ``randomize_plant``, K drawn log-uniformly in it (N/m); must lie inside ``[1e3, 1e5]`` while ``certified`` |
+    | ``stiffness_range`` | ``(1e3, 1e5)`` | with ``randomize_plant`` and no ``stiffness``, K drawn log-uniformly in it (N/m); must lie inside ``[1e3, 1e5]`` while ``certified`` (as must a ``stiffness`` given, which fixes K) |
     | ``w_tension`` | 1.0 | weight of the cost below ``t_min`` |
     | ``w_overload`` | 1.0 | weight of the cost above ``t_max`` |
     | ``t_max`` | 300.0 | tension (N) above which ``w_overload`` charges |

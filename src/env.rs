@@ -500,15 +500,22 @@ impl EnvConfig {
         }
         if self.certified {
             let (lo, hi) = crate::certified_table::STIFFNESS_RANGE;
-            let (a, b) = self.stiffness_range.unwrap_or((
-                self.stiffness.unwrap_or(self.task.default_stiffness()),
-                self.stiffness.unwrap_or(self.task.default_stiffness()),
-            ));
+            // A stiffness given fixes K (see `reset`); otherwise the range's.
+            let (a, b) = match (self.stiffness, self.stiffness_range) {
+                (Some(k), _) => (k, k),
+                (None, Some(range)) => range,
+                (None, None) => (self.task.default_stiffness(), self.task.default_stiffness()),
+            };
             if a < lo * (1.0 - 1e-9) || b > hi * (1.0 + 1e-9) {
+                let name = if self.stiffness.is_some() {
+                    "stiffness"
+                } else {
+                    "stiffness_range"
+                };
                 return Err(CdprError::invalid(
-                    "stiffness_range",
+                    name,
                     format!(
-                        "[{a}, {b}] N/m is outside [{lo}, {hi}] N/m, the range the certified gain set covers (pass certified=False to leave it)"
+                        "[{a:?}, {b:?}] N/m is outside [{lo:?}, {hi:?}] N/m, the range the certified gain set covers (pass certified=False to leave it)"
                     ),
                 ));
             }
@@ -711,6 +718,9 @@ impl CableEnv {
             config.set("plant.yA", &[draws[4]])?;
             if opts.stiffness.is_none() {
                 match self.cfg.stiffness_range {
+                    // A stiffness given to the constructor fixes K, as the
+                    // reset option does (v0, without a range, scatters it).
+                    Some(_) if self.cfg.stiffness.is_some() => {}
                     // The same draw, mapped log-uniformly onto the range.
                     Some((lo, hi)) => {
                         let u = (draws[5].ln() - 0.5f64.ln()) / 4f64.ln();

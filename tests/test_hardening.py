@@ -452,3 +452,16 @@ def test_item15_reference_limits_print_short():
         cdpr_env.simulate(None, trajectory="circle", trajectory_params={"radius": 1e154})
     msg = str(e.value)
     assert "trajectory.radius" in msg and "2.2250738585072014e-308" in msg and len(msg) < 120, msg
+
+
+def test_item7_v1_constructor_stiffness_is_used_or_refused():
+    """CableRobotEnvV1(stiffness=K) with randomised plants used to draw K from
+    stiffness_range and ignore the argument (1e16 was accepted)."""
+    _, info = CableRobotEnvV1(stiffness=3e3).reset(seed=0)
+    assert info["stiffness"] == 3e3
+    _, drawn = CableRobotEnvV1().reset(seed=0)
+    assert drawn["plant"]["plant.m"] == info["plant"]["plant.m"]   # the same plant draw
+    with pytest.raises(InvalidParameterError, match="'stiffness'"):
+        CableRobotEnvV1(stiffness=1e16)
+    with pytest.raises(InvalidParameterError, match="RK4 steps"):
+        CableRobotEnvV1(stiffness=1e16, certified=False).reset(seed=0)
