@@ -267,15 +267,17 @@ def _workspace(args) -> int:
     _check_outputs(args.csv, args.png, args.cloud)
     if (args.grid is None) == (args.at is None):
         raise InvalidParameterError("invalid value for parameter 'grid': give exactly one of --grid and --at")
-    box = None
-    if args.wrench is not None:
-        box = []
-        for axis in args.wrench.split(","):
+    def spans(text: str, what: str, form: str) -> list[list[float]]:
+        """``A:B[:C],...`` as rows of numbers, each of ``form``'s length."""
+        rows = []
+        for axis in text.split(","):
             parts = axis.split(":")
-            if len(parts) != 2:
-                raise InvalidParameterError(
-                    f"invalid value for parameter 'wrench': {axis!r} is not lo:hi")
-            box.append(numbers(",".join(parts), "wrench"))
+            if len(parts) != form.count(":") + 1:
+                raise InvalidParameterError(f"invalid value for parameter '{what}': {axis!r} is not {form}")
+            rows.append(numbers(",".join(parts), what))
+        return rows
+
+    box = None if args.wrench is None else spans(args.wrench, "wrench", "lo:hi")
     if args.at is not None:
         import math
 
@@ -292,13 +294,7 @@ def _workspace(args) -> int:
                           "orientation_range_deg": {k: (None if math.isnan(v[0]) else v)
                                                     for k, v in ranges.items()}}, indent=2))
         return 0
-    grid = []
-    for axis in args.grid.split(","):
-        parts = axis.split(":")
-        if len(parts) != 3:
-            raise InvalidParameterError(
-                f"invalid value for parameter 'grid': {axis!r} is not start:stop:step")
-        grid.append(numbers(",".join(parts), "grid"))
+    grid = spans(args.grid, "grid", "start:stop:step")
     o = numbers(args.orientation, "orientation") if args.orientation else None
     ws = cdpr_env.workspace(args.robot, args.kind, grid=grid, orientation=o, model=args.model,
                             margins=not args.no_margins, wrench=box)

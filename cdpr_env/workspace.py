@@ -189,18 +189,7 @@ def workspace(robot: str | os.PathLike, kind: str = "closure", *,
     if orientation is None:
         orientation = [0.0] if dim == 2 else [1.0, 0.0, 0.0, 0.0]
     o = np.atleast_1d(np.asarray(orientation, dtype=np.float64)).tolist()
-    box: list[float] = []
-    if wrench is not None:
-        try:
-            w = np.asarray(wrench, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise _core.InvalidParameterError(
-                f"invalid value for parameter 'wrench': {wrench!r} is not a number array") from None
-        if w.shape != (d["dof"], 2):
-            raise _core.InvalidParameterError(
-                f"invalid value for parameter 'wrench': expected ({d['dof']}, 2) rows (lo, hi), "
-                f"got shape {w.shape}")
-        box = w.ravel().tolist()
+    box = _wrench_box(wrench, d["dof"])
     t0 = time.perf_counter()
     inside, margin = _core.workspace(spec, kind, np.ascontiguousarray(pts), o, model, bool(margins), box)
     return WorkspaceResult(robot=spec, kind=kind, model=model, orientation=np.array(o),
@@ -239,14 +228,17 @@ def orientation_range(robot: str | os.PathLike, kind: str = "closure", *, positi
                 f"invalid value for parameter '{name}': {v!r} (rad, in [{lo:g}, {hi:g}])")
     p = np.asarray(d["home"] if position is None else position, dtype=np.float64).reshape(1, -1)
     u = np.asarray(AXES[axis])
+    orient = (lambda th: [th]) if planar else (lambda th: [np.cos(th / 2), *(np.sin(th / 2) * u)])
+    # The first test goes through workspace(), which checks every argument;
+    # the scan then asks the core directly.
+    if not workspace(spec, kind, points=p, orientation=orient(0.0), model=model, margins=False,
+                     wrench=wrench).inside[0]:
+        return (float("nan"), float("nan"))
+    p, box = np.ascontiguousarray(p), _wrench_box(wrench, d["dof"])
 
     def inside(theta: float) -> bool:
-        o = [theta] if planar else [np.cos(theta / 2), *(np.sin(theta / 2) * u)]
-        return bool(workspace(spec, kind, points=p, orientation=o, model=model, margins=False,
-                              wrench=wrench).inside[0])
+        return bool(_core.workspace(spec, kind, p, orient(theta), model, False, box)[0][0])
 
-    if not inside(0.0):
-        return (float("nan"), float("nan"))
     ends = []
     for sign in (-1.0, 1.0):
         a = 0.0
@@ -263,6 +255,22 @@ def orientation_range(robot: str | os.PathLike, kind: str = "closure", *, positi
             a = b
         ends.append(sign * a)
     return (ends[0], ends[1])
+
+
+def _wrench_box(wrench, dof: int) -> list[float]:
+    """``wrench`` as the core takes it: ``[lo_0, hi_0, lo_1, ...]`` (empty: none)."""
+    if wrench is None:
+        return []
+    try:
+        w = np.asarray(wrench, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise _core.InvalidParameterError(
+            f"invalid value for parameter 'wrench': {wrench!r} is not a number array") from None
+    if w.shape != (dof, 2):
+        raise _core.InvalidParameterError(
+            f"invalid value for parameter 'wrench': expected ({dof}, 2) rows (lo, hi), "
+            f"got shape {w.shape}")
+    return w.ravel().tolist()
 
 
 def _save_no_tight(fig, path: Path) -> Path:

@@ -115,6 +115,22 @@ pub struct Body {
     pub attach: Vec<Vec<f64>>,
 }
 
+impl Body {
+    /// A cable given by EA reports `K = EA / L0`, its stiffness at the home
+    /// position (home orientation: the identity).
+    fn axial_k_at_home(&mut self, home: &[f64]) {
+        for i in 0..self.axial.len() {
+            if self.axial[i] > 0.0 {
+                let l0 = (0..home.len())
+                    .map(|j| (home[j] + self.attach[i][j] - self.anchors[i][j]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                self.stiffness[i] = self.axial[i] / l0.max(1e-9);
+            }
+        }
+    }
+}
+
 /// A checked robot file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotFile {
@@ -279,29 +295,8 @@ impl RobotFile {
                             ));
                         }
                         let ea = per_cable("axial_stiffness", ea, false)?;
-                        // K at home, for what needs one number per cable.
-                        let k = (0..m)
-                            .map(|i| {
-                                let l0: f64 = (0..dim)
-                                    .map(|j| {
-                                        let d = raw.home.position.get(j).copied().unwrap_or(0.0)
-                                            + b.attach
-                                                .get(i)
-                                                .and_then(|a| a.get(j))
-                                                .copied()
-                                                .unwrap_or(0.0)
-                                            - b.anchors
-                                                .get(i)
-                                                .and_then(|a| a.get(j))
-                                                .copied()
-                                                .unwrap_or(0.0);
-                                        d * d
-                                    })
-                                    .sum::<f64>()
-                                    .sqrt();
-                                ea[i] / l0.max(1e-9)
-                            })
-                            .collect();
+                        // K at home is filled in once the home pose is checked.
+                        let k = vec![0.0; m];
                         (k, ea)
                     }
                     _ => return Err(CdprError::invalid(
@@ -325,8 +320,8 @@ impl RobotFile {
                 attach: points("attach", &b.attach)?,
             })
         };
-        let truth = body("true", &raw.truth)?;
-        let nominal = body("nominal", &raw.nominal)?;
+        let mut truth = body("true", &raw.truth)?;
+        let mut nominal = body("nominal", &raw.nominal)?;
         if raw.home.position.len() != dim || raw.home.position.iter().any(|v| !v.is_finite()) {
             return Err(CdprError::invalid(
                 &field("home.position"),
@@ -336,6 +331,8 @@ impl RobotFile {
                 ),
             ));
         }
+        truth.axial_k_at_home(&raw.home.position);
+        nominal.axial_k_at_home(&raw.home.position);
         positive("gravity", raw.gravity)?;
         if !(raw.limits.t_min >= 0.0 && raw.limits.t_min.is_finite()) {
             return Err(CdprError::invalid(
@@ -505,20 +502,8 @@ impl RobotFile {
                     }
                     _ => return Err(unknown_spatial(name)),
                 }
-                // A cable given by EA reports K at home, EA / L0, as a file
-                // with EA does: kept up to date whatever was set.
-                for i in 0..m {
-                    if body.axial[i] > 0.0 {
-                        let l0: f64 = (0..3)
-                            .map(|j| {
-                                let d = home[j] + body.attach[i][j] - body.anchors[i][j];
-                                d * d
-                            })
-                            .sum::<f64>()
-                            .sqrt();
-                        body.stiffness[i] = body.axial[i] / l0.max(1e-9);
-                    }
-                }
+                // Kept up to date whatever was set.
+                body.axial_k_at_home(&home);
             }
         }
         self.check_home()

@@ -332,8 +332,7 @@ impl<const M: usize> SpatialComposite<M> {
         let derr = Vector6::new(v_err[0], v_err[1], v_err[2], wa[0], wa[1], wa[2]);
         let f = match self.law {
             SpatialLaw::Adaptive { .. } => {
-                let kd = g.k + self.rho;
-                let robust = Vector6::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
+                let robust = crate::control::robust_term(&g.k, &self.rho, &s, &g.eps);
                 meq_times(&xrd) + ceq_times(&xr) + neq - robust
             }
             SpatialLaw::Ctc => {
@@ -381,16 +380,8 @@ impl<const M: usize> SpatialComposite<M> {
             self.integral += err * dt;
         }
         if matches!(self.law, SpatialLaw::Adaptive { .. }) {
-            for i in 0..6 {
-                self.rho[i] = crate::control::law9_step(
-                    self.rho[i],
-                    s[i],
-                    g.eps[i],
-                    g.gamma[i],
-                    (g.rho_min[i], g.rho_max[i]),
-                    dt,
-                );
-            }
+            let (g, rho) = (&self.gains, &mut self.rho);
+            crate::control::law9_update(rho, &s, &g.eps, &g.gamma, &g.rho_min, &g.rho_max, dt);
         }
         SpatialOutput {
             u,

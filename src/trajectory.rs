@@ -87,6 +87,9 @@ impl Trajectory {
     /// Every parameter within the bounds [`Self::from_name`] enforces: for a
     /// trajectory that did not come from it (restored from bytes).
     pub fn validate(&self) -> Result<()> {
+        // Bounds keep every reference smooth and finite at the 1 kHz control
+        // rate: nothing faster than one control period or above the Nyquist
+        // rate, no pose farther than LENGTH_LIMIT from the origin.
         let (length, time) = (LENGTH_LIMIT, (MIN_TIME_SCALE, TIME_LIMIT));
         match self {
             Trajectory::CaseA | Trajectory::CaseB => Ok(()),
@@ -130,54 +133,47 @@ impl Trajectory {
     /// Build from a name and a lookup of named parameters (missing ones take
     /// defaults: origin, radius 0.2 m, period 10 s, ...).
     pub fn from_name(name: &str, get: &dyn Fn(&str) -> Option<Vec<f64>>) -> Result<Self> {
-        // Bounds keep every reference smooth and finite at the 1 kHz control
-        // rate: nothing faster than one control period or above the Nyquist
-        // rate, no pose farther than LENGTH_LIMIT from the origin.
         let bad = |key: &str, why: String| CdprError::invalid(&format!("trajectory.{key}"), why);
-        let p3 = |key: &str, default: Pose, limit: f64| -> Result<Pose> {
-            let p = match get(key) {
-                None => return Ok(default),
-                Some(v) if v.len() == 3 => Pose::new(v[0], v[1], v[2]),
-                Some(v) if v.len() == 1 => Pose::repeat(v[0]),
-                Some(_) => return Err(bad(key, "needs 1 or 3 finite values".into())),
-            };
-            check3(key, &p, limit)?;
-            Ok(p)
+        // Values are parsed here and range-checked by `validate`, so that
+        // restored trajectories meet the same bounds.
+        let p3 = |key: &str, default: Pose| -> Result<Pose> {
+            match get(key) {
+                None => Ok(default),
+                Some(v) if v.len() == 3 => Ok(Pose::new(v[0], v[1], v[2])),
+                Some(v) if v.len() == 1 => Ok(Pose::repeat(v[0])),
+                Some(_) => Err(bad(key, "needs 1 or 3 finite values".into())),
+            }
         };
-        let p1 = |key: &str, default: f64, (lo, hi): (f64, f64)| -> Result<f64> {
-            let v = match get(key) {
-                None => return Ok(default),
-                Some(v) if v.len() == 1 => v[0],
-                Some(_) => return Err(bad(key, "needs 1 value".into())),
-            };
-            check1(key, v, (lo, hi))?;
-            Ok(v)
+        let p1 = |key: &str, default: f64| -> Result<f64> {
+            match get(key) {
+                None => Ok(default),
+                Some(v) if v.len() == 1 => Ok(v[0]),
+                Some(_) => Err(bad(key, "needs 1 value".into())),
+            }
         };
-        let length = LENGTH_LIMIT;
-        let time = (MIN_TIME_SCALE, TIME_LIMIT);
-        Ok(match name {
+        let t = match name {
             "case_a" | "A" => Trajectory::CaseA,
             "case_b" | "B" => Trajectory::CaseB,
             "setpoint" => Trajectory::Setpoint {
-                pose: p3("pose", Pose::zeros(), length)?,
+                pose: p3("pose", Pose::zeros())?,
             },
             "circle" => Trajectory::Circle {
-                centre: p3("centre", Pose::zeros(), length)?,
-                radius: p1("radius", 0.2, (f64::MIN_POSITIVE, length))?,
-                period: p1("period", 10.0, time)?,
-                phase: p1("phase", 0.0, (-PHASE_LIMIT, PHASE_LIMIT))?,
+                centre: p3("centre", Pose::zeros())?,
+                radius: p1("radius", 0.2)?,
+                period: p1("period", 10.0)?,
+                phase: p1("phase", 0.0)?,
             },
             "lissajous" => Trajectory::Lissajous {
-                centre: p3("centre", Pose::zeros(), length)?,
-                amp: p3("amp", Pose::new(0.2, 0.2, 0.0), length)?,
-                freq: p3("freq", Pose::new(0.1, 0.2, 0.0), MAX_FREQ)?,
-                phase: p3("phase", Pose::zeros(), PHASE_LIMIT)?,
+                centre: p3("centre", Pose::zeros())?,
+                amp: p3("amp", Pose::new(0.2, 0.2, 0.0))?,
+                freq: p3("freq", Pose::new(0.1, 0.2, 0.0))?,
+                phase: p3("phase", Pose::zeros())?,
             },
             "minjerk" => Trajectory::MinJerk {
-                start: p3("start", Pose::zeros(), length)?,
-                goal: p3("goal", Pose::new(0.2, 0.2, 0.0), length)?,
-                t0: p1("t0", 0.0, (-TIME_LIMIT, TIME_LIMIT))?,
-                duration: p1("duration", 2.0, time)?,
+                start: p3("start", Pose::zeros())?,
+                goal: p3("goal", Pose::new(0.2, 0.2, 0.0))?,
+                t0: p1("t0", 0.0)?,
+                duration: p1("duration", 2.0)?,
             },
             _ => {
                 return Err(CdprError::UnknownChoice {
@@ -186,7 +182,9 @@ impl Trajectory {
                     expected: TRAJECTORY_NAMES.into(),
                 })
             }
-        })
+        };
+        t.validate()?;
+        Ok(t)
     }
 
     /// Parameter names [`Self::from_name`] reads for family `name` (`None` for

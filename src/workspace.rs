@@ -325,22 +325,11 @@ pub fn evaluate(
             // At rest J^T t = -G + w_ext with the planar core's G = [0, m g, 0].
             let f = Pose::new(0.0, -body.mass * file.gravity, 0.0);
             let fs = Wrenches::new(&f, wrench, |e| *e);
-            let mut hint = ActiveSet::default();
-            Ok(positions
-                .chunks_exact(2)
-                .map(|p| {
-                    let k = g.kinematics(&Pose::new(p[0], p[1], orientation[0]));
-                    classify(
-                        kind,
-                        &k.jac.transpose(),
-                        fs.all(),
-                        file.t_min,
-                        file.t_max,
-                        margins,
-                        &mut hint,
-                    )
-                })
-                .collect())
+            Ok(classify_all(file, kind, margins, positions, 2, &fs, |p| {
+                g.kinematics(&Pose::new(p[0], p[1], orientation[0]))
+                    .jac
+                    .transpose()
+            }))
         }
         (k, m) => Err(CdprError::invalid(
             &file.source,
@@ -367,14 +356,32 @@ fn evaluate_spatial<const M: usize>(
         let m = rt * Vector3::new(e[3], e[4], e[5]);
         SVector::<f64, 6>::new(e[0], e[1], e[2], m[0], m[1], m[2])
     });
+    Ok(classify_all(file, kind, margins, positions, 3, &fs, |p| {
+        r.kinematics(&Vector3::new(p[0], p[1], p[2]), &quat)
+            .jac
+            .transpose()
+    }))
+}
+
+/// Every pose of `positions` (rows of `dim`), its structure matrix from
+/// `structure`, one warm-started tension distribution across them.
+fn classify_all<const N: usize, const M: usize>(
+    file: &RobotFile,
+    kind: WorkspaceKind,
+    margins: bool,
+    positions: &[f64],
+    dim: usize,
+    fs: &Wrenches<N>,
+    structure: impl Fn(&[f64]) -> SMatrix<f64, N, M>,
+) -> Vec<PointResult> {
     let mut hint = ActiveSet::default();
-    Ok(positions
-        .chunks_exact(3)
+    positions
+        .chunks_exact(dim)
         .map(|p| {
-            let k = r.kinematics(&Vector3::new(p[0], p[1], p[2]), &quat);
+            let w = structure(p);
             classify(
                 kind,
-                &k.jac.transpose(),
+                &w,
                 fs.all(),
                 file.t_min,
                 file.t_max,
@@ -382,7 +389,7 @@ fn evaluate_spatial<const M: usize>(
                 &mut hint,
             )
         })
-        .collect())
+        .collect()
 }
 
 fn check_positions(p: &[f64], dim: usize) -> Result<()> {

@@ -5,6 +5,7 @@ use super::{ControlOutput, Controller, Measurement, ModelTerms};
 use crate::geometry::Pose;
 use crate::params::{Gains, RobotParams};
 use crate::trajectory::Reference;
+use nalgebra::SVector;
 
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct AdaptiveRobust {
@@ -35,20 +36,18 @@ impl Controller for AdaptiveRobust {
         let s = xtd + g.lambda.component_mul(&xt);
         let xrd = r.vel - g.lambda.component_mul(&xt);
         let xrdd = r.acc - g.lambda.component_mul(&xtd);
-        let kd = g.k + self.rho;
-        let robust = Pose::from_fn(|i, _| kd[i] * (s[i] / g.eps[i]).tanh());
+        let robust = robust_term(&g.k, &self.rho, &s, &g.eps);
         let f = terms.meq_times(&xrdd) + terms.ceq_times(&xrd) + terms.neq - robust;
         let out = terms.torques(&f, &self.model, g, m, self.fast_term, s);
-        for i in 0..3 {
-            self.rho[i] = law9_step(
-                self.rho[i],
-                s[i],
-                g.eps[i],
-                g.gamma[i],
-                (g.rho_min[i], g.rho_max[i]),
-                dt,
-            );
-        }
+        law9_update(
+            &mut self.rho,
+            &s,
+            &g.eps,
+            &g.gamma,
+            &g.rho_min,
+            &g.rho_max,
+            dt,
+        );
         out
     }
 
@@ -60,6 +59,33 @@ impl Controller for AdaptiveRobust {
     }
     fn gains(&self) -> &Gains {
         &self.gains
+    }
+}
+
+/// The robust term `(k + rho) tanh(S / eps)`, per axis of any robot.
+#[inline]
+pub fn robust_term<const N: usize>(
+    k: &SVector<f64, N>,
+    rho: &SVector<f64, N>,
+    s: &SVector<f64, N>,
+    eps: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| (k[i] + rho[i]) * (s[i] / eps[i]).tanh())
+}
+
+/// [`law9_step`] on every axis of `rho`.
+#[inline]
+pub fn law9_update<const N: usize>(
+    rho: &mut SVector<f64, N>,
+    s: &SVector<f64, N>,
+    eps: &SVector<f64, N>,
+    gamma: &SVector<f64, N>,
+    rho_min: &SVector<f64, N>,
+    rho_max: &SVector<f64, N>,
+    dt: f64,
+) {
+    for i in 0..N {
+        rho[i] = law9_step(rho[i], s[i], eps[i], gamma[i], (rho_min[i], rho_max[i]), dt);
     }
 }
 
