@@ -110,8 +110,63 @@ impl OwnedBuffers {
     }
 }
 
-pub struct BatchEnv {
-    pub envs: Vec<CableEnv>,
+/// What a batch needs of one environment (planar [`CableEnv`] or spatial
+/// [`crate::spatial_env::AnySpatialEnv`]).
+pub trait AgentEnv: Clone + Send {
+    /// Per-reset options.
+    type Options: Default + Sync;
+    /// Width of an info row.
+    const INFO_WIDTH: usize;
+    fn obs_dim(&self) -> usize;
+    fn act_dim(&self) -> usize;
+    /// Control periods per agent step.
+    fn periods_per_step(&self) -> u32;
+    fn seed(&mut self, seed: u64);
+    fn reset(&mut self, opts: &Self::Options) -> Result<()>;
+    fn check_action(&self, a: &[f64]) -> Result<()>;
+    /// One agent step, looking at `stop` every 1024 control periods:
+    /// `(reward, terminated, truncated)` and whether the step finished.
+    fn step_until(&mut self, a: &[f64], stop: &AtomicBool) -> ((f64, bool, bool), bool);
+    fn observe(&mut self, out: &mut [f32]);
+    /// The last step's info row.
+    fn info_row(&self, row: &mut [f64]);
+}
+
+impl AgentEnv for CableEnv {
+    type Options = ResetOptions;
+    const INFO_WIDTH: usize = INFO_COLUMNS.len();
+    fn obs_dim(&self) -> usize {
+        self.cfg.obs_dim()
+    }
+    fn act_dim(&self) -> usize {
+        self.cfg.action_mode.dim()
+    }
+    fn periods_per_step(&self) -> u32 {
+        self.cfg.periods_per_step
+    }
+    fn seed(&mut self, seed: u64) {
+        CableEnv::seed(self, seed)
+    }
+    fn reset(&mut self, opts: &ResetOptions) -> Result<()> {
+        CableEnv::reset(self, opts)
+    }
+    fn check_action(&self, a: &[f64]) -> Result<()> {
+        CableEnv::check_action(self, a)
+    }
+    fn step_until(&mut self, a: &[f64], stop: &AtomicBool) -> ((f64, bool, bool), bool) {
+        let (s, finished) = CableEnv::step_until(self, a, stop);
+        ((s.reward, s.terminated, s.truncated), finished)
+    }
+    fn observe(&mut self, out: &mut [f32]) {
+        CableEnv::observe(self, out)
+    }
+    fn info_row(&self, row: &mut [f64]) {
+        info_row(self.last_info(), row)
+    }
+}
+
+pub struct BatchEnv<E: AgentEnv = CableEnv> {
+    pub envs: Vec<E>,
     needs_reset: Vec<bool>,
     mode: Autoreset,
     pool: Arc<rayon::ThreadPool>,
@@ -134,18 +189,26 @@ fn build_pool(threads: usize) -> Result<rayon::ThreadPool> {
         .map_err(|e| CdprError::invalid("num_threads", e.to_string()))
 }
 
-impl BatchEnv {
+impl BatchEnv<CableEnv> {
     /// `n` envs seeded with `seeds[i]`, stepped on `threads` threads (0 = all cores).
     pub fn new(cfg: EnvConfig, seeds: &[u64], mode: Autoreset, threads: usize) -> Result<Self> {
-        if seeds.is_empty() {
-            return Err(CdprError::invalid("num_envs", "must be at least 1"));
-        }
-        let pool = build_pool(threads)?;
-        let (obs_dim, act_dim) = (cfg.obs_dim(), cfg.action_mode.dim());
         let envs = seeds
             .iter()
             .map(|&s| CableEnv::new(cfg.clone(), s))
             .collect::<Result<Vec<_>>>()?;
+        Self::from_envs(envs, mode, threads)
+    }
+}
+
+impl<E: AgentEnv + Sync> BatchEnv<E> {
+    /// A batch of `envs` (each seeded and reset already), stepped on
+    /// `threads` threads (0 = all cores).
+    pub fn from_envs(envs: Vec<E>, mode: Autoreset, threads: usize) -> Result<Self> {
+        if envs.is_empty() {
+            return Err(CdprError::invalid("num_envs", "must be at least 1"));
+        }
+        let pool = build_pool(threads)?;
+        let (obs_dim, act_dim) = (envs[0].obs_dim(), envs[0].act_dim());
         Ok(BatchEnv {
             needs_reset: vec![false; envs.len()],
             envs,
@@ -163,7 +226,7 @@ impl BatchEnv {
     pub fn periods_per_step(&self) -> u64 {
         self.envs
             .iter()
-            .map(|e| u64::from(e.cfg.periods_per_step))
+            .map(|e| u64::from(e.periods_per_step()))
             .sum()
     }
 
@@ -213,7 +276,7 @@ impl BatchEnv {
     }
 
     /// Reset every env with the same options; observations into `obs`.
-    pub fn reset(&mut self, opts: &ResetOptions, obs: &mut [f32]) -> Result<()> {
+    pub fn reset(&mut self, opts: &E::Options, obs: &mut [f32]) -> Result<()> {
         self.check_rows("obs", obs.len(), self.obs_dim)?;
         let d = self.obs_dim;
         let pool = self.live_pool()?;
@@ -236,7 +299,7 @@ impl BatchEnv {
     }
 
     /// Reset env `i` alone.
-    pub fn reset_one(&mut self, i: usize, opts: &ResetOptions, obs: &mut [f32]) -> Result<()> {
+    pub fn reset_one(&mut self, i: usize, opts: &E::Options, obs: &mut [f32]) -> Result<()> {
         let e = self
             .envs
             .get_mut(i)
@@ -277,7 +340,7 @@ impl BatchEnv {
         self.check_rows("terminated", out.terminated.len(), 1)?;
         self.check_rows("truncated", out.truncated.len(), 1)?;
         self.check_rows("has_final", out.has_final.len(), 1)?;
-        self.check_rows("info", out.info.len(), INFO_COLUMNS.len())?;
+        self.check_rows("info", out.info.len(), E::INFO_WIDTH)?;
         for (i, (e, act)) in self.envs.iter().zip(actions.chunks(a)).enumerate() {
             e.check_action(act).map_err(|err| match err {
                 CdprError::InvalidParameter { name, reason } => CdprError::InvalidParameter {
@@ -288,10 +351,10 @@ impl BatchEnv {
             })?;
         }
         let mode = self.mode;
-        let nc = INFO_COLUMNS.len();
-        let none = ResetOptions::default();
+        let nc = E::INFO_WIDTH;
+        let none = E::Options::default();
         let work =
-            |(e, needs, act, obs, fin, rew, term, trunc, has, info): Slot<'_>| -> Result<()> {
+            |(e, needs, act, obs, fin, rew, term, trunc, has, info): Slot<'_, E>| -> Result<()> {
                 *has = false;
                 if *needs {
                     e.reset(&none)?;
@@ -300,19 +363,19 @@ impl BatchEnv {
                     *rew = 0.0;
                     *term = false;
                     *trunc = false;
-                    info_row(e.last_info(), info);
+                    e.info_row(info);
                     return Ok(());
                 }
-                let (s, finished) = e.step_until(act, stop);
+                let ((reward, terminated, truncated), finished) = e.step_until(act, stop);
                 if !finished {
                     return Ok(());
                 }
                 e.observe(obs);
-                *rew = s.reward;
-                *term = s.terminated;
-                *trunc = s.truncated;
-                info_row(&s, info);
-                if s.terminated || s.truncated {
+                *rew = reward;
+                *term = terminated;
+                *trunc = truncated;
+                e.info_row(info);
+                if terminated || truncated {
                     match mode {
                         Autoreset::NextStep => *needs = true,
                         Autoreset::SameStep => {
@@ -376,8 +439,8 @@ impl BatchEnv {
 
 /// One env's share of a batched step: the env, its reset flag, its action and
 /// its rows of the output buffers.
-type Slot<'a> = (
-    &'a mut CableEnv,
+type Slot<'a, E> = (
+    &'a mut E,
     &'a mut bool,
     &'a [f64],
     &'a mut [f32],

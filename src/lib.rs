@@ -23,6 +23,8 @@ pub mod robot_file;
 pub mod sim;
 pub mod spatial;
 pub mod spatial_control;
+pub mod spatial_env;
+pub mod spatial_trajectory;
 pub mod tension;
 pub mod trajectory;
 pub mod workspace;

@@ -8,7 +8,7 @@
 //! [`RobotFile::planar_config`] turn it into the concrete models.
 
 use nalgebra::{Matrix3, SVector, Vector3};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{CdprError, Result};
 use crate::params::SimConfig;
@@ -24,7 +24,7 @@ pub const SHIPPED: [(&str, &str); 2] = [
 ];
 
 /// Planar (3 DOF: `x, y, phi`) or spatial (6 DOF: position and orientation).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Kind {
     Planar,
@@ -85,6 +85,17 @@ struct RawLimits {
     t_max: f64,
 }
 
+/// Ranges an environment draws a randomised true plant from (`[lo, hi]` each).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRandomize {
+    mass: Option<[f64; 2]>,
+    inertia_scale: Option<[f64; 2]>,
+    drum_inertia: Option<[f64; 2]>,
+    frame_scale: Option<[f64; 2]>,
+    stiffness: Option<[f64; 2]>,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFile {
@@ -93,13 +104,15 @@ struct RawFile {
     gravity: f64,
     home: RawHome,
     limits: RawLimits,
+    #[serde(default)]
+    randomize: Option<RawRandomize>,
     nominal: RawBody,
     #[serde(rename = "true")]
     truth: RawBody,
 }
 
 /// One body section, checked: per-cable values expanded to `m` entries.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Body {
     pub mass: f64,
     /// Planar: `[Iz]`; spatial: the 3 x 3 inertia, row by row.
@@ -131,8 +144,81 @@ impl Body {
     }
 }
 
+/// Uniform ranges `(lo, hi)` of a randomised true plant (the `[randomize]`
+/// section; defaults in [`Randomize::around`]): platform mass (kg), a scale
+/// of the nominal inertia, drum inertia (kg m^2), a scale of the nominal
+/// anchors' horizontal coordinates, and the cable stiffness (N/m, drawn
+/// log-uniformly).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Randomize {
+    pub mass: (f64, f64),
+    pub inertia_scale: (f64, f64),
+    pub drum_inertia: (f64, f64),
+    pub frame_scale: (f64, f64),
+    pub stiffness: (f64, f64),
+}
+
+/// Names of [`Randomize`]'s ranges, in order (the env's `plant_ranges` keys).
+pub const RANDOMIZE_NAMES: [&str; 5] = [
+    "mass",
+    "inertia_scale",
+    "drum_inertia",
+    "frame_scale",
+    "stiffness",
+];
+
+impl Randomize {
+    /// Defaults for a file without the section: mass and inertia up to 30%
+    /// above the nominal, drum inertia up to 40% above, the frame up to 10%
+    /// wider, the stiffness from a fifth to five times the true plant's.
+    pub fn around(nominal: &Body, truth: &Body) -> Self {
+        let k = truth.stiffness.iter().sum::<f64>() / truth.stiffness.len() as f64;
+        let im = nominal.drum_inertia[0];
+        Randomize {
+            mass: (nominal.mass, 1.3 * nominal.mass),
+            inertia_scale: (1.0, 1.3),
+            drum_inertia: (im, 1.4 * im),
+            frame_scale: (1.0, 1.1),
+            stiffness: (0.2 * k, 5.0 * k),
+        }
+    }
+
+    pub fn as_array(&self) -> [(f64, f64); 5] {
+        [
+            self.mass,
+            self.inertia_scale,
+            self.drum_inertia,
+            self.frame_scale,
+            self.stiffness,
+        ]
+    }
+
+    pub fn from_array(a: [(f64, f64); 5]) -> Self {
+        Randomize {
+            mass: a[0],
+            inertia_scale: a[1],
+            drum_inertia: a[2],
+            frame_scale: a[3],
+            stiffness: a[4],
+        }
+    }
+
+    /// Every range finite, positive and ordered; `what` names the source.
+    pub fn check(&self, what: &str) -> Result<()> {
+        for (name, (lo, hi)) in RANDOMIZE_NAMES.iter().zip(self.as_array()) {
+            if !(lo > 0.0 && lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(CdprError::invalid(
+                    &format!("{what}.{name}"),
+                    format!("expected finite 0 < lo <= hi, got [{lo:?}, {hi:?}]"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A checked robot file.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotFile {
     /// Where it came from (a shipped name or a path), for messages.
     pub source: String,
@@ -144,6 +230,8 @@ pub struct RobotFile {
     pub t_max: f64,
     pub nominal: Body,
     pub truth: Body,
+    /// Ranges of a randomised true plant.
+    pub randomize: Randomize,
 }
 
 impl RobotFile {
@@ -349,7 +437,23 @@ impl RobotFile {
                 ),
             ));
         }
+        let mut randomize = Randomize::around(&nominal, &truth);
+        if let Some(r) = &raw.randomize {
+            for (slot, given) in [
+                (&mut randomize.mass, r.mass),
+                (&mut randomize.inertia_scale, r.inertia_scale),
+                (&mut randomize.drum_inertia, r.drum_inertia),
+                (&mut randomize.frame_scale, r.frame_scale),
+                (&mut randomize.stiffness, r.stiffness),
+            ] {
+                if let Some([lo, hi]) = given {
+                    *slot = (lo, hi);
+                }
+            }
+        }
+        randomize.check(&field("randomize"))?;
         let file = RobotFile {
+            randomize,
             source: source.into(),
             name: raw.name,
             kind,

@@ -55,11 +55,13 @@ pub fn quat_rate(q: &Quat, w: &Vector3<f64>) -> Quat {
 
 /// A spatial robot: geometry, rigid body, drums and cables (one plant, true or
 /// nominal).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpatialRobot<const M: usize> {
     /// Anchors `A_i`, world frame (m).
+    #[serde(with = "serde_big_array::BigArray")]
     pub anchors: [Vector3<f64>; M],
     /// Attachment points `b_i`, platform frame about the centre of mass (m).
+    #[serde(with = "serde_big_array::BigArray")]
     pub attach: [Vector3<f64>; M],
     /// Platform mass (kg).
     pub m: f64,
@@ -86,7 +88,7 @@ pub struct SpatialRobot<const M: usize> {
 }
 
 /// Mechanical state.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpatialState<const M: usize> {
     /// Centre of mass (m, world).
     pub p: Vector3<f64>,
@@ -259,7 +261,7 @@ impl<const M: usize> SpatialRobot<M> {
 
 /// The simulated plant: a robot plus the cable lengths at home (the zero of the
 /// drum angles).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct SpatialPlant<const M: usize> {
     robot: SpatialRobot<M>,
     l0: SVector<f64, M>,

@@ -25,7 +25,7 @@ use crate::spatial::{self, Quat, SpatialPlant, SpatialRobot, SpatialState};
 use crate::tension;
 
 /// Gains of the spatial composite law; six-vectors are `[x, y, z, rx, ry, rz]`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpatialGains {
     /// Fast-term gain `Kv` (N m s/m), one per drum.
     pub kv: f64,
@@ -138,7 +138,7 @@ impl SpatialGains {
 }
 
 /// The laws on a spatial robot, by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum SpatialLaw {
     /// The paper's adaptive robust law with the fast term (`composite`) or
     /// without it (`adaptive_robust`).
@@ -177,7 +177,7 @@ impl SpatialLaw {
 
 /// A spatial reference: position, velocity, acceleration (world), and
 /// orientation, angular velocity and acceleration (world).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpatialReference {
     pub pos: Vector3<f64>,
     pub vel: Vector3<f64>,
@@ -238,7 +238,7 @@ pub struct SpatialOutput<const M: usize> {
 }
 
 /// One of the laws of [`SpatialLaw`] on a spatial robot.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct SpatialComposite<const M: usize> {
     model: SpatialRobot<M>,
     pub gains: SpatialGains,
@@ -252,6 +252,9 @@ pub struct SpatialComposite<const M: usize> {
     active: tension::ActiveSet,
     /// How commanded tensions are distributed over the cables.
     pub tension_method: tension::TensionMethod,
+    /// A generalised force added to `F` before the tension distribution
+    /// (drum-side units, as `F`): the env's residual action.
+    pub residual: Vector6<f64>,
 }
 
 impl<const M: usize> SpatialComposite<M> {
@@ -272,7 +275,13 @@ impl<const M: usize> SpatialComposite<M> {
             t_max,
             active: tension::ActiveSet::default(),
             tension_method: tension::TensionMethod::MinNorm,
+            residual: Vector6::zeros(),
         }
+    }
+
+    /// The controller's model of the robot.
+    pub fn model(&self) -> &SpatialRobot<M> {
+        &self.model
     }
 
     /// Torques for the measured state `m` (exact pose and rates, drum
@@ -330,7 +339,7 @@ impl<const M: usize> SpatialComposite<M> {
         let wa = rot.transpose() * w_err;
         let err = Vector6::new(p_err[0], p_err[1], p_err[2], ea[0], ea[1], ea[2]);
         let derr = Vector6::new(v_err[0], v_err[1], v_err[2], wa[0], wa[1], wa[2]);
-        let f = match self.law {
+        let mut f = match self.law {
             SpatialLaw::Adaptive { .. } => {
                 let robust = crate::control::robust_term(&g.k, &self.rho, &s, &g.eps);
                 meq_times(&xrd) + ceq_times(&xr) + neq - robust
@@ -354,6 +363,9 @@ impl<const M: usize> SpatialComposite<M> {
                     - g.pid_kd.component_mul(&derr)
             }
         };
+        if self.residual != Vector6::zeros() {
+            f += self.residual;
+        }
         // J^T u = F with u = -r t: tensions with J^T t = -F / r, in bounds.
         let w = k.jac.transpose();
         let lo = SVector::<f64, M>::repeat(self.t_min);

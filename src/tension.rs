@@ -77,7 +77,7 @@ fn supplies<const N: usize, const M: usize>(
 }
 
 /// The tension distribution a controller uses, by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum TensionMethod {
     /// [`min_norm_warm`]: the exact minimum 2-norm tensions.
     #[default]
@@ -201,7 +201,7 @@ pub fn min_norm<const N: usize, const M: usize>(
 /// The bounds active at a solution: tried first by [`min_norm_warm`], which
 /// replaces it with the new solution's (a controller keeps one across
 /// periods, where the active set seldom changes).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ActiveSet {
     len: usize,
     idx: [usize; MAX_REDUNDANCY],
