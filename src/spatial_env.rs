@@ -543,8 +543,7 @@ impl<const M: usize> SpatialEnv<M> {
         {
             return Err(bad("gain action"));
         }
-        if !self.state.is_finite()
-            || !(self.slack_time.is_finite() && self.slack_time >= 0.0)
+        if !(self.state.is_finite() && self.slack_time.is_finite() && self.slack_time >= 0.0)
             || self.steps > self.cfg.max_steps
             || !(1..=crate::sim::MAX_SUBSTEPS).contains(&self.substeps)
         {

@@ -163,7 +163,7 @@ impl SpatialTrajectory {
                 finite("trajectory.amp", amp)?;
                 finite("trajectory.freq", freq)?;
                 finite("trajectory.phase", phase)?;
-                if let Some(f) = freq.iter().find(|f| !(f.abs() <= 500.0)) {
+                if let Some(f) = freq.iter().find(|f| f.abs() > 500.0) {
                     return bad(
                         "trajectory.freq",
                         format!("must be within 500 Hz, got {f:?}"),
