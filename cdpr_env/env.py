@@ -47,6 +47,20 @@ def check_seed(seed: Any) -> int | None:
     return int(seed)
 
 
+def robot_kind(robot) -> str:
+    """``"planar"`` or ``"spatial"`` for a robot name or file (checked by the core)."""
+    from cdpr_env.robot import _spec, robot_description
+
+    return robot_description(_spec(robot))["kind"]
+
+
+def planar_robot_settings(robot, settings) -> list:
+    """A planar robot file's settings under the user's (the file's first)."""
+    from cdpr_env.robot import _spec
+
+    return [*_core.planar_settings(_spec(robot)), *_as_pairs(settings)]
+
+
 def derive_core_seed(seed: int | None) -> int:
     """The Rust stream's seed for an env seeded with ``seed``: the first draw of
     ``gymnasium.utils.seeding.np_random(seed)``. The vector env uses the same
@@ -494,6 +508,14 @@ class CableRobotEnvV1(CableRobotEnv):
     * v0: initial version.
     """
 
+    def __new__(cls, *args, robot=None, **kwargs):
+        # A spatial robot gets the spatial env (same task, its own sizes).
+        if cls is CableRobotEnvV1 and robot is not None and robot_kind(robot) == "spatial":
+            from cdpr_env.spatial_env import SpatialCableRobotEnvV1
+
+            return super().__new__(SpatialCableRobotEnvV1)
+        return super().__new__(cls)
+
     def __init__(
         self,
         action_mode: str = "gains",
@@ -518,10 +540,17 @@ class CableRobotEnvV1(CableRobotEnv):
         reset_noise_scale: float = V1_DEFAULTS["reset_noise_scale"],
         plant_ranges: dict[str, tuple[float, float]] | None = V1_DEFAULTS["plant_ranges"],
         reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
+        *,
+        robot: str | None = None,
     ):
+        base = _as_pairs({**V1_SETTINGS, **dict(_as_pairs(settings))})
+        if robot is not None:
+            # A planar robot file: its settings, then v1's, then the user's.
+            base = planar_robot_settings(robot, base)
+        self.robot = robot
         super().__init__(
             action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,
-            disturbance, render_mode, {**V1_SETTINGS, **dict(settings or {})},
+            disturbance, render_mode, base,
             v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
                             w_vibration, w_chatter, termination_penalty, reset_noise_scale,
                             plant_ranges, reference_families),

@@ -57,9 +57,10 @@ class CableRobotSB3VecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         plants, gains = self._vec.episode_plants(), self._vec.current_gains()
-        k = _core.PLANT_NAMES.index("plant.K")
+        names = self._vec.plant_names
+        k = names.index("plant.K")
         self.reset_infos = [{"time": 0.0, "gains": dict(zip(_core.GAIN_NAMES, gains[i].tolist())),
-                             "plant": dict(zip(_core.PLANT_NAMES, plants[i].tolist())),
+                             "plant": dict(zip(names, plants[i].tolist())),
                              "stiffness": float(plants[i, k])} for i in range(self.num_envs)]
         return self._vec._obs.copy()
 
@@ -72,7 +73,7 @@ class CableRobotSB3VecEnv(VecEnv):
                      v._term, v._trunc, v._info, v._final, v._has_final)
         dones = v._term | v._trunc
         infos = []
-        names = _core.INFO_COLUMNS
+        names = v.info_columns
         for i in range(self.num_envs):
             info: dict[str, Any] = {n: float(v._info[i, j]) for j, n in enumerate(names)}
             info["termination_reason"] = TERMINATION_REASONS[int(v._info[i, names.index("termination")])]

@@ -13,9 +13,10 @@ from cdpr_env import _core
 from cdpr_env._core import InvalidParameterError
 from cdpr_env.env import (
     OBS_CLIP, TERMINATION_REASONS, V1_DEFAULTS, V1_SETTINGS, check_seed, core_kwargs, derive_core_seed,
-    guard_concurrent, parse_reset_options,
+    guard_concurrent, parse_reset_options, planar_robot_settings, robot_kind,
     v1_env_settings,
 )
+from cdpr_env.simulation import _as_pairs
 
 
 class _ClosedCore:
@@ -99,12 +100,11 @@ class CableRobotVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.copy = copy
         self.render_mode = None
-        self._core = _core.CoreBatch(
-            seeds=[0] * self.num_envs, same_step=same_step, num_threads=int(num_threads),
-            **core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt,
-                          episode_seconds, obs_noise, disturbance, settings, _env_settings,
-                          controller),
-        )
+        self._core = self._make_core(
+            num_threads=num_threads, same_step=same_step, action_mode=action_mode, task=task,
+            randomize_plant=randomize_plant, stiffness=stiffness, agent_dt=agent_dt,
+            episode_seconds=episode_seconds, obs_noise=obs_noise, disturbance=disturbance,
+            settings=settings, env_settings=_env_settings, controller=controller)
         n, d, a = self.num_envs, self._core.obs_dim, self._core.act_dim
         self.single_observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (d,), np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, (a,), np.float32)
@@ -117,11 +117,25 @@ class CableRobotVectorEnv(VectorEnv):
         self._term = np.zeros(n, bool)
         self._trunc = np.zeros(n, bool)
         self._has_final = np.zeros(n, bool)
-        self._info = np.zeros((n, len(_core.INFO_COLUMNS)), np.float64)
+        self._info = np.zeros((n, len(self.info_columns)), np.float64)
         self._mask = np.ones(n, bool)
         self._reasons = np.array(TERMINATION_REASONS, dtype=object)
-        self._termination_col = _core.INFO_COLUMNS.index("termination")
+        self._termination_col = self.info_columns.index("termination")
         self._seeded = False
+
+    #: Names of the step-info columns and of the episode plant's entries.
+    info_columns = tuple(_core.INFO_COLUMNS)
+    plant_names = tuple(_core.PLANT_NAMES)
+
+    def _make_core(self, *, num_threads, same_step, action_mode, task, randomize_plant,
+                   stiffness, agent_dt, episode_seconds, obs_noise, disturbance, settings,
+                   env_settings, controller):
+        return _core.CoreBatch(
+            seeds=[0] * self.num_envs, same_step=same_step, num_threads=int(num_threads),
+            **core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt,
+                          episode_seconds, obs_noise, disturbance, settings, env_settings,
+                          controller),
+        )
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
         # Checked before anything moves: seeds, then options.
@@ -135,8 +149,8 @@ class CableRobotVectorEnv(VectorEnv):
         plants = self.episode_plants()
         info = {"time": np.zeros(self.num_envs), "gains": self._dict_of_columns(
                     _core.GAIN_NAMES, self.current_gains()),
-                "plant": self._dict_of_columns(_core.PLANT_NAMES, plants),
-                "stiffness": plants[:, _core.PLANT_NAMES.index("plant.K")].copy()}
+                "plant": self._dict_of_columns(self.plant_names, plants),
+                "stiffness": plants[:, self.plant_names.index("plant.K")].copy()}
         return self._out(self._obs), self._masked(info)
 
     def _dict_of_columns(self, names, mat: np.ndarray) -> dict[str, Any]:
@@ -147,9 +161,10 @@ class CableRobotVectorEnv(VectorEnv):
         return info
 
     def episode_plants(self) -> np.ndarray:
-        """``(num_envs, 6)``: each sub-env's simulated plant this episode, in
-        the order of ``_core.PLANT_NAMES`` (kg, kg m^2, kg m^2, m, m, N/m)."""
-        out = np.zeros((self.num_envs, len(_core.PLANT_NAMES)))
+        """``(num_envs, k)``: each sub-env's simulated plant this episode, in
+        the order of ``plant_names`` (planar: ``_core.PLANT_NAMES``, kg, kg m^2,
+        kg m^2, m, m, N/m; spatial: ``_core.SPATIAL_PLANT_NAMES``)."""
+        out = np.zeros((self.num_envs, len(self.plant_names)))
         self._core.episode_plants(out)
         return out
 
@@ -175,7 +190,7 @@ class CableRobotVectorEnv(VectorEnv):
                          self._info, self._final, self._has_final)
         infos: dict[str, Any] = {}
         gains: dict[str, Any] = {}
-        for j, name in enumerate(_core.INFO_COLUMNS):
+        for j, name in enumerate(self.info_columns):
             infos[name] = self._info[:, j].copy() if self.copy else self._info[:, j]
             if name.startswith("gain_"):
                 gains[name[5:]] = infos[name]
@@ -196,7 +211,13 @@ class CableRobotVectorEnv(VectorEnv):
 
 class CableRobotVectorEnvV1(CableRobotVectorEnv):
     """``num_envs`` copies of :class:`cdpr_env.env.CableRobotEnvV1` stepped
-    together in Rust (same arguments and defaults; see that docstring)."""
+    together in Rust (same arguments and defaults; see that docstring). With a
+    spatial ``robot`` this is a :class:`SpatialCableRobotVectorEnvV1`."""
+
+    def __new__(cls, *args, robot=None, **kwargs):
+        if cls is CableRobotVectorEnvV1 and robot is not None and robot_kind(robot) == "spatial":
+            return super().__new__(SpatialCableRobotVectorEnvV1)
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -228,17 +249,93 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
         reset_noise_scale: float = V1_DEFAULTS["reset_noise_scale"],
         plant_ranges: dict[str, tuple[float, float]] | None = V1_DEFAULTS["plant_ranges"],
         reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
+        robot: str | None = None,
     ):
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
+        base = _as_pairs({**V1_SETTINGS, **dict(_as_pairs(settings))})
+        if robot is not None:
+            base = planar_robot_settings(robot, base)
+        self.robot = robot
+        settings = base
         super().__init__(
             num_envs, num_threads=num_threads, copy=copy, action_mode=action_mode, task=task,
             randomize_plant=randomize_plant, stiffness=stiffness, agent_dt=agent_dt,
             episode_seconds=episode_seconds, obs_noise=obs_noise, disturbance=disturbance,
-            settings={**V1_SETTINGS, **dict(settings or {})}, render_mode=render_mode,
+            settings=settings, render_mode=render_mode,
             same_step=same_step,
             _env_settings=v1_env_settings(certified, stiffness_range, w_tension, w_overload,
                                           t_max, w_vibration, w_chatter, termination_penalty,
                                           reset_noise_scale, plant_ranges, reference_families),
             controller=controller,
         )
+
+
+class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
+    """``num_envs`` copies of :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1`
+    (``CableRobot-v1`` on a spatial robot; same arguments and defaults)
+    stepped together in Rust. Infos as the planar vector env's, with the
+    columns of ``_core.SPATIAL_INFO_COLUMNS`` and the plant entries of
+    ``_core.SPATIAL_PLANT_NAMES``."""
+
+    info_columns = tuple(_core.SPATIAL_INFO_COLUMNS)
+    plant_names = tuple(_core.SPATIAL_PLANT_NAMES)
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        num_threads: int = 0,
+        copy: bool = True,
+        action_mode: str = "gains",
+        task: str = "random",
+        randomize_plant: bool = True,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 20.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: dict[str, Any] | None = None,
+        render_mode: str | None = None,
+        same_step: bool = False,
+        certified: bool = False,
+        stiffness_range: tuple[float, float] | None = None,
+        w_tension: float = V1_DEFAULTS["w_tension"],
+        w_overload: float = V1_DEFAULTS["w_overload"],
+        t_max: float | None = None,
+        w_vibration: float = V1_DEFAULTS["w_vibration"],
+        w_chatter: float = V1_DEFAULTS["w_chatter"],
+        termination_penalty: float = V1_DEFAULTS["termination_penalty"],
+        max_episode_steps: int | None = None,
+        controller: str = "composite",
+        reset_noise_scale: float = V1_DEFAULTS["reset_noise_scale"],
+        plant_ranges: dict[str, tuple[float, float]] | None = None,
+        reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
+        robot: str = "ipanema2",
+        tension_method: str = "min_norm",
+    ):
+        from cdpr_env.robot import _spec
+        from cdpr_env.spatial_env import spatial_env_settings
+
+        self.robot, self._tension_method = _spec(robot), tension_method
+        CableRobotVectorEnv.__init__(
+            self, num_envs, num_threads=num_threads, copy=copy, action_mode=action_mode,
+            task=task, randomize_plant=randomize_plant, stiffness=stiffness, agent_dt=agent_dt,
+            episode_seconds=episode_seconds, obs_noise=obs_noise, disturbance=disturbance,
+            settings=settings, render_mode=render_mode, same_step=same_step,
+            _env_settings=spatial_env_settings(
+                certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
+                w_chatter, termination_penalty, reset_noise_scale, plant_ranges,
+                reference_families),
+            controller=controller,
+        )
+
+    def _make_core(self, *, num_threads, same_step, action_mode, task, randomize_plant,
+                   stiffness, agent_dt, episode_seconds, obs_noise, disturbance, settings,
+                   env_settings, controller):
+        from cdpr_env.spatial_env import spatial_vector_core
+
+        return spatial_vector_core(self.num_envs, num_threads, same_step, self.robot,
+                                   action_mode, task, randomize_plant, stiffness, agent_dt,
+                                   episode_seconds, obs_noise, disturbance, settings,
+                                   env_settings, controller, self._tension_method)

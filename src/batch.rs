@@ -86,12 +86,17 @@ pub struct OwnedBuffers {
 impl OwnedBuffers {
     /// Buffers for `n` envs with observations of length `obs_dim`.
     pub fn new(n: usize, obs_dim: usize) -> Self {
+        Self::with_info(n, obs_dim, INFO_COLUMNS.len())
+    }
+
+    /// As [`Self::new`], with info rows of `info_width` columns.
+    pub fn with_info(n: usize, obs_dim: usize, info_width: usize) -> Self {
         OwnedBuffers {
             obs: vec![0.0; n * obs_dim],
             reward: vec![0.0; n],
             terminated: vec![false; n],
             truncated: vec![false; n],
-            info: vec![0.0; n * INFO_COLUMNS.len()],
+            info: vec![0.0; n * info_width],
             final_obs: vec![0.0; n * obs_dim],
             has_final: vec![false; n],
         }

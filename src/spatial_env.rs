@@ -251,6 +251,22 @@ impl SpatialEnvConfig {
                 }
                 self.plant_ranges = Randomize::from_array(a);
             }
+            _ if name.starts_with("env.plant_range.") => {
+                let key = &name["env.plant_range.".len()..];
+                let j = crate::robot_file::RANDOMIZE_NAMES
+                    .iter()
+                    .position(|n| *n == key)
+                    .ok_or_else(|| CdprError::UnknownParameter {
+                        name: format!("plant_ranges['{key}']"),
+                        known: crate::robot_file::RANDOMIZE_NAMES.join(", "),
+                    })?;
+                let mut a = self.plant_ranges.as_array();
+                match v {
+                    [lo, hi] => a[j] = (*lo, *hi),
+                    _ => return Err(wrong("2 (lo, hi)")),
+                }
+                self.plant_ranges = Randomize::from_array(a);
+            }
             "env.reference_families" => {
                 if v.len() != 3 {
                     return Err(wrong("3 (circle, lissajous, minjerk flags)"));
@@ -271,6 +287,11 @@ impl SpatialEnvConfig {
             }
         }
         Ok(())
+    }
+
+    fn cfg_frame_scale_too_small(&self) -> bool {
+        let (lo, hi) = self.plant_ranges.frame_scale;
+        lo < 0.5 || hi > 2.0
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -370,6 +391,12 @@ impl SpatialEnvConfig {
             ));
         }
         self.plant_ranges.check("plant_ranges")?;
+        if self.cfg_frame_scale_too_small() {
+            return Err(CdprError::invalid(
+                "plant_ranges.frame_scale",
+                "must be in [0.5, 2]: the anchors scale about the frame's centre",
+            ));
+        }
         let (klo, khi) = self.plant_ranges.stiffness;
         if klo < 1.0 || khi > 1e9 {
             return Err(CdprError::invalid(

@@ -1,6 +1,7 @@
 //! Thin PyO3 binding: extract inputs, release the GIL for the work, wrap outputs.
 
 mod robot;
+mod spatial_env;
 
 use crate::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
 use crate::control::ControllerKind;
@@ -385,6 +386,121 @@ fn reset_options(
     })
 }
 
+/// A batched step's output arrays, in the order `step` takes them.
+pub(crate) type StepArrays<'a> = (
+    PyReadwriteArray2<'a, f32>,
+    PyReadwriteArray1<'a, f64>,
+    PyReadwriteArray1<'a, bool>,
+    PyReadwriteArray1<'a, bool>,
+    PyReadwriteArray2<'a, f64>,
+    PyReadwriteArray2<'a, f32>,
+    PyReadwriteArray1<'a, bool>,
+);
+
+/// One batched step of any batch into the caller's arrays. The actions are
+/// copied into `store` before the GIL is released: another Python thread may
+/// write into that array while the workers run (kept between calls, so the
+/// copy allocates nothing after the first step).
+pub(crate) fn batch_step<E: crate::batch::AgentEnv + Sync>(
+    py: Python<'_>,
+    b: &mut BatchEnv<E>,
+    store: &mut Vec<f64>,
+    actions: PyReadonlyArray2<'_, f64>,
+    arrays: StepArrays<'_>,
+) -> PyResult<()> {
+    let (
+        mut obs,
+        mut reward,
+        mut terminated,
+        mut truncated,
+        mut info,
+        mut final_obs,
+        mut has_final,
+    ) = arrays;
+    let a = actions.as_slice().map_err(|_| not_contiguous("actions"))?;
+    store.clear();
+    store.extend_from_slice(a);
+    let out = StepBuffers {
+        obs: obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?,
+        reward: reward
+            .as_slice_mut()
+            .map_err(|_| not_contiguous("reward"))?,
+        terminated: terminated
+            .as_slice_mut()
+            .map_err(|_| not_contiguous("terminated"))?,
+        truncated: truncated
+            .as_slice_mut()
+            .map_err(|_| not_contiguous("truncated"))?,
+        info: info.as_slice_mut().map_err(|_| not_contiguous("info"))?,
+        final_obs: final_obs
+            .as_slice_mut()
+            .map_err(|_| not_contiguous("final_obs"))?,
+        has_final: has_final
+            .as_slice_mut()
+            .map_err(|_| not_contiguous("has_final"))?,
+    };
+    let a = &*store;
+    if b.periods_per_step() < WATCHED_STEP_PERIODS {
+        return py.detach(|| b.step(a, out)).map_err(to_py);
+    }
+    // A long step runs on a helper thread while this one looks for
+    // Ctrl-C every 20 ms, so that an interrupt stops it within a fraction
+    // of a second (the envs are then to be reset).
+    let stop = AtomicBool::new(false);
+    let mut signal: Option<PyErr> = None;
+    let done = py.detach(|| {
+        std::thread::scope(|scope| {
+            let h = scope.spawn(|| b.step_until(a, out, &stop));
+            while !h.is_finished() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+                if signal.is_none() {
+                    if let Err(e) = Python::attach(|py| py.check_signals()) {
+                        signal = Some(e);
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+            h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
+        })
+    });
+    match (signal, done) {
+        (Some(e), _) => Err(e),
+        (None, r) => r.map(|_| ()).map_err(to_py),
+    }
+}
+
+/// `steps` batched steps with zero actions into internal buffers; wall
+/// seconds. The GIL is taken back every few steps (outside the timed part)
+/// so that Ctrl-C stops a long run.
+pub(crate) fn batch_bench<E: crate::batch::AgentEnv + Sync>(
+    py: Python<'_>,
+    b: &mut BatchEnv<E>,
+    steps: usize,
+) -> PyResult<f64> {
+    let (n, (d, a)) = (b.len(), b.dims());
+    let mut out = crate::batch::OwnedBuffers::with_info(n, d, E::INFO_WIDTH);
+    let act = vec![0.0; n * a];
+    // About 2e5 env-steps between signal checks.
+    let chunk = (200_000 / n.max(1)).max(1);
+    let mut total = 0.0;
+    let mut done = 0;
+    while done < steps {
+        let k = chunk.min(steps - done);
+        total += py
+            .detach(|| {
+                let t0 = std::time::Instant::now();
+                for _ in 0..k {
+                    b.step(&act, out.views())?;
+                }
+                Ok(t0.elapsed().as_secs_f64())
+            })
+            .map_err(to_py)?;
+        py.check_signals()?;
+        done += k;
+    }
+    Ok(total)
+}
+
 /// One RL environment (the closed loop plus the task); see `cdpr_env.env`.
 #[pyclass(module = "cdpr_env._core")]
 #[derive(Clone)]
@@ -766,93 +882,29 @@ impl CoreBatch {
         &mut self,
         py: Python<'_>,
         actions: PyReadonlyArray2<'_, f64>,
-        mut obs: PyReadwriteArray2<'_, f32>,
-        mut reward: PyReadwriteArray1<'_, f64>,
-        mut terminated: PyReadwriteArray1<'_, bool>,
-        mut truncated: PyReadwriteArray1<'_, bool>,
-        mut info: PyReadwriteArray2<'_, f64>,
-        mut final_obs: PyReadwriteArray2<'_, f32>,
-        mut has_final: PyReadwriteArray1<'_, bool>,
+        obs: PyReadwriteArray2<'_, f32>,
+        reward: PyReadwriteArray1<'_, f64>,
+        terminated: PyReadwriteArray1<'_, bool>,
+        truncated: PyReadwriteArray1<'_, bool>,
+        info: PyReadwriteArray2<'_, f64>,
+        final_obs: PyReadwriteArray2<'_, f32>,
+        has_final: PyReadwriteArray1<'_, bool>,
     ) -> PyResult<()> {
-        let a = actions.as_slice().map_err(|_| not_contiguous("actions"))?;
-        self.actions.clear();
-        self.actions.extend_from_slice(a);
-        let out = StepBuffers {
-            obs: obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?,
-            reward: reward
-                .as_slice_mut()
-                .map_err(|_| not_contiguous("reward"))?,
-            terminated: terminated
-                .as_slice_mut()
-                .map_err(|_| not_contiguous("terminated"))?,
-            truncated: truncated
-                .as_slice_mut()
-                .map_err(|_| not_contiguous("truncated"))?,
-            info: info.as_slice_mut().map_err(|_| not_contiguous("info"))?,
-            final_obs: final_obs
-                .as_slice_mut()
-                .map_err(|_| not_contiguous("final_obs"))?,
-            has_final: has_final
-                .as_slice_mut()
-                .map_err(|_| not_contiguous("has_final"))?,
-        };
-        let (b, a) = (&mut self.b, &self.actions);
-        if b.periods_per_step() < WATCHED_STEP_PERIODS {
-            return py.detach(|| b.step(a, out)).map_err(to_py);
-        }
-        // A long step runs on a helper thread while this one looks for
-        // Ctrl-C every 20 ms, so that an interrupt stops it within a fraction
-        // of a second (the envs are then to be reset).
-        let stop = AtomicBool::new(false);
-        let mut signal: Option<PyErr> = None;
-        let done = py.detach(|| {
-            std::thread::scope(|scope| {
-                let h = scope.spawn(|| b.step_until(a, out, &stop));
-                while !h.is_finished() {
-                    std::thread::sleep(std::time::Duration::from_millis(20));
-                    if signal.is_none() {
-                        if let Err(e) = Python::attach(|py| py.check_signals()) {
-                            signal = Some(e);
-                            stop.store(true, Ordering::Relaxed);
-                        }
-                    }
-                }
-                h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
-            })
-        });
-        match (signal, done) {
-            (Some(e), _) => Err(e),
-            (None, r) => r.map(|_| ()).map_err(to_py),
-        }
+        batch_step(
+            py,
+            &mut self.b,
+            &mut self.actions,
+            actions,
+            (
+                obs, reward, terminated, truncated, info, final_obs, has_final,
+            ),
+        )
     }
 
     /// Benchmark helper: `steps` batched steps with zero actions, entirely in
-    /// Rust into internal buffers; wall seconds. The GIL is taken back every
-    /// few steps (outside the timed part) so that Ctrl-C stops a long run.
+    /// Rust into internal buffers; wall seconds.
     fn _bench(&mut self, py: Python<'_>, steps: usize) -> PyResult<f64> {
-        let b = &mut self.b;
-        let (n, (d, a)) = (b.len(), b.dims());
-        let mut out = crate::batch::OwnedBuffers::new(n, d);
-        let act = vec![0.0; n * a];
-        // About 2e5 env-steps between signal checks.
-        let chunk = (200_000 / n.max(1)).max(1);
-        let mut total = 0.0;
-        let mut done = 0;
-        while done < steps {
-            let k = chunk.min(steps - done);
-            total += py
-                .detach(|| {
-                    let t0 = std::time::Instant::now();
-                    for _ in 0..k {
-                        b.step(&act, out.views())?;
-                    }
-                    Ok(t0.elapsed().as_secs_f64())
-                })
-                .map_err(to_py)?;
-            py.check_signals()?;
-            done += k;
-        }
-        Ok(total)
+        batch_bench(py, &mut self.b, steps)
     }
 
     /// Every sub-env's episode plant, `(n, 6)` in the order of
@@ -929,6 +981,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(robot::spatial_parameter_names, m)?)?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
+    spatial_env::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("INFO_COLUMNS", INFO_COLUMNS.to_vec())?;
     m.add("GAIN_NAMES", GAIN_NAMES.to_vec())?;

@@ -1,0 +1,257 @@
+"""``CableRobot-v1`` on a spatial robot (``robot="ipanema2"`` or a spatial
+robot file): the planar env's task and conventions, with observation and
+action sizes that follow from the robot's 6 DOF and ``m`` cables.
+
+Made by ``gymnasium.make("cdpr_env/CableRobot-v1", robot=...)``,
+``CableRobotEnvV1(robot=...)`` or ``CableRobotVectorEnvV1(n, robot=...)``,
+which return the classes here when the robot is spatial.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from gymnasium import spaces
+
+from cdpr_env import _core
+from cdpr_env._core import InvalidParameterError
+from cdpr_env.env import OBS_CLIP, V1_DEFAULTS, CableRobotEnvV1, core_kwargs
+
+
+def observation_names(m: int, action_mode: str = "gains") -> list[str]:
+    """Names of the observation entries, in order, for ``m`` cables."""
+    ax = ["x", "y", "z", "rx", "ry", "rz"]
+    names = [f"error_{a}" for a in ax] + [f"rate_{a}" for a in ax] + [f"surface_{a}" for a in ax]
+    names += [f"log_rho_{a}" for a in ax] + [f"tension_{i + 1}" for i in range(m)]
+    names += [f"stretch_rate_{i + 1}" for i in range(m)]
+    names += [f"ref_{a}" for a in ax] + [f"ref_v{a}" for a in ["x", "y", "z"]]
+    names += [f"ref_w{a}" for a in ["x", "y", "z"]] + ["log10_K_ratio", "phase"]
+    if action_mode == "gains":
+        names += [f"gain_action_{g}" for g in _core.GAIN_NAMES]
+    return names
+
+
+def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
+                         w_chatter, termination_penalty, reset_noise_scale, plant_ranges,
+                         reference_families) -> list[tuple[str, list[float]]]:
+    """The v1 arguments of a spatial env as the core's ``env.*`` settings."""
+    from cdpr_env.env import v1_env_settings
+
+    out = v1_env_settings(certified, stiffness_range, w_tension, w_overload,
+                          300.0 if t_max is None else t_max, w_vibration, w_chatter,
+                          termination_penalty, reset_noise_scale, None, reference_families)
+    if t_max is None:
+        out = [(n, v) for n, v in out if n != "env.t_max"]
+    if plant_ranges is not None:
+        if not isinstance(plant_ranges, dict):
+            raise InvalidParameterError(
+                "invalid value for parameter 'plant_ranges': expected {name: (low, high)}, "
+                f"got {plant_ranges!r}")
+        unknown = [k for k in plant_ranges if k not in _core.RANDOMIZE_NAMES]
+        if unknown:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'plant_ranges': unknown name {unknown[0]!r} "
+                f"(a spatial robot takes some of {list(_core.RANDOMIZE_NAMES)})")
+        for key, pair in plant_ranges.items():
+            vals = list(pair) if isinstance(pair, (list, tuple, np.ndarray)) else [pair]
+            if len(vals) != 2:
+                raise InvalidParameterError(
+                    f"invalid value for parameter 'plant_ranges[{key!r}]': expected (low, high), got {pair!r}")
+            try:
+                lo, hi = float(vals[0]), float(vals[1])
+            except (TypeError, ValueError):
+                raise InvalidParameterError(
+                    f"invalid value for parameter 'plant_ranges[{key!r}]': expected numbers, got {pair!r}"
+                ) from None
+            out.append((f"env.plant_range.{key}", [lo, hi]))
+    return out
+
+
+def spatial_core_kwargs(robot, action_mode, task, randomize_plant, stiffness, agent_dt,
+                        episode_seconds, obs_noise, disturbance, settings, env_settings,
+                        controller, tension_method) -> dict[str, Any]:
+    kw = core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
+                     obs_noise, disturbance, settings, env_settings, controller)
+    return dict(robot=str(robot), tension_method=str(tension_method), **kw)
+
+
+class SpatialCableRobotEnvV1(CableRobotEnvV1):
+    """
+    ## Description
+
+    ``CableRobot-v1`` on a spatial robot: a 6-DOF platform on ``m`` elastic
+    cables (8 for the shipped ``ipanema2``) wound on motor drums tracks a
+    reference under the spatial composite law (docs/spatial_mode.md): the
+    adaptive robust sliding-mode law on the pose error (position, and the
+    rotation vector of ``R R_d^T``), the tension distribution as its
+    internal-force step (every commanded tension in ``[t_min, t_max]`` of the
+    robot file), and the fast term ``Kv (L1dot - L2dot)``. One env step is
+    ``agent_dt`` (20 ms) of the 1 kHz loop. The agent schedules the law's
+    gains or adds a bounded generalised-force residual; no action removes the
+    fast term or the tension distribution.
+
+    ## Action Space
+
+    ``action_mode="gains"``: ``Box(-1, 1, (5,), float32)``, log-scale
+    multipliers of ``Lambda, k, eps, Gamma, Kv`` (every axis alike) at
+    ``x/ 3, 4, 4, 10, 3`` around the robot's default gains (``ipanema2``:
+    ``Lambda = 10``, ``k = (2, 2, 2, 1, 1, 1)``, ``eps = (0.05 x3, 0.1 x3)``,
+    ``Gamma = (0.25 x3, 0.05 x3)``, ``Kv = 70``), rate-limited to 0.2 per
+    step, with ``Kv >= 1.05 Im``; ``rho`` bounded in ``[1e-3, 5]``. The zero
+    action is the core's composite run bit for bit.
+
+    ``action_mode="residual"``: ``Box(-1, 1, (6,), float32)``, a generalised
+    force ``a * (1, 1, 1, 0.1, 0.1, 0.1)`` (drum-side units of ``F``: N m,
+    and N m per rad for the moments) added to ``F`` before the tension
+    distribution.
+
+    **Certified set**: none is derived for spatial robots yet, so
+    ``certified`` defaults to ``False`` here (``True`` is refused). What the
+    falsification suite measured on the action box is in
+    ``docs/spatial_env.md``.
+
+    ## Observation Space
+
+    ``Box(-10, 10, (38 + 2 m,), float32)`` (``+ 5`` in gains mode: 59 for
+    ``ipanema2``), every entry squashed by ``10 tanh(x / 10)``
+    (``observation_names(m)`` lists them):
+
+    | Entries | Observation | Scale |
+    |---------|-------------|-------|
+    | 0-5 | pose error: ``p - p_d`` and the rotation vector of ``R R_d^T`` (world) | 1 cm, 0.01 rad |
+    | 6-11 | its rate: ``v - v_d``, ``R omega - omega_d`` (world) | 0.1 m/s, 0.1 rad/s |
+    | 12-17 | sliding surface ``rate + Lambda error`` (world) | 0.1 |
+    | 18-23 | ``ln(rho)`` | 5 |
+    | 24 .. 23+m | cable tensions | 300 N |
+    | next m | cable stretch rates ``L1dot - L2dot`` (as the controller estimates them) | 10 cm/s |
+    | next 6 | reference at the next step: position offset from home, rotation vector | 1 m, 1 rad |
+    | next 6 | its linear and angular velocity (world) | 1 m/s, 1 rad/s |
+    | next 2 | ``log10(K / K_file)`` of the episode's stiffness, phase ``t / episode_seconds`` | 1 |
+    | last 5 | gains mode only: the gain action in force | 1 |
+
+    ## Rewards
+
+    As the planar v1, with ``reward_tracking = -mean(|e_p| / 1 cm + |e_R| /
+    0.1 rad)``; ``t_min`` is the robot file's, ``t_max`` (overload cost)
+    defaults to the robot file's. ``info`` has the terms, ``min_tension``,
+    ``max_tension``, ``mse_x``, ``mse_y``, ``mse_z`` (m^2), ``mse_rot``
+    (squared orientation error angle, rad^2) and ``gains``.
+
+    ## Starting State and Episode End
+
+    At rest at home, balanced with the smallest tension at ``t_min``
+    (``reset_noise_scale``: position and rotation vector drawn within +-
+    that). Terminated on divergence (non-finite state, the centre of mass
+    outside the anchors' box, a rotation beyond pi/2), a cable slack for
+    50 ms, or the centre of mass within ``workspace_margin`` of the anchors'
+    box; truncated after ``episode_seconds``.
+
+    ## Tasks and randomisation
+
+    ``task="case_s"``: the Case S reference (docs/spatial_mode.md);
+    ``task="random"``: circles, Lissajous curves (in all six coordinates)
+    and minimum-jerk moves (position and ZYX orientation), each kept only if
+    every pose sampled along the episode is held by tensions in ``[t_min,
+    t_max / 2]`` against gravity plus the reference's inertial force, 0.5 m
+    inside the anchors' box. ``randomize_plant=True`` draws the true plant
+    from the robot file's ``[randomize]`` ranges (``plant_ranges`` overrides
+    some: ``mass``, ``inertia_scale``, ``drum_inertia``, ``frame_scale``,
+    ``stiffness``; ``stiffness_range`` is the last). ``reset(options=...)``
+    takes ``task``, ``trajectory`` (``"case_s"`` or ``{"name": "circle" |
+    "lissajous" | "minjerk" | "setpoint", params}``), ``stiffness`` and
+    ``plant`` (``plant.*`` settings).
+
+    ## Arguments
+
+    Those of :class:`cdpr_env.env.CableRobotEnvV1` (``disturbance`` must be
+    0), plus ``robot`` and ``tension_method`` (``"min_norm"`` or
+    ``"closed_form"``); ``settings`` takes the spatial names
+    (``cdpr_env.robot`` docs: ``plant.*``, ``model.*``, ``ctrl.*``).
+
+    ## Version History
+
+    * v1: first version on spatial robots.
+    """
+
+    def __init__(
+        self,
+        action_mode: str = "gains",
+        task: str = "random",
+        randomize_plant: bool = True,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 20.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        render_mode: str | None = None,
+        settings: dict[str, Any] | None = None,
+        certified: bool = False,
+        stiffness_range: tuple[float, float] | None = None,
+        w_tension: float = V1_DEFAULTS["w_tension"],
+        w_overload: float = V1_DEFAULTS["w_overload"],
+        t_max: float | None = None,
+        w_vibration: float = V1_DEFAULTS["w_vibration"],
+        w_chatter: float = V1_DEFAULTS["w_chatter"],
+        termination_penalty: float = V1_DEFAULTS["termination_penalty"],
+        controller: str = "composite",
+        reset_noise_scale: float = V1_DEFAULTS["reset_noise_scale"],
+        plant_ranges: dict[str, tuple[float, float]] | None = None,
+        reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
+        *,
+        robot: str = "ipanema2",
+        tension_method: str = "min_norm",
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'render_mode': {render_mode!r} "
+                f"(expected None or one of {self.metadata['render_modes']})")
+        from cdpr_env.robot import _spec, robot_description
+
+        self.robot = _spec(robot)
+        self.render_mode = render_mode
+        env_settings = spatial_env_settings(
+            certified, stiffness_range, w_tension, w_overload, t_max, w_vibration, w_chatter,
+            termination_penalty, reset_noise_scale, plant_ranges, reference_families)
+        self._core = _core.CoreSpatialEnv(**spatial_core_kwargs(
+            self.robot, action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
+            obs_noise, disturbance, settings, env_settings, controller, tension_method))
+        self.controller = controller
+        self.action_mode, self.task, self.agent_dt = action_mode, task, float(agent_dt)
+        self.dt = self.agent_dt
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.agent_dt))}
+        self.max_episode_steps = self._core.max_steps
+        self.cables = self._core.cables
+        self.action_space = spaces.Box(-1.0, 1.0, (self._core.act_dim,), np.float32)
+        self._act_shape = self.action_space.shape
+        self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self._core.obs_dim,), np.float32)
+        self._seeded = False
+        self._figure = None
+        self._attach = robot_description(self.robot)["true"]["attach"]
+
+    def state(self) -> np.ndarray:
+        """Plant state ``[p (3), quat (4), v (3), omega_body (3), q (m), qd (m)]``."""
+        return self._core.state()
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from cdpr_env.video import spatial_frame
+
+        anchors, _, tension = self._core.frame()
+        s = self._core.state()
+        horizon = np.linspace(0.0, self.max_episode_steps * self.agent_dt, 400)
+        ref = self._core.reference(np.ascontiguousarray(horizon))
+        return spatial_frame(anchors, s[:7], self._attach, tension, reference=ref,
+                             t=self._core.time(), tension_scale=_core.robot_description(
+                                 self.robot)["t_max"] / 4.0)
+
+
+def spatial_vector_core(num_envs, num_threads, same_step, robot, action_mode, task,
+                        randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,
+                        disturbance, settings, env_settings, controller, tension_method):
+    return _core.CoreSpatialBatch(
+        seeds=[0] * num_envs, same_step=same_step, num_threads=int(num_threads),
+        **spatial_core_kwargs(robot, action_mode, task, randomize_plant, stiffness, agent_dt,
+                              episode_seconds, obs_noise, disturbance, settings, env_settings,
+                              controller, tension_method))
+

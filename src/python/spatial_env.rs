@@ -1,0 +1,613 @@
+//! Bindings of the spatial RL env (`cdpr_env.spatial_env`): one env and a batch.
+
+use super::{batch_bench, batch_step, not_contiguous, to_py, CdprError, InvalidParameterError};
+use crate::batch::{Autoreset, BatchEnv};
+use crate::env::ActionMode;
+use crate::error::CdprError as CoreError;
+use crate::spatial_control::SpatialLaw;
+use crate::spatial_env::{
+    AnySpatialEnv, SpatialEnvConfig, SpatialResetOptions, SpatialTask, CONTROL_DT,
+    SPATIAL_INFO_COLUMNS, SPATIAL_PLANT_NAMES,
+};
+use crate::spatial_trajectory::SpatialTrajectory;
+use crate::tension::TensionMethod;
+use numpy::ndarray::Array2;
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray1,
+    PyReadwriteArray2,
+};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyString};
+use std::collections::HashMap;
+
+/// Constructor arguments as one config, shared by the single env and the batch.
+#[allow(clippy::too_many_arguments)]
+fn config(
+    robot: &str,
+    action_mode: &str,
+    task: &str,
+    randomize_plant: bool,
+    stiffness: Option<f64>,
+    agent_dt: f64,
+    episode_seconds: f64,
+    obs_noise: f64,
+    disturbance: f64,
+    settings: &[(String, Vec<f64>)],
+    env_settings: &[(String, Vec<f64>)],
+    controller: &str,
+    tension_method: &str,
+) -> PyResult<SpatialEnvConfig> {
+    let file = super::robot::load(robot)?;
+    let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
+    let task = SpatialTask::from_name(task).map_err(to_py)?;
+    let mut cfg = SpatialEnvConfig::v1(file, mode, task).map_err(to_py)?;
+    cfg.controller = SpatialLaw::from_name(controller).map_err(to_py)?;
+    cfg.tension_method = TensionMethod::from_name(tension_method).ok_or_else(|| {
+        to_py(CoreError::UnknownChoice {
+            what: "tension_method".into(),
+            name: tension_method.into(),
+            expected: crate::tension::TENSION_METHOD_NAMES.into(),
+        })
+    })?;
+    if disturbance != 0.0 {
+        return Err(InvalidParameterError::new_err(format!(
+            "invalid value for parameter 'disturbance': spatial robots take no external \
+             disturbance yet (got {disturbance:?}; pass 0)"
+        )));
+    }
+    for (name, v) in settings {
+        cfg.set_robot(name, v).map_err(to_py)?;
+    }
+    let whole = |name: &str, x: f64, unit: f64| -> PyResult<u32> {
+        let ratio = x / unit;
+        if !(x > 0.0 && x.is_finite())
+            || (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0)
+            || ratio.round() < 1.0
+            || ratio > 1e9
+        {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter '{name}': must be a positive whole multiple of {unit} s, got {x:?}"
+            )));
+        }
+        Ok(ratio.round() as u32)
+    };
+    cfg.periods_per_step = whole("agent_dt", agent_dt, CONTROL_DT)?;
+    cfg.max_steps = whole(
+        "episode_seconds",
+        episode_seconds,
+        cfg.periods_per_step as f64 * CONTROL_DT,
+    )?;
+    cfg.randomize_plant = randomize_plant;
+    cfg.stiffness = stiffness;
+    cfg.obs_noise = obs_noise;
+    for (name, v) in env_settings {
+        cfg.set(name, v).map_err(to_py)?;
+    }
+    cfg.validate().map_err(to_py)?;
+    Ok(cfg)
+}
+
+fn vec_of<const N: usize>(
+    params: &HashMap<String, Vec<f64>>,
+    key: &str,
+    default: Option<[f64; N]>,
+) -> PyResult<[f64; N]> {
+    match (params.get(key), default) {
+        (Some(v), _) if v.len() == N => Ok(std::array::from_fn(|i| v[i])),
+        (Some(v), _) if v.len() == 1 => Ok([v[0]; N]),
+        (Some(v), _) => Err(InvalidParameterError::new_err(format!(
+            "invalid value for parameter 'trajectory.{key}': expected 1 or {N} values, got {}",
+            v.len()
+        ))),
+        (None, Some(d)) => Ok(d),
+        (None, None) => Err(InvalidParameterError::new_err(format!(
+            "invalid value for parameter 'trajectory.{key}': missing"
+        ))),
+    }
+}
+
+/// A spatial reference by name and parameters (see `SpatialTrajectory`).
+fn trajectory(name: &str, params: &HashMap<String, Vec<f64>>) -> PyResult<SpatialTrajectory> {
+    let known: &[&str] = match name {
+        "case_s" => &[],
+        "setpoint" => &["pose"],
+        "circle" => &["centre", "radius", "period", "phase"],
+        "lissajous" => &["centre", "amp", "freq", "phase"],
+        "minjerk" => &["start", "goal", "t0", "duration"],
+        _ => {
+            return Err(to_py(CoreError::UnknownChoice {
+                what: "trajectory".into(),
+                name: name.into(),
+                expected: "case_s, setpoint, circle, lissajous, minjerk (spatial robots)".into(),
+            }))
+        }
+    };
+    if let Some(k) = params.keys().find(|k| !known.contains(&k.as_str())) {
+        return Err(to_py(CoreError::UnknownParameter {
+            name: format!("trajectory.{k}"),
+            known: known.join(", "),
+        }));
+    }
+    let t = match name {
+        "case_s" => SpatialTrajectory::CaseS,
+        "setpoint" => SpatialTrajectory::Setpoint {
+            pose: vec_of(params, "pose", Some([0.0; 6]))?,
+        },
+        "circle" => SpatialTrajectory::Circle {
+            centre: vec_of(params, "centre", Some([0.0; 3]))?,
+            radius: vec_of::<1>(params, "radius", None)?[0],
+            period: vec_of::<1>(params, "period", None)?[0],
+            phase: vec_of(params, "phase", Some([0.0]))?[0],
+        },
+        "lissajous" => SpatialTrajectory::Lissajous {
+            centre: vec_of(params, "centre", Some([0.0; 6]))?,
+            amp: vec_of(params, "amp", None)?,
+            freq: vec_of(params, "freq", None)?,
+            phase: vec_of(params, "phase", Some([0.0; 6]))?,
+        },
+        _ => SpatialTrajectory::MinJerk {
+            start: vec_of(params, "start", Some([0.0; 6]))?,
+            goal: vec_of(params, "goal", None)?,
+            t0: vec_of(params, "t0", Some([0.0]))?[0],
+            duration: vec_of::<1>(params, "duration", None)?[0],
+        },
+    };
+    t.validate().map_err(to_py)?;
+    Ok(t)
+}
+
+fn reset_options(
+    task: Option<&str>,
+    traj: Option<&str>,
+    params: &HashMap<String, Vec<f64>>,
+    stiffness: Option<f64>,
+    settings: Vec<(String, Vec<f64>)>,
+) -> PyResult<SpatialResetOptions> {
+    Ok(SpatialResetOptions {
+        task: task
+            .map(SpatialTask::from_name)
+            .transpose()
+            .map_err(to_py)?,
+        trajectory: traj.map(|t| trajectory(t, params)).transpose()?,
+        stiffness,
+        settings,
+    })
+}
+
+/// One spatial RL environment; see `cdpr_env.spatial_env`.
+#[pyclass(module = "cdpr_env._core")]
+#[derive(Clone)]
+pub(crate) struct CoreSpatialEnv {
+    env: AnySpatialEnv,
+}
+
+#[pymethods]
+impl CoreSpatialEnv {
+    #[new]
+    #[pyo3(signature = (robot, action_mode="gains", task="random", randomize_plant=true, stiffness=None,
+        agent_dt=0.02, episode_seconds=20.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(), seed=0,
+        env_settings=Vec::new(), controller="composite", tension_method="min_norm"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        robot: &str,
+        action_mode: &str,
+        task: &str,
+        randomize_plant: bool,
+        stiffness: Option<f64>,
+        agent_dt: f64,
+        episode_seconds: f64,
+        obs_noise: f64,
+        disturbance: f64,
+        settings: Vec<(String, Vec<f64>)>,
+        seed: u64,
+        env_settings: Vec<(String, Vec<f64>)>,
+        controller: &str,
+        tension_method: &str,
+    ) -> PyResult<Self> {
+        let cfg = config(
+            robot,
+            action_mode,
+            task,
+            randomize_plant,
+            stiffness,
+            agent_dt,
+            episode_seconds,
+            obs_noise,
+            disturbance,
+            &settings,
+            &env_settings,
+            controller,
+            tension_method,
+        )?;
+        Ok(CoreSpatialEnv {
+            env: AnySpatialEnv::new(cfg, seed).map_err(to_py)?,
+        })
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.env.cfg().obs_dim()
+    }
+
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.env.cfg().act_dim()
+    }
+
+    #[getter]
+    fn max_steps(&self) -> u32 {
+        self.env.cfg().max_steps
+    }
+
+    #[getter]
+    fn steps(&self) -> u32 {
+        self.env.steps()
+    }
+
+    #[getter]
+    fn cables(&self) -> usize {
+        self.env.cables()
+    }
+
+    fn seed(&mut self, seed: u64) {
+        crate::batch::AgentEnv::seed(&mut self.env, seed);
+    }
+
+    #[pyo3(signature = (task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        task: Option<&str>,
+        trajectory: Option<&str>,
+        trajectory_params: HashMap<String, Vec<f64>>,
+        stiffness: Option<f64>,
+        settings: Vec<(String, Vec<f64>)>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        crate::batch::AgentEnv::reset(&mut self.env, &opts).map_err(to_py)?;
+        let mut obs = vec![0f32; self.obs_dim()];
+        crate::batch::AgentEnv::observe(&mut self.env, &mut obs);
+        Ok(PyArray1::from_vec(py, obs))
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        Bound<'py, PyDict>,
+    )> {
+        let a = action.as_slice().map_err(|_| not_contiguous("action"))?;
+        crate::batch::AgentEnv::check_action(&self.env, a).map_err(to_py)?;
+        let s = self.env.step(a);
+        let mut obs = [0f32; 128];
+        let n = self.obs_dim();
+        crate::batch::AgentEnv::observe(&mut self.env, &mut obs[..n]);
+        let mut row = [0.0; SPATIAL_INFO_COLUMNS.len()];
+        crate::spatial_env::spatial_info_row(&s, &mut row);
+        let info = PyDict::new(py);
+        let gains = PyDict::new(py);
+        for (name, v) in SPATIAL_INFO_COLUMNS.iter().zip(row) {
+            if *name == "termination" {
+                info.set_item(PyString::intern(py, name), s.termination as u8)?;
+                continue;
+            }
+            info.set_item(PyString::intern(py, name), v)?;
+            if let Some(g) = name.strip_prefix("gain_") {
+                gains.set_item(PyString::intern(py, g), v)?;
+            }
+        }
+        info.set_item(
+            pyo3::intern!(py, "termination_reason"),
+            PyString::intern(py, s.termination.name()),
+        )?;
+        info.set_item(pyo3::intern!(py, "gains"), gains)?;
+        Ok((
+            PyArray1::from_slice(py, &obs[..n]),
+            s.reward,
+            s.terminated,
+            s.truncated,
+            info,
+        ))
+    }
+
+    /// `[p (3), quat (4), v (3), omega_body (3), q (m), qd (m)]` now.
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.env.state_vec())
+    }
+
+    fn time(&self) -> f64 {
+        self.env.time()
+    }
+
+    fn current_gains(&self) -> [f64; 5] {
+        self.env.applied_gains()
+    }
+
+    fn episode_plant(&self) -> Vec<(&'static str, f64)> {
+        SPATIAL_PLANT_NAMES
+            .into_iter()
+            .zip(self.env.episode_plant())
+            .collect()
+    }
+
+    /// Anchors (m, 3), attachment points in the world (m, 3), tensions (m,).
+    #[allow(clippy::type_complexity)]
+    fn frame<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray1<f64>>,
+    ) {
+        let (a, b, t) = self.env.frame();
+        let m = t.len();
+        (
+            Array2::from_shape_vec((m, 3), a)
+                .expect("m x 3")
+                .into_pyarray(py),
+            Array2::from_shape_vec((m, 3), b)
+                .expect("m x 3")
+                .into_pyarray(py),
+            PyArray1::from_vec(py, t),
+        )
+    }
+
+    /// Reference positions (world) at `times`, `(n, 3)`.
+    fn reference<'py>(
+        &self,
+        py: Python<'py>,
+        times: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let ts = times.as_slice().map_err(|_| not_contiguous("times"))?;
+        Ok(
+            Array2::from_shape_vec((ts.len(), 3), self.env.reference_positions(ts))
+                .expect("n x 3")
+                .into_pyarray(py),
+        )
+    }
+
+    fn __copy__(&self) -> Self {
+        self.clone()
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
+    }
+
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let bytes = bincode::serialize(&self.env)
+            .map_err(|e| CdprError::new_err(format!("cannot pickle the env: {e}")))?;
+        let f = py
+            .import("cdpr_env._core")?
+            .getattr("_spatial_env_from_bytes")?;
+        Ok((f, (PyBytes::new(py, &bytes),)))
+    }
+}
+
+#[pyfunction]
+fn _spatial_env_from_bytes(data: &[u8]) -> PyResult<CoreSpatialEnv> {
+    let mut env: AnySpatialEnv = bincode::deserialize(data)
+        .map_err(|e| CdprError::new_err(format!("cannot unpickle the env: {e}")))?;
+    env.check_restored().map_err(to_py)?;
+    Ok(CoreSpatialEnv { env })
+}
+
+/// N spatial environments stepped by one call on a thread pool.
+#[pyclass(module = "cdpr_env._core")]
+pub(crate) struct CoreSpatialBatch {
+    b: BatchEnv<AnySpatialEnv>,
+    actions: Vec<f64>,
+}
+
+#[pymethods]
+impl CoreSpatialBatch {
+    #[new]
+    #[pyo3(signature = (seeds, robot, action_mode="gains", task="random", randomize_plant=true, stiffness=None,
+        agent_dt=0.02, episode_seconds=20.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(),
+        same_step=false, num_threads=0, env_settings=Vec::new(), controller="composite",
+        tension_method="min_norm"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        seeds: Vec<u64>,
+        robot: &str,
+        action_mode: &str,
+        task: &str,
+        randomize_plant: bool,
+        stiffness: Option<f64>,
+        agent_dt: f64,
+        episode_seconds: f64,
+        obs_noise: f64,
+        disturbance: f64,
+        settings: Vec<(String, Vec<f64>)>,
+        same_step: bool,
+        num_threads: usize,
+        env_settings: Vec<(String, Vec<f64>)>,
+        controller: &str,
+        tension_method: &str,
+    ) -> PyResult<Self> {
+        let cfg = config(
+            robot,
+            action_mode,
+            task,
+            randomize_plant,
+            stiffness,
+            agent_dt,
+            episode_seconds,
+            obs_noise,
+            disturbance,
+            &settings,
+            &env_settings,
+            controller,
+            tension_method,
+        )?;
+        let envs = seeds
+            .iter()
+            .map(|&s| AnySpatialEnv::new(cfg.clone(), s))
+            .collect::<crate::error::Result<Vec<_>>>()
+            .map_err(to_py)?;
+        let mode = if same_step {
+            Autoreset::SameStep
+        } else {
+            Autoreset::NextStep
+        };
+        Ok(CoreSpatialBatch {
+            b: BatchEnv::from_envs(envs, mode, num_threads).map_err(to_py)?,
+            actions: Vec::new(),
+        })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.b.len()
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.b.dims().0
+    }
+
+    #[getter]
+    fn act_dim(&self) -> usize {
+        self.b.dims().1
+    }
+
+    fn seed(&mut self, seeds: PyReadonlyArray1<'_, u64>) -> PyResult<()> {
+        let s = seeds.as_slice().map_err(|_| not_contiguous("seeds"))?;
+        self.b.seed(s).map_err(to_py)
+    }
+
+    #[pyo3(signature = (obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
+    #[allow(clippy::too_many_arguments)]
+    fn reset(
+        &mut self,
+        py: Python<'_>,
+        mut obs: PyReadwriteArray2<'_, f32>,
+        task: Option<&str>,
+        trajectory: Option<&str>,
+        trajectory_params: HashMap<String, Vec<f64>>,
+        stiffness: Option<f64>,
+        settings: Vec<(String, Vec<f64>)>,
+    ) -> PyResult<()> {
+        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
+        let b = &mut self.b;
+        py.detach(|| b.reset(&opts, o)).map_err(to_py)
+    }
+
+    #[pyo3(signature = (index, obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
+    #[allow(clippy::too_many_arguments)]
+    fn reset_one(
+        &mut self,
+        index: usize,
+        mut obs: PyReadwriteArray1<'_, f32>,
+        task: Option<&str>,
+        trajectory: Option<&str>,
+        trajectory_params: HashMap<String, Vec<f64>>,
+        stiffness: Option<f64>,
+        settings: Vec<(String, Vec<f64>)>,
+    ) -> PyResult<()> {
+        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
+        self.b.reset_one(index, &opts, o).map_err(to_py)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: PyReadonlyArray2<'_, f64>,
+        obs: PyReadwriteArray2<'_, f32>,
+        reward: PyReadwriteArray1<'_, f64>,
+        terminated: PyReadwriteArray1<'_, bool>,
+        truncated: PyReadwriteArray1<'_, bool>,
+        info: PyReadwriteArray2<'_, f64>,
+        final_obs: PyReadwriteArray2<'_, f32>,
+        has_final: PyReadwriteArray1<'_, bool>,
+    ) -> PyResult<()> {
+        batch_step(
+            py,
+            &mut self.b,
+            &mut self.actions,
+            actions,
+            (
+                obs, reward, terminated, truncated, info, final_obs, has_final,
+            ),
+        )
+    }
+
+    fn _bench(&mut self, py: Python<'_>, steps: usize) -> PyResult<f64> {
+        batch_bench(py, &mut self.b, steps)
+    }
+
+    /// Every sub-env's episode plant, `(n, 7)` in the order of `SPATIAL_PLANT_NAMES`.
+    fn episode_plants(&self, mut out: PyReadwriteArray2<'_, f64>) -> PyResult<()> {
+        let o = out.as_slice_mut().map_err(|_| not_contiguous("out"))?;
+        let w = SPATIAL_PLANT_NAMES.len();
+        if o.len() != self.b.len() * w {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'out': expected {} x {w} entries",
+                self.b.len()
+            )));
+        }
+        for (row, e) in o.chunks_exact_mut(w).zip(&self.b.envs) {
+            row.copy_from_slice(&e.episode_plant());
+        }
+        Ok(())
+    }
+
+    /// Every sub-env's gains in force, `(n, 5)`.
+    fn current_gains(&self, mut out: PyReadwriteArray2<'_, f64>) -> PyResult<()> {
+        let o = out.as_slice_mut().map_err(|_| not_contiguous("out"))?;
+        if o.len() != self.b.len() * 5 {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'out': expected {} x 5 entries",
+                self.b.len()
+            )));
+        }
+        for (row, e) in o.chunks_exact_mut(5).zip(&self.b.envs) {
+            row.copy_from_slice(&e.applied_gains());
+        }
+        Ok(())
+    }
+
+    fn state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let e = self.b.envs.get(index).ok_or_else(|| {
+            InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'index': {index} is out of range"
+            ))
+        })?;
+        Ok(PyArray1::from_vec(py, e.state_vec()))
+    }
+
+    fn env(&self, index: usize) -> PyResult<CoreSpatialEnv> {
+        let e = self.b.envs.get(index).ok_or_else(|| {
+            InvalidParameterError::new_err(format!(
+                "invalid value for parameter 'index': {index} is out of range"
+            ))
+        })?;
+        Ok(CoreSpatialEnv { env: e.clone() })
+    }
+}
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<CoreSpatialEnv>()?;
+    m.add_class::<CoreSpatialBatch>()?;
+    m.add_function(wrap_pyfunction!(_spatial_env_from_bytes, m)?)?;
+    m.add("SPATIAL_INFO_COLUMNS", SPATIAL_INFO_COLUMNS.to_vec())?;
+    m.add("SPATIAL_PLANT_NAMES", SPATIAL_PLANT_NAMES.to_vec())?;
+    m.add(
+        "RANDOMIZE_NAMES",
+        crate::robot_file::RANDOMIZE_NAMES.to_vec(),
+    )?;
+    Ok(())
+}
