@@ -643,7 +643,9 @@ impl<const M: usize> SpatialEnv<M> {
             self.rng.range(r.inertia_scale.0, r.inertia_scale.1),
             self.rng.range(r.drum_inertia.0, r.drum_inertia.1),
             self.rng.range(r.frame_scale.0, r.frame_scale.1),
-            self.rng.log_range(r.stiffness.0, r.stiffness.1),
+            self.rng
+                .log_range(r.stiffness.0, r.stiffness.1)
+                .clamp(r.stiffness.0, r.stiffness.1),
         ];
         let noise: [f64; 6] = std::array::from_fn(|_| self.rng.range(-1.0, 1.0));
         let mut file = self.cfg.file.clone();

@@ -1,0 +1,240 @@
+"""CableRobot-v1 on a spatial robot: sizes from the robot, the planar env's
+promises (checkers, seeding, vector equals single, copy and pickle, refused
+actions), the zero action against the core's composite run."""
+import copy
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cdpr_env
+from cdpr_env import _core
+from cdpr_env.env import CableRobotEnvV1
+from cdpr_env.spatial_env import SpatialCableRobotEnvV1, observation_names
+from cdpr_env.vector import CableRobotVectorEnvV1, SpatialCableRobotVectorEnvV1
+
+SHORT = dict(robot="ipanema2", episode_seconds=1.0)
+
+
+def test_make_gives_the_spatial_env_with_sizes_from_the_robot():
+    env = gym.make("cdpr_env/CableRobot-v1", robot="ipanema2")
+    u = env.unwrapped
+    assert isinstance(u, SpatialCableRobotEnvV1) and isinstance(u, CableRobotEnvV1)
+    assert env.observation_space.shape == (59,) and env.action_space.shape == (5,)
+    assert len(observation_names(8)) == 59 and len(observation_names(8, "residual")) == 54
+    res = gym.make("cdpr_env/CableRobotResidual-v1", robot="ipanema2")
+    assert res.observation_space.shape == (54,) and res.action_space.shape == (6,)
+    obs, info = env.reset(seed=1)
+    assert env.observation_space.contains(obs)
+    assert set(info["plant"]) == set(_core.SPATIAL_PLANT_NAMES)
+    assert info["stiffness"] == info["plant"]["plant.K"]
+    # The planar env is unchanged, and a planar robot file gives it.
+    assert gym.make("cdpr_env/CableRobot-v1").observation_space.shape == (33,)
+
+
+def _robot_file(path, extra_anchor, extra_attach):
+    """The IPAnema 2 file with a ninth cable."""
+    desc = cdpr_env.robot_description("ipanema2")
+
+    def rows(a, extra):
+        a = np.vstack([np.asarray(a, float), extra])
+        return "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in r) + "]" for r in a) + "]"
+
+    text = [f'name = "cut"', 'kind = "spatial"', f"gravity = {desc['gravity']!r}",
+            "[home]", f"position = {list(map(float, desc['home']))}",
+            "[limits]", f"t_min = {desc['t_min']!r}", f"t_max = {desc['t_max']!r}"]
+    for sec in ("nominal", "true"):
+        b = desc[sec]
+        text += [f"[{sec}]", f"mass = {float(b['mass'])!r}",
+                 f"inertia = {np.asarray(b['inertia'], float).ravel().tolist()}",
+                 f"drum_radius = {float(b['drum_radius'])!r}",
+                 f"drum_inertia = {float(np.asarray(b['drum_inertia'])[0])!r}",
+                 f"stiffness = {float(np.asarray(b['stiffness'])[0])!r}",
+                 f"anchors = {rows(b['anchors'], extra_anchor)}",
+                 f"attach = {rows(b['attach'], extra_attach)}"]
+    path.write_text("\n".join(text) + "\n")
+    return path
+
+
+def test_a_nine_cable_robot_file_sizes_the_spaces(tmp_path):
+    path = _robot_file(tmp_path / "nine.toml", [0.0, 3.0, 5.0], [0.0, 0.1, 0.25])
+    assert cdpr_env.robot_description(path)["cables"] == 9
+    env = CableRobotEnvV1(robot=str(path), randomize_plant=False, task="case_s",
+                          episode_seconds=1.0)
+    assert isinstance(env, SpatialCableRobotEnvV1)
+    assert env.observation_space.shape == (38 + 18 + 5,)
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = env.step(np.zeros(5, np.float32))
+    assert np.all(np.isfinite(obs))
+
+
+def test_both_env_checkers_pass():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    for mode in ("gains", "residual"):
+        check_env(gym.make("cdpr_env/CableRobot-v1", action_mode=mode, disable_env_checker=True,
+                           **SHORT).unwrapped)
+        sb3_check(CableRobotEnvV1(action_mode=mode, **SHORT), warn=False)
+
+
+def test_zero_action_is_the_core_composite_run():
+    env = CableRobotEnvV1(robot="ipanema2", task="case_s", randomize_plant=False,
+                          episode_seconds=2.0)
+    env.reset(seed=0)
+    run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=2.0)
+    for k in range(1, 100):
+        env.step(np.zeros(5, np.float32))
+        s = env.state()
+        assert np.array_equal(s[:7], run.pose[20 * k]), k
+
+
+def test_seeded_rollouts_are_bit_identical_and_seeds_differ():
+    def roll(seed):
+        env = CableRobotEnvV1(**SHORT)
+        obs, info = env.reset(seed=seed)
+        out = [obs]
+        rng = np.random.default_rng(1)
+        for _ in range(50):
+            obs, r, term, trunc, _ = env.step(rng.uniform(-1, 1, 5).astype(np.float32))
+            out.append(np.append(obs, r))
+            if term or trunc:
+                break
+        return np.concatenate(out), info["plant"]
+
+    a, pa = roll(3)
+    b, pb = roll(3)
+    c, pc = roll(4)
+    assert np.array_equal(a, b) and pa == pb
+    assert pa != pc
+
+
+def test_vector_sub_env_equals_single_env_whatever_the_threads():
+    for threads in (1, 2):
+        vec = CableRobotVectorEnvV1(3, num_threads=threads, **SHORT)
+        assert isinstance(vec, SpatialCableRobotVectorEnvV1)
+        vobs, vinfo = vec.reset(seed=5)
+        single = CableRobotEnvV1(**SHORT)
+        sobs, sinfo = single.reset(seed=7)
+        assert np.array_equal(vobs[2], sobs)
+        assert vinfo["plant"]["plant.m"][2] == sinfo["plant"]["plant.m"]
+        rng = np.random.default_rng(0)
+        done = False
+        for _ in range(60):  # past the 50-step episode: autoreset included
+            a = rng.uniform(-1, 1, (3, 5)).astype(np.float32)
+            vobs, vr, vt, vtr, vi = vec.step(a)
+            if done:  # next-step autoreset: the vector env resets, reward 0
+                sobs, _ = single.reset()
+                sr, done = 0.0, False
+            else:
+                sobs, sr, st, stt, si = single.step(a[2])
+                done = st or stt
+                assert vi["mse_rot"][2] == si["mse_rot"]
+            assert np.array_equal(vobs[2], sobs) and vr[2] == sr
+        vec.close()
+
+
+def test_copy_and_pickle_mid_episode_continue_identically():
+    env = CableRobotEnvV1(**SHORT)
+    env.reset(seed=2)
+    for _ in range(10):
+        env.step(np.full(5, 0.4, np.float32))
+    twins = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    a = np.array([0.2, -0.5, 0.1, 0.9, -0.3], np.float32)
+    want = env.step(a)
+    for t in twins:
+        got = t.step(a)
+        assert np.array_equal(got[0], want[0]) and got[1] == want[1]
+    data = env._core.__reduce__()[1][0]
+    with pytest.raises(cdpr_env.CdprError, match="unpickle"):
+        _core._spatial_env_from_bytes(data[: len(data) // 2])
+
+
+def test_bad_actions_are_refused_and_the_env_stays_usable():
+    env = CableRobotEnvV1(**SHORT)
+    env.reset(seed=0)
+    for a in (np.full(5, 1.5), np.array([np.nan, 0, 0, 0, 0]), np.zeros(6), np.zeros(4)):
+        with pytest.raises(cdpr_env.InvalidParameterError, match="action"):
+            env.step(a)
+    obs, r, *_ = env.step(np.zeros(5))
+    assert np.all(np.isfinite(obs)) and np.isfinite(r)
+    vec = CableRobotVectorEnvV1(2, **SHORT)
+    vec.reset(seed=0)
+    with pytest.raises(cdpr_env.InvalidParameterError, match=r"actions\[1\]"):
+        vec.step(np.array([[0.0] * 5, [2.0] + [0.0] * 4]))
+    vec.step(np.zeros((2, 5)))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(certified=True), "certified"),
+    (dict(disturbance=1.0), "disturbance"),
+    (dict(task="case_a"), "task"),
+    (dict(plant_ranges={"plant.m": (1, 2)}), "plant_ranges"),
+    (dict(plant_ranges={"mass": (3, 2)}), "mass"),
+    (dict(stiffness_range=(0.0, 1e5)), "plant_ranges.stiffness"),
+    (dict(settings={"plant.mass": 3.0}), "plant.m"),
+    (dict(tension_method="pott"), "closed_form"),
+    (dict(controller="composite_pid"), "controller"),
+])
+def test_bad_arguments_get_one_named_error(kwargs, match):
+    with pytest.raises(cdpr_env.CdprError, match=match):
+        CableRobotEnvV1(robot="ipanema2", **kwargs)
+
+
+def test_reset_options_fix_the_episode():
+    env = CableRobotEnvV1(**SHORT)
+    _, info = env.reset(seed=0, options={"stiffness": 2e5, "plant": {"plant.m": 11.0},
+                                         "trajectory": {"name": "minjerk",
+                                                        "goal": [0.3, 0, 0.1, 0.05, 0, 0],
+                                                        "duration": 0.8}})
+    assert info["stiffness"] == 2e5 and info["plant"]["plant.m"] == 11.0
+    ref = env._core.reference(np.array([0.0, 2.0]))
+    assert np.allclose(ref[1] - ref[0], [0.3, 0.0, 0.1])
+    for bad, match in [({"trajectory": {"name": "circle", "radius": 0.2}}, "period"),
+                       ({"trajectory": {"name": "circle", "radius": 0.2, "period": 5, "bogus": 1}},
+                        "bogus"),
+                       ({"plant": {"ctrl.Kv": 3.0}}, "plant"),
+                       ({"stiffness": -1.0}, "stiffness")]:
+        with pytest.raises(cdpr_env.CdprError, match=match):
+            env.reset(options=bad)
+    env.step(np.zeros(5))
+
+
+def test_random_references_stay_feasible_and_plants_follow_the_file_ranges():
+    env = CableRobotEnvV1(robot="ipanema2", episode_seconds=2.0)
+    desc = cdpr_env.robot_description("ipanema2")
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        p = info["plant"]
+        assert 10.0 <= p["plant.m"] <= 14.0 and 1e4 <= p["plant.K"] <= 1e6
+        assert 1.0 <= p["frame_scale"] <= 1.1
+        ref = env._core.reference(np.linspace(0, 2.0, 50))
+        assert np.all(np.abs(ref[:, :2]) < 3.5) and np.all((ref[:, 2] > 1.5) & (ref[:, 2] < 4.5))
+    narrow = CableRobotEnvV1(robot="ipanema2", plant_ranges={"mass": (11.0, 11.0)},
+                             stiffness_range=(3e4, 3e4), episode_seconds=1.0)
+    _, info = narrow.reset(seed=0)
+    assert info["plant"]["plant.m"] == 11.0 and info["plant"]["plant.K"] == 3e4
+    assert desc["kind"] == "spatial"
+
+
+def test_render_gives_a_3d_frame():
+    env = CableRobotEnvV1(render_mode="rgb_array", **SHORT)
+    env.reset(seed=0)
+    env.step(np.zeros(5))
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.std() > 0
+
+
+def test_sb3_adapter_on_the_spatial_robot():
+    from cdpr_env.sb3 import CableRobotSB3VecEnvV1
+
+    venv = CableRobotSB3VecEnvV1(2, action_mode="residual", **SHORT)
+    obs = venv.reset()
+    assert obs.shape == (2, 54) and set(venv.reset_infos[0]["plant"]) == set(_core.SPATIAL_PLANT_NAMES)
+    for _ in range(50):  # same-step autoreset: the 50th step ends the episode
+        obs, rew, dones, infos = venv.step(np.zeros((2, 6), np.float32))
+    assert dones.all() and "terminal_observation" in infos[0] and "mse_z" in infos[0]
+    venv.close()
