@@ -22,6 +22,9 @@ REFERENCE_FAMILIES: list[str]
 TERMINATION_REASONS: list[str]
 CERTIFIED_LO: list[list[float]]
 CERTIFIED_HI: list[list[float]]
+SPATIAL_INFO_COLUMNS: list[str]
+SPATIAL_PLANT_NAMES: list[str]
+RANDOMIZE_NAMES: list[str]
 
 def simulate(
     controller: str,
@@ -146,6 +149,112 @@ class CoreBatch:
     def current_gains(self, out: F64) -> None: ...
     def state(self, index: int) -> F64: ...
     def env(self, index: int) -> CoreEnv: ...
+
+class CoreSpatialEnv:
+    """One spatial RL env (``cdpr_env.spatial_env``)."""
+
+    obs_dim: int
+    act_dim: int
+    max_steps: int
+    steps: int
+    cables: int
+    def __init__(
+        self,
+        robot: str,
+        action_mode: str = "gains",
+        task: str = "random",
+        randomize_plant: bool = True,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 20.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: Settings = ...,
+        seed: int = 0,
+        env_settings: Settings = ...,
+        controller: str = "composite",
+        tension_method: str = "min_norm",
+    ) -> None: ...
+    def seed(self, seed: int) -> None: ...
+    def reset(
+        self,
+        task: str | None = None,
+        trajectory: str | None = None,
+        trajectory_params: dict[str, list[float]] = ...,
+        stiffness: float | None = None,
+        settings: Settings = ...,
+    ) -> F32: ...
+    def step(self, action: F64) -> tuple[F32, float, bool, bool, dict[str, Any]]: ...
+    def state(self) -> F64: ...
+    def time(self) -> float: ...
+    def current_gains(self) -> list[float]: ...
+    def episode_plant(self) -> list[tuple[str, float]]: ...
+    def frame(self) -> tuple[F64, F64, F64]: ...
+    def reference(self, times: F64) -> F64: ...
+
+def _spatial_env_from_bytes(data: bytes) -> CoreSpatialEnv: ...
+
+class CoreSpatialBatch:
+    """N spatial RL envs stepped by one call (``cdpr_env.vector``)."""
+
+    num_envs: int
+    obs_dim: int
+    act_dim: int
+    def __init__(
+        self,
+        seeds: list[int],
+        robot: str,
+        action_mode: str = "gains",
+        task: str = "random",
+        randomize_plant: bool = True,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 20.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: Settings = ...,
+        same_step: bool = False,
+        num_threads: int = 0,
+        env_settings: Settings = ...,
+        controller: str = "composite",
+        tension_method: str = "min_norm",
+    ) -> None: ...
+    def seed(self, seeds: npt.NDArray[np.uint64]) -> None: ...
+    def reset(
+        self,
+        obs: F32,
+        task: str | None = None,
+        trajectory: str | None = None,
+        trajectory_params: dict[str, list[float]] = ...,
+        stiffness: float | None = None,
+        settings: Settings = ...,
+    ) -> None: ...
+    def reset_one(
+        self,
+        index: int,
+        obs: F32,
+        task: str | None = None,
+        trajectory: str | None = None,
+        trajectory_params: dict[str, list[float]] = ...,
+        stiffness: float | None = None,
+        settings: Settings = ...,
+    ) -> None: ...
+    def step(
+        self,
+        actions: F64,
+        obs: F32,
+        reward: F64,
+        terminated: npt.NDArray[np.bool_],
+        truncated: npt.NDArray[np.bool_],
+        info: F64,
+        final_obs: F32,
+        has_final: npt.NDArray[np.bool_],
+    ) -> None: ...
+    def _bench(self, steps: int) -> float: ...
+    def episode_plants(self, out: F64) -> None: ...
+    def current_gains(self, out: F64) -> None: ...
+    def state(self, index: int) -> F64: ...
+    def env(self, index: int) -> CoreSpatialEnv: ...
 
 def robot_description(robot: str) -> dict[str, Any]: ...
 def open_loop(
