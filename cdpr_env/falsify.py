@@ -14,7 +14,11 @@ Goal: no episode ends diverged, slack or outside the workspace. Also reports
 the fraction of steps in which some observation entry lies beyond the
 squashing knee (``|raw| > 10``, v0's clip level).
 
-    python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--json FILE]
+    python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--robot NAME|FILE] [--json FILE]
+
+On a spatial robot (``--robot ipanema2``) the env is ``CableRobot-v1`` with
+that robot (not certified: no certified set is derived for spatial robots),
+its plants and stiffnesses drawn from the robot file's ``[randomize]`` ranges.
 """
 from __future__ import annotations
 
@@ -73,12 +77,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--corner-seconds", type=float, default=60.0)
     p.add_argument("--adversary-generations", type=int, default=10)
     p.add_argument("--seed", type=int, default=10_000)
+    p.add_argument("--robot", default=None, help="a robot name or file (default: the planar paper robot)")
     p.add_argument("--json", help="write the counts here")
     args = p.parse_args(argv)
     if args.quick:
         args.plants, args.seconds, args.corner_seconds, args.adversary_generations = 4, 4.0, 8.0, 2
-    d = 5 if args.action_mode == "gains" else 3
     kw = {"action_mode": args.action_mode}
+    if args.robot is not None:
+        kw["robot"] = args.robot
+    probe = CableRobotVectorEnvV1(1, episode_seconds=0.02, **kw)
+    d = probe.single_action_space.shape[0]
+    probe.close()
     corners = np.array(list(itertools.product([-1.0, 1.0], repeat=d)))
     results = {}
     t0 = time.perf_counter()
@@ -101,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<16} {r['episodes']:>8} {r['terminated']:>10} {r['diverged']:>8} "
               f"{r['cable_slack']:>6} {r['left_workspace']:>7} {100 * r['saturated_fraction']:>8.2f}% "
               f"{r['peak_tracking']:>9.2f}")
-    print(f"total terminated: {total} ({wall:.1f} s, {args.plants} plants, action mode {args.action_mode})")
+    print(f"total terminated: {total} ({wall:.1f} s, {args.plants} plants, action mode {args.action_mode}, "
+          f"robot {args.robot or 'kntu_planar (paper mode)'})")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({k: {kk: vv for kk, vv in v.items() if not kk.startswith("per_episode")}

@@ -185,7 +185,7 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         disturbance: float = 0.0,
         render_mode: str | None = None,
         settings: dict[str, Any] | None = None,
-        certified: bool = False,
+        certified: bool | None = None,
         stiffness_range: tuple[float, float] | None = None,
         w_tension: float = V1_DEFAULTS["w_tension"],
         w_overload: float = V1_DEFAULTS["w_overload"],
@@ -208,6 +208,9 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         from cdpr_env.robot import _spec, robot_description
 
         self.robot = _spec(robot)
+        if certified is None:  # certified wherever the robot file has a table
+            certified = bool(robot_description(self.robot)["certified"])
+        self.certified = bool(certified)
         self.render_mode = render_mode
         env_settings = spatial_env_settings(
             certified, stiffness_range, w_tension, w_overload, t_max, w_vibration, w_chatter,

@@ -298,7 +298,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
         settings: dict[str, Any] | None = None,
         render_mode: str | None = None,
         same_step: bool = False,
-        certified: bool = False,
+        certified: bool | None = None,
         stiffness_range: tuple[float, float] | None = None,
         w_tension: float = V1_DEFAULTS["w_tension"],
         w_overload: float = V1_DEFAULTS["w_overload"],
@@ -314,10 +314,12 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
         robot: str = "ipanema2",
         tension_method: str = "min_norm",
     ):
-        from cdpr_env.robot import _spec
+        from cdpr_env.robot import _spec, robot_description
         from cdpr_env.spatial_env import spatial_env_settings
 
         self.robot, self._tension_method = _spec(robot), tension_method
+        if certified is None:  # certified wherever the robot file has a table
+            certified = bool(robot_description(self.robot)["certified"])
         CableRobotVectorEnv.__init__(
             self, num_envs, num_threads=num_threads, copy=copy, action_mode=action_mode,
             task=task, randomize_plant=randomize_plant, stiffness=stiffness, agent_dt=agent_dt,

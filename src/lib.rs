@@ -22,6 +22,7 @@ pub mod rng;
 pub mod robot_file;
 pub mod sim;
 pub mod spatial;
+pub mod spatial_certify;
 pub mod spatial_control;
 pub mod spatial_env;
 pub mod spatial_trajectory;

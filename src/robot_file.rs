@@ -96,6 +96,20 @@ struct RawRandomize {
     stiffness: Option<[f64; 2]>,
 }
 
+/// A certified gain table (`python -m cdpr_env.certify --robot ... --write`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCertified {
+    stiffness: [f64; 2],
+    mass: [f64; 2],
+    inertia_scale: [f64; 2],
+    drum_inertia: [f64; 2],
+    frame_scale: [f64; 2],
+    grid: Vec<f64>,
+    lo: Vec<Vec<f64>>,
+    hi: Vec<Vec<f64>>,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFile {
@@ -106,6 +120,8 @@ struct RawFile {
     limits: RawLimits,
     #[serde(default)]
     randomize: Option<RawRandomize>,
+    #[serde(default)]
+    certified: Option<RawCertified>,
     nominal: RawBody,
     #[serde(rename = "true")]
     truth: RawBody,
@@ -232,6 +248,8 @@ pub struct RobotFile {
     pub truth: Body,
     /// Ranges of a randomised true plant.
     pub randomize: Randomize,
+    /// The certified gain table of `CableRobot-v1` on this robot, if computed.
+    pub certificate: Option<crate::spatial_certify::SpatialCertificate>,
 }
 
 impl RobotFile {
@@ -452,7 +470,60 @@ impl RobotFile {
             }
         }
         randomize.check(&field("randomize"))?;
+        let certificate = match &raw.certified {
+            None => None,
+            Some(c) => {
+                if kind != Kind::Spatial {
+                    return Err(CdprError::invalid(
+                        &field("certified"),
+                        "a certified table in a robot file is for spatial robots (the planar one ships in the core)",
+                    ));
+                }
+                let n = c.grid.len();
+                let sorted = c.grid.windows(2).all(|w| w[0] < w[1]);
+                if n < 2 || !sorted || c.grid.iter().any(|v| !v.is_finite()) {
+                    return Err(CdprError::invalid(
+                        &field("certified.grid"),
+                        "expected at least 2 increasing finite action values",
+                    ));
+                }
+                for (name, t) in [("lo", &c.lo), ("hi", &c.hi)] {
+                    let ok = t.len() == n
+                        && t.iter()
+                            .all(|r| r.len() == n && r.iter().all(|v| v.is_finite() && *v >= 0.0));
+                    if !ok {
+                        return Err(CdprError::invalid(
+                            &field(&format!("certified.{name}")),
+                            format!("expected {n} rows of {n} finite values >= 0"),
+                        ));
+                    }
+                }
+                let pair = |a: [f64; 2]| (a[0], a[1]);
+                let cert = crate::spatial_certify::SpatialCertificate {
+                    grid: c.grid.clone(),
+                    lo: c.lo.clone(),
+                    hi: c.hi.clone(),
+                    stiffness: pair(c.stiffness),
+                    box_: [
+                        pair(c.mass),
+                        pair(c.inertia_scale),
+                        pair(c.drum_inertia),
+                        pair(c.frame_scale),
+                    ],
+                };
+                Randomize::from_array([
+                    cert.box_[0],
+                    cert.box_[1],
+                    cert.box_[2],
+                    cert.box_[3],
+                    cert.stiffness,
+                ])
+                .check(&field("certified"))?;
+                Some(cert)
+            }
+        };
         let file = RobotFile {
+            certificate,
             randomize,
             source: source.into(),
             name: raw.name,

@@ -93,6 +93,11 @@ pub struct SpatialEnvConfig {
     pub workspace_margin: f64,
     pub reset_noise_scale: f64,
     pub reference_families: [bool; 3],
+    /// Map gain actions onto the robot file's certified set.
+    pub certified: bool,
+    /// The constructor's settings changed the robot or the law's gains (which
+    /// a certified table does not cover).
+    pub changed: Option<String>,
 }
 
 /// The 1 kHz control period (s).
@@ -136,6 +141,8 @@ impl SpatialEnvConfig {
             workspace_margin: 0.15,
             reset_noise_scale: 0.0,
             reference_families: [true; 3],
+            certified: false,
+            changed: None,
             file,
         })
     }
@@ -163,6 +170,9 @@ impl SpatialEnvConfig {
     /// A constructor setting by name: robot fields (`plant.*`, `model.*`,
     /// `ctrl.t_min`, `ctrl.t_max`), the law's gains (`ctrl.*`, ...), `sim.dt`.
     pub fn set_robot(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        if name != "sim.dt" {
+            self.changed = Some(name.to_string());
+        }
         if name.starts_with("plant.")
             || name.starts_with("model.")
             || name == "ctrl.t_min"
@@ -198,16 +208,7 @@ impl SpatialEnvConfig {
             got: v.len(),
         };
         match name {
-            "env.certified" => {
-                if flag(one()?)? {
-                    return Err(CdprError::invalid(
-                        "certified",
-                        "no certified gain set has been derived for spatial robots; pass \
-                         certified=False (the falsification suite's counts are in \
-                         docs/spatial_env.md)",
-                    ));
-                }
-            }
+            "env.certified" => self.certified = flag(one()?)?,
             // v1's layout and penalty are the only ones on spatial robots.
             "env.obs_version" => {
                 if one()? != 1.0 {
@@ -285,6 +286,78 @@ impl SpatialEnvConfig {
                     known: crate::env::ENV_SETTING_NAMES.join(", "),
                 })
             }
+        }
+        Ok(())
+    }
+
+    /// The certified table applies: it exists, covers the plant box and the
+    /// stiffnesses, and the robot and the gains are the ones it was computed for.
+    fn check_certified(&self) -> Result<()> {
+        let f = &self.file;
+        let cert = f.certificate.as_ref().ok_or_else(|| {
+            CdprError::invalid(
+                "certified",
+                format!(
+                    "'{}' has no certified gain table: compute one with `python -m cdpr_env.certify --robot FILE --write`, or pass certified=False",
+                    f.source
+                ),
+            )
+        })?;
+        if let Some(name) = &self.changed {
+            return Err(CdprError::invalid(
+                "settings",
+                format!("'{name}' changes the robot or the gains that the certified table covers (pass certified=False to change them)"),
+            ));
+        }
+        if self.action_mode == ActionMode::Gains
+            && (self.gain_range[0] > 3.0 || self.gain_range[4] > 3.0)
+        {
+            return Err(CdprError::invalid(
+                "gain_range",
+                "the certified table covers Lambda and Kv multipliers up to 3",
+            ));
+        }
+        let inside = |(lo, hi): (f64, f64), (a, b): (f64, f64)| {
+            lo >= a * (1.0 - 1e-9) && hi <= b * (1.0 + 1e-9)
+        };
+        let ranges = self.plant_ranges.as_array();
+        let covered = [
+            cert.box_[0],
+            cert.box_[1],
+            cert.box_[2],
+            cert.box_[3],
+            cert.stiffness,
+        ];
+        for ((name, r), c) in crate::robot_file::RANDOMIZE_NAMES
+            .iter()
+            .zip(ranges)
+            .zip(covered)
+        {
+            let r = if *name == "stiffness" {
+                self.stiffness.map(|k| (k, k)).unwrap_or(r)
+            } else {
+                r
+            };
+            if self.randomize_plant || *name == "stiffness" {
+                if !inside(r, c) {
+                    return Err(CdprError::invalid(
+                        &format!("plant_ranges.{name}"),
+                        format!(
+                            "[{:?}, {:?}] is outside [{:?}, {:?}], the box the certified table covers (pass certified=False to leave it)",
+                            r.0, r.1, c.0, c.1
+                        ),
+                    ));
+                }
+            }
+        }
+        if cert.interval(0.0, 0.0).is_none() {
+            return Err(CdprError::invalid(
+                "certified",
+                format!(
+                    "the certified table of '{}' does not contain the default gains",
+                    f.source
+                ),
+            ));
         }
         Ok(())
     }
@@ -417,6 +490,9 @@ impl SpatialEnvConfig {
                 "controller",
                 "gain actions scale the composite law; the baselines run with action_mode='residual'",
             ));
+        }
+        if self.certified {
+            self.check_certified()?;
         }
         if self.tension_method == TensionMethod::ClosedForm && !self.file.t_max.is_finite() {
             return Err(CdprError::invalid(
@@ -888,6 +964,7 @@ impl<const M: usize> SpatialEnv<M> {
                     *g += (ai - *g).clamp(-rate, rate);
                 }
                 self.applied_action = self.gain_action;
+                let interval = self.certified_interval();
                 // exp(0) is exactly 1: a zero action is the default gains, bit for bit.
                 let m: [f64; 5] = std::array::from_fn(|i| {
                     (self.applied_action[i] * self.cfg.gain_range[i].ln()).exp()
@@ -899,6 +976,23 @@ impl<const M: usize> SpatialEnv<M> {
                 g.gamma *= m[3];
                 // The paper's condition Kv > Im (W of eq. 33 positive definite).
                 g.kv = (g.kv * m[4]).max(1.05 * self.ctrl_model_im());
+                if let Some((lo, hi)) = interval {
+                    // Keep the boundary-layer gain (k + rho) / eps inside the
+                    // certified range: cap k, then bound the adaptation.
+                    let d = &self.cfg.gains;
+                    for i in 0..6 {
+                        let g0 = (d.k[i] + d.rho0[i]) / d.eps[i];
+                        let (g_lo, g_hi) = (lo * g0, hi * g0);
+                        let floor = d.rho_min[i];
+                        let k_max = g_hi * g.eps[i] - floor;
+                        if g.k[i] > k_max {
+                            g.k[i] = k_max.max(1e-9);
+                        }
+                        let top = (g_hi * g.eps[i] - g.k[i]).max(floor);
+                        g.rho_max[i] = d.rho_max[i].min(top);
+                        g.rho_min[i] = floor.max(g_lo * g.eps[i] - g.k[i]).min(g.rho_max[i]);
+                    }
+                }
                 self.ctrl.gains = g;
             }
             ActionMode::Residual => {
@@ -907,6 +1001,37 @@ impl<const M: usize> SpatialEnv<M> {
             }
         }
         chatter
+    }
+
+    /// With `certified`: the certified boundary-layer range at the gain
+    /// action in force, `(a_Lambda, a_Kv)` first pulled along the segment to
+    /// `(0, 0)` (certified, checked at construction) until it is in a
+    /// certified cell (bisection; `applied_action` shows the result).
+    fn certified_interval(&mut self) -> Option<(f64, f64)> {
+        if !self.cfg.certified {
+            return None;
+        }
+        let cert = self.cfg.file.certificate.as_ref()?;
+        // The table bounds the linear gain (k + rho) / eps; the force the
+        // robust term saturates at, k + rho, holds the plant only if eps is no
+        // thinner than the default it was found at: eps is kept >= eps0.
+        self.applied_action[2] = self.gain_action[2].max(0.0);
+        let (al, ak) = (self.gain_action[0], self.gain_action[4]);
+        if let Some(iv) = cert.interval(al, ak) {
+            return Some(iv);
+        }
+        let (mut ok, mut bad) = (0.0, 1.0);
+        for _ in 0..20 {
+            let t = 0.5 * (ok + bad);
+            if cert.interval(t * al, t * ak).is_some() {
+                ok = t;
+            } else {
+                bad = t;
+            }
+        }
+        self.applied_action[0] = ok * al;
+        self.applied_action[4] = ok * ak;
+        cert.interval(ok * al, ok * ak)
     }
 
     fn ctrl_model_im(&self) -> f64 {
@@ -1374,7 +1499,15 @@ mod tests {
         let e = cfg(ActionMode::Gains, SpatialTask::CaseS);
         assert_eq!(e.obs_dim(), 59);
         let mut c = e.clone();
-        assert!(c.set("env.certified", &[1.0]).is_err());
+        c.set("env.certified", &[1.0]).unwrap();
+        assert!(c.validate().is_ok());
+        c.set("env.plant_range.mass", &[10.0, 14.0]).unwrap();
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("plant_ranges.mass"));
+        c.set("env.certified", &[0.0]).unwrap();
         c.controller = SpatialLaw::Ctc;
         assert!(c.validate().unwrap_err().to_string().contains("controller"));
     }

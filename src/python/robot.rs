@@ -73,6 +73,15 @@ pub(crate) fn robot_description<'py>(py: Python<'py>, robot: &str) -> PyResult<B
     d.set_item("t_max", f.t_max)?;
     d.set_item("nominal", body(py, &f.nominal, f.kind)?)?;
     d.set_item("true", body(py, &f.truth, f.kind)?)?;
+    let r = PyDict::new(py);
+    for (name, range) in crate::robot_file::RANDOMIZE_NAMES
+        .iter()
+        .zip(f.randomize.as_array())
+    {
+        r.set_item(name, range)?;
+    }
+    d.set_item("randomize", r)?;
+    d.set_item("certified", f.certificate.is_some())?;
     Ok(d)
 }
 

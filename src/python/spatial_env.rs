@@ -599,7 +599,93 @@ impl CoreSpatialBatch {
     }
 }
 
+/// Spectral radius of the linearised spatial loop holding home (see
+/// `spatial_certify`), on the robot file's true plant at `stiffness` (N/m;
+/// `None`: the file's), gains scaled by `m_lambda`, `m_kv` and the
+/// boundary-layer multiplier `m_gain`.
+#[pyfunction]
+#[pyo3(signature = (robot, m_lambda=1.0, m_kv=1.0, m_gain=1.0, stiffness=None, settings=Vec::new()))]
+fn spatial_hold_radius(
+    py: Python<'_>,
+    robot: &str,
+    m_lambda: f64,
+    m_kv: f64,
+    m_gain: f64,
+    stiffness: Option<f64>,
+    settings: Vec<(String, Vec<f64>)>,
+) -> PyResult<f64> {
+    let mut file = super::robot::load(robot)?;
+    for (name, v) in &settings {
+        file.set_spatial(name, v).map_err(to_py)?;
+    }
+    for (name, v) in [("m_lambda", m_lambda), ("m_kv", m_kv), ("m_gain", m_gain)] {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(InvalidParameterError::new_err(format!(
+                "invalid value for parameter '{name}': must be > 0, got {v:?}"
+            )));
+        }
+    }
+    if let Some(k) = stiffness {
+        file.set_spatial("plant.K", &[k]).map_err(to_py)?;
+    }
+    py.detach(|| -> crate::error::Result<f64> {
+        crate::with_spatial_cables!(file, radius_m(&file, m_lambda, m_kv, m_gain))
+    })
+    .map_err(to_py)
+}
+
+fn radius_m<const M: usize>(
+    file: &crate::robot_file::RobotFile,
+    ml: f64,
+    mk: f64,
+    mg: f64,
+) -> crate::error::Result<f64> {
+    let (t, n) = file.spatial::<M>()?;
+    let (g, rho) = crate::spatial_certify::scaled(
+        &crate::spatial_control::SpatialGains::ipanema2(),
+        ml,
+        mk,
+        mg,
+    );
+    crate::spatial_certify::spatial_hold_radius(t, n, &g, &rho, file.t_min, file.t_max)
+}
+
+/// The certified table of a spatial robot (`spatial_certify::certify`):
+/// `{grid, lo, hi}` over `grid_points` action values per axis and
+/// `stiffnesses` log-spaced stiffnesses of the file's range.
+#[pyfunction]
+#[pyo3(signature = (robot, grid_points=9, stiffnesses=5))]
+fn spatial_certify<'py>(
+    py: Python<'py>,
+    robot: &str,
+    grid_points: usize,
+    stiffnesses: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let file = super::robot::load(robot)?;
+    let scan = crate::spatial_certify::ScanSettings {
+        grid_points,
+        stiffnesses,
+        ..Default::default()
+    };
+    let cert = py
+        .detach(|| {
+            crate::spatial_certify::certify(
+                &file,
+                &crate::spatial_control::SpatialGains::ipanema2(),
+                &scan,
+            )
+        })
+        .map_err(to_py)?;
+    let d = PyDict::new(py);
+    d.set_item("grid", cert.grid)?;
+    d.set_item("lo", cert.lo)?;
+    d.set_item("hi", cert.hi)?;
+    Ok(d)
+}
+
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(spatial_hold_radius, m)?)?;
+    m.add_function(wrap_pyfunction!(spatial_certify, m)?)?;
     m.add_class::<CoreSpatialEnv>()?;
     m.add_class::<CoreSpatialBatch>()?;
     m.add_function(wrap_pyfunction!(_spatial_env_from_bytes, m)?)?;
