@@ -223,9 +223,57 @@ def vector_vs_sync(quick: bool) -> list[dict]:
     return rows
 
 
+SPATIAL_ENV_KW = dict(robot="ipanema2", task="case_s", randomize_plant=False, episode_seconds=20.0)
+
+
+def spatial_env(quick: bool) -> list[dict]:
+    """``CableRobot-v1`` on the IPAnema 2: the batched core at N = 64 and 1024
+    (against N = 1), and the native vector env against ``SyncVectorEnv`` of
+    single spatial envs in the same run."""
+    from cdpr_env.env import CableRobotEnvV1
+    from cdpr_env.vector import CableRobotVectorEnvV1
+
+    rows, base = [], None
+    for n in (1, 64, 1024):
+        venv = CableRobotVectorEnvV1(n, copy=False, **SPATIAL_ENV_KW)
+        venv.reset(seed=0)
+        steps = max(3, (1000 if quick else 4000) // n)
+        t = min(venv._core._bench(steps) for _ in range(3)) / steps
+        rate = 20 * n / t
+        base = base or rate
+        rows.append({
+            "workload": f"batched spatial core (IPAnema 2, Case S), N = {n}, all cores",
+            "figure": f"{rate:,.0f} control periods/s ({n / t:,.0f} env-steps/s)",
+            "reference": "N = 1", "ratio": rate / base, "value": rate,
+        })
+        venv.close()
+    for n in (64, 1024):
+        steps = max(5, min(200, (4000 if quick else 20000) // n))
+        venv = CableRobotVectorEnvV1(n, copy=False, **SPATIAL_ENV_KW)
+        venv.reset(seed=0)
+        act = np.zeros((n, 5), np.float32)
+        native, _ = best(lambda: [venv.step(act) for _ in range(steps)], 3)
+        native /= steps
+        venv.close()
+        sync = gym.vector.SyncVectorEnv([lambda: CableRobotEnvV1(**SPATIAL_ENV_KW) for _ in range(n)])
+        sync.reset(seed=0)
+        s_steps = max(3, steps // 10)
+        ref_s, _ = best(lambda: [sync.step(act) for _ in range(s_steps)], 2)
+        ref_s /= s_steps
+        sync.close()
+        rows.append({
+            "workload": f"native spatial vector env from Python, N = {n}",
+            "figure": f"{n / native:,.0f} env-steps/s",
+            "reference": f"SyncVectorEnv {n / ref_s:,.0f} env-steps/s",
+            "ratio": ref_s / native,
+        })
+    return rows
+
+
 SECTIONS = {
     "accuracy": accuracy_table, "single": single_simulation, "batched": batched_core,
     "env": single_env_step, "vector": vector_vs_sync, "spatial": spatial_simulation,
+    "spatial_env": spatial_env,
 }
 
 

@@ -486,6 +486,7 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``reset_noise_scale`` | 0.0 | start at rest, balanced at a pose drawn uniformly within +- this of the origin (m, m, rad; at most 0.2) |
     | ``plant_ranges`` | ``None`` | with ``randomize_plant``, uniform ranges ``{setting: (low, high)}`` overriding some of ``PLANT_RANGES`` (``plant.m`` 2-3 kg, ``plant.Iz`` 0.02-0.04 kg m^2, ``plant.Im`` 0.5-0.7 kg m^2, anchor box ``plant.xA``, ``plant.yA`` 1.8-2.2 m); inside those while ``certified`` |
     | ``reference_families`` | all three | random-task references drawn (equally likely) from these of ``"circle"``, ``"lissajous"``, ``"minjerk"`` |
+    | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file, this env with the file's settings under ``settings`` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
     ``{setting: value}``) and ``info["stiffness"]`` (N/m). ``step()``'s info
@@ -504,7 +505,8 @@ class CableRobotEnvV1(CableRobotEnv):
       distribution, stiffness and phase in the observation, squashing instead
       of clipping, ``dt``/``render_fps`` from ``agent_dt``, plant in the reset
       info, optional reset noise, a baseline ``controller`` in the loop;
-      ``cdpr_env/CableRobotResidual-v1`` registers the residual action mode.
+      ``cdpr_env/CableRobotResidual-v1`` registers the residual action mode;
+      ``robot=`` (spatial robots and planar robot files).
     * v0: initial version.
     """
 

@@ -105,10 +105,15 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
     and N m per rad for the moments) added to ``F`` before the tension
     distribution.
 
-    **Certified set**: none is derived for spatial robots yet, so
-    ``certified`` defaults to ``False`` here (``True`` is refused). What the
-    falsification suite measured on the action box is in
-    ``docs/spatial_env.md``.
+    **Certified set** (``certified``, default: wherever the robot file has a
+    ``[certified]`` table, as the shipped ``ipanema2`` does): the planar
+    mapping on the robot's own table (docs/spatial_env.md): ``(a_Lambda,
+    a_Kv)`` pulled into a certified cell, the boundary-layer gain ``(k + rho)
+    / eps`` kept in the cell's range by capping ``k`` and bounding law (9),
+    and ``eps`` kept at or above its default. On ``ipanema2`` the range at the
+    default gains is 1.41 times their boundary-layer gain, so the zero action
+    is the default gains with ``rho`` held there; with ``certified=False`` the
+    zero action is the core's composite run bit for bit.
 
     ## Observation Space
 

@@ -82,7 +82,7 @@ def test_both_env_checkers_pass():
 
 def test_zero_action_is_the_core_composite_run():
     env = CableRobotEnvV1(robot="ipanema2", task="case_s", randomize_plant=False,
-                          episode_seconds=2.0)
+                          episode_seconds=2.0, certified=False)
     env.reset(seed=0)
     run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=2.0)
     for k in range(1, 100):
@@ -168,7 +168,7 @@ def test_bad_actions_are_refused_and_the_env_stays_usable():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(certified=True), "certified"),
+    (dict(certified="yes"), "certified"),
     (dict(disturbance=1.0), "disturbance"),
     (dict(task="case_a"), "task"),
     (dict(plant_ranges={"plant.m": (1, 2)}), "plant_ranges"),
@@ -238,3 +238,113 @@ def test_sb3_adapter_on_the_spatial_robot():
         obs, rew, dones, infos = venv.step(np.zeros((2, 6), np.float32))
     assert dones.all() and "terminal_observation" in infos[0] and "mse_z" in infos[0]
     venv.close()
+
+
+def _certified_rho_bounds():
+    """The rho bounds the certified env applies at the zero action, computed
+    here from the robot file's table as the docs state the mapping."""
+    import tomllib
+
+    table = tomllib.loads((cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text())["certified"]
+    c = len(table["grid"]) // 2
+    lo, hi = table["lo"][c][c], table["hi"][c][c]
+    k = [2.0, 2.0, 2.0, 1.0, 1.0, 1.0]
+    eps = [0.05, 0.05, 0.05, 0.1, 0.1, 0.1]
+    rho0 = [0.1, 0.1, 0.1, 0.01, 0.01, 0.01]
+    rmin, rmax = [], []
+    for i in range(6):
+        g0 = (k[i] + rho0[i]) / eps[i]
+        top = max(hi * g0 * eps[i] - k[i], 1e-3)
+        r_max = min(5.0, top)
+        rmax.append(r_max)
+        rmin.append(min(max(1e-3, lo * g0 * eps[i] - k[i]), r_max))
+    return rmin, rmax
+
+
+def test_certified_zero_action_is_the_core_run_with_bounded_adaptation():
+    env = CableRobotEnvV1(robot="ipanema2", task="case_s", randomize_plant=False,
+                          episode_seconds=2.0)
+    assert env.certified
+    env.reset(seed=0)
+    rmin, rmax = _certified_rho_bounds()
+    assert min(rmin[:3]) > 0.5  # the table raises rho well above rho0 = 0.1
+    run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=2.0,
+                            settings={"ctrl.rho_min": rmin, "ctrl.rho_max": rmax})
+    for k in range(1, 100):
+        env.step(np.zeros(5, np.float32))
+        assert np.array_equal(env.state()[:7], run.pose[20 * k]), k
+
+
+def test_uncertified_corners_are_pulled_into_the_certified_set():
+    env = CableRobotEnvV1(robot="ipanema2", episode_seconds=2.0)
+    env.reset(seed=0)
+    for _ in range(10):  # past the rate limit
+        obs, _, term, _, info = env.step(np.array([1.0, 1.0, -1.0, 1.0, -1.0], np.float32))
+    applied = obs[-5:]
+    # Lambda and Kv pulled to the origin (no certified cell with a_Lambda > 0
+    # on the segment), eps kept at its default.
+    assert abs(applied[0]) < 0.05 and abs(applied[4]) < 0.05 and applied[2] == 0.0
+    assert info["gains"]["eps"] == 0.05 and not term
+    free = CableRobotEnvV1(robot="ipanema2", certified=False, episode_seconds=2.0)
+    free.reset(seed=0)
+    for _ in range(10):
+        obs, *_ = free.step(np.array([1.0, 1.0, -1.0, 1.0, -1.0], np.float32))
+    assert np.allclose(obs[-5:], np.tanh(np.array([1.0, 1.0, -1.0, 1.0, -1.0]) / 10) * 10, atol=1e-6)
+
+
+def test_certified_arguments_outside_the_table_are_refused():
+    for kw, match in [(dict(plant_ranges={"mass": (10.0, 14.0)}), "plant_ranges.mass"),
+                      (dict(stiffness_range=(5e3, 1e6)), "plant_ranges.stiffness"),
+                      (dict(stiffness=2e6), "plant_ranges.stiffness"),
+                      (dict(settings={"ctrl.Kv": 50.0}), "settings")]:
+        with pytest.raises(cdpr_env.InvalidParameterError, match=match):
+            CableRobotEnvV1(robot="ipanema2", **kw)
+        CableRobotEnvV1(robot="ipanema2", certified=False, **kw)  # fine uncertified
+
+
+def test_certified_table_recomputes_and_a_bad_table_is_refused(tmp_path):
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "cdpr_env.certify", "--robot", "ipanema2", "--check"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    text = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text()
+    bad = text.replace("grid = [-1.0, -0.75,", "grid = [-0.75, -1.0,")
+    (tmp_path / "bad.toml").write_text(bad)
+    with pytest.raises(cdpr_env.InvalidParameterError, match="certified.grid"):
+        cdpr_env.robot_description(tmp_path / "bad.toml")
+    head = text.split("\n[certified]\n")[0]
+    (tmp_path / "none.toml").write_text(head)
+    assert not cdpr_env.robot_description(tmp_path / "none.toml")["certified"]
+    with pytest.raises(cdpr_env.InvalidParameterError, match="no certified gain table"):
+        CableRobotEnvV1(robot=str(tmp_path / "none.toml"), certified=True)
+    assert not CableRobotEnvV1(robot=str(tmp_path / "none.toml")).certified
+
+
+def test_hold_radius_predicts_growth_in_simulation():
+    """Radius above 1 at twice the default boundary-layer gain on soft cables
+    (K = 1e4), below 1 at the default: a run with rho frozen there (k = 0,
+    Gamma huge) shakes itself loose in the first case only."""
+    stable = _core.spatial_hold_radius("ipanema2", 1.0, 1.0, 1.0, stiffness=1e4)
+    unstable = _core.spatial_hold_radius("ipanema2", 1.0, 1.0, 2.378, stiffness=1e4)
+    assert stable < 1.0 < unstable
+    spread = {}
+    for m in (1.0, 2.378):
+        rho = [m * (2.0 + 0.1)] * 3 + [m * (1.0 + 0.01)] * 3
+        run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=6.0, stiffness=1e4,
+                                trajectory="setpoint", settings={
+                                    "ctrl.k": 0.0, "ctrl.rho0": rho, "ctrl.rho_min": rho,
+                                    "ctrl.rho_max": rho, "ctrl.Gamma": 1e12})
+        assert not run.diverged
+        # Each cable's tension swing in the second and the last second.
+        t = run.tension
+        spread[m] = [float((w.max(axis=0) - w.min(axis=0)).max()) for w in (t[1000:2000], t[-1000:])]
+    assert spread[1.0][1] < 0.01 < spread[1.0][0], spread  # decays
+    assert spread[2.378][1] > max(10.0, spread[2.378][0]), spread  # grows
+
+
+def test_falsification_quick_suite_on_the_spatial_robot_terminates_nothing():
+    from cdpr_env import falsify
+
+    assert falsify.main(["--quick", "--robot", "ipanema2"]) == 0
