@@ -237,7 +237,7 @@ def spatial_env(quick: bool) -> list[dict]:
     for n in (1, 64, 1024):
         venv = CableRobotVectorEnvV1(n, copy=False, **SPATIAL_ENV_KW)
         venv.reset(seed=0)
-        steps = max(3, (1000 if quick else 4000) // n)
+        steps = max(5, (2000 if quick else 20000) // n)
         t = min(venv._core._bench(steps) for _ in range(3)) / steps
         rate = 20 * n / t
         base = base or rate

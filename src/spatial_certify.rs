@@ -94,7 +94,7 @@ impl<const M: usize> Hold<M> {
         v
     }
 
-    fn from_vec(&self, v: &DVector<f64>) -> SpatialState<M> {
+    fn state_of(&self, v: &DVector<f64>) -> SpatialState<M> {
         let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[3], v[4], v[5])) * self.base;
         SpatialState {
             p: Vector3::new(v[0], v[1], v[2]),
@@ -108,7 +108,7 @@ impl<const M: usize> Hold<M> {
 
     /// One control period from tangent state `x`, the reference held at home.
     fn map(&self, x: &DVector<f64>) -> DVector<f64> {
-        let mut s = self.from_vec(x);
+        let mut s = self.state_of(x);
         let r = SpatialTrajectory::Setpoint { pose: [0.0; 6] }.eval(0.0, &self.home);
         let mut c = self.ctrl;
         let o = c.update(&s, &r, CONTROL_DT);
@@ -173,7 +173,7 @@ pub fn spatial_hold_radius<const M: usize>(
     // A fixed point outside the boundary layer (|S_i| > eps_i at rest: the
     // platform sagged until the saturated robust term balances) does not
     // hold home: the linearisation is not the certificate's.
-    let s = hold.from_vec(&x);
+    let s = hold.state_of(&x);
     let e_p = s.p - hold.home;
     let e_r = spatial::orientation_error(&s.quat, &Quat::new(1.0, 0.0, 0.0, 0.0));
     let g = &hold.ctrl.gains;
@@ -403,6 +403,6 @@ mod tests {
         assert!(r < 1.0, "{r}");
         let (g2, rho2) = scaled(&g, 3.0, 1.0 / 3.0, 64.0);
         let r2 = spatial_hold_radius(t, n, &g2, &rho2, f.t_min, f.t_max).unwrap();
-        assert!(!(r2 < 1.0), "{r2}");
+        assert!(r2.is_nan() || r2 >= 1.0, "{r2}");
     }
 }

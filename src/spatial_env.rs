@@ -338,16 +338,14 @@ impl SpatialEnvConfig {
             } else {
                 r
             };
-            if self.randomize_plant || *name == "stiffness" {
-                if !inside(r, c) {
-                    return Err(CdprError::invalid(
-                        &format!("plant_ranges.{name}"),
-                        format!(
-                            "[{:?}, {:?}] is outside [{:?}, {:?}], the box the certified table covers (pass certified=False to leave it)",
-                            r.0, r.1, c.0, c.1
-                        ),
-                    ));
-                }
+            if (self.randomize_plant || *name == "stiffness") && !inside(r, c) {
+                return Err(CdprError::invalid(
+                    &format!("plant_ranges.{name}"),
+                    format!(
+                        "[{:?}, {:?}] is outside [{:?}, {:?}], the box the certified table covers (pass certified=False to leave it)",
+                        r.0, r.1, c.0, c.1
+                    ),
+                ));
             }
         }
         if cert.interval(0.0, 0.0).is_none() {
