@@ -193,6 +193,15 @@ class CoreSpatialEnv:
     def reference(self, times: F64) -> F64: ...
 
 def _spatial_env_from_bytes(data: bytes) -> CoreSpatialEnv: ...
+def spatial_hold_radius(
+    robot: str,
+    m_lambda: float = 1.0,
+    m_kv: float = 1.0,
+    m_gain: float = 1.0,
+    stiffness: float | None = None,
+    settings: Settings = ...,
+) -> float: ...
+def spatial_certify(robot: str, grid_points: int = 9, stiffnesses: int = 5) -> dict[str, Any]: ...
 
 class CoreSpatialBatch:
     """N spatial RL envs stepped by one call (``cdpr_env.vector``)."""
