@@ -152,7 +152,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot", help="a spatial robot's name or file: its [certified] section")
     args = p.parse_args(argv)
     if args.robot is not None:
-        return spatial_main(args)
+        try:
+            return spatial_main(args)
+        except (_core.CdprError, OSError) as exc:
+            print(f"cdpr-certify: error: {exc}", file=sys.stderr)
+            return 2
     lo, hi = compute_table()
     if args.write:
         TABLE_PATH.write_text(rust_source(lo, hi))

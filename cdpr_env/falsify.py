@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from cdpr_env._core import CdprError
 from cdpr_env.env import OBS_CLIP, TERMINATION_REASONS
 from cdpr_env.vector import CableRobotVectorEnvV1
 
@@ -85,7 +86,11 @@ def main(argv: list[str] | None = None) -> int:
     kw = {"action_mode": args.action_mode}
     if args.robot is not None:
         kw["robot"] = args.robot
-    probe = CableRobotVectorEnvV1(1, episode_seconds=0.02, **kw)
+    try:
+        probe = CableRobotVectorEnvV1(1, episode_seconds=0.02, **kw)
+    except CdprError as exc:
+        print(f"cdpr-falsify: error: {exc}", file=sys.stderr)
+        return 2
     d = probe.single_action_space.shape[0]
     probe.close()
     corners = np.array(list(itertools.product([-1.0, 1.0], repeat=d)))

@@ -296,8 +296,17 @@ fn certify_m<const M: usize>(
 ) -> Result<SpatialCertificate> {
     let cfgs = configs::<M>(file, scan.stiffnesses)?;
     let n = scan.grid_points;
-    if n < 2 {
-        return Err(CdprError::invalid("grid_points", "must be at least 2"));
+    if !(2..=33).contains(&n) {
+        return Err(CdprError::invalid(
+            "grid_points",
+            format!("must be in [2, 33], got {n}"),
+        ));
+    }
+    if !(1..=20).contains(&scan.stiffnesses) {
+        return Err(CdprError::invalid(
+            "stiffnesses",
+            format!("must be in [1, 20], got {}", scan.stiffnesses),
+        ));
     }
     let grid: Vec<f64> = (0..n)
         .map(|i| -1.0 + 2.0 * i as f64 / (n - 1) as f64)

@@ -709,6 +709,15 @@ impl<const M: usize> SpatialEnv<M> {
                     format!("must be > 0, got {k:?}"),
                 ));
             }
+            if let (true, Some(c)) = (self.cfg.certified, &self.cfg.file.certificate) {
+                let (lo, hi) = c.stiffness;
+                if k < lo * (1.0 - 1e-9) || k > hi * (1.0 + 1e-9) {
+                    return Err(CdprError::invalid(
+                        "options.stiffness",
+                        format!("{k:?} N/m is outside [{lo:?}, {hi:?}] N/m, the range the certified table covers (make the env with certified=False to leave it)"),
+                    ));
+                }
+            }
         }
         // Every draw in a fixed order whatever the options.
         let r = self.cfg.plant_ranges;
@@ -774,9 +783,24 @@ impl<const M: usize> SpatialEnv<M> {
             .fold(Vector3::repeat(f64::NEG_INFINITY), |b, a| b.sup(a));
         self.home = truth.home;
         let task = opts.task.unwrap_or(self.cfg.task);
+        let m = self.cfg.workspace_margin;
+        let horizon = self.cfg.max_steps as f64 * self.cfg.periods_per_step as f64 * CONTROL_DT;
         let trajectory = match (opts.trajectory, task) {
             (Some(t), _) => {
                 t.validate()?;
+                // A reference the platform may not follow is refused, not run.
+                if let Some(i) = (0..=100).find(|&i| {
+                    let p = t.eval(horizon * i as f64 / 100.0, &truth.home).pos;
+                    (0..3).any(|j| p[j] < lo[j] + m || p[j] > hi[j] - m)
+                }) {
+                    return Err(CdprError::invalid(
+                        "options.trajectory",
+                        format!(
+                            "the reference leaves the anchors' box (less workspace_margin) at t = {:.3} s",
+                            horizon * i as f64 / 100.0
+                        ),
+                    ));
+                }
                 t
             }
             (None, SpatialTask::CaseS) => {
@@ -788,7 +812,6 @@ impl<const M: usize> SpatialEnv<M> {
                 self.draw_trajectory(&plant, file.t_min, file.t_max, (lo, hi))
             }
         };
-        let m = self.cfg.workspace_margin;
         self.bounds = (lo + Vector3::repeat(m), hi - Vector3::repeat(m));
         let mut ctrl = SpatialComposite::new(
             nominal,

@@ -196,7 +196,10 @@ def test_reset_options_fix_the_episode():
                        ({"trajectory": {"name": "circle", "radius": 0.2, "period": 5, "bogus": 1}},
                         "bogus"),
                        ({"plant": {"ctrl.Kv": 3.0}}, "plant"),
-                       ({"stiffness": -1.0}, "stiffness")]:
+                       ({"stiffness": -1.0}, "stiffness"),
+                       ({"stiffness": 5e3}, "certified table"),
+                       ({"trajectory": {"name": "setpoint", "pose": [50, 0, 0, 0, 0, 0]}},
+                        "anchors' box")]:
         with pytest.raises(cdpr_env.CdprError, match=match):
             env.reset(options=bad)
     env.step(np.zeros(5))
