@@ -222,13 +222,17 @@ def test_random_references_stay_feasible_and_plants_follow_the_file_ranges():
     assert desc["kind"] == "spatial"
 
 
-def test_render_gives_a_3d_frame():
+def test_render_gives_a_3d_frame_and_episodes_record(tmp_path):
+    from cdpr_env import video
+
     env = CableRobotEnvV1(render_mode="rgb_array", **SHORT)
     env.reset(seed=0)
     env.step(np.zeros(5))
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     assert frame.std() > 0
+    out = video.record_episode(env, tmp_path / "ep.gif", seed=0, max_steps=4)
+    assert out.read_bytes()[:6] == b"GIF89a"
 
 
 def test_sb3_adapter_on_the_spatial_robot():
