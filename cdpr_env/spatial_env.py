@@ -113,7 +113,8 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
     and ``eps`` kept at or above its default. On ``ipanema2`` the range at the
     default gains is 1.41 times their boundary-layer gain, so the zero action
     is the default gains with ``rho`` held there; with ``certified=False`` the
-    zero action is the core's composite run bit for bit.
+    zero action is the core's composite run bit for bit. In residual mode a
+    certified env bounds the default gains' adaptation the same way.
 
     ## Observation Space
 

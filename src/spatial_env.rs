@@ -997,28 +997,24 @@ impl<const M: usize> SpatialEnv<M> {
                 g.gamma *= m[3];
                 // The paper's condition Kv > Im (W of eq. 33 positive definite).
                 g.kv = (g.kv * m[4]).max(1.05 * self.ctrl_model_im());
-                if let Some((lo, hi)) = interval {
-                    // Keep the boundary-layer gain (k + rho) / eps inside the
-                    // certified range: cap k, then bound the adaptation.
-                    let d = &self.cfg.gains;
-                    for i in 0..6 {
-                        let g0 = (d.k[i] + d.rho0[i]) / d.eps[i];
-                        let (g_lo, g_hi) = (lo * g0, hi * g0);
-                        let floor = d.rho_min[i];
-                        let k_max = g_hi * g.eps[i] - floor;
-                        if g.k[i] > k_max {
-                            g.k[i] = k_max.max(1e-9);
-                        }
-                        let top = (g_hi * g.eps[i] - g.k[i]).max(floor);
-                        g.rho_max[i] = d.rho_max[i].min(top);
-                        g.rho_min[i] = floor.max(g_lo * g.eps[i] - g.k[i]).min(g.rho_max[i]);
-                    }
+                if let Some(iv) = interval {
+                    bound_to_certified(&mut g, &self.cfg.gains, iv);
                 }
                 self.ctrl.gains = g;
             }
             ActionMode::Residual => {
                 let s = &self.cfg.residual_scale;
                 self.ctrl.residual = Vector6::from_fn(|i, _| a[i] * s[i]);
+                // Certified: the default gains' adaptation bounded as the zero
+                // gain action bounds it.
+                let cert = self.cfg.file.certificate.as_ref();
+                if let (true, Some(iv)) =
+                    (self.cfg.certified, cert.and_then(|c| c.interval(0.0, 0.0)))
+                {
+                    let mut g = self.cfg.gains;
+                    bound_to_certified(&mut g, &self.cfg.gains, iv);
+                    self.ctrl.gains = g;
+                }
             }
         }
         chatter
@@ -1295,6 +1291,23 @@ impl<const M: usize> SpatialEnv<M> {
         v.extend_from_slice(s.q.as_slice());
         v.extend_from_slice(s.qd.as_slice());
         v
+    }
+}
+
+/// Keep each axis's boundary-layer gain `(k + rho) / eps` of `g` inside
+/// `[lo, hi]` times the defaults' (`d`): cap `k`, then bound law (9).
+fn bound_to_certified(g: &mut SpatialGains, d: &SpatialGains, (lo, hi): (f64, f64)) {
+    for i in 0..6 {
+        let g0 = (d.k[i] + d.rho0[i]) / d.eps[i];
+        let (g_lo, g_hi) = (lo * g0, hi * g0);
+        let floor = d.rho_min[i];
+        let k_max = g_hi * g.eps[i] - floor;
+        if g.k[i] > k_max {
+            g.k[i] = k_max.max(1e-9);
+        }
+        let top = (g_hi * g.eps[i] - g.k[i]).max(floor);
+        g.rho_max[i] = d.rho_max[i].min(top);
+        g.rho_min[i] = floor.max(g_lo * g.eps[i] - g.k[i]).min(g.rho_max[i]);
     }
 }
 

@@ -355,3 +355,4 @@ def test_falsification_quick_suite_on_the_spatial_robot_terminates_nothing():
     from cdpr_env import falsify
 
     assert falsify.main(["--quick", "--robot", "ipanema2"]) == 0
+    assert falsify.main(["--quick", "--robot", "ipanema2", "--action-mode", "residual"]) == 0
