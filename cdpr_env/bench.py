@@ -270,10 +270,51 @@ def spatial_env(quick: bool) -> list[dict]:
     return rows
 
 
+def mujoco_side_by_side(quick: bool) -> list[dict]:
+    """The MuJoCo export and the core under the same 2 s open-loop torque
+    schedule (+-20% sinusoids on every drum, the same RK4 step): wall time
+    and the largest pose difference. Needs ``mujoco`` (the test extra)."""
+    try:
+        import mujoco
+    except ImportError:
+        return [{"workload": "MuJoCo export against the core", "figure": "mujoco not installed (skipped)",
+                 "reference": "-", "ratio": float("nan")}]
+    from cdpr_env import holding_torques, open_loop, to_mjcf
+
+    rows = []
+    periods = 500 if quick else 2000
+    for robot in ("kntu_planar", "ipanema2"):
+        model = mujoco.MjModel.from_xml_string(to_mjcf(robot))
+        data = mujoco.MjData(model)
+        hold = holding_torques(robot)
+        t = np.arange(periods) * 1e-3
+        torques = hold * (1 + 0.2 * np.sin(2 * np.pi * np.outer(t, 0.5 + 0.3 * np.arange(len(hold)))))
+        core_s, ref = best(lambda: open_loop(robot, torques, dt=model.opt.timestep), 3)
+        n = 3 if model.nq == 3 + model.nu else 7
+        steps = int(round(1e-3 / model.opt.timestep))
+
+        def run():
+            mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+            for k in range(periods):
+                data.ctrl[:] = torques[k]
+                for _ in range(steps):
+                    mujoco.mj_step(model, data)
+            return data.qpos[:n].copy()
+
+        mj_s, pose = best(run, 2)
+        err = float(np.abs(pose - ref.pose[-1]).max())
+        rows.append({
+            "workload": f"open loop {periods / 1000:g} s, {robot}, RK4 {model.opt.timestep:g} s: MuJoCo export (mj_step from Python)",
+            "figure": f"{mj_s * 1e3:.1f} ms, final pose within {err:.1e} of the core",
+            "reference": f"the core {core_s * 1e3:.1f} ms", "ratio": mj_s / core_s,
+        })
+    return rows
+
+
 SECTIONS = {
     "accuracy": accuracy_table, "single": single_simulation, "batched": batched_core,
     "env": single_env_step, "vector": vector_vs_sync, "spatial": spatial_simulation,
-    "spatial_env": spatial_env,
+    "spatial_env": spatial_env, "mujoco": mujoco_side_by_side,
 }
 
 

@@ -35,7 +35,7 @@ def test_home_keyframe_is_the_cores_equilibrium(robot):
     assert np.abs(data.qacc).max() < 1e-8
 
 
-@pytest.mark.parametrize("robot, reverse, periods", [("ipanema2", 3.0, 300), ("kntu_planar", 10.0, 1000)])
+@pytest.mark.parametrize("robot, reverse, periods", [("ipanema2", 3.0, 300), ("kntu_planar", 10.0, 2000)])
 def test_open_loop_motion_agrees_with_the_core_with_a_slack_cable(robot, reverse, periods):
     model, data = load(robot)
     hold = cdpr_env.holding_torques(robot)
@@ -57,6 +57,41 @@ def test_open_loop_motion_agrees_with_the_core_with_a_slack_cable(robot, reverse
     assert slack > 50                       # the dead band was exercised
     # The platform moved well beyond the tolerance.
     assert np.abs(ref.pose[-1][:2] - ref.pose[0][:2]).max() > 1e-3
+
+
+def test_spatial_open_loop_agrees_over_two_seconds_without_slack():
+    """2 s of +-20% sinusoidal torques on every drum of the IPAnema 2."""
+    model, data = load("ipanema2")
+    hold = cdpr_env.holding_torques("ipanema2")
+    t = np.arange(2000) * 1e-3
+    torques = hold * (1 + 0.2 * np.sin(2 * np.pi * np.outer(t, 0.5 + 0.3 * np.arange(8))))
+    ref = cdpr_env.open_loop("ipanema2", torques, dt=model.opt.timestep)
+    assert len(ref.pose) == 2001
+    steps = int(round(1e-3 / model.opt.timestep))
+    for k in range(2000):
+        data.ctrl[:] = torques[k]
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+    np.testing.assert_allclose(data.qpos[:7], ref.pose[-1], atol=1e-6)
+    assert np.abs(ref.pose[-1][:3] - ref.pose[0][:3]).max() > 0.05
+
+
+def test_after_a_slack_episode_the_spatial_open_loop_amplifies_round_off():
+    """Why the spatial slack case is checked over 0.3 s, not 2 s: after a
+    slack cable re-tensions, the IPAnema 2 under constant drum torques leaves
+    home on a path that amplifies any difference about 10x per 0.2 s. Two
+    core runs 1e-12 apart in one torque grow 1e6 times further apart over 1.6
+    s, as the core and MuJoCo do (whose round-off differs)."""
+    hold = cdpr_env.holding_torques("ipanema2")
+    torques = np.tile(hold, (2000, 1))
+    torques[:60, 0] = -hold[0]
+    torques[60:120, 0] = 3 * hold[0]
+    a = cdpr_env.open_loop("ipanema2", torques, dt=1e-4)
+    torques[0, 3] *= 1 + 1e-12
+    b = cdpr_env.open_loop("ipanema2", torques, dt=1e-4)
+    assert (a.tension[:, 0] <= 0).sum() > 100
+    gap = np.abs(a.pose - b.pose).max(axis=1)
+    assert gap[2000] > 1e5 * max(gap[400], 1e-16), (gap[400], gap[2000])
 
 
 def test_export_command_and_errors(tmp_path):
