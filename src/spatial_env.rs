@@ -680,19 +680,17 @@ impl<const M: usize> SpatialEnv<M> {
     }
 
     /// Start an episode; a refused reset leaves the env as it was.
+    ///
+    /// [`Self::try_reset`] changes nothing but the random stream before its
+    /// last check, so restoring the stream restores the env; without
+    /// `plant.*` options a reset allocates nothing.
     pub fn reset(&mut self, opts: &SpatialResetOptions) -> Result<()> {
         let saved = self.rng.clone();
-        let mut next = self.clone();
-        match next.try_reset(opts) {
-            Ok(()) => {
-                *self = next;
-                Ok(())
-            }
-            Err(e) => {
-                self.rng = saved;
-                Err(e)
-            }
+        let result = self.try_reset(opts);
+        if result.is_err() {
+            self.rng = saved;
         }
+        result
     }
 
     fn try_reset(&mut self, opts: &SpatialResetOptions) -> Result<()> {
@@ -731,23 +729,20 @@ impl<const M: usize> SpatialEnv<M> {
                 .clamp(r.stiffness.0, r.stiffness.1),
         ];
         let noise: [f64; 6] = std::array::from_fn(|_| self.rng.range(-1.0, 1.0));
-        let mut file = self.cfg.file.clone();
-        let mut frame_scale = {
-            let (a, b) = (&file.truth.anchors[0], &file.nominal.anchors[0]);
-            if b[0] != 0.0 {
-                a[0] / b[0]
-            } else {
-                1.0
-            }
+        let (mut truth, nominal) = self.cfg.file.spatial::<M>()?;
+        let mut frame_scale = if nominal.anchors[0].x != 0.0 {
+            truth.anchors[0].x / nominal.anchors[0].x
+        } else {
+            1.0
         };
         let mut k = self.cfg.stiffness;
         if self.cfg.randomize_plant {
-            file.truth.mass = draws[0];
-            file.truth.inertia = file.nominal.inertia.iter().map(|v| v * draws[1]).collect();
-            file.truth.drum_inertia = vec![draws[2]; M];
-            for (t, n) in file.truth.anchors.iter_mut().zip(&file.nominal.anchors) {
-                t[0] = n[0] * draws[3];
-                t[1] = n[1] * draws[3];
+            truth.m = draws[0];
+            truth.inertia = nominal.inertia * draws[1];
+            truth.im = SVector::repeat(draws[2]);
+            for (t, n) in truth.anchors.iter_mut().zip(&nominal.anchors) {
+                t.x = n.x * draws[3];
+                t.y = n.y * draws[3];
             }
             frame_scale = draws[3];
             k = k.or(Some(draws[4]));
@@ -756,20 +751,34 @@ impl<const M: usize> SpatialEnv<M> {
             k = Some(ks);
         }
         if let Some(k) = k {
-            file.truth.stiffness = vec![k; M];
-            file.truth.axial = vec![0.0; M];
+            truth.stiffness = SVector::repeat(k);
+            truth.axial = SVector::zeros();
         }
-        for (name, v) in &opts.settings {
-            file.set_spatial(name, v)?;
+        if !opts.settings.is_empty() {
+            // Settings by name go through the description (and its checks).
+            let mut file = self.cfg.file.clone();
+            let b = &mut file.truth;
+            b.mass = truth.m;
+            b.inertia = truth.inertia.transpose().as_slice().to_vec();
+            b.drum_inertia = truth.im.as_slice().to_vec();
+            for (d, a) in b.anchors.iter_mut().zip(&truth.anchors) {
+                d.copy_from_slice(a.as_slice());
+            }
+            b.stiffness = truth.stiffness.as_slice().to_vec();
+            b.axial = truth.axial.as_slice().to_vec();
+            for (name, v) in &opts.settings {
+                file.set_spatial(name, v)?;
+            }
+            truth = file.spatial::<M>()?.0;
         }
-        let (truth, nominal) = file.spatial::<M>()?;
+        let (t_min, t_max) = (self.cfg.file.t_min, self.cfg.file.t_max);
         let plant = SpatialPlant::new(truth)?;
         let s = self.cfg.reset_noise_scale;
         let p0 = truth.home + Vector3::new(noise[0], noise[1], noise[2]) * s;
         let rv = Vector3::new(noise[3], noise[4], noise[5]) * s;
         let q0 = nalgebra::UnitQuaternion::from_scaled_axis(rv);
         let q0 = Quat::new(q0.w, q0.i, q0.j, q0.k);
-        let (state, _) = plant.equilibrium(&p0, &q0, file.t_min)?;
+        let (state, _) = plant.equilibrium(&p0, &q0, t_min)?;
         let fixed =
             (self.cfg.dt > 0.0).then(|| ((CONTROL_DT / self.cfg.dt).round() as usize).max(1));
         let substeps = crate::open_loop::substeps(fixed, plant.stiffest_mode(&state), CONTROL_DT)?;
@@ -781,7 +790,6 @@ impl<const M: usize> SpatialEnv<M> {
             .anchors
             .iter()
             .fold(Vector3::repeat(f64::NEG_INFINITY), |b, a| b.sup(a));
-        self.home = truth.home;
         let task = opts.task.unwrap_or(self.cfg.task);
         let m = self.cfg.workspace_margin;
         let horizon = self.cfg.max_steps as f64 * self.cfg.periods_per_step as f64 * CONTROL_DT;
@@ -805,21 +813,15 @@ impl<const M: usize> SpatialEnv<M> {
             }
             (None, SpatialTask::CaseS) => {
                 // Keep the stream aligned with the random task's draws.
-                self.draw_trajectory(&plant, file.t_min, file.t_max, (lo, hi));
+                self.draw_trajectory(&plant, t_min, t_max, (lo, hi));
                 SpatialTrajectory::CaseS
             }
-            (None, SpatialTask::Random) => {
-                self.draw_trajectory(&plant, file.t_min, file.t_max, (lo, hi))
-            }
+            (None, SpatialTask::Random) => self.draw_trajectory(&plant, t_min, t_max, (lo, hi)),
         };
+        self.home = truth.home;
         self.bounds = (lo + Vector3::repeat(m), hi - Vector3::repeat(m));
-        let mut ctrl = SpatialComposite::new(
-            nominal,
-            self.cfg.gains,
-            self.cfg.controller,
-            file.t_min,
-            file.t_max,
-        );
+        let mut ctrl =
+            SpatialComposite::new(nominal, self.cfg.gains, self.cfg.controller, t_min, t_max);
         ctrl.tension_method = self.cfg.tension_method;
         self.plant = plant;
         self.ctrl = ctrl;

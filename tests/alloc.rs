@@ -56,6 +56,7 @@ fn batched_steps_do_not_allocate() {
     // In the same test: the counter is global and tests run in parallel.
     assert_eq!(spatial_allocations_per_step(3, 1, Autoreset::NextStep), 0);
     assert_eq!(spatial_allocations_per_step(16, 2, Autoreset::NextStep), 0);
+    assert_eq!(spatial_allocations_per_step(16, 1, Autoreset::SameStep), 0);
 }
 
 fn spatial_allocations_per_step(n: usize, threads: usize, mode: Autoreset) -> usize {
@@ -63,26 +64,22 @@ fn spatial_allocations_per_step(n: usize, threads: usize, mode: Autoreset) -> us
     use _core::spatial_env::{AnySpatialEnv, SpatialEnvConfig, SpatialResetOptions, SpatialTask};
     let file = RobotFile::shipped("ipanema2").unwrap();
     let mut cfg = SpatialEnvConfig::v1(file, ActionMode::Gains, SpatialTask::Random).unwrap();
-    cfg.max_steps = 5; // autoresets inside the measured steps allocate (a reset copies the file)
+    cfg.max_steps = 5; // several autoresets inside the measured steps
     let envs = (0..n as u64)
         .map(|s| AnySpatialEnv::new(cfg.clone(), s).unwrap())
         .collect();
     let mut b = BatchEnv::from_envs(envs, mode, threads).unwrap();
     let (d, a) = b.dims();
     let mut out = OwnedBuffers::with_info(n, d, _core::spatial_env::SPATIAL_INFO_COLUMNS.len());
-    b.reset(&SpatialResetOptions::default(), &mut out.obs)
-        .unwrap();
+    b.reset(&SpatialResetOptions::default(), &mut out.obs).unwrap();
     let act = vec![0.25; n * a];
     for _ in 0..3 {
         b.step(&act, out.views()).unwrap();
     }
-    // Steps 4 and 5 of each episode: no reset among them.
-    b.reset(&SpatialResetOptions::default(), &mut out.obs)
-        .unwrap();
-    for _ in 0..3 {
+    let before = ALLOCS.load(Ordering::SeqCst);
+    for _ in 0..30 {
         b.step(&act, out.views()).unwrap();
     }
-    let before = ALLOCS.load(Ordering::SeqCst);
-    b.step(&act, out.views()).unwrap();
+    // Every allocation counts: 30 steps with six autoresets per env.
     ALLOCS.load(Ordering::SeqCst) - before
 }
