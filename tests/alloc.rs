@@ -71,7 +71,8 @@ fn spatial_allocations_per_step(n: usize, threads: usize, mode: Autoreset) -> us
     let mut b = BatchEnv::from_envs(envs, mode, threads).unwrap();
     let (d, a) = b.dims();
     let mut out = OwnedBuffers::with_info(n, d, _core::spatial_env::SPATIAL_INFO_COLUMNS.len());
-    b.reset(&SpatialResetOptions::default(), &mut out.obs).unwrap();
+    b.reset(&SpatialResetOptions::default(), &mut out.obs)
+        .unwrap();
     let act = vec![0.25; n * a];
     for _ in 0..3 {
         b.step(&act, out.views()).unwrap();
