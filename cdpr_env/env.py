@@ -54,11 +54,13 @@ def robot_kind(robot) -> str:
     return robot_description(_spec(robot))["kind"]
 
 
-def planar_robot_settings(robot, settings) -> list:
-    """A planar robot file's settings under the user's (the file's first)."""
+def v1_core_settings(settings, robot=None) -> list:
+    """The planar v1 core settings: a planar robot file's (if given), then
+    ``V1_SETTINGS``, then the user's."""
     from cdpr_env.robot import _spec
 
-    return [*_core.planar_settings(_spec(robot)), *_as_pairs(settings)]
+    base = _as_pairs({**V1_SETTINGS, **dict(_as_pairs(settings))})
+    return base if robot is None else [*_core.planar_settings(_spec(robot)), *base]
 
 
 def derive_core_seed(seed: int | None) -> int:
@@ -129,6 +131,8 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
                     ("w_vibration", w_vibration), ("w_chatter", w_chatter),
                     ("termination_penalty", termination_penalty),
                     ("reset_noise_scale", reset_noise_scale)]:
+        if v is None and name == "t_max":
+            continue  # the core's default (a spatial robot file's t_max)
         out.append((f"env.{name}", [num(name, v)]))
     if plant_ranges is not None:
         if not isinstance(plant_ranges, dict):
@@ -545,14 +549,10 @@ class CableRobotEnvV1(CableRobotEnv):
         *,
         robot: str | None = None,
     ):
-        base = _as_pairs({**V1_SETTINGS, **dict(_as_pairs(settings))})
-        if robot is not None:
-            # A planar robot file: its settings, then v1's, then the user's.
-            base = planar_robot_settings(robot, base)
         self.robot = robot
         super().__init__(
             action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,
-            disturbance, render_mode, base,
+            disturbance, render_mode, v1_core_settings(settings, robot),
             v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
                             w_vibration, w_chatter, termination_penalty, reset_noise_scale,
                             plant_ranges, reference_families),

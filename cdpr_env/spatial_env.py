@@ -37,11 +37,9 @@ def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_ma
     """The v1 arguments of a spatial env as the core's ``env.*`` settings."""
     from cdpr_env.env import v1_env_settings
 
-    out = v1_env_settings(certified, stiffness_range, w_tension, w_overload,
-                          300.0 if t_max is None else t_max, w_vibration, w_chatter,
-                          termination_penalty, reset_noise_scale, None, reference_families)
-    if t_max is None:
-        out = [(n, v) for n, v in out if n != "env.t_max"]
+    out = v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
+                          w_chatter, termination_penalty, reset_noise_scale, None,
+                          reference_families)
     if plant_ranges is not None:
         if not isinstance(plant_ranges, dict):
             raise InvalidParameterError(

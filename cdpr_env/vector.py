@@ -12,11 +12,10 @@ from gymnasium.vector.utils import batch_space
 from cdpr_env import _core
 from cdpr_env._core import InvalidParameterError
 from cdpr_env.env import (
-    OBS_CLIP, TERMINATION_REASONS, V1_DEFAULTS, V1_SETTINGS, check_seed, core_kwargs, derive_core_seed,
-    guard_concurrent, parse_reset_options, planar_robot_settings, robot_kind,
+    OBS_CLIP, TERMINATION_REASONS, V1_DEFAULTS, check_seed, core_kwargs, derive_core_seed,
+    guard_concurrent, parse_reset_options, robot_kind, v1_core_settings,
     v1_env_settings,
 )
-from cdpr_env.simulation import _as_pairs
 
 
 class _ClosedCore:
@@ -253,11 +252,8 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
     ):
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
-        base = _as_pairs({**V1_SETTINGS, **dict(_as_pairs(settings))})
-        if robot is not None:
-            base = planar_robot_settings(robot, base)
         self.robot = robot
-        settings = base
+        settings = v1_core_settings(settings, robot)
         super().__init__(
             num_envs, num_threads=num_threads, copy=copy, action_mode=action_mode, task=task,
             randomize_plant=randomize_plant, stiffness=stiffness, agent_dt=agent_dt,

@@ -173,27 +173,78 @@ pub fn gain_interval(
 /// intersection over the four nodes of the cell (a point is certified only if
 /// its whole cell is). `None` when that range is empty.
 pub fn certified_interval(a_lambda: f64, a_kv: f64) -> Option<(f64, f64)> {
-    use crate::certified_table::{GRID, HI, LO, N};
+    use crate::certified_table::{GRID, HI, LO};
+    table_interval(&GRID, &LO, &HI, a_lambda, a_kv)
+}
+
+/// The range `(lo, hi)` of a certified table (`lo[i][j]`, `hi[i][j]` at
+/// `(grid[i], grid[j])`; `hi = 0`: none) at `(a_lambda, a_kv)`: on a node the
+/// node's, between nodes the intersection over the four nodes of the cell.
+pub fn table_interval<R: AsRef<[f64]>>(
+    grid: &[f64],
+    lo: &[R],
+    hi: &[R],
+    a_lambda: f64,
+    a_kv: f64,
+) -> Option<(f64, f64)> {
+    let n = grid.len();
     let locate = |a: f64| -> (usize, usize) {
-        let a = a.clamp(GRID[0], GRID[N - 1]);
-        match GRID.iter().position(|&g| g == a) {
+        let a = a.clamp(grid[0], grid[n - 1]);
+        match grid.iter().position(|&g| g == a) {
             Some(i) => (i, i),
             None => {
-                let i = GRID.iter().rposition(|&g| g < a).unwrap_or(0).min(N - 2);
+                let i = grid.iter().rposition(|&g| g < a).unwrap_or(0).min(n - 2);
                 (i, i + 1)
             }
         }
     };
     let (l0, l1) = locate(a_lambda);
     let (k0, k1) = locate(a_kv);
-    let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
+    let (mut a, mut b) = (0.0f64, f64::INFINITY);
     for i in [l0, l1] {
         for j in [k0, k1] {
-            lo = lo.max(LO[i][j]);
-            hi = hi.min(HI[i][j]);
+            a = a.max(lo[i].as_ref()[j]);
+            b = b.min(hi[i].as_ref()[j]);
         }
     }
-    (hi > 0.0 && lo <= hi).then_some((lo, hi))
+    (b > 0.0 && a <= b).then_some((a, b))
+}
+
+/// The largest `t` in `[0, 1]` (20 bisection steps) with `certified(t)`,
+/// given `certified(0)`: how far along the segment from the default gains to
+/// an uncertified `(a_Lambda, a_Kv)` the action may go.
+pub fn pull_fraction(certified: impl Fn(f64) -> bool) -> f64 {
+    let (mut ok, mut bad) = (0.0, 1.0);
+    for _ in 0..20 {
+        let t = 0.5 * (ok + bad);
+        if certified(t) {
+            ok = t;
+        } else {
+            bad = t;
+        }
+    }
+    ok
+}
+
+/// One axis of the certified mapping: with the default boundary-layer gain
+/// `g0 = (k0 + rho0) / eps0` and the certified range `[lo, hi] g0`, cap `k`
+/// and bound law (9) to `[rho_min, rho_max]` (`floor`: the default rho_min,
+/// `rho_cap`: the default rho_max). Returns `(k, rho_min, rho_max)`.
+pub fn bound_axis(
+    k: f64,
+    eps: f64,
+    g0: f64,
+    floor: f64,
+    rho_cap: f64,
+    (lo, hi): (f64, f64),
+) -> (f64, f64, f64) {
+    let (g_lo, g_hi) = (lo * g0, hi * g0);
+    let k_max = g_hi * eps - floor;
+    let k = if k > k_max { k_max.max(1e-9) } else { k };
+    let top = (g_hi * eps - k).max(floor);
+    let rho_max = rho_cap.min(top);
+    let rho_min = floor.max(g_lo * eps - k).min(rho_max);
+    (k, rho_min, rho_max)
 }
 
 #[cfg(test)]

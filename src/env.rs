@@ -912,15 +912,9 @@ impl CableEnv {
                     if interval.is_none() {
                         // Pull (a_Lambda, a_Kv) towards the paper's gains (always
                         // certified) until the point is: bisection on the segment.
-                        let (mut ok, mut bad) = (0.0, 1.0);
-                        for _ in 0..20 {
-                            let t = 0.5 * (ok + bad);
-                            if crate::certify::certified_interval(t * al, t * ak).is_some() {
-                                ok = t;
-                            } else {
-                                bad = t;
-                            }
-                        }
+                        let ok = crate::certify::pull_fraction(|t| {
+                            crate::certify::certified_interval(t * al, t * ak).is_some()
+                        });
                         self.applied_action[0] = ok * al;
                         self.applied_action[4] = ok * ak;
                         interval = crate::certify::certified_interval(ok * al, ok * ak)
@@ -942,23 +936,21 @@ impl CableEnv {
                 for i in 0..4 {
                     gains.kv[i] = gains.kv[i].max(1.05 * im[i]);
                 }
-                if let Some((lo, hi)) = interval {
+                if let Some(range) = interval {
                     // Keep the boundary-layer gain (k + rho) / eps inside the
                     // certified range: cap k, then bound the adaptation.
                     let n = &self.nominal;
                     for i in 0..3 {
                         let g_paper = (n.k[i] + n.rho0[i]) / n.eps[i];
-                        let (g_lo, g_hi) = (lo * g_paper, hi * g_paper);
-                        let floor = n.rho_min[i];
-                        let k_max = g_hi * gains.eps[i] - floor;
-                        if gains.k[i] > k_max {
-                            gains.k[i] = k_max.max(1e-9);
-                        }
-                        let top = (g_hi * gains.eps[i] - gains.k[i]).max(floor);
-                        gains.rho_max[i] = n.rho_max[i].min(top);
-                        gains.rho_min[i] = floor
-                            .max(g_lo * gains.eps[i] - gains.k[i])
-                            .min(gains.rho_max[i]);
+                        (gains.k[i], gains.rho_min[i], gains.rho_max[i]) =
+                            crate::certify::bound_axis(
+                                gains.k[i],
+                                gains.eps[i],
+                                g_paper,
+                                n.rho_min[i],
+                                n.rho_max[i],
+                                range,
+                            );
                     }
                 }
             }

@@ -32,8 +32,6 @@ struct Hold<const M: usize> {
     ctrl: SpatialComposite<M>,
     home: Vector3<f64>,
     substeps: usize,
-    /// The fixed point's orientation: tangent coordinates are about it.
-    base: UnitQuaternion<f64>,
 }
 
 fn unit(q: &Quat) -> UnitQuaternion<f64> {
@@ -72,14 +70,14 @@ impl<const M: usize> Hold<M> {
                 ctrl,
                 home: truth.home,
                 substeps,
-                base: UnitQuaternion::identity(),
             },
             s,
         ))
     }
 
     fn to_vec(&self, s: &SpatialState<M>) -> DVector<f64> {
-        let d = (unit(&s.quat) * self.base.inverse()).scaled_axis();
+        // Tangent coordinates about the home orientation (the identity).
+        let d = unit(&s.quat).scaled_axis();
         let mut v = DVector::zeros(12 + 2 * M);
         for i in 0..3 {
             v[i] = s.p[i];
@@ -95,7 +93,7 @@ impl<const M: usize> Hold<M> {
     }
 
     fn state_of(&self, v: &DVector<f64>) -> SpatialState<M> {
-        let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[3], v[4], v[5])) * self.base;
+        let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[3], v[4], v[5]));
         SpatialState {
             p: Vector3::new(v[0], v[1], v[2]),
             quat: Quat::new(q.w, q.i, q.j, q.k),
@@ -369,32 +367,7 @@ impl SpatialCertificate {
     /// The certified range at `(a_lambda, a_kv)`: on a node the node's, else
     /// the intersection over the four nodes of its cell; `None` when empty.
     pub fn interval(&self, a_lambda: f64, a_kv: f64) -> Option<(f64, f64)> {
-        let n = self.grid.len();
-        let locate = |a: f64| -> (usize, usize) {
-            let a = a.clamp(self.grid[0], self.grid[n - 1]);
-            match self.grid.iter().position(|&g| g == a) {
-                Some(i) => (i, i),
-                None => {
-                    let i = self
-                        .grid
-                        .iter()
-                        .rposition(|&g| g < a)
-                        .unwrap_or(0)
-                        .min(n - 2);
-                    (i, i + 1)
-                }
-            }
-        };
-        let (l0, l1) = locate(a_lambda);
-        let (k0, k1) = locate(a_kv);
-        let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
-        for i in [l0, l1] {
-            for j in [k0, k1] {
-                lo = lo.max(self.lo[i][j]);
-                hi = hi.min(self.hi[i][j]);
-            }
-        }
-        (hi > 0.0 && lo <= hi).then_some((lo, hi))
+        crate::certify::table_interval(&self.grid, &self.lo, &self.hi, a_lambda, a_kv)
     }
 }
 

@@ -360,11 +360,6 @@ impl SpatialEnvConfig {
         Ok(())
     }
 
-    fn cfg_frame_scale_too_small(&self) -> bool {
-        let (lo, hi) = self.plant_ranges.frame_scale;
-        lo < 0.5 || hi > 2.0
-    }
-
     pub fn validate(&self) -> Result<()> {
         let pos = |name: &str, v: f64| {
             if v > 0.0 && v.is_finite() {
@@ -462,7 +457,8 @@ impl SpatialEnvConfig {
             ));
         }
         self.plant_ranges.check("plant_ranges")?;
-        if self.cfg_frame_scale_too_small() {
+        let (flo, fhi) = self.plant_ranges.frame_scale;
+        if flo < 0.5 || fhi > 2.0 {
             return Err(CdprError::invalid(
                 "plant_ranges.frame_scale",
                 "must be in [0.5, 2]: the anchors scale about the frame's centre",
@@ -1039,15 +1035,7 @@ impl<const M: usize> SpatialEnv<M> {
         if let Some(iv) = cert.interval(al, ak) {
             return Some(iv);
         }
-        let (mut ok, mut bad) = (0.0, 1.0);
-        for _ in 0..20 {
-            let t = 0.5 * (ok + bad);
-            if cert.interval(t * al, t * ak).is_some() {
-                ok = t;
-            } else {
-                bad = t;
-            }
-        }
+        let ok = crate::certify::pull_fraction(|t| cert.interval(t * al, t * ak).is_some());
         self.applied_action[0] = ok * al;
         self.applied_action[4] = ok * ak;
         cert.interval(ok * al, ok * ak)
@@ -1298,18 +1286,11 @@ impl<const M: usize> SpatialEnv<M> {
 
 /// Keep each axis's boundary-layer gain `(k + rho) / eps` of `g` inside
 /// `[lo, hi]` times the defaults' (`d`): cap `k`, then bound law (9).
-fn bound_to_certified(g: &mut SpatialGains, d: &SpatialGains, (lo, hi): (f64, f64)) {
+fn bound_to_certified(g: &mut SpatialGains, d: &SpatialGains, range: (f64, f64)) {
     for i in 0..6 {
         let g0 = (d.k[i] + d.rho0[i]) / d.eps[i];
-        let (g_lo, g_hi) = (lo * g0, hi * g0);
-        let floor = d.rho_min[i];
-        let k_max = g_hi * g.eps[i] - floor;
-        if g.k[i] > k_max {
-            g.k[i] = k_max.max(1e-9);
-        }
-        let top = (g_hi * g.eps[i] - g.k[i]).max(floor);
-        g.rho_max[i] = d.rho_max[i].min(top);
-        g.rho_min[i] = floor.max(g_lo * g.eps[i] - g.k[i]).min(g.rho_max[i]);
+        (g.k[i], g.rho_min[i], g.rho_max[i]) =
+            crate::certify::bound_axis(g.k[i], g.eps[i], g0, d.rho_min[i], d.rho_max[i], range);
     }
 }
 
@@ -1412,23 +1393,21 @@ impl AnySpatialEnv {
 
 /// Write one spatial step info into a row of [`SPATIAL_INFO_COLUMNS`].
 pub fn spatial_info_row(info: &SpatialStepInfo, row: &mut [f64]) {
-    let head = [
-        info.reward_tracking,
-        info.reward_tension,
-        info.reward_chatter,
-        info.reward_termination,
-        info.reward_vibration,
-        info.termination as u8 as f64,
+    crate::batch::write_info_row(
+        [
+            info.reward_tracking,
+            info.reward_tension,
+            info.reward_chatter,
+            info.reward_termination,
+            info.reward_vibration,
+        ],
+        info.termination as u8,
         info.time,
-        info.min_tension,
-        info.max_tension,
-        info.mse[0],
-        info.mse[1],
-        info.mse[2],
-        info.mse[3],
-    ];
-    row[..head.len()].copy_from_slice(&head);
-    row[head.len()..head.len() + 5].copy_from_slice(&info.gains);
+        (info.min_tension, info.max_tension),
+        &info.mse,
+        &info.gains,
+        row,
+    );
 }
 
 impl AgentEnv for AnySpatialEnv {

@@ -308,6 +308,21 @@ pub(crate) fn not_contiguous(name: &str) -> PyErr {
     ))
 }
 
+/// `x` (s) as a whole number of `unit` (s) steps, at least one.
+pub(crate) fn whole(name: &str, x: f64, unit: f64) -> PyResult<u32> {
+    let ratio = x / unit;
+    if !(x > 0.0 && x.is_finite())
+        || (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0)
+        || ratio.round() < 1.0
+        || ratio > 1e9
+    {
+        return Err(InvalidParameterError::new_err(format!(
+            "invalid value for parameter '{name}': must be a positive whole multiple of {unit} s, got {x:?}"
+        )));
+    }
+    Ok(ratio.round() as u32)
+}
+
 /// Constructor arguments of the RL env, shared by the single and batched cores.
 #[allow(clippy::too_many_arguments)]
 fn env_config(
@@ -332,19 +347,6 @@ fn env_config(
     }
     cfg.base.validate().map_err(to_py)?;
     let cdt = cfg.base.control_dt;
-    let whole = |name: &str, x: f64, unit: f64| -> PyResult<u32> {
-        let ratio = x / unit;
-        if !(x > 0.0 && x.is_finite())
-            || (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0)
-            || ratio.round() < 1.0
-            || ratio > 1e9
-        {
-            return Err(InvalidParameterError::new_err(format!(
-                "invalid value for parameter '{name}': must be a positive whole multiple of {unit} s, got {x:?}"
-            )));
-        }
-        Ok(ratio.round() as u32)
-    };
     cfg.periods_per_step = whole("agent_dt", agent_dt, cdt)?;
     cfg.max_steps = whole(
         "episode_seconds",

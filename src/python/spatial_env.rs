@@ -1,6 +1,8 @@
 //! Bindings of the spatial RL env (`cdpr_env.spatial_env`): one env and a batch.
 
-use super::{batch_bench, batch_step, not_contiguous, to_py, CdprError, InvalidParameterError};
+use super::{
+    batch_bench, batch_step, not_contiguous, to_py, whole, CdprError, InvalidParameterError,
+};
 use crate::batch::{Autoreset, BatchEnv};
 use crate::env::ActionMode;
 use crate::error::CdprError as CoreError;
@@ -58,19 +60,6 @@ fn config(
     for (name, v) in settings {
         cfg.set_robot(name, v).map_err(to_py)?;
     }
-    let whole = |name: &str, x: f64, unit: f64| -> PyResult<u32> {
-        let ratio = x / unit;
-        if !(x > 0.0 && x.is_finite())
-            || (ratio - ratio.round()).abs() > 1e-6 * ratio.max(1.0)
-            || ratio.round() < 1.0
-            || ratio > 1e9
-        {
-            return Err(InvalidParameterError::new_err(format!(
-                "invalid value for parameter '{name}': must be a positive whole multiple of {unit} s, got {x:?}"
-            )));
-        }
-        Ok(ratio.round() as u32)
-    };
     cfg.periods_per_step = whole("agent_dt", agent_dt, CONTROL_DT)?;
     cfg.max_steps = whole(
         "episode_seconds",
