@@ -239,6 +239,7 @@ def test_sb3_adapter_on_the_spatial_robot():
     from cdpr_env.sb3 import CableRobotSB3VecEnvV1
 
     venv = CableRobotSB3VecEnvV1(2, action_mode="residual", **SHORT)
+    venv.seed(0)  # fixed plants: some of the box slacken a cable early (docs/spatial_env.md)
     obs = venv.reset()
     assert obs.shape == (2, 54) and set(venv.reset_infos[0]["plant"]) == set(_core.SPATIAL_PLANT_NAMES)
     for _ in range(50):  # same-step autoreset: the 50th step ends the episode
