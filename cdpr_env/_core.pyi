@@ -158,6 +158,7 @@ class CoreSpatialEnv:
     max_steps: int
     steps: int
     cables: int
+    floor_rate: list[float]
     def __init__(
         self,
         robot: str,

@@ -8,7 +8,10 @@ own ranges, one native vector env per family:
 - ``random``: i.i.d. uniform actions every step;
 - ``adversary``: CMA-ES over piecewise-constant action sequences (8
   segments, population 10), maximising the peak tracking error (and any
-  termination) on the plants, ``--adversary-generations`` generations.
+  termination) on the plants, ``--adversary-generations`` generations;
+- ``zero_plants``: the zero action on ``--zero-plants`` further plants and
+  references (seeds after the suite's), a search over the plant box rather
+  than over actions.
 
 Goal: no episode ends diverged, slack or outside the workspace. Also reports
 the fraction of steps in which some observation entry lies beyond the
@@ -17,7 +20,7 @@ squashing knee (``|raw| > 10``, v0's clip level).
     python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--robot NAME|FILE] [--json FILE]
 
 On a spatial robot (``--robot ipanema2``) the env is ``CableRobot-v1`` with
-that robot (not certified: no certified set is derived for spatial robots),
+that robot (certified wherever its robot file has a ``[certified]`` table),
 its plants and stiffnesses drawn from the robot file's ``[randomize]`` ranges.
 """
 from __future__ import annotations
@@ -35,6 +38,7 @@ from cdpr_env.env import OBS_CLIP, TERMINATION_REASONS
 from cdpr_env.vector import CableRobotVectorEnvV1
 
 KNEE = OBS_CLIP * np.tanh(1.0)
+FAMILIES = ("corners", "bang_bang", "random", "adversary", "zero_plants")
 
 
 def run_family(actions_fn, n_plants: int, n_actions: int, act_dim: int, seconds: float,
@@ -78,11 +82,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--corner-seconds", type=float, default=60.0)
     p.add_argument("--adversary-generations", type=int, default=10)
     p.add_argument("--seed", type=int, default=10_000)
+    p.add_argument("--zero-plants", type=int, default=1000,
+                   help="plants (and references) the zero action runs on, after the suite's")
     p.add_argument("--robot", default=None, help="a robot name or file (default: the planar paper robot)")
     p.add_argument("--json", help="write the counts here")
+    p.add_argument("--families", default=",".join(FAMILIES),
+                   help=f"comma-separated, of {','.join(FAMILIES)} (default: all)")
     args = p.parse_args(argv)
     if args.quick:
         args.plants, args.seconds, args.corner_seconds, args.adversary_generations = 4, 4.0, 8.0, 2
+        args.zero_plants = 32
+    chosen = [f.strip() for f in args.families.split(",") if f.strip()]
+    unknown = [f for f in chosen if f not in FAMILIES]
+    if unknown or not chosen:
+        print(f"cdpr-falsify: error: invalid value for parameter 'families': {args.families!r} "
+              f"(expected some of {','.join(FAMILIES)})", file=sys.stderr)
+        return 2
     kw = {"action_mode": args.action_mode}
     if args.robot is not None:
         kw["robot"] = args.robot
@@ -96,17 +111,23 @@ def main(argv: list[str] | None = None) -> int:
     corners = np.array(list(itertools.product([-1.0, 1.0], repeat=d)))
     results = {}
     t0 = time.perf_counter()
-    results["corners"] = run_family(lambda k, r: corners, args.plants, len(corners), d,
-                                    args.corner_seconds, args.seed, kw)
-    for period in (0.1, 1.0, 5.0):
+    if "corners" in chosen:
+        results["corners"] = run_family(lambda k, r: corners, args.plants, len(corners), d,
+                                        args.corner_seconds, args.seed, kw)
+    for period in (0.1, 1.0, 5.0) if "bang_bang" in chosen else ():
         per = max(1, int(round(period / 0.02)))
         results[f"bang_bang_{period:g}s"] = run_family(
             lambda k, r, per=per: corners if (k // per) % 2 == 0 else -corners,
             args.plants, len(corners), d, args.seconds, args.seed, kw)
     n_random = 8
-    results["random"] = run_family(lambda k, r: r.uniform(-1, 1, (n_random, d)),
-                                   args.plants, n_random, d, args.seconds, args.seed, kw)
-    results["adversary"] = adversary(args, d, kw)
+    if "random" in chosen:
+        results["random"] = run_family(lambda k, r: r.uniform(-1, 1, (n_random, d)),
+                                       args.plants, n_random, d, args.seconds, args.seed, kw)
+    if "adversary" in chosen:
+        results["adversary"] = adversary(args, d, kw)
+    if "zero_plants" in chosen and args.zero_plants > 0:
+        results["zero_plants"] = run_family(lambda k, r: np.zeros((1, d)), args.zero_plants, 1, d,
+                                            args.seconds, args.seed + args.plants, kw)
     wall = time.perf_counter() - t0
     total = sum(r["terminated"] for r in results.values())
     print(f"{'family':<16} {'episodes':>8} {'terminated':>10} {'diverged':>8} {'slack':>6} "

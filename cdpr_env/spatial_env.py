@@ -33,13 +33,17 @@ def observation_names(m: int, action_mode: str = "gains") -> list[str]:
 
 def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                          w_chatter, termination_penalty, reset_noise_scale, plant_ranges,
-                         reference_families) -> list[tuple[str, list[float]]]:
+                         reference_families, fast_term_floor=True) -> list[tuple[str, list[float]]]:
     """The v1 arguments of a spatial env as the core's ``env.*`` settings."""
     from cdpr_env.env import v1_env_settings
 
     out = v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                           w_chatter, termination_penalty, reset_noise_scale, None,
                           reference_families)
+    if not isinstance(fast_term_floor, (bool, np.bool_)):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'fast_term_floor': expected True or False, got {fast_term_floor!r}")
+    out.append(("env.fast_term_floor", [float(bool(fast_term_floor))]))
     if plant_ranges is not None:
         if not isinstance(plant_ranges, dict):
             raise InvalidParameterError(
@@ -83,7 +87,9 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
     adaptive robust sliding-mode law on the pose error (position, and the
     rotation vector of ``R R_d^T``), the tension distribution as its
     internal-force step (every commanded tension in ``[t_min, t_max]`` of the
-    robot file), and the fast term ``Kv (L1dot - L2dot)``. One env step is
+    robot file, the floor raised with the platform's speed to cover the fast
+    term's error under the anchors' error: ``fast_term_floor``), and the fast
+    term ``Kv (L1dot - L2dot)``. One env step is
     ``agent_dt`` (20 ms) of the 1 kHz loop. The agent schedules the law's
     gains or adds a bounded generalised-force residual; no action removes the
     fast term or the tension distribution.
@@ -168,13 +174,21 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
     ## Arguments
 
     Those of :class:`cdpr_env.env.CableRobotEnvV1` (``disturbance`` must be
-    0), plus ``robot`` and ``tension_method`` (``"min_norm"`` or
-    ``"closed_form"``); ``settings`` takes the spatial names
-    (``cdpr_env.robot`` docs: ``plant.*``, ``model.*``, ``ctrl.*``).
+    0), plus ``robot``, ``tension_method`` (``"min_norm"`` or
+    ``"closed_form"``) and ``fast_term_floor`` (default ``True``: the
+    distribution's floor is ``t_min + Kv (c_v s(|v|) + c_w s(|w|))``, ``s(x) =
+    sqrt(x^2 + 0.05^2) - 0.05``, with ``(c_v, c_w) = env.floor_rate`` the
+    largest Jacobian-row error over the plant box's frame scales and the
+    references' reach, divided by the drum radius; docs/spatial_env.md. The
+    stretch-rate estimate's error under a frame 10 % off otherwise slackens
+    cables during fast moves. ``False``: the plain law, ``t_min`` only);
+    ``settings`` takes the spatial names (``cdpr_env.robot`` docs:
+    ``plant.*``, ``model.*``, ``ctrl.*``).
 
     ## Version History
 
-    * v1: first version on spatial robots.
+    * v1: first version on spatial robots; the speed-dependent tension floor
+      (``fast_term_floor``) added before any release.
     """
 
     def __init__(
@@ -204,6 +218,7 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         *,
         robot: str = "ipanema2",
         tension_method: str = "min_norm",
+        fast_term_floor: bool = True,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise InvalidParameterError(
@@ -218,7 +233,8 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         self.render_mode = render_mode
         env_settings = spatial_env_settings(
             certified, stiffness_range, w_tension, w_overload, t_max, w_vibration, w_chatter,
-            termination_penalty, reset_noise_scale, plant_ranges, reference_families)
+            termination_penalty, reset_noise_scale, plant_ranges, reference_families,
+            fast_term_floor)
         self._core = _core.CoreSpatialEnv(**spatial_core_kwargs(
             self.robot, action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
             obs_noise, disturbance, settings, env_settings, controller, tension_method))
@@ -234,6 +250,13 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         self._seeded = False
         self._figure = None
         self._attach = robot_description(self.robot)["true"]["attach"]
+
+    @property
+    def floor_rate(self) -> tuple[float, float]:
+        """``(c_v, c_w)`` of the law's speed-dependent internal-force floor
+        (``(0, 0)`` with ``fast_term_floor=False``): pass them as the
+        ``ctrl.floor_rate`` setting to ``simulate`` to run the same law."""
+        return tuple(self._core.floor_rate)
 
     def state(self) -> np.ndarray:
         """Plant state ``[p (3), quat (4), v (3), omega_body (3), q (m), qd (m)]``."""

@@ -309,6 +309,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
         reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
         robot: str = "ipanema2",
         tension_method: str = "min_norm",
+        fast_term_floor: bool = True,
     ):
         from cdpr_env.robot import _spec, robot_description
         from cdpr_env.spatial_env import spatial_env_settings
@@ -324,7 +325,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
             _env_settings=spatial_env_settings(
                 certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                 w_chatter, termination_penalty, reset_noise_scale, plant_ranges,
-                reference_families),
+                reference_families, fast_term_floor),
             controller=controller,
         )
 

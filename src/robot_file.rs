@@ -790,7 +790,7 @@ impl RobotFile {
 
 /// Names [`RobotFile::set_spatial`] takes, and the gains of
 /// `spatial_control::SpatialGains::set`.
-pub const SPATIAL_SETTING_NAMES: [&str; 34] = [
+pub const SPATIAL_SETTING_NAMES: [&str; 35] = [
     "plant.m",
     "plant.inertia",
     "plant.r",
@@ -819,6 +819,7 @@ pub const SPATIAL_SETTING_NAMES: [&str; 34] = [
     "ctrl.rho0",
     "ctrl.rho_min",
     "ctrl.rho_max",
+    "ctrl.floor_rate",
     "ctc.Kp",
     "ctc.Kd",
     "pid.Kp",

@@ -373,6 +373,19 @@ impl SpatialCertificate {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_speed_floor_leaves_the_hold_radius_alone() {
+        // Flat at rest, so the linearised hold and the table do not see it.
+        let file = RobotFile::shipped("ipanema2").unwrap();
+        let (t, n) = file.spatial::<8>().unwrap();
+        let (mut g, rho) = scaled(&SpatialGains::ipanema2(), 1.0, 1.0, 1.0);
+        let r0 = spatial_hold_radius(t, n, &g, &rho, file.t_min, file.t_max).unwrap();
+        g.floor_rate = [1.6, 0.8];
+        let r1 = spatial_hold_radius(t, n, &g, &rho, file.t_min, file.t_max).unwrap();
+        assert!((r0 - r1).abs() < 1e-6 && r0 < 1.0, "{r0} {r1}");
+    }
+
     use super::*;
 
     #[test]

@@ -43,6 +43,24 @@ pub struct SpatialGains {
     pub pid_kp: Vector6<f64>,
     pub pid_ki: Vector6<f64>,
     pub pid_kd: Vector6<f64>,
+    /// Speed-dependent internal-force floor `[c_v, c_w]` (1/s, m/s): the
+    /// distribution's lower bound is `t_min + Kv (c_v s(|v|, v0) + c_w s(|w|,
+    /// w0))`, `s(x, x0) = sqrt(x^2 + x0^2) - x0`; zero (the default) leaves
+    /// the law as the paper's. See [`speed_floor`].
+    pub floor_rate: [f64; 2],
+}
+
+/// Smoothing speeds `v0` (m/s) and `w0` (rad/s) of the speed-dependent floor:
+/// `s(x, x0)` is `x - x0` or more, and flat at rest.
+pub const FLOOR_SMOOTHING: [f64; 2] = [0.05, 0.05];
+
+/// The speed-dependent part (N) of the internal-force floor under `kv` at
+/// platform speed `v` (m/s) and angular rate `w` (rad/s). Its gradient is zero
+/// at rest, so a hold's linearisation (and its certificate) does not see it.
+pub fn speed_floor(floor_rate: &[f64; 2], kv: f64, v: f64, w: f64) -> f64 {
+    // sqrt(x^2 + x0^2) - x0, without the cancellation near rest.
+    let s = |x: f64, x0: f64| x * x / ((x * x + x0 * x0).sqrt() + x0);
+    kv * (floor_rate[0] * s(v, FLOOR_SMOOTHING[0]) + floor_rate[1] * s(w, FLOOR_SMOOTHING[1]))
 }
 
 impl SpatialGains {
@@ -73,6 +91,7 @@ impl SpatialGains {
             pid_kp: tr(86.0, 32.0),
             pid_ki: tr(43.0, 16.0),
             pid_kd: tr(21.0, 8.0),
+            floor_rate: [0.0; 2],
         }
     }
 }
@@ -128,6 +147,16 @@ impl SpatialGains {
             "pid.Kp" => self.pid_kp = six()?,
             "pid.Ki" => self.pid_ki = six()?,
             "pid.Kd" => self.pid_kd = six()?,
+            "ctrl.floor_rate" => match v {
+                [a, b] => self.floor_rate = [*a, *b],
+                _ => {
+                    return Err(CdprError::WrongLength {
+                        name: name.into(),
+                        expected: "2 (c_v, c_w)".into(),
+                        got: v.len(),
+                    })
+                }
+            },
             _ => return Err(crate::robot_file::unknown_spatial(name)),
         }
         if (0..6).any(|i| self.rho_min[i] > self.rho_max[i]) {
@@ -170,7 +199,7 @@ impl SpatialLaw {
         })
     }
 
-    fn fast_term(self) -> bool {
+    pub(crate) fn fast_term(self) -> bool {
         !matches!(self, SpatialLaw::Adaptive { fast_term: false })
     }
 }
@@ -368,8 +397,13 @@ impl<const M: usize> SpatialComposite<M> {
         }
         // J^T u = F with u = -r t: tensions with J^T t = -F / r, in bounds.
         let w = k.jac.transpose();
-        let lo = SVector::<f64, M>::repeat(self.t_min);
-        let hi = SVector::<f64, M>::repeat(self.t_max);
+        let floor = if g.floor_rate == [0.0; 2] {
+            self.t_min
+        } else {
+            self.t_min + speed_floor(&g.floor_rate, g.kv, m.v.norm(), m.w.norm())
+        };
+        let lo = SVector::<f64, M>::repeat(floor);
+        let hi = SVector::<f64, M>::repeat(self.t_max.max(floor));
         let wrench = -f / rr;
         let dist = match self.tension_method {
             tension::TensionMethod::MinNorm => {
@@ -586,6 +620,27 @@ fn run_m<const M: usize>(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_speed_floor_is_flat_at_rest_and_covers_the_bound() {
+        let c = [1.6, 0.8];
+        assert_eq!(speed_floor(&c, 70.0, 0.0, 0.0), 0.0);
+        // Second order at rest: a central difference there sees nothing.
+        let h = 1e-6;
+        assert!(speed_floor(&c, 70.0, h, h) < 1e-8);
+        for &(v, w) in &[(0.1, 0.0), (0.5, 0.2), (1.2, 0.3)] {
+            let f = speed_floor(&c, 70.0, v, w);
+            let bound = 70.0 * (c[0] * v + c[1] * w);
+            let slack = 70.0 * (c[0] * FLOOR_SMOOTHING[0] + c[1] * FLOOR_SMOOTHING[1]);
+            assert!(f <= bound && f >= bound - slack, "{f} {bound}");
+        }
+        let mut g = SpatialGains::ipanema2();
+        assert!(g.set("ctrl.floor_rate", &[1.0]).is_err());
+        assert!(g.set("ctrl.floor_rate", &[1.0, f64::NAN]).is_err());
+        g.set("ctrl.floor_rate", &[1.0, 2.0]).unwrap();
+        assert_eq!(g.floor_rate, [1.0, 2.0]);
+    }
+
     use super::*;
 
     #[test]

@@ -59,6 +59,69 @@ const REF_BOX_MARGIN: f64 = 0.5;
 /// Control periods between looks at a step's stop flag.
 const STOP_CHECK_PERIODS: usize = 1024;
 
+/// Reach of the random references about home: position offsets (m) and ZYX
+/// angles (yaw, pitch, roll, rad); the circles reach 1 m (twice their
+/// largest radius), the others less.
+pub const REF_REACH: [f64; 3] = [1.0, 1.0, 0.4];
+pub const REF_TILT: [f64; 3] = [0.15, 0.08, 0.08];
+
+/// Rates `[c_v, c_w]` (1/s, m/s) of the speed-dependent internal-force floor
+/// ([`crate::spatial_control::speed_floor`]) that covers the fast term's error
+/// on a plant whose anchors are the nominal ones with `x, y` scaled by a
+/// factor in `frames`.
+///
+/// The fast term estimates the stretch rate with the controller's Jacobian,
+/// `J_nom V - r qd`; on the plant it is `J V - r qd`, so the term adds
+/// `Kv (J - J_nom)_i V / r` (N) of either sign to cable `i`'s commanded
+/// tension, however well the cables are damped. That is at most
+/// `Kv (b_v |v| + b_w |w|) / r`, with `b_v`, `b_w` the largest translational
+/// and rotational row differences over the references' reach (a grid of
+/// poses) at both ends of `frames`: `c_v = b_v / r`, `c_w = b_w / r`. Raising
+/// the floor by that keeps every commanded tension, fast term included, at
+/// `t_min` or above; without it a frame 10 % off slackens cables during fast
+/// moves under the default gains (docs/spatial_env.md).
+pub fn fast_term_floor_rate<const M: usize>(
+    nominal: &spatial::SpatialRobot<M>,
+    frames: (f64, f64),
+) -> [f64; 2] {
+    let (mut bv, mut bw) = (0.0f64, 0.0f64);
+    let axis =
+        |n: usize, half: f64| (0..n).map(move |i| half * (2.0 * i as f64 / (n - 1) as f64 - 1.0));
+    for s in [frames.0, frames.1] {
+        let mut truth = *nominal;
+        for a in truth.anchors.iter_mut() {
+            a.x *= s;
+            a.y *= s;
+        }
+        for x in axis(5, REF_REACH[0]) {
+            for y in axis(5, REF_REACH[1]) {
+                for z in axis(3, REF_REACH[2]) {
+                    for (yaw, pitch, roll) in [
+                        (0.0, 0.0, 0.0),
+                        (REF_TILT[0], 0.0, 0.0),
+                        (-REF_TILT[0], 0.0, 0.0),
+                        (0.0, REF_TILT[1], 0.0),
+                        (0.0, -REF_TILT[1], 0.0),
+                        (0.0, 0.0, REF_TILT[2]),
+                        (0.0, 0.0, -REF_TILT[2]),
+                    ] {
+                        let p = nominal.home + Vector3::new(x, y, z);
+                        let u = nalgebra::UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+                        let q = Quat::new(u.w, u.i, u.j, u.k);
+                        let d = nominal.kinematics(&p, &q).jac - truth.kinematics(&p, &q).jac;
+                        for i in 0..M {
+                            let r = d.row(i);
+                            bv = bv.max(r.columns(0, 3).norm());
+                            bw = bw.max(r.columns(3, 3).norm());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    [bv / nominal.r, bw / nominal.r]
+}
+
 /// Every setting of the spatial task.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SpatialEnvConfig {
@@ -95,6 +158,9 @@ pub struct SpatialEnvConfig {
     pub reference_families: [bool; 3],
     /// Map gain actions onto the robot file's certified set.
     pub certified: bool,
+    /// The speed-dependent internal-force floor ([`fast_term_floor_rate`]
+    /// over the plants the env draws) on the law's gains.
+    pub fast_term_floor: bool,
     /// The constructor's settings changed the robot or the law's gains (which
     /// a certified table does not cover).
     pub changed: Option<String>,
@@ -102,6 +168,18 @@ pub struct SpatialEnvConfig {
 
 /// The 1 kHz control period (s).
 pub const CONTROL_DT: f64 = 1e-3;
+
+/// The true anchors' `x` scale over the nominal ones (1 when undefined).
+fn frame_ratio<const M: usize>(
+    truth: &spatial::SpatialRobot<M>,
+    nominal: &spatial::SpatialRobot<M>,
+) -> f64 {
+    if nominal.anchors[0].x != 0.0 {
+        truth.anchors[0].x / nominal.anchors[0].x
+    } else {
+        1.0
+    }
+}
 
 impl SpatialEnvConfig {
     /// `CableRobot-v1`'s defaults on `file`.
@@ -142,9 +220,23 @@ impl SpatialEnvConfig {
             reset_noise_scale: 0.0,
             reference_families: [true; 3],
             certified: false,
+            fast_term_floor: true,
             changed: None,
             file,
         })
+    }
+
+    /// Frame scales the floor covers: a certified table's box, else the
+    /// randomised range (if any) and the file's own true plant (`ratio`).
+    fn floor_frames(&self, ratio: f64) -> (f64, f64) {
+        match (&self.file.certificate, self.certified) {
+            (Some(c), true) => c.box_[3],
+            _ if self.randomize_plant => {
+                let (lo, hi) = self.plant_ranges.frame_scale;
+                (lo.min(ratio), hi.max(ratio))
+            }
+            _ => (ratio, ratio),
+        }
     }
 
     /// Residual actions have one entry per generalised axis.
@@ -209,6 +301,7 @@ impl SpatialEnvConfig {
         };
         match name {
             "env.certified" => self.certified = flag(one()?)?,
+            "env.fast_term_floor" => self.fast_term_floor = flag(one()?)?,
             // v1's layout and penalty are the only ones on spatial robots.
             "env.obs_version" => {
                 if one()? != 1.0 {
@@ -592,9 +685,13 @@ pub struct SpatialEnv<const M: usize> {
 }
 
 impl<const M: usize> SpatialEnv<M> {
-    pub fn new(cfg: SpatialEnvConfig, seed: u64) -> Result<Self> {
+    pub fn new(mut cfg: SpatialEnvConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
         let (truth, nominal) = cfg.file.spatial::<M>()?;
+        if cfg.fast_term_floor && cfg.controller.fast_term() {
+            let frames = cfg.floor_frames(frame_ratio(&truth, &nominal));
+            cfg.gains.floor_rate = fast_term_floor_rate(&nominal, frames);
+        }
         let plant = SpatialPlant::new(truth)?;
         let id = Quat::new(1.0, 0.0, 0.0, 0.0);
         let (state, _) = plant.equilibrium(&truth.home, &id, cfg.file.t_min)?;
@@ -726,11 +823,7 @@ impl<const M: usize> SpatialEnv<M> {
         ];
         let noise: [f64; 6] = std::array::from_fn(|_| self.rng.range(-1.0, 1.0));
         let (mut truth, nominal) = self.cfg.file.spatial::<M>()?;
-        let mut frame_scale = if nominal.anchors[0].x != 0.0 {
-            truth.anchors[0].x / nominal.anchors[0].x
-        } else {
-            1.0
-        };
+        let mut frame_scale = frame_ratio(&truth, &nominal);
         let mut k = self.cfg.stiffness;
         if self.cfg.randomize_plant {
             truth.m = draws[0];
@@ -915,8 +1008,17 @@ impl<const M: usize> SpatialEnv<M> {
                 for j in 0..3 {
                     f[j] += robot.m * r.acc[j];
                 }
+                // The law's floor at the reference's speed and the default gains.
+                let g = &self.cfg.gains;
+                let floor = t_min
+                    + crate::spatial_control::speed_floor(
+                        &g.floor_rate,
+                        g.kv,
+                        r.vel.norm(),
+                        r.omega.norm(),
+                    );
                 let bounds = (
-                    SVector::<f64, M>::repeat(t_min),
+                    SVector::<f64, M>::repeat(floor),
                     SVector::<f64, M>::repeat(REF_TENSION_SHARE * t_max.min(1e9)),
                 );
                 tension::min_norm(&k.jac.transpose(), &f, &bounds.0, &bounds.1)
@@ -1379,6 +1481,12 @@ impl AnySpatialEnv {
         self.cfg().file.cables()
     }
 
+    /// `[c_v, c_w]` of the law's speed-dependent internal-force floor
+    /// (zero without it).
+    pub fn floor_rate(&self) -> [f64; 2] {
+        on_spatial_env!(self, e => e.ctrl.gains.floor_rate)
+    }
+
     /// Reference positions (world) at `times`, flat `n x 3`.
     pub fn reference_positions(&self, times: &[f64]) -> Vec<f64> {
         on_spatial_env!(self, e => times
@@ -1499,6 +1607,50 @@ mod tests {
             assert_eq!(sa.reward.to_bits(), sb.reward.to_bits());
         }
         assert!(kinds[0] > 0 && kinds[1] > 0 && kinds[2] > 0, "{kinds:?}");
+    }
+
+    #[test]
+    fn random_references_stay_in_the_reach_the_floor_covers() {
+        let mut env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, SpatialTask::Random), 3).unwrap();
+        for _ in 0..60 {
+            env.reset(&SpatialResetOptions::default()).unwrap();
+            for i in 0..=400 {
+                let t = 20.0 * i as f64 / 400.0;
+                let (c, _, _) = env.trajectory.coords(t).unwrap();
+                for j in 0..3 {
+                    assert!(c[j].abs() <= REF_REACH[j] + 1e-12, "{:?}", env.trajectory);
+                    assert!(
+                        c[3 + j].abs() <= REF_TILT[j] + 1e-12,
+                        "{:?}",
+                        env.trajectory
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_floor_rate_is_zero_without_frame_error_and_grows_with_it() {
+        let file = crate::robot_file::RobotFile::shipped("ipanema2").unwrap();
+        let (_, nominal) = file.spatial::<8>().unwrap();
+        assert_eq!(fast_term_floor_rate(&nominal, (1.0, 1.0)), [0.0, 0.0]);
+        let a = fast_term_floor_rate(&nominal, (1.0, 1.05));
+        let b = fast_term_floor_rate(&nominal, (1.0, 1.1));
+        assert!(
+            a[0] > 0.0 && a[1] > 0.0 && b[0] > a[0] && b[1] > a[1],
+            "{a:?} {b:?}"
+        );
+        // A scale below 1 counts as well as one above.
+        assert!(fast_term_floor_rate(&nominal, (0.95, 1.0))[0] > 0.0);
+        // The env puts it on the law's gains, or leaves the law alone.
+        let env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, SpatialTask::Random), 1).unwrap();
+        assert_eq!(env.ctrl.gains.floor_rate, b);
+        let mut c = cfg(ActionMode::Gains, SpatialTask::Random);
+        c.set("env.fast_term_floor", &[0.0]).unwrap();
+        assert_eq!(
+            SpatialEnv::<8>::new(c, 1).unwrap().ctrl.gains.floor_rate,
+            [0.0; 2]
+        );
     }
 
     #[test]

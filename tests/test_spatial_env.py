@@ -80,11 +80,16 @@ def test_both_env_checkers_pass():
         sb3_check(CableRobotEnvV1(action_mode=mode, **SHORT), warn=False)
 
 
-def test_zero_action_is_the_core_composite_run():
+@pytest.mark.parametrize("floor", [True, False])
+def test_zero_action_is_the_core_composite_run(floor):
+    """With the env's speed floor passed to the core as ``ctrl.floor_rate``;
+    without it, the core's plain composite law."""
     env = CableRobotEnvV1(robot="ipanema2", task="case_s", randomize_plant=False,
-                          episode_seconds=2.0, certified=False)
+                          episode_seconds=2.0, certified=False, fast_term_floor=floor)
     env.reset(seed=0)
-    run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=2.0)
+    assert (env.floor_rate[0] > 0) == floor
+    settings = {"ctrl.floor_rate": list(env.floor_rate)} if floor else None
+    run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=2.0, settings=settings)
     for k in range(1, 100):
         env.step(np.zeros(5, np.float32))
         s = env.state()
@@ -277,7 +282,8 @@ def test_certified_zero_action_is_the_core_run_with_bounded_adaptation():
     rmin, rmax = _certified_rho_bounds()
     assert min(rmin[:3]) > 0.5  # the table raises rho well above rho0 = 0.1
     run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=2.0,
-                            settings={"ctrl.rho_min": rmin, "ctrl.rho_max": rmax})
+                            settings={"ctrl.rho_min": rmin, "ctrl.rho_max": rmax,
+                                      "ctrl.floor_rate": list(env.floor_rate)})
     for k in range(1, 100):
         env.step(np.zeros(5, np.float32))
         assert np.array_equal(env.state()[:7], run.pose[20 * k]), k
@@ -357,3 +363,79 @@ def test_falsification_quick_suite_on_the_spatial_robot_terminates_nothing():
 
     assert falsify.main(["--quick", "--robot", "ipanema2"]) == 0
     assert falsify.main(["--quick", "--robot", "ipanema2", "--action-mode", "residual"]) == 0
+
+
+def _rz(a):
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+
+def _ry(a):
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+def _rx(a):
+    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+
+def _floor_rate_numpy(frames):
+    """The speed floor's rates from the docs' rule, in NumPy: the largest
+    translational and rotational differences between the nominal and the
+    scaled frame's Jacobian rows over the references' reach, over r."""
+    import tomllib
+
+    f = tomllib.loads((cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text())
+    a0, b = np.array(f["nominal"]["anchors"]), np.array(f["nominal"]["attach"])
+    home, r = np.array(f["home"]["position"]), f["nominal"]["drum_radius"]
+    tilts = [(0, 0, 0), (0.15, 0, 0), (-0.15, 0, 0), (0, 0.08, 0), (0, -0.08, 0),
+             (0, 0, 0.08), (0, 0, -0.08)]
+    bv = bw = 0.0
+    for s in frames:
+        a1 = a0 * np.array([s, s, 1.0])
+        for x in np.linspace(-1, 1, 5):
+            for y in np.linspace(-1, 1, 5):
+                for z in np.linspace(-0.4, 0.4, 3):
+                    for yaw, pitch, roll in tilts:
+                        rot = _rz(yaw) @ _ry(pitch) @ _rx(roll)
+                        p, arm = home + [x, y, z], b @ rot.T
+                        rows = []
+                        for a in (a0, a1):
+                            u = a - (p + arm)
+                            u /= np.linalg.norm(u, axis=1)[:, None]
+                            rows.append((u, np.cross(arm, u)))
+                        bv = max(bv, np.linalg.norm(rows[0][0] - rows[1][0], axis=1).max())
+                        bw = max(bw, np.linalg.norm(rows[0][1] - rows[1][1], axis=1).max())
+    return bv / r, bw / r
+
+
+def test_the_speed_floor_rates_follow_the_frame_box_as_numpy_computes_them():
+    env = CableRobotEnvV1(**SHORT)
+    assert np.allclose(env.floor_rate, _floor_rate_numpy((1.0, 1.1)), rtol=1e-9)
+    fixed = CableRobotEnvV1(**SHORT, randomize_plant=False, certified=False)
+    assert np.allclose(fixed.floor_rate, _floor_rate_numpy((1.05, 1.05)), rtol=1e-9)
+    assert CableRobotEnvV1(**SHORT, fast_term_floor=False).floor_rate == (0.0, 0.0)
+    vec = CableRobotVectorEnvV1(2, **SHORT, fast_term_floor=False)
+    vec.close()
+    with pytest.raises(cdpr_env.InvalidParameterError, match="fast_term_floor"):
+        CableRobotEnvV1(**SHORT, fast_term_floor="yes")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="ctrl.floor_rate"):
+        cdpr_env.simulate("S", "composite", robot="ipanema2", duration=0.1,
+                          settings={"ctrl.floor_rate": [1.0]})
+
+
+def test_the_speed_floor_keeps_the_box_plant_that_slackened_a_cable_in_tension():
+    """A plant of the box (10.25 kg, frame 1.089, K = 4.8e4) and its reference
+    slacken a cable at 0.24 s under the zero action without the floor."""
+    runs = {}
+    for floor in (True, False):
+        env = CableRobotEnvV1(**SHORT, fast_term_floor=floor)
+        _, info = env.reset(seed=161)
+        assert abs(info["plant"]["frame_scale"] - 1.0889) < 1e-4
+        low = np.inf
+        for _ in range(50):
+            _, _, term, trunc, info = env.step(np.zeros(5, np.float32))
+            low = min(low, info["min_tension"])
+            if term or trunc:
+                break
+        runs[floor] = (info.get("termination_reason", ""), low)
+    assert runs[False][0] == "cable_slack", runs
+    assert runs[True][0] == "" and runs[True][1] > 20.0, runs

@@ -238,6 +238,12 @@ impl CoreSpatialEnv {
         self.env.cables()
     }
 
+    /// `[c_v, c_w]` of the law's speed-dependent internal-force floor.
+    #[getter]
+    fn floor_rate(&self) -> [f64; 2] {
+        self.env.floor_rate()
+    }
+
     fn seed(&mut self, seed: u64) {
         crate::batch::AgentEnv::seed(&mut self.env, seed);
     }
