@@ -57,6 +57,7 @@ class CoreEnv:
     act_dim: int
     max_steps: int
     steps: int
+    floor_rate: list[float]
     def __init__(
         self,
         action_mode: str = "gains",

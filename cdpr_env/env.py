@@ -106,7 +106,7 @@ V1_SETTINGS: dict[str, Any] = {"ctrl.rho_max": 5.0, "ctrl.rho_min": 1e-3, "ctrl.
 
 def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                     w_chatter, termination_penalty, reset_noise_scale=0.0, plant_ranges=None,
-                    reference_families=V1_DEFAULTS["reference_families"],
+                    reference_families=V1_DEFAULTS["reference_families"], fast_term_floor=False,
                     ) -> list[tuple[str, list[float]]]:
     """The v1 arguments as the core's ``env.*`` settings."""
     def num(name, v):
@@ -119,8 +119,11 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
     if not isinstance(certified, (bool, np.bool_)):
         raise InvalidParameterError(
             f"invalid value for parameter 'certified': expected True or False, got {certified!r}")
+    if not isinstance(fast_term_floor, (bool, np.bool_)):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'fast_term_floor': expected True or False, got {fast_term_floor!r}")
     out = [("env.certified", [float(certified)]), ("env.obs_version", [1.0]),
-           ("env.penalty_per_step_left", [0.0])]
+           ("env.penalty_per_step_left", [0.0]), ("env.fast_term_floor", [float(fast_term_floor)])]
     if stiffness_range is not None:
         rng = list(stiffness_range)
         if len(rng) != 2:
@@ -490,6 +493,7 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``reset_noise_scale`` | 0.0 | start at rest, balanced at a pose drawn uniformly within +- this of the origin (m, m, rad; at most 0.2) |
     | ``plant_ranges`` | ``None`` | with ``randomize_plant``, uniform ranges ``{setting: (low, high)}`` overriding some of ``PLANT_RANGES`` (``plant.m`` 2-3 kg, ``plant.Iz`` 0.02-0.04 kg m^2, ``plant.Im`` 0.5-0.7 kg m^2, anchor box ``plant.xA``, ``plant.yA`` 1.8-2.2 m); inside those while ``certified`` |
     | ``reference_families`` | all three | random-task references drawn (equally likely) from these of ``"circle"``, ``"lissajous"``, ``"minjerk"`` |
+    | ``fast_term_floor`` | ``False`` | keyword only: raise the internal-force floor with the platform's speed, ``t_min + max(Kv) (c_v s(abs(v)) + c_w s(abs(phi_dot)))``, to cover the fast term's stretch-rate error under the plant box's anchor error (``floor_rate`` gives ``(c_v, c_w)``; docs/spatial_env.md). Off in v1 to keep its results: on, the falsification suite terminates 81 episodes instead of 199, with more observations beyond the knee (docs/usage.md). On by default on spatial robots |
     | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file, this env with the file's settings under ``settings`` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
@@ -548,6 +552,7 @@ class CableRobotEnvV1(CableRobotEnv):
         reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
         *,
         robot: str | None = None,
+        fast_term_floor: bool = False,
     ):
         self.robot = robot
         super().__init__(
@@ -555,6 +560,13 @@ class CableRobotEnvV1(CableRobotEnv):
             disturbance, render_mode, v1_core_settings(settings, robot),
             v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
                             w_vibration, w_chatter, termination_penalty, reset_noise_scale,
-                            plant_ranges, reference_families),
+                            plant_ranges, reference_families, fast_term_floor),
             controller,
         )
+
+    @property
+    def floor_rate(self) -> tuple[float, float]:
+        """``(c_v, c_w)`` of the law's speed-dependent internal-force floor
+        (``(0, 0)`` unless ``fast_term_floor=True``); the ``ctrl.floor_rate``
+        setting of ``simulate`` runs the same law."""
+        return tuple(self._core.floor_rate)

@@ -17,7 +17,8 @@ Goal: no episode ends diverged, slack or outside the workspace. Also reports
 the fraction of steps in which some observation entry lies beyond the
 squashing knee (``|raw| > 10``, v0's clip level).
 
-    python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--robot NAME|FILE] [--json FILE]
+    python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--robot NAME|FILE]
+        [--families corners,bang_bang,random,adversary,zero_plants] [--fast-term-floor on|off] [--json FILE]
 
 On a spatial robot (``--robot ipanema2``) the env is ``CableRobot-v1`` with
 that robot (certified wherever its robot file has a ``[certified]`` table),
@@ -86,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="plants (and references) the zero action runs on, after the suite's")
     p.add_argument("--robot", default=None, help="a robot name or file (default: the planar paper robot)")
     p.add_argument("--json", help="write the counts here")
+    p.add_argument("--fast-term-floor", choices=["default", "on", "off"], default="default",
+                   help="the speed-dependent tension floor (default: the env's, on for spatial robots)")
     p.add_argument("--families", default=",".join(FAMILIES),
                    help=f"comma-separated, of {','.join(FAMILIES)} (default: all)")
     args = p.parse_args(argv)
@@ -99,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
               f"(expected some of {','.join(FAMILIES)})", file=sys.stderr)
         return 2
     kw = {"action_mode": args.action_mode}
+    if args.fast_term_floor != "default":
+        kw["fast_term_floor"] = args.fast_term_floor == "on"
     if args.robot is not None:
         kw["robot"] = args.robot
     try:

@@ -39,11 +39,7 @@ def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_ma
 
     out = v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                           w_chatter, termination_penalty, reset_noise_scale, None,
-                          reference_families)
-    if not isinstance(fast_term_floor, (bool, np.bool_)):
-        raise InvalidParameterError(
-            f"invalid value for parameter 'fast_term_floor': expected True or False, got {fast_term_floor!r}")
-    out.append(("env.fast_term_floor", [float(bool(fast_term_floor))]))
+                          reference_families, fast_term_floor)
     if plant_ranges is not None:
         if not isinstance(plant_ranges, dict):
             raise InvalidParameterError(
@@ -250,13 +246,6 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         self._seeded = False
         self._figure = None
         self._attach = robot_description(self.robot)["true"]["attach"]
-
-    @property
-    def floor_rate(self) -> tuple[float, float]:
-        """``(c_v, c_w)`` of the law's speed-dependent internal-force floor
-        (``(0, 0)`` with ``fast_term_floor=False``): pass them as the
-        ``ctrl.floor_rate`` setting to ``simulate`` to run the same law."""
-        return tuple(self._core.floor_rate)
 
     def state(self) -> np.ndarray:
         """Plant state ``[p (3), quat (4), v (3), omega_body (3), q (m), qd (m)]``."""

@@ -249,6 +249,7 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
         plant_ranges: dict[str, tuple[float, float]] | None = V1_DEFAULTS["plant_ranges"],
         reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
         robot: str | None = None,
+        fast_term_floor: bool = False,
     ):
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
@@ -262,7 +263,8 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
             same_step=same_step,
             _env_settings=v1_env_settings(certified, stiffness_range, w_tension, w_overload,
                                           t_max, w_vibration, w_chatter, termination_penalty,
-                                          reset_noise_scale, plant_ranges, reference_families),
+                                          reset_noise_scale, plant_ranges, reference_families,
+                                          fast_term_floor),
             controller=controller,
         )
 

@@ -198,6 +198,10 @@ pub struct EnvConfig {
     /// Random-task reference families that may be drawn (circle, Lissajous
     /// curve, minimum-jerk move), each equally likely.
     pub reference_families: [bool; 3],
+    /// Raise the internal-force floor with the platform's speed to cover the
+    /// fast term's error under the plant box's anchor error
+    /// ([`planar_floor_rate`]).
+    pub fast_term_floor: bool,
 }
 
 /// The plant settings that `plant_ranges` randomises, in order.
@@ -243,6 +247,7 @@ impl EnvConfig {
             reset_noise_scale: 0.0,
             plant_ranges: PLANT_RANGES,
             reference_families: [true; 3],
+            fast_term_floor: false,
         }
     }
 
@@ -277,6 +282,7 @@ impl EnvConfig {
         };
         match name {
             "env.certified" => self.certified = flag(one()?)?,
+            "env.fast_term_floor" => self.fast_term_floor = flag(one()?)?,
             "env.stiffness_range" => match v {
                 [lo, hi] => self.stiffness_range = Some((*lo, *hi)),
                 _ => {
@@ -534,8 +540,9 @@ impl EnvConfig {
 }
 
 /// Names accepted by [`EnvConfig::set`].
-pub const ENV_SETTING_NAMES: [&str; 16] = [
+pub const ENV_SETTING_NAMES: [&str; 17] = [
     "env.certified",
+    "env.fast_term_floor",
     "env.stiffness_range",
     "env.w_tension",
     "env.w_chatter",
@@ -552,6 +559,38 @@ pub const ENV_SETTING_NAMES: [&str; 16] = [
     "env.plant_ranges",
     "env.reference_families",
 ];
+
+/// Rates `[c_v, c_w]` (1/s, m/s) of the speed-dependent internal-force floor
+/// ([`crate::control::speed_floor`]) for plants whose anchor rectangle is
+/// `xA x yA` with `xA`, `yA` in `boxes` (m): the largest translational and
+/// rotational differences between the model's and such a plant's Jacobian
+/// rows over the random references' reach (`|x|, |y| <= 0.5` m, `|phi| <=
+/// 0.15` rad), at the box's corners, over the drum radius. The planar version
+/// of [`crate::spatial_env::fast_term_floor_rate`] (docs/spatial_env.md).
+pub fn planar_floor_rate(base: &SimConfig, boxes: [(f64, f64); 2]) -> Result<[f64; 2]> {
+    let (mut bv, mut bw) = (0.0f64, 0.0f64);
+    for xa in [boxes[0].0, boxes[0].1] {
+        for ya in [boxes[1].0, boxes[1].1] {
+            let mut c = *base;
+            c.set("plant.xA", &[xa])?;
+            c.set("plant.yA", &[ya])?;
+            for i in 0..5 {
+                for j in 0..5 {
+                    for phi in [-0.15, 0.0, 0.15] {
+                        let p = Pose::new(-0.5 + 0.25 * i as f64, -0.5 + 0.25 * j as f64, phi);
+                        let d = c.model.geometry.kinematics(&p).jac
+                            - c.plant.geometry.kinematics(&p).jac;
+                        for k in 0..4 {
+                            bv = bv.max((d[(k, 0)].powi(2) + d[(k, 1)].powi(2)).sqrt());
+                            bw = bw.max(d[(k, 2)].abs());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok([bv / base.model.r, bw / base.model.r])
+}
 
 /// Per-reset choices that `reset(options=...)` can fix for held-out evaluation.
 #[derive(Debug, Clone, Default)]
@@ -614,8 +653,17 @@ pub struct CableEnv {
 }
 
 impl CableEnv {
-    pub fn new(cfg: EnvConfig, seed: u64) -> Result<Self> {
+    pub fn new(mut cfg: EnvConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
+        if cfg.fast_term_floor && cfg.controller.fast_term() {
+            let boxes = if cfg.randomize_plant {
+                [cfg.plant_ranges[3], cfg.plant_ranges[4]]
+            } else {
+                let (x0, x1, y0, y1) = cfg.base.plant.geometry.anchor_box();
+                [(x1 - x0, x1 - x0), (y1 - y0, y1 - y0)]
+            };
+            cfg.base.gains.floor_rate = planar_floor_rate(&cfg.base, boxes)?;
+        }
         let sim = Simulation::new(cfg.base, cfg.controller, Trajectory::CaseA)?;
         let mut env = CableEnv {
             nominal: cfg.base.gains,

@@ -106,6 +106,10 @@ pub struct Gains {
     pub rho_max: Pose,
     /// Smallest commanded tension kept by the internal-force step (N).
     pub t_min: f64,
+    /// Speed-dependent raise of `t_min`, `[c_v, c_w]` (1/s, m/s): the floor is
+    /// `t_min + max(Kv) (c_v s(|v|) + c_w s(|phi_dot|))`
+    /// ([`crate::control::speed_floor`]); zero in paper mode.
+    pub floor_rate: [f64; 2],
     /// Robust PID gains of `composite_pid`.
     pub pid_kp: Pose,
     pub pid_ki: Pose,
@@ -130,6 +134,7 @@ impl Default for Gains {
             rho_min: Pose::zeros(),
             rho_max: Pose::repeat(f64::INFINITY),
             t_min: 5.0,
+            floor_rate: [0.0; 2],
             // F is a drum-side force (N m): the equivalent mass is about 35 on x/y
             // and 0.8 on phi, so these put the PD poles near 8 rad/s with a slow
             // integrator (Ki/Kp = 0.5 1/s), without model feedforward (ref. 26).
@@ -233,6 +238,7 @@ pub const PARAMETER_NAMES: &[&str] = &[
     "ctrl.rho_min",
     "ctrl.rho_max",
     "ctrl.t_min",
+    "ctrl.floor_rate",
     "pid.Kp",
     "pid.Ki",
     "pid.Kd",
@@ -367,6 +373,16 @@ impl SimConfig {
                     "ctrl.rho_min" => g.rho_min = pose(name, v)?,
                     "ctrl.rho_max" => g.rho_max = pose(name, v)?,
                     "ctrl.t_min" => g.t_min = scalar(name, v)?,
+                    "ctrl.floor_rate" => match v {
+                        [a, b] => g.floor_rate = [*a, *b],
+                        _ => {
+                            return Err(CdprError::WrongLength {
+                                name: name.into(),
+                                expected: "2 (c_v, c_w)".into(),
+                                got: v.len(),
+                            })
+                        }
+                    },
                     "pid.Kp" => g.pid_kp = pose(name, v)?,
                     "pid.Ki" => g.pid_ki = pose(name, v)?,
                     "pid.Kd" => g.pid_kd = pose(name, v)?,
@@ -470,6 +486,7 @@ impl SimConfig {
             ));
         }
         non_negative("ctrl.t_min", &[g.t_min])?;
+        non_negative("ctrl.floor_rate", &g.floor_rate)?;
         non_negative("pid.Kp", g.pid_kp.as_slice())?;
         non_negative("pid.Ki", g.pid_ki.as_slice())?;
         non_negative("pid.Kd", g.pid_kd.as_slice())?;
@@ -542,6 +559,7 @@ mod tests {
                 "plant.attach" | "model.attach" => vec![-0.1, 0.0, 0.1, 0.0, 0.1, 0.0, -0.1, 0.0],
                 "sim.dt" => vec![1e-4],
                 "sim.control_dt" => vec![1e-3],
+                "ctrl.floor_rate" => vec![1.0, 0.5],
                 _ => vec![1.0],
             };
             c.set(name, &v).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -882,6 +900,13 @@ pub const PARAMETER_INFO: &[ParamInfo] = &[
         "internal-force floor of every commanded tension"
     ),
     p!(
+        "ctrl.floor_rate",
+        "1/s, m/s",
+        GE0,
+        "2 values >= 0",
+        "speed-dependent raise of the floor: t_min + max(Kv) (c_v s(|v|) + c_w s(|phi_dot|))"
+    ),
+    p!(
         "pid.Kp",
         "N m per m or rad",
         GE0,
@@ -986,6 +1011,7 @@ impl SimConfig {
                 "ctrl.rho_min" => g.rho_min.as_slice().to_vec(),
                 "ctrl.rho_max" => g.rho_max.as_slice().to_vec(),
                 "ctrl.t_min" => vec![g.t_min],
+                "ctrl.floor_rate" => g.floor_rate.to_vec(),
                 "pid.Kp" => g.pid_kp.as_slice().to_vec(),
                 "pid.Ki" => g.pid_ki.as_slice().to_vec(),
                 "pid.Kd" => g.pid_kd.as_slice().to_vec(),

@@ -50,18 +50,7 @@ pub struct SpatialGains {
     pub floor_rate: [f64; 2],
 }
 
-/// Smoothing speeds `v0` (m/s) and `w0` (rad/s) of the speed-dependent floor:
-/// `s(x, x0)` is `x - x0` or more, and flat at rest.
-pub const FLOOR_SMOOTHING: [f64; 2] = [0.05, 0.05];
-
-/// The speed-dependent part (N) of the internal-force floor under `kv` at
-/// platform speed `v` (m/s) and angular rate `w` (rad/s). Its gradient is zero
-/// at rest, so a hold's linearisation (and its certificate) does not see it.
-pub fn speed_floor(floor_rate: &[f64; 2], kv: f64, v: f64, w: f64) -> f64 {
-    // sqrt(x^2 + x0^2) - x0, without the cancellation near rest.
-    let s = |x: f64, x0: f64| x * x / ((x * x + x0 * x0).sqrt() + x0);
-    kv * (floor_rate[0] * s(v, FLOOR_SMOOTHING[0]) + floor_rate[1] * s(w, FLOOR_SMOOTHING[1]))
-}
+pub use crate::control::{speed_floor, FLOOR_SMOOTHING};
 
 impl SpatialGains {
     /// The IPAnema 2 defaults (docs/spatial_mode.md, "Controller"): Table 1's

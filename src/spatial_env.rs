@@ -1561,12 +1561,16 @@ mod tests {
 
     #[test]
     fn zero_gain_action_is_the_core_composite_run() {
+        // The env's speed floor passed to the core run as its setting.
         let mut c = cfg(ActionMode::Gains, SpatialTask::CaseS);
         c.randomize_plant = false;
         let mut env = SpatialEnv::<8>::new(c, 3).unwrap();
         let f = RobotFile::shipped("ipanema2").unwrap();
+        let rate = env.ctrl.gains.floor_rate;
+        assert!(rate[0] > 0.0);
+        let set = [("ctrl.floor_rate".to_string(), rate.to_vec())];
         let run =
-            crate::spatial_control::run_case_s(&f, "composite", 2.0, None, 0.0, &[], "min_norm")
+            crate::spatial_control::run_case_s(&f, "composite", 2.0, None, 0.0, &set, "min_norm")
                 .unwrap();
         for k in 0..99 {
             env.step(&[0.0; 5]);

@@ -272,3 +272,44 @@ def test_reference_families_are_arguments():
     for bad in [(), ("spiral",), "circles"]:
         with pytest.raises(cdpr_env.InvalidParameterError, match="reference_families"):
             CableRobotEnvV1(reference_families=bad)
+
+
+def _planar_floor_rate_numpy(xs, ys):
+    """The planar speed floor's rates by the docs' rule, in NumPy: the largest
+    Jacobian-row differences between the model's anchors and anchor
+    rectangles ``xA x yA`` at the box's corners, over ``|x|, |y| <= 0.5``,
+    ``|phi| <= 0.15``, over the drum radius."""
+    d = cdpr_env.robot_description("kntu_planar")
+    a0, b, r = d["nominal"]["anchors"], d["true"]["attach"], d["nominal"]["drum_radius"]
+    bv = bw = 0.0
+    for xa in xs:
+        for ya in ys:
+            a1 = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [xa / 2, ya / 2]
+            for x in np.linspace(-0.5, 0.5, 5):
+                for y in np.linspace(-0.5, 0.5, 5):
+                    for phi in (-0.15, 0.0, 0.15):
+                        c, s = np.cos(phi), np.sin(phi)
+                        arm = b @ np.array([[c, -s], [s, c]]).T
+                        rows = []
+                        for a, bb in ((a0, d["nominal"]["attach"] @ np.array([[c, -s], [s, c]]).T), (a1, arm)):
+                            u = a - ([x, y] + bb)
+                            u /= np.linalg.norm(u, axis=1)[:, None]
+                            rows.append((u, bb[:, 0] * u[:, 1] - bb[:, 1] * u[:, 0]))
+                        bv = max(bv, np.linalg.norm(rows[0][0] - rows[1][0], axis=1).max())
+                        bw = max(bw, np.abs(rows[0][1] - rows[1][1]).max())
+    return bv / r, bw / r
+
+
+def test_the_planar_speed_floor_is_opt_in_with_rates_numpy_agrees_with():
+    assert CableRobotEnvV1().floor_rate == (0.0, 0.0)
+    env = CableRobotEnvV1(fast_term_floor=True)
+    assert np.allclose(env.floor_rate, _planar_floor_rate_numpy((1.8, 2.2), (1.8, 2.2)), rtol=1e-9)
+    fixed = CableRobotEnvV1(fast_term_floor=True, randomize_plant=False)
+    assert np.allclose(fixed.floor_rate, _planar_floor_rate_numpy((2.2,), (2.2,)), rtol=1e-9)
+    vec = CableRobotVectorEnvV1(2, fast_term_floor=True, episode_seconds=1.0)
+    vec.reset(seed=0)
+    obs, *_ = vec.step(np.zeros((2, 5), np.float32))
+    assert np.isfinite(obs).all()
+    vec.close()
+    with pytest.raises(cdpr_env.InvalidParameterError, match="fast_term_floor"):
+        CableRobotEnvV1(fast_term_floor=1)

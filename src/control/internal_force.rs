@@ -75,7 +75,13 @@ impl ModelTerms {
     ) -> ControlOutput {
         let r = model.r;
         let u_f = self.jdag * (f + gains.residual);
-        let (u_r, commanded) = internal_force(&u_f, &self.null, r, gains.t_min);
+        let t_min = if gains.floor_rate == [0.0; 2] {
+            gains.t_min
+        } else {
+            let v = (m.xd[0] * m.xd[0] + m.xd[1] * m.xd[1]).sqrt();
+            gains.t_min + super::speed_floor(&gains.floor_rate, gains.kv.max(), v, m.xd[2].abs())
+        };
+        let (u_r, commanded) = internal_force(&u_f, &self.null, r, t_min);
         let mut u = u_r;
         if fast_term {
             let stretch_rate = self.jac * m.xd - m.qd * r;
@@ -125,5 +131,40 @@ mod tests {
         // Already high tensions are left alone.
         let (u2, _) = internal_force(&(-Cables::repeat(50.0) * 0.035), &n, 0.035, 5.0);
         assert!((u2 + Cables::repeat(50.0 * 0.035)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_speed_floor_lifts_the_commanded_tensions_while_moving() {
+        let cfg = crate::params::SimConfig::paper(1e4);
+        let mut gains = cfg.gains;
+        gains.t_min = 20.0;
+        let m = Measurement {
+            x: Pose::new(0.2, 0.1, 0.05),
+            xd: Pose::new(0.3, -0.4, 0.2),
+            q: Cables::zeros(),
+            qd: Cables::zeros(),
+        };
+        let terms = ModelTerms::new(&cfg.model, &m);
+        let f = Pose::new(1.0, -2.0, 0.1);
+        let plain = terms.torques(&f, &cfg.model, &gains, &m, false, Pose::zeros());
+        assert!((plain.commanded_tension.min() - 20.0).abs() < 1e-9);
+        gains.floor_rate = [2.0, 0.5];
+        let lifted = terms.torques(&f, &cfg.model, &gains, &m, false, Pose::zeros());
+        let floor = 20.0 + crate::control::speed_floor(&gains.floor_rate, 600.0, 0.5, 0.2);
+        assert!((lifted.commanded_tension.min() - floor).abs() < 1e-9 && floor > 500.0);
+        // At rest the floor is t_min.
+        let rest = Measurement {
+            xd: Pose::zeros(),
+            ..m
+        };
+        let t = ModelTerms::new(&cfg.model, &rest).torques(
+            &f,
+            &cfg.model,
+            &gains,
+            &rest,
+            false,
+            Pose::zeros(),
+        );
+        assert!((t.commanded_tension.min() - 20.0).abs() < 1e-9);
     }
 }

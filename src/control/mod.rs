@@ -20,6 +20,22 @@ use crate::geometry::{Cables, Pose};
 use crate::params::{Gains, RobotParams};
 use crate::trajectory::Reference;
 
+/// Smoothing speeds `v0` (m/s) and `w0` (rad/s) of the speed-dependent floor:
+/// `s(x, x0) = sqrt(x^2 + x0^2) - x0` is `x - x0` or more, and flat at rest.
+pub const FLOOR_SMOOTHING: [f64; 2] = [0.05, 0.05];
+
+/// The speed-dependent part (N) of the internal-force floor, `Kv (c_v s(|v|,
+/// v0) + c_w s(|w|, w0))`, under a fast-term gain `kv` at platform speed `v`
+/// (m/s) and angular rate `w` (rad/s); `floor_rate = [c_v, c_w]` (1/s, m/s).
+/// It covers the fast term's stretch-rate error under an anchor error
+/// (docs/spatial_env.md). Its gradient is zero at rest, so a hold's
+/// linearisation (and a certificate) does not see it.
+pub fn speed_floor(floor_rate: &[f64; 2], kv: f64, v: f64, w: f64) -> f64 {
+    // sqrt(x^2 + x0^2) - x0, without the cancellation near rest.
+    let s = |x: f64, x0: f64| x * x / ((x * x + x0 * x0).sqrt() + x0);
+    kv * (floor_rate[0] * s(v, FLOOR_SMOOTHING[0]) + floor_rate[1] * s(w, FLOOR_SMOOTHING[1]))
+}
+
 /// What the controller measures each control period: the exact pose, its rate
 /// and the drum angles and rates (encoders).
 #[derive(Debug, Clone, Copy)]
@@ -67,6 +83,11 @@ pub enum ControllerKind {
 pub const CONTROLLER_NAMES: &str = "composite, adaptive_robust, composite_pid, composite_ctc";
 
 impl ControllerKind {
+    /// Every law but `adaptive_robust` has the fast term.
+    pub fn fast_term(self) -> bool {
+        self != ControllerKind::AdaptiveRobust
+    }
+
     pub fn from_name(name: &str) -> Result<Self> {
         Ok(match name {
             "composite" => ControllerKind::Composite,

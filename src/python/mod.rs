@@ -564,6 +564,12 @@ impl CoreEnv {
         self.env.cfg.max_steps
     }
 
+    /// `[c_v, c_w]` of the law's speed-dependent internal-force floor.
+    #[getter]
+    fn floor_rate(&self) -> [f64; 2] {
+        self.env.sim.config.gains.floor_rate
+    }
+
     #[getter]
     fn steps(&self) -> u32 {
         self.env.steps()
