@@ -269,6 +269,10 @@ pub struct SpatialPlant<const M: usize> {
     damped: bool,
     /// The anchors' bounding box `(lo, hi)`: where the centre of mass must stay.
     anchor_box: (Vector3<f64>, Vector3<f64>),
+    /// A constant external wrench on the platform: world force (N) and world
+    /// moment (N m) about the centre of mass; zero unless set.
+    #[serde(default)]
+    external: Twist,
 }
 
 impl<const M: usize> SpatialPlant<M> {
@@ -293,7 +297,14 @@ impl<const M: usize> SpatialPlant<M> {
             inv_inertia,
             damped: robot.damping.iter().any(|&c| c != 0.0),
             anchor_box: (lo, hi),
+            external: Twist::zeros(),
         })
+    }
+
+    /// Apply a constant external wrench `[f (N), m (N m)]`, both in the world
+    /// frame (the moment about the centre of mass).
+    pub fn set_external(&mut self, w: Twist) {
+        self.external = w;
     }
 
     /// Why state `s` counts as diverged (docs/spatial_mode.md), if it does:
@@ -391,8 +402,14 @@ impl<const M: usize> SpatialPlant<M> {
         };
         // Cable forces pull B_i towards A_i: -J^T t (world force, body moment).
         let wrench = -(k.jac.transpose() * t);
-        let force = Vector3::new(wrench[0], wrench[1], wrench[2] - p.m * p.g);
-        let moment = Vector3::new(wrench[3], wrench[4], wrench[5]);
+        let mut force = Vector3::new(wrench[0], wrench[1], wrench[2] - p.m * p.g);
+        let mut moment = Vector3::new(wrench[3], wrench[4], wrench[5]);
+        if self.external != Twist::zeros() {
+            let e = &self.external;
+            force += Vector3::new(e[0], e[1], e[2]);
+            // The body frame's moment: R^T m.
+            moment += rotation(&s.quat).transpose() * Vector3::new(e[3], e[4], e[5]);
+        }
         let iw = p.inertia * s.w;
         SpatialState {
             p: s.v,
@@ -672,6 +689,43 @@ mod tests {
                 "a cable went slack: not the test meant"
             );
         }
+    }
+
+    #[test]
+    fn a_constant_external_force_does_the_work_its_potential_says() {
+        // E - f.p is conserved under constant torques and a constant world
+        // force f; a world moment turns the platform as R^T m in the body.
+        let (truth, _) = ipanema2();
+        let mut plant = SpatialPlant::new(truth).unwrap();
+        let (s0, u) = plant
+            .equilibrium(&truth.home, &Quat::from(ID), 200.0)
+            .unwrap();
+        let f = Vector3::new(12.0, -7.0, 5.0);
+        plant.set_external(Twist::new(f[0], f[1], f[2], 0.0, 0.0, 0.0));
+        let d = plant.derivative(&s0, &u);
+        assert!((d.v - f / truth.m).norm() < 1e-9, "{}", d.v);
+        let e = |s: &SpatialState<8>| plant.energy(s, &u) - f.dot(&s.p);
+        let (mut s, e0) = (s0, e(&s0));
+        let mut worst = 0.0f64;
+        for _ in 0..20_000 {
+            s = rk4_step(&plant, &s, &u, 5e-5);
+            worst = worst.max((e(&s) - e0).abs());
+        }
+        let moved = (s.p - s0.p).norm();
+        assert!(
+            moved > 1e-3 && worst < 1e-6 * f.norm() * moved,
+            "{worst} J, moved {moved} m"
+        );
+        let m = Vector3::new(0.0, 0.0, 3.0);
+        let q = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7);
+        let mut s1 = s0;
+        s1.quat = Quat::new(q.w, q.i, q.j, q.k);
+        plant.set_external(Twist::new(0.0, 0.0, 0.0, m[0], m[1], m[2]));
+        let with = plant.derivative(&s1, &u);
+        plant.set_external(Twist::zeros());
+        let without = plant.derivative(&s1, &u);
+        let expect = plant.inv_inertia * (rotation(&s1.quat).transpose() * m);
+        assert!((with.w - without.w - expect).norm() < 1e-9);
     }
 
     #[test]

@@ -142,6 +142,10 @@ pub struct SpatialEnvConfig {
     /// RK4 step (s); 0 picks it from the stiffest mode at reset.
     pub dt: f64,
     pub obs_noise: f64,
+    /// Magnitude (N) of a constant external force of random direction per
+    /// episode (uniform on the sphere), with a world moment of up to `0.05`
+    /// m times it per axis; 0: none (and no draws for it).
+    pub disturbance: f64,
     pub gain_range: [f64; 5],
     pub gain_rate: f64,
     /// Residual at action +-1 per generalised axis (drum-side units of `F`).
@@ -206,6 +210,7 @@ impl SpatialEnvConfig {
             max_steps: 1000,
             dt: 0.0,
             obs_noise: 0.0,
+            disturbance: 0.0,
             gain_range: [3.0, 4.0, 4.0, 10.0, 3.0],
             gain_rate: 0.2,
             residual_scale: [1.0, 1.0, 1.0, 0.1, 0.1, 0.1],
@@ -493,6 +498,7 @@ impl SpatialEnvConfig {
             ));
         }
         nonneg("obs_noise", self.obs_noise)?;
+        nonneg("disturbance", self.disturbance)?;
         if self.obs_noise > OBS_NOISE_LIMIT {
             return Err(CdprError::invalid(
                 "obs_noise",
@@ -907,6 +913,26 @@ impl<const M: usize> SpatialEnv<M> {
             }
             (None, SpatialTask::Random) => self.draw_trajectory(&plant, t_min, t_max, (lo, hi)),
         };
+        let mut plant = plant;
+        if self.cfg.disturbance > 0.0 {
+            // Drawn last, and only with a disturbance: the undisturbed env's
+            // stream is unchanged.
+            let d = self.cfg.disturbance;
+            let (z, az) = (
+                self.rng.range(-1.0, 1.0),
+                self.rng.range(0.0, 2.0 * std::f64::consts::PI),
+            );
+            let mo: [f64; 3] = std::array::from_fn(|_| self.rng.range(-1.0, 1.0) * 0.05 * d);
+            let xy = (1.0 - z * z).max(0.0).sqrt() * d;
+            plant.set_external(Vector6::new(
+                xy * az.cos(),
+                xy * az.sin(),
+                z * d,
+                mo[0],
+                mo[1],
+                mo[2],
+            ));
+        }
         self.home = truth.home;
         self.bounds = (lo + Vector3::repeat(m), hi - Vector3::repeat(m));
         let mut ctrl =

@@ -174,7 +174,7 @@ def test_bad_actions_are_refused_and_the_env_stays_usable():
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(certified="yes"), "certified"),
-    (dict(disturbance=1.0), "disturbance"),
+    (dict(disturbance=-1.0), "disturbance"),
     (dict(task="case_a"), "task"),
     (dict(plant_ranges={"plant.m": (1, 2)}), "plant_ranges"),
     (dict(plant_ranges={"mass": (3, 2)}), "mass"),
@@ -439,3 +439,30 @@ def test_the_speed_floor_keeps_the_box_plant_that_slackened_a_cable_in_tension()
         runs[floor] = (info.get("termination_reason", ""), low)
     assert runs[False][0] == "cable_slack", runs
     assert runs[True][0] == "" and runs[True][1] > 20.0, runs
+
+
+def test_a_disturbance_pushes_the_platform_and_leaves_the_draws_alone():
+    """A constant force of 40 N (random direction) at home: the plant and
+    the reference drawn are those of the undisturbed env with the same seed,
+    and the held platform is pushed off (the plant's own response to the
+    force is checked in the core's energy test)."""
+    hold = {"trajectory": {"name": "setpoint", "pose": [0, 0, 0, 0, 0, 0]}}
+    runs = {}
+    for d in (0.0, 40.0):
+        env = CableRobotEnvV1(**SHORT, disturbance=d, certified=False)
+        _, info = env.reset(seed=3, options=hold)
+        for _ in range(10):
+            _, _, term, _, step = env.step(np.zeros(5, np.float32))
+            assert not term
+        runs[d] = (info["plant"], env.state()[:3].copy())
+    assert runs[0.0][0] == runs[40.0][0]
+    push = runs[40.0][1] - runs[0.0][1]
+    assert 1e-6 < np.linalg.norm(push) < 0.05, push
+    # Two envs, the same seed and disturbance: the same episode.
+    a, b = (CableRobotEnvV1(**SHORT, disturbance=40.0) for _ in range(2))
+    a.reset(seed=5)
+    b.reset(seed=5)
+    for _ in range(5):
+        oa, *_ = a.step(np.zeros(5, np.float32))
+        ob, *_ = b.step(np.zeros(5, np.float32))
+    assert np.array_equal(oa, ob)

@@ -51,12 +51,6 @@ fn config(
             expected: crate::tension::TENSION_METHOD_NAMES.into(),
         })
     })?;
-    if disturbance != 0.0 {
-        return Err(InvalidParameterError::new_err(format!(
-            "invalid value for parameter 'disturbance': spatial robots take no external \
-             disturbance yet (got {disturbance:?}; pass 0)"
-        )));
-    }
     for (name, v) in settings {
         cfg.set_robot(name, v).map_err(to_py)?;
     }
@@ -69,6 +63,7 @@ fn config(
     cfg.randomize_plant = randomize_plant;
     cfg.stiffness = stiffness;
     cfg.obs_noise = obs_noise;
+    cfg.disturbance = disturbance;
     for (name, v) in env_settings {
         cfg.set(name, v).map_err(to_py)?;
     }
