@@ -219,7 +219,7 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
                    controller: str = "composite", *, duration: float = 20.0,
                    stiffness: float | None = None, dt: float = 0.0,
                    settings=None, tension_method: str = "min_norm",
-                   trajectory: str | None = None, trajectory_params=None) -> RobotResult:
+                   trajectory=None, trajectory_params=None) -> RobotResult:
     """Run a spatial robot's reference case under ``controller`` (one of
     :data:`SPATIAL_CONTROLLERS`, gains of docs/spatial_mode.md; ``settings``
     ``{name: value}`` from :func:`spatial_parameter_names`, applied in order);
@@ -230,10 +230,38 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
     ``setpoint``, ``circle``, ``lissajous``, ``minjerk``, ``case_a``,
     ``case_b``, with ``trajectory_params`` as for the planar robot) replaces
     Case S: its ``x``, ``y`` about the home position, at the home height, and
-    its third coordinate as a yaw about ``z``."""
+    its third coordinate as a yaw about ``z``. A ``trajectory`` given as a
+    dict, ``{"name": "setpoint" | "circle" | "lissajous" | "minjerk", params}``
+    (the spatial env's reset option), is one of the six-coordinate families
+    instead: position offsets ``x, y, z`` (m) and ZYX angles ``yaw, pitch,
+    roll`` (rad) about home (``setpoint``: ``pose`` (6); ``circle``:
+    ``centre`` (3), ``radius``, ``period``, ``phase``; ``lissajous``:
+    ``centre``, ``amp``, ``freq`` (Hz), ``phase`` (6 each); ``minjerk``:
+    ``start``, ``goal`` (6 each), ``t0``, ``duration``; docs/spatial_env.md)."""
     import time
+    from collections.abc import Mapping
 
-    if trajectory is not None:
+    six = None
+    if isinstance(trajectory, Mapping):
+        if trajectory_params:
+            raise _core.InvalidParameterError(
+                "invalid value for parameter 'trajectory_params': a six-coordinate trajectory "
+                "takes its parameters in its dict")
+        params = dict(trajectory)
+        name = params.pop("name", None)
+        if not isinstance(name, str):
+            raise _core.InvalidParameterError(
+                "invalid value for parameter 'trajectory': a dict needs a 'name'")
+        from cdpr_env.simulation import _trajectory_params
+
+        six = (name, _trajectory_params(params))
+        case, trajectory = name, None
+    elif trajectory is not None and not isinstance(trajectory, str):
+        raise _core.InvalidParameterError(
+            f"invalid value for parameter 'trajectory': expected a name or a dict, got {trajectory!r}")
+    if six is not None:
+        pass
+    elif trajectory is not None:
         case = trajectory
     elif trajectory_params:
         raise _core.InvalidParameterError(
@@ -250,7 +278,7 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
     r = _core.spatial_simulate(spec, controller, float(duration),
                                None if stiffness is None else float(stiffness), float(dt),
                                _as_pairs(settings), str(tension_method), trajectory,
-                               _trajectory_params(trajectory_params))
+                               _trajectory_params(trajectory_params), six)
     wall = time.perf_counter() - t0
     return RobotResult(robot=spec, case=case, controller=controller,
                        tension_method=str(tension_method),

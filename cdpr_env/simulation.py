@@ -188,7 +188,7 @@ def simulate(
     duration: float = 20.0,
     stiffness: float | None = None,
     settings: Settings | None = None,
-    trajectory: str | None = None,
+    trajectory: str | Mapping[str, Any] | None = None,
     trajectory_params: Mapping[str, Values] | None = None,
     robot: str | None = None,
     progress=None,
@@ -218,7 +218,9 @@ def simulate(
             any of the four controllers and returns a
             :class:`cdpr_env.robot.RobotResult`; its ``settings`` names are
             :func:`cdpr_env.robot.spatial_parameter_names`; a ``trajectory``
-            there replaces Case S (:func:`cdpr_env.robot.simulate_robot`).
+            there replaces Case S (:func:`cdpr_env.robot.simulate_robot`): a
+            planar reference's name (in ``x``, ``y`` and yaw), or a dict
+            ``{"name": ..., params}`` for the six-coordinate families.
         tension_method: a spatial robot's tension distribution,
             ``"min_norm"`` (the default: the exact minimum 2-norm tensions
             within the limits) or ``"closed_form"`` (Pott's improved

@@ -469,8 +469,17 @@ pub fn run_case_s(
     )
 }
 
-/// As [`run_case_s`], on `trajectory` ([`lift`]ed to the robot's home)
-/// instead of Case S when one is given.
+/// A reference for [`run_spatial`] other than Case S.
+#[derive(Debug, Clone, Copy)]
+pub enum SpatialPath {
+    /// A planar reference [`lift`]ed to the robot's home: `x`, `y`, and the
+    /// third coordinate as a yaw.
+    Lifted(crate::trajectory::Trajectory),
+    /// One of the six-coordinate families (position and ZYX angles).
+    Six(crate::spatial_trajectory::SpatialTrajectory),
+}
+
+/// As [`run_case_s`], on `trajectory` instead of Case S when one is given.
 #[allow(clippy::too_many_arguments)]
 pub fn run_spatial(
     file: &RobotFile,
@@ -480,9 +489,12 @@ pub fn run_spatial(
     dt: f64,
     settings: &[(String, Vec<f64>)],
     tension_method: &str,
-    trajectory: Option<crate::trajectory::Trajectory>,
+    trajectory: Option<SpatialPath>,
 ) -> Result<SpatialRun> {
     let law = SpatialLaw::from_name(controller)?;
+    if let Some(SpatialPath::Six(t)) = &trajectory {
+        t.validate()?;
+    }
     let method = tension::TensionMethod::from_name(tension_method).ok_or_else(|| {
         CdprError::UnknownChoice {
             what: "tension_method".into(),
@@ -545,7 +557,7 @@ fn run_m<const M: usize>(
     duration: f64,
     stiffness: Option<f64>,
     dt: f64,
-    trajectory: Option<crate::trajectory::Trajectory>,
+    trajectory: Option<SpatialPath>,
 ) -> Result<SpatialRun> {
     let (mut truth, nominal) = file.spatial::<M>()?;
     if let Some(k) = stiffness {
@@ -577,7 +589,8 @@ fn run_m<const M: usize>(
         let t = k as f64 * control_dt;
         let r = match &trajectory {
             None => case_s(t, &truth.home),
-            Some(tr) => lift(&tr.eval(t), &truth.home),
+            Some(SpatialPath::Lifted(tr)) => lift(&tr.eval(t), &truth.home),
+            Some(SpatialPath::Six(tr)) => tr.eval(t, &truth.home),
         };
         let rho_now = if matches!(law, SpatialLaw::Adaptive { .. }) {
             ctrl.rho
@@ -686,7 +699,7 @@ mod tests {
             0.0,
             &[],
             "min_norm",
-            Some(liss),
+            Some(SpatialPath::Lifted(liss)),
         )
         .unwrap();
         assert!(run.diverged.is_none(), "{:?}", run.diverged);

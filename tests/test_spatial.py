@@ -453,3 +453,46 @@ def test_orientation_range_command_and_errors(capsys):
         cdpr_env.orientation_range("ipanema2", step=0.0)
     assert main(["workspace", "--robot", "ipanema2"]) == 2
     assert main(["workspace", "--robot", "ipanema2", "--at", "0,0,3", "--csv", "x.csv"]) == 2
+
+
+def _quat_zyx(yaw, pitch, roll):
+    """Quaternion (w, x, y, z) of Rz(yaw) Ry(pitch) Rx(roll), by the half-angle formulas."""
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=-1)
+
+
+def test_six_coordinate_references_move_z_roll_and_pitch():
+    amp = np.array([0.2, 0.2, 0.15, 0.1, 0.05, 0.05])
+    freq = np.array([0.1, 0.15, 0.2, 0.1, 0.15, 0.2])
+    run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=6.0,
+                            trajectory={"name": "lissajous", "amp": amp, "freq": freq})
+    assert run.diverged is None and run.case == "lissajous"
+    c = amp * np.sin(2 * np.pi * np.outer(run.t, freq))
+    np.testing.assert_allclose(run.pose_ref[:, :3], c[:, :3] + [0.0, 0.0, 3.5], atol=1e-12)
+    q = _quat_zyx(c[:, 3], c[:, 4], c[:, 5])
+    np.testing.assert_allclose(run.pose_ref[:, 3:], q, atol=1e-12)
+    # Tracked in z and in roll and pitch, not only in x, y and yaw.
+    err = np.abs(run.pose - run.pose_ref)[3000:]
+    assert err[:, 2].max() < 0.02 and np.abs(run.pose_ref[:, 2] - 3.5).max() > 0.1
+    assert err[:, 4:6].max() < 0.01 and np.abs(run.pose_ref[:, 4:6]).max() > 0.02
+    move = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=3.0,
+                             trajectory={"name": "minjerk", "goal": [0, 0, 0.3, 0, 0.05, 0],
+                                         "duration": 2.0})
+    assert abs(move.pose_ref[-1, 2] - 3.8) < 1e-9 and abs(move.pose[-1, 2] - 3.8) < 0.01
+
+
+@pytest.mark.parametrize("trajectory, params, match", [
+    ({"amp": [0.1] * 6}, None, "name"),
+    ({"name": "spiral"}, None, "spiral"),
+    ({"name": "lissajous", "amp": [0.1] * 5, "freq": [0.1] * 6}, None, "trajectory.amp"),
+    ({"name": "circle", "radius": 0.2, "period": 5.0, "speed": 1.0}, None, "trajectory.speed"),
+    ({"name": "setpoint"}, {"pose": [0] * 6}, "trajectory_params"),
+    (3.0, None, "trajectory"),
+])
+def test_six_coordinate_reference_errors_are_named(trajectory, params, match):
+    with pytest.raises(cdpr_env.CdprError, match=match):
+        cdpr_env.simulate("S", "composite", robot="ipanema2", duration=0.1,
+                          trajectory=trajectory, trajectory_params=params)

@@ -131,7 +131,7 @@ pub(crate) fn open_loop<'py>(
 
 /// Case S on a spatial robot under `controller`; a dict of arrays.
 #[pyfunction]
-#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new(), tension_method="min_norm", trajectory=None, trajectory_params=std::collections::HashMap::new()))]
+#[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new(), tension_method="min_norm", trajectory=None, trajectory_params=std::collections::HashMap::new(), spatial_trajectory=None))]
 // One argument per Python keyword argument.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn spatial_simulate<'py>(
@@ -145,11 +145,26 @@ pub(crate) fn spatial_simulate<'py>(
     tension_method: &str,
     trajectory: Option<&str>,
     trajectory_params: std::collections::HashMap<String, Vec<f64>>,
+    spatial_trajectory: Option<(String, std::collections::HashMap<String, Vec<f64>>)>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    use crate::spatial_control::SpatialPath;
     let f = load(robot)?;
-    let traj = trajectory
-        .map(|name| super::build_trajectory(name, &trajectory_params))
-        .transpose()?;
+    let traj = match (trajectory, spatial_trajectory) {
+        (Some(_), Some(_)) => {
+            return Err(to_py(CdprError::invalid(
+                "trajectory",
+                "give a planar reference's name or a six-coordinate one, not both",
+            )))
+        }
+        (Some(name), None) => Some(SpatialPath::Lifted(super::build_trajectory(
+            name,
+            &trajectory_params,
+        )?)),
+        (None, Some((name, params))) => Some(SpatialPath::Six(
+            super::spatial_env::spatial_trajectory(&name, &params)?,
+        )),
+        (None, None) => None,
+    };
     if f.kind != Kind::Spatial {
         return Err(to_py(CdprError::invalid(
             "robot",

@@ -91,7 +91,10 @@ fn vec_of<const N: usize>(
 }
 
 /// A spatial reference by name and parameters (see `SpatialTrajectory`).
-fn trajectory(name: &str, params: &HashMap<String, Vec<f64>>) -> PyResult<SpatialTrajectory> {
+pub(crate) fn spatial_trajectory(
+    name: &str,
+    params: &HashMap<String, Vec<f64>>,
+) -> PyResult<SpatialTrajectory> {
     let known: &[&str] = match name {
         "case_s" => &[],
         "setpoint" => &["pose"],
@@ -152,7 +155,7 @@ fn reset_options(
             .map(SpatialTask::from_name)
             .transpose()
             .map_err(to_py)?,
-        trajectory: traj.map(|t| trajectory(t, params)).transpose()?,
+        trajectory: traj.map(|t| spatial_trajectory(t, params)).transpose()?,
         stiffness,
         settings,
     })
