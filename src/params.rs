@@ -249,6 +249,19 @@ pub const PARAMETER_NAMES: &[&str] = &[
     "init.min_tension",
 ];
 
+/// The two rates `[c_v, c_w]` of `ctrl.floor_rate`, or a wrong-length error
+/// (their signs are checked with the other gains).
+pub(crate) fn floor_rate(name: &str, v: &[f64]) -> Result<[f64; 2]> {
+    match v {
+        [a, b] => Ok([*a, *b]),
+        _ => Err(CdprError::WrongLength {
+            name: name.into(),
+            expected: "2 (c_v, c_w)".into(),
+            got: v.len(),
+        }),
+    }
+}
+
 /// The single value of setting `name`, or a wrong-length error.
 pub(crate) fn scalar(name: &str, v: &[f64]) -> Result<f64> {
     match v {
@@ -373,16 +386,7 @@ impl SimConfig {
                     "ctrl.rho_min" => g.rho_min = pose(name, v)?,
                     "ctrl.rho_max" => g.rho_max = pose(name, v)?,
                     "ctrl.t_min" => g.t_min = scalar(name, v)?,
-                    "ctrl.floor_rate" => match v {
-                        [a, b] => g.floor_rate = [*a, *b],
-                        _ => {
-                            return Err(CdprError::WrongLength {
-                                name: name.into(),
-                                expected: "2 (c_v, c_w)".into(),
-                                got: v.len(),
-                            })
-                        }
-                    },
+                    "ctrl.floor_rate" => g.floor_rate = floor_rate(name, v)?,
                     "pid.Kp" => g.pid_kp = pose(name, v)?,
                     "pid.Ki" => g.pid_ki = pose(name, v)?,
                     "pid.Kd" => g.pid_kd = pose(name, v)?,

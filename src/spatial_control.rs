@@ -136,16 +136,7 @@ impl SpatialGains {
             "pid.Kp" => self.pid_kp = six()?,
             "pid.Ki" => self.pid_ki = six()?,
             "pid.Kd" => self.pid_kd = six()?,
-            "ctrl.floor_rate" => match v {
-                [a, b] => self.floor_rate = [*a, *b],
-                _ => {
-                    return Err(CdprError::WrongLength {
-                        name: name.into(),
-                        expected: "2 (c_v, c_w)".into(),
-                        got: v.len(),
-                    })
-                }
-            },
+            "ctrl.floor_rate" => self.floor_rate = crate::params::floor_rate(name, v)?,
             _ => return Err(crate::robot_file::unknown_spatial(name)),
         }
         if (0..6).any(|i| self.rho_min[i] > self.rho_max[i]) {
