@@ -109,12 +109,15 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
     ``[certified]`` table, as the shipped ``ipanema2`` does): the planar
     mapping on the robot's own table (docs/spatial_env.md): ``(a_Lambda,
     a_Kv)`` pulled into a certified cell, the boundary-layer gain ``(k + rho)
-    / eps`` kept in the cell's range by capping ``k`` and bounding law (9),
-    and ``eps`` kept at or above its default. On ``ipanema2`` the range at the
-    default gains is 1.41 times their boundary-layer gain, so the zero action
-    is the default gains with ``rho`` held there; with ``certified=False`` the
-    zero action is the core's composite run bit for bit. In residual mode a
-    certified env bounds the default gains' adaptation the same way.
+    / eps`` kept in the cell's range: from below by capping ``k`` and bounding
+    law (9), from above by widening the layer to ``(k + rho) / cap`` (so that
+    the saturated force ``k + rho`` may still grow), and ``eps`` kept at or
+    above its default. On ``ipanema2`` the range at the default gains is 1.41
+    times their boundary-layer gain, so the zero action is the default gains
+    with that floor and cap (``ctrl.rho_min``, ``ctrl.gain_cap``); with
+    ``certified=False`` the zero action is the core's composite run (with the
+    speed floor) bit for bit. In residual mode a certified env bounds the
+    default gains' adaptation the same way.
 
     ## Observation Space
 

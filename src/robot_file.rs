@@ -790,7 +790,7 @@ impl RobotFile {
 
 /// Names [`RobotFile::set_spatial`] takes, and the gains of
 /// `spatial_control::SpatialGains::set`.
-pub const SPATIAL_SETTING_NAMES: [&str; 35] = [
+pub const SPATIAL_SETTING_NAMES: [&str; 36] = [
     "plant.m",
     "plant.inertia",
     "plant.r",
@@ -820,6 +820,7 @@ pub const SPATIAL_SETTING_NAMES: [&str; 35] = [
     "ctrl.rho_min",
     "ctrl.rho_max",
     "ctrl.floor_rate",
+    "ctrl.gain_cap",
     "ctc.Kp",
     "ctc.Kd",
     "pid.Kp",

@@ -48,6 +48,12 @@ pub struct SpatialGains {
     /// w0))`, `s(x, x0) = sqrt(x^2 + x0^2) - x0`; zero (the default) leaves
     /// the law as the paper's. See [`speed_floor`].
     pub floor_rate: [f64; 2],
+    /// Cap on the boundary-layer gain `(k + rho) / eps` per axis: the layer
+    /// widens to `max(eps, (k + rho) / cap)` as `rho` grows past it, so the
+    /// saturated force `k + rho` may rise while the linear gain near the
+    /// surface stays capped (the certified env's mapping). Infinite (the
+    /// default): the paper's fixed `eps`.
+    pub gain_cap: Vector6<f64>,
 }
 
 pub use crate::control::{speed_floor, FLOOR_SMOOTHING};
@@ -81,6 +87,7 @@ impl SpatialGains {
             pid_ki: tr(43.0, 16.0),
             pid_kd: tr(21.0, 8.0),
             floor_rate: [0.0; 2],
+            gain_cap: Vector6::repeat(f64::INFINITY),
         }
     }
 }
@@ -91,7 +98,7 @@ impl SpatialGains {
     /// `ctc.Kd`, `pid.Kp`, `pid.Ki`, `pid.Kd`); six-vectors take 1 or 6 values.
     pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
         if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
-            if !(name == "ctrl.rho_max" && *x == f64::INFINITY) {
+            if !((name == "ctrl.rho_max" || name == "ctrl.gain_cap") && *x == f64::INFINITY) {
                 return Err(CdprError::invalid(
                     name,
                     format!("must be finite and >= 0, got {x:?}"),
@@ -137,6 +144,24 @@ impl SpatialGains {
             "pid.Ki" => self.pid_ki = six()?,
             "pid.Kd" => self.pid_kd = six()?,
             "ctrl.floor_rate" => self.floor_rate = crate::params::floor_rate(name, v)?,
+            "ctrl.gain_cap" => {
+                // +inf (no cap) is allowed here, as for rho_max.
+                let c = match v.len() {
+                    1 => Vector6::repeat(v[0]),
+                    6 => Vector6::from_column_slice(v),
+                    n => {
+                        return Err(CdprError::WrongLength {
+                            name: name.into(),
+                            expected: "1 or 6".into(),
+                            got: n,
+                        })
+                    }
+                };
+                if c.iter().any(|&x| x.is_nan() || x <= 0.0) {
+                    return Err(CdprError::invalid(name, "must be > 0 (inf: no cap)"));
+                }
+                self.gain_cap = c;
+            }
             _ => return Err(crate::robot_file::unknown_spatial(name)),
         }
         if (0..6).any(|i| self.rho_min[i] > self.rho_max[i]) {
@@ -267,6 +292,13 @@ pub struct SpatialComposite<const M: usize> {
 }
 
 impl<const M: usize> SpatialComposite<M> {
+    /// The boundary layer in force: `eps`, widened to `(k + rho) / gain_cap`
+    /// where that is wider (exactly `eps` without a cap).
+    fn layer(&self) -> Vector6<f64> {
+        let g = &self.gains;
+        Vector6::from_fn(|i, _| g.eps[i].max((g.k[i] + self.rho[i]) / g.gain_cap[i]))
+    }
+
     pub fn new(
         model: SpatialRobot<M>,
         gains: SpatialGains,
@@ -350,7 +382,7 @@ impl<const M: usize> SpatialComposite<M> {
         let derr = Vector6::new(v_err[0], v_err[1], v_err[2], wa[0], wa[1], wa[2]);
         let mut f = match self.law {
             SpatialLaw::Adaptive { .. } => {
-                let robust = crate::control::robust_term(&g.k, &self.rho, &s, &g.eps);
+                let robust = crate::control::robust_term(&g.k, &self.rho, &s, &self.layer());
                 meq_times(&xrd) + ceq_times(&xr) + neq - robust
             }
             SpatialLaw::Ctc => {
@@ -406,8 +438,9 @@ impl<const M: usize> SpatialComposite<M> {
             self.integral += err * dt;
         }
         if matches!(self.law, SpatialLaw::Adaptive { .. }) {
+            let layer = self.layer();
             let (g, rho) = (&self.gains, &mut self.rho);
-            crate::control::law9_update(rho, &s, &g.eps, &g.gamma, &g.rho_min, &g.rho_max, dt);
+            crate::control::law9_update(rho, &s, &layer, &g.gamma, &g.rho_min, &g.rho_max, dt);
         }
         SpatialOutput {
             u,
@@ -635,6 +668,39 @@ mod tests {
     }
 
     use super::*;
+
+    #[test]
+    fn the_gain_cap_widens_the_layer_and_keeps_the_slope() {
+        let f = crate::robot_file::RobotFile::shipped("ipanema2").unwrap();
+        let (_, nominal) = f.spatial::<8>().unwrap();
+        let mut g = SpatialGains::ipanema2();
+        let mut c = SpatialComposite::new(
+            nominal,
+            g,
+            SpatialLaw::Adaptive { fast_term: true },
+            20.0,
+            2000.0,
+        );
+        // No cap: the paper's eps exactly.
+        c.rho = Vector6::repeat(3.0);
+        assert_eq!(c.layer(), g.eps);
+        g.gain_cap = Vector6::repeat(60.0);
+        c.gains = g;
+        let layer = c.layer();
+        for i in 0..6 {
+            let want = g.eps[i].max((g.k[i] + 3.0) / 60.0);
+            assert_eq!(layer[i], want);
+            // The slope at the surface is the capped gain; the saturated force is k + rho.
+            let h = 1e-7;
+            let slope = (g.k[i] + 3.0) * (h / layer[i]).tanh() / h;
+            assert!(
+                (slope - ((g.k[i] + 3.0) / g.eps[i]).min(60.0)).abs() < 1e-6,
+                "{i}"
+            );
+        }
+        c.rho = Vector6::repeat(0.01);
+        assert_eq!(c.layer(), g.eps);
+    }
 
     #[test]
     fn case_s_derivatives_are_consistent() {

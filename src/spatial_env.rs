@@ -1413,12 +1413,20 @@ impl<const M: usize> SpatialEnv<M> {
 }
 
 /// Keep each axis's boundary-layer gain `(k + rho) / eps` of `g` inside
-/// `[lo, hi]` times the defaults' (`d`): cap `k`, then bound law (9).
+/// `[lo, hi]` times the defaults' (`d`): cap `k`, bound law (9) from below,
+/// and cap the gain from above by widening the layer ([`SpatialGains::gain_cap`]).
 fn bound_to_certified(g: &mut SpatialGains, d: &SpatialGains, range: (f64, f64)) {
     for i in 0..6 {
         let g0 = (d.k[i] + d.rho0[i]) / d.eps[i];
-        (g.k[i], g.rho_min[i], g.rho_max[i]) =
+        // The planar mapping's k and lower edge; the upper edge as a cap on
+        // the linear gain (the layer widens) rather than on rho, so that the
+        // saturated force may still grow to k + rho_max.
+        let (k, rho_min, _) =
             crate::certify::bound_axis(g.k[i], g.eps[i], g0, d.rho_min[i], d.rho_max[i], range);
+        g.k[i] = k;
+        g.rho_min[i] = rho_min;
+        g.rho_max[i] = d.rho_max[i];
+        g.gain_cap[i] = range.1 * g0;
     }
 }
 

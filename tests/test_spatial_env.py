@@ -253,9 +253,10 @@ def test_sb3_adapter_on_the_spatial_robot():
     venv.close()
 
 
-def _certified_rho_bounds():
-    """The rho bounds the certified env applies at the zero action, computed
-    here from the robot file's table as the docs state the mapping."""
+def _certified_bounds():
+    """The rho floor and the boundary-layer gain cap the certified env applies
+    at the zero action, computed here from the robot file's table as the docs
+    state the mapping."""
     import tomllib
 
     table = tomllib.loads((cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text())["certified"]
@@ -264,14 +265,13 @@ def _certified_rho_bounds():
     k = [2.0, 2.0, 2.0, 1.0, 1.0, 1.0]
     eps = [0.05, 0.05, 0.05, 0.1, 0.1, 0.1]
     rho0 = [0.1, 0.1, 0.1, 0.01, 0.01, 0.01]
-    rmin, rmax = [], []
+    rmin, cap = [], []
     for i in range(6):
         g0 = (k[i] + rho0[i]) / eps[i]
         top = max(hi * g0 * eps[i] - k[i], 1e-3)
-        r_max = min(5.0, top)
-        rmax.append(r_max)
-        rmin.append(min(max(1e-3, lo * g0 * eps[i] - k[i]), r_max))
-    return rmin, rmax
+        rmin.append(min(max(1e-3, lo * g0 * eps[i] - k[i]), min(5.0, top)))
+        cap.append(hi * g0)
+    return rmin, cap
 
 
 def test_certified_zero_action_is_the_core_run_with_bounded_adaptation():
@@ -279,14 +279,29 @@ def test_certified_zero_action_is_the_core_run_with_bounded_adaptation():
                           episode_seconds=2.0)
     assert env.certified
     env.reset(seed=0)
-    rmin, rmax = _certified_rho_bounds()
+    rmin, cap = _certified_bounds()
     assert min(rmin[:3]) > 0.5  # the table raises rho well above rho0 = 0.1
     run = cdpr_env.simulate("S", "composite", robot="ipanema2", duration=2.0,
-                            settings={"ctrl.rho_min": rmin, "ctrl.rho_max": rmax,
+                            settings={"ctrl.rho_min": rmin, "ctrl.gain_cap": cap,
                                       "ctrl.floor_rate": list(env.floor_rate)})
     for k in range(1, 100):
         env.step(np.zeros(5, np.float32))
         assert np.array_equal(env.state()[:7], run.pose[20 * k]), k
+
+
+def test_the_certified_cap_widens_the_layer_and_lets_the_force_grow():
+    """On the plant and reference that strayed 0.7 m when the certified env
+    capped rho itself (11.7 kg, frame 1.099): rho passes the old cap of
+    0.97, and the peak tracking cost stays small."""
+    env = CableRobotEnvV1(robot="ipanema2", episode_seconds=6.0)
+    env.reset(seed=10073)
+    peak, rho_top = 0.0, 0.0
+    for _ in range(300):
+        obs, _, term, _, info = env.step(np.zeros(5, np.float32))
+        peak = max(peak, -info["reward_tracking"])
+        rho_top = max(rho_top, float(np.exp(50 * np.arctanh(obs[18:21].astype(float) / 10)).max()))
+        assert not term
+    assert rho_top > 2.0 and peak < 15.0, (rho_top, peak)
 
 
 def test_uncertified_corners_are_pulled_into_the_certified_set():
@@ -466,3 +481,10 @@ def test_a_disturbance_pushes_the_platform_and_leaves_the_draws_alone():
         oa, *_ = a.step(np.zeros(5, np.float32))
         ob, *_ = b.step(np.zeros(5, np.float32))
     assert np.array_equal(oa, ob)
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, [1.0] * 4, float("nan")])
+def test_bad_gain_caps_are_refused_by_name(value):
+    with pytest.raises(cdpr_env.CdprError, match="ctrl.gain_cap"):
+        cdpr_env.simulate("S", "composite", robot="ipanema2", duration=0.1,
+                          settings={"ctrl.gain_cap": value})
