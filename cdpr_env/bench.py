@@ -199,28 +199,34 @@ def single_env_step(quick: bool) -> list[dict]:
     }]
 
 
+def _native_against_sync(label: str, n: int, steps: int, make_vector, make_single) -> dict:
+    """One row: ``n`` zero-action steps of a native vector env against
+    ``SyncVectorEnv`` over single envs, in the same run."""
+    venv = make_vector(n)
+    venv.reset(seed=0)
+    act = np.zeros((n,) + venv.single_action_space.shape, np.float32)
+    native, _ = best(lambda: [venv.step(act) for _ in range(steps)], 3)
+    native /= steps
+    venv.close()
+    sync = gym.vector.SyncVectorEnv([make_single for _ in range(n)])
+    sync.reset(seed=0)
+    s_steps = max(3, steps // 10)
+    ref_s, _ = best(lambda: [sync.step(act) for _ in range(s_steps)], 2)
+    ref_s /= s_steps
+    sync.close()
+    return {
+        "workload": f"{label}, N = {n}",
+        "figure": f"{n / native:,.0f} env-steps/s",
+        "reference": f"SyncVectorEnv {n / ref_s:,.0f} env-steps/s",
+        "ratio": ref_s / native,
+    }
+
+
 def vector_vs_sync(quick: bool) -> list[dict]:
-    rows = []
-    for n in ((1, 64, 256) if quick else (1, 64, 1024)):
-        steps = max(5, min(400, 20000 // n))
-        venv = CableRobotVectorEnv(n, copy=False, **ENV_KW)
-        venv.reset(seed=0)
-        act = np.zeros((n, 5), np.float32)
-        native, _ = best(lambda: [venv.step(act) for _ in range(steps)], 3)
-        native /= steps
-        sync = gym.vector.SyncVectorEnv([lambda: CableRobotEnv(**ENV_KW) for _ in range(n)])
-        sync.reset(seed=0)
-        s_steps = max(3, steps // 10)
-        ref_s, _ = best(lambda: [sync.step(act) for _ in range(s_steps)], 2)
-        ref_s /= s_steps
-        sync.close()
-        rows.append({
-            "workload": f"native vector env from Python, N = {n}",
-            "figure": f"{n / native:,.0f} env-steps/s",
-            "reference": f"SyncVectorEnv {n / ref_s:,.0f} env-steps/s",
-            "ratio": ref_s / native,
-        })
-    return rows
+    return [_native_against_sync(
+        "native vector env from Python", n, max(5, min(400, 20000 // n)),
+        lambda n: CableRobotVectorEnv(n, copy=False, **ENV_KW), lambda: CableRobotEnv(**ENV_KW))
+        for n in ((1, 64, 256) if quick else (1, 64, 1024))]
 
 
 SPATIAL_ENV_KW = dict(robot="ipanema2", task="case_s", randomize_plant=False, episode_seconds=20.0)
@@ -248,25 +254,11 @@ def spatial_env(quick: bool) -> list[dict]:
         })
         venv.close()
     for n in (64, 1024):
-        steps = max(5, min(200, (4000 if quick else 20000) // n))
-        venv = CableRobotVectorEnvV1(n, copy=False, **SPATIAL_ENV_KW)
-        venv.reset(seed=0)
-        act = np.zeros((n, 5), np.float32)
-        native, _ = best(lambda: [venv.step(act) for _ in range(steps)], 3)
-        native /= steps
-        venv.close()
-        sync = gym.vector.SyncVectorEnv([lambda: CableRobotEnvV1(**SPATIAL_ENV_KW) for _ in range(n)])
-        sync.reset(seed=0)
-        s_steps = max(3, steps // 10)
-        ref_s, _ = best(lambda: [sync.step(act) for _ in range(s_steps)], 2)
-        ref_s /= s_steps
-        sync.close()
-        rows.append({
-            "workload": f"native spatial vector env from Python, N = {n}",
-            "figure": f"{n / native:,.0f} env-steps/s",
-            "reference": f"SyncVectorEnv {n / ref_s:,.0f} env-steps/s",
-            "ratio": ref_s / native,
-        })
+        rows.append(_native_against_sync(
+            "native spatial vector env from Python", n,
+            max(5, min(200, (4000 if quick else 20000) // n)),
+            lambda n: CableRobotVectorEnvV1(n, copy=False, **SPATIAL_ENV_KW),
+            lambda: CableRobotEnvV1(**SPATIAL_ENV_KW)))
     return rows
 
 

@@ -241,6 +241,8 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
     import time
     from collections.abc import Mapping
 
+    from cdpr_env.simulation import _as_pairs, _trajectory_params
+
     six = None
     if isinstance(trajectory, Mapping):
         if trajectory_params:
@@ -252,15 +254,11 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
         if not isinstance(name, str):
             raise _core.InvalidParameterError(
                 "invalid value for parameter 'trajectory': a dict needs a 'name'")
-        from cdpr_env.simulation import _trajectory_params
-
         six = (name, _trajectory_params(params))
         case, trajectory = name, None
     elif trajectory is not None and not isinstance(trajectory, str):
         raise _core.InvalidParameterError(
             f"invalid value for parameter 'trajectory': expected a name or a dict, got {trajectory!r}")
-    if six is not None:
-        pass
     elif trajectory is not None:
         case = trajectory
     elif trajectory_params:
@@ -271,10 +269,6 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
             f"unknown case '{case}' for a spatial robot (expected one of: S)")
     spec = _spec(robot)
     t0 = time.perf_counter()
-    from cdpr_env.simulation import _as_pairs
-
-    from cdpr_env.simulation import _trajectory_params
-
     r = _core.spatial_simulate(spec, controller, float(duration),
                                None if stiffness is None else float(stiffness), float(dt),
                                _as_pairs(settings), str(tension_method), trajectory,

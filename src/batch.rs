@@ -40,43 +40,34 @@ pub const INFO_COLUMNS: [&str; 17] = [
     "gain_Kv",
 ];
 
-/// An info row: the reward terms, termination and time, the tensions, the
-/// per-axis squared errors `mse`, then the five gains.
-pub fn write_info_row(
-    terms: [f64; 5],
-    termination: u8,
-    time: f64,
-    tensions: (f64, f64),
-    mse: &[f64],
-    gains: &[f64; 5],
-    row: &mut [f64],
-) {
-    row[..5].copy_from_slice(&terms);
-    row[5] = termination as f64;
-    row[6] = time;
-    row[7] = tensions.0;
-    row[8] = tensions.1;
-    row[9..9 + mse.len()].copy_from_slice(mse);
-    row[9 + mse.len()..14 + mse.len()].copy_from_slice(gains);
-}
-
-/// Write one env's step info into an info row.
-pub fn info_row(info: &StepInfo, row: &mut [f64]) {
-    write_info_row(
-        [
+/// Write a step info into an info row: the reward terms, termination and
+/// time, the tensions, the per-axis squared errors `mse`, then the five
+/// gains. Any struct with [`StepInfo`]'s field names will do (the spatial
+/// env's too), so both envs share one layout.
+#[macro_export]
+macro_rules! write_info_row {
+    ($info:expr, $row:expr) => {{
+        let (info, row) = ($info, $row);
+        row[..5].copy_from_slice(&[
             info.reward_tracking,
             info.reward_tension,
             info.reward_chatter,
             info.reward_termination,
             info.reward_vibration,
-        ],
-        info.termination as u8,
-        info.time,
-        (info.min_tension, info.max_tension),
-        &info.mse,
-        &info.gains,
-        row,
-    );
+        ]);
+        row[5] = info.termination as u8 as f64;
+        row[6] = info.time;
+        row[7] = info.min_tension;
+        row[8] = info.max_tension;
+        let n = info.mse.len();
+        row[9..9 + n].copy_from_slice(&info.mse);
+        row[9 + n..14 + n].copy_from_slice(&info.gains);
+    }};
+}
+
+/// Write one env's step info into an info row.
+pub fn info_row(info: &StepInfo, row: &mut [f64]) {
+    crate::write_info_row!(info, row);
 }
 
 /// Output buffers of one batched step, each with one row per env.

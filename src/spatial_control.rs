@@ -380,9 +380,11 @@ impl<const M: usize> SpatialComposite<M> {
         let wa = rot.transpose() * w_err;
         let err = Vector6::new(p_err[0], p_err[1], p_err[2], ea[0], ea[1], ea[2]);
         let derr = Vector6::new(v_err[0], v_err[1], v_err[2], wa[0], wa[1], wa[2]);
+        // The layer in force this period, for the robust term and law (9) alike.
+        let layer = self.layer();
         let mut f = match self.law {
             SpatialLaw::Adaptive { .. } => {
-                let robust = crate::control::robust_term(&g.k, &self.rho, &s, &self.layer());
+                let robust = crate::control::robust_term(&g.k, &self.rho, &s, &layer);
                 meq_times(&xrd) + ceq_times(&xr) + neq - robust
             }
             SpatialLaw::Ctc => {
@@ -438,7 +440,6 @@ impl<const M: usize> SpatialComposite<M> {
             self.integral += err * dt;
         }
         if matches!(self.law, SpatialLaw::Adaptive { .. }) {
-            let layer = self.layer();
             let (g, rho) = (&self.gains, &mut self.rho);
             crate::control::law9_update(rho, &s, &layer, &g.gamma, &g.rho_min, &g.rho_max, dt);
         }

@@ -867,7 +867,7 @@ impl<const M: usize> SpatialEnv<M> {
             truth = file.spatial::<M>()?.0;
         }
         let (t_min, t_max) = (self.cfg.file.t_min, self.cfg.file.t_max);
-        let plant = SpatialPlant::new(truth)?;
+        let mut plant = SpatialPlant::new(truth)?;
         let s = self.cfg.reset_noise_scale;
         let p0 = truth.home + Vector3::new(noise[0], noise[1], noise[2]) * s;
         let rv = Vector3::new(noise[3], noise[4], noise[5]) * s;
@@ -913,7 +913,6 @@ impl<const M: usize> SpatialEnv<M> {
             }
             (None, SpatialTask::Random) => self.draw_trajectory(&plant, t_min, t_max, (lo, hi)),
         };
-        let mut plant = plant;
         if self.cfg.disturbance > 0.0 {
             // Drawn last, and only with a disturbance: the undisturbed env's
             // stream is unchanged.
@@ -1535,21 +1534,7 @@ impl AnySpatialEnv {
 
 /// Write one spatial step info into a row of [`SPATIAL_INFO_COLUMNS`].
 pub fn spatial_info_row(info: &SpatialStepInfo, row: &mut [f64]) {
-    crate::batch::write_info_row(
-        [
-            info.reward_tracking,
-            info.reward_tension,
-            info.reward_chatter,
-            info.reward_termination,
-            info.reward_vibration,
-        ],
-        info.termination as u8,
-        info.time,
-        (info.min_tension, info.max_tension),
-        &info.mse,
-        &info.gains,
-        row,
-    );
+    crate::write_info_row!(info, row);
 }
 
 impl AgentEnv for AnySpatialEnv {
