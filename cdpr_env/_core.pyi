@@ -58,6 +58,7 @@ class CoreEnv:
     max_steps: int
     steps: int
     floor_rate: list[float]
+    release_rate: float
     def __init__(
         self,
         action_mode: str = "gains",

@@ -91,6 +91,12 @@ def _stable_everywhere(configs, m_lambda: float, m_kv: float, m: float) -> bool:
     return all(_core.hold_spectral_radius(k, s, m_lambda, m_kv, m) < 1.0 for k, s in configs)
 
 
+def same_table(a, b) -> bool:
+    """Two tables of grid multipliers name the same grid points."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=1e-12, atol=0.0))
+
+
 def compute_table() -> tuple[np.ndarray, np.ndarray]:
     """``(lo, hi)``, each ``[i_lambda, i_kv]`` over ``ACTION_GRID``: the
     matched-anchor interval, narrowed to its longest run of grid multipliers
@@ -163,7 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {TABLE_PATH}")
         return 0
     shipped_lo, shipped_hi = np.array(_core.CERTIFIED_LO), np.array(_core.CERTIFIED_HI)
-    same = np.array_equal(lo, shipped_lo) and np.array_equal(hi, shipped_hi)
+    # The entries are grid multipliers lo * step^j: equal up to the last bits
+    # of the power function, which differ between numpy versions.
+    same = same_table(lo, shipped_lo) and same_table(hi, shipped_hi)
     print("certified table matches" if same else "certified table differs from the recomputation")
     return 0 if same else 1
 

@@ -18,6 +18,8 @@ ENV_ID = "cdpr_env/CableRobot-v0"
 ENV_ID_V1 = "cdpr_env/CableRobot-v1"
 #: ``CableRobot-v1`` with ``action_mode="residual"``.
 ENV_ID_V1_RESIDUAL = "cdpr_env/CableRobotResidual-v1"
+ENV_ID_V2 = "cdpr_env/CableRobot-v2"
+ENV_ID_V2_RESIDUAL = "cdpr_env/CableRobotResidual-v2"
 
 
 class ConcurrentUseError(CdprError):
@@ -107,7 +109,7 @@ V1_SETTINGS: dict[str, Any] = {"ctrl.rho_max": 5.0, "ctrl.rho_min": 1e-3, "ctrl.
 def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                     w_chatter, termination_penalty, reset_noise_scale=0.0, plant_ranges=None,
                     reference_families=V1_DEFAULTS["reference_families"], fast_term_floor=False,
-                    ) -> list[tuple[str, list[float]]]:
+                    release_limit=False) -> list[tuple[str, list[float]]]:
     """The v1 arguments as the core's ``env.*`` settings."""
     def num(name, v):
         try:
@@ -122,8 +124,12 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
     if not isinstance(fast_term_floor, (bool, np.bool_)):
         raise InvalidParameterError(
             f"invalid value for parameter 'fast_term_floor': expected True or False, got {fast_term_floor!r}")
+    if not isinstance(release_limit, (bool, np.bool_)):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'release_limit': expected True or False, got {release_limit!r}")
     out = [("env.certified", [float(certified)]), ("env.obs_version", [1.0]),
-           ("env.penalty_per_step_left", [0.0]), ("env.fast_term_floor", [float(fast_term_floor)])]
+           ("env.penalty_per_step_left", [0.0]), ("env.fast_term_floor", [float(fast_term_floor)]),
+           ("env.release_limit", [float(release_limit)])]
     if stiffness_range is not None:
         rng = list(stiffness_range)
         if len(rng) != 2:
@@ -494,6 +500,7 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``plant_ranges`` | ``None`` | with ``randomize_plant``, uniform ranges ``{setting: (low, high)}`` overriding some of ``PLANT_RANGES`` (``plant.m`` 2-3 kg, ``plant.Iz`` 0.02-0.04 kg m^2, ``plant.Im`` 0.5-0.7 kg m^2, anchor box ``plant.xA``, ``plant.yA`` 1.8-2.2 m); inside those while ``certified`` |
     | ``reference_families`` | all three | random-task references drawn (equally likely) from these of ``"circle"``, ``"lissajous"``, ``"minjerk"`` |
     | ``fast_term_floor`` | ``False`` | keyword only: raise the internal-force floor with the platform's speed, ``t_min + max(Kv) (c_v s(abs(v)) + c_w s(abs(phi_dot)))``, to cover the fast term's stretch-rate error under the plant box's anchor error (``floor_rate`` gives ``(c_v, c_w)``; docs/spatial_env.md). Off in v1 to keep its results: on, the falsification suite terminates 81 episodes instead of 199, with more observations beyond the knee (docs/usage.md). On by default on spatial robots |
+    | ``release_limit`` | ``False`` (``True`` in v2) | keyword only: the internal force may fall at most ``release_rate = t_min w_max / 4`` N/s, ``w_max = r sqrt(K_max / Im_min)`` the fastest common mode of the cables over the env's stiffnesses and drum inertias, instead of within one period (docs/certified_gains.md, "Releasing the internal force"). With it the falsification suite terminates 1 episode instead of 199 (docs/usage.md) |
     | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file, this env with the file's settings under ``settings`` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
@@ -506,6 +513,12 @@ class CableRobotEnvV1(CableRobotEnv):
 
     ## Version History
 
+    * v2: v1 with ``release_limit=True``: the internal force is released at
+      most at ``release_rate`` N/s, so that its fall no longer rings the
+      cables' lightly damped common mode (stiff cables, small ``Kv``) into
+      slack; ``cdpr_env/CableRobotResidual-v2`` with residual actions.
+      Every other argument, the certified set and the zero action's gains
+      are v1's.
     * v1: certified action set (with the kinematic-error scan), bounded
       adaptation, internal-force floor ``t_min = 20`` N (the paper's 5 N lets
       real cables go slack under the anchor error), vibration and overload
@@ -553,6 +566,7 @@ class CableRobotEnvV1(CableRobotEnv):
         *,
         robot: str | None = None,
         fast_term_floor: bool = False,
+        release_limit: bool = False,
     ):
         self.robot = robot
         super().__init__(
@@ -560,9 +574,16 @@ class CableRobotEnvV1(CableRobotEnv):
             disturbance, render_mode, v1_core_settings(settings, robot),
             v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
                             w_vibration, w_chatter, termination_penalty, reset_noise_scale,
-                            plant_ranges, reference_families, fast_term_floor),
+                            plant_ranges, reference_families, fast_term_floor, release_limit),
             controller,
         )
+
+    @property
+    def release_rate(self) -> float:
+        """Fastest fall (N/s) of the law's internal force: ``inf`` (the
+        paper's instant release) unless ``release_limit=True``; the
+        ``ctrl.release_rate`` setting of ``simulate`` runs the same law."""
+        return float(self._core.release_rate)
 
     @property
     def floor_rate(self) -> tuple[float, float]:

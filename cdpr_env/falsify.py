@@ -18,7 +18,8 @@ the fraction of steps in which some observation entry lies beyond the
 squashing knee (``|raw| > 10``, v0's clip level).
 
     python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--robot NAME|FILE]
-        [--families corners,bang_bang,random,adversary,zero_plants] [--fast-term-floor on|off] [--json FILE]
+        [--families corners,bang_bang,random,adversary,zero_plants] [--fast-term-floor on|off]
+        [--release-limit on|off] [--json FILE]
 
 On a spatial robot (``--robot ipanema2``) the env is ``CableRobot-v1`` with
 that robot (certified wherever its robot file has a ``[certified]`` table),
@@ -89,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="write the counts here")
     p.add_argument("--fast-term-floor", choices=["default", "on", "off"], default="default",
                    help="the speed-dependent tension floor (default: the env's, on for spatial robots)")
+    p.add_argument("--release-limit", choices=["on", "off"], default="off",
+                   help="rate-limit the internal force's release (on: CableRobot-v2; planar robots)")
     p.add_argument("--families", default=",".join(FAMILIES),
                    help=f"comma-separated, of {','.join(FAMILIES)} (default: all)")
     args = p.parse_args(argv)
@@ -104,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     kw = {"action_mode": args.action_mode}
     if args.fast_term_floor != "default":
         kw["fast_term_floor"] = args.fast_term_floor == "on"
+    if args.release_limit == "on":
+        kw["release_limit"] = True
     if args.robot is not None:
         kw["robot"] = args.robot
     try:
@@ -142,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['cable_slack']:>6} {r['left_workspace']:>7} {100 * r['saturated_fraction']:>8.2f}% "
               f"{r['peak_tracking']:>9.2f}")
     print(f"total terminated: {total} ({wall:.1f} s, {args.plants} plants, action mode {args.action_mode}, "
-          f"robot {args.robot or 'kntu_planar (paper mode)'})")
+          f"robot {args.robot or 'kntu_planar (paper mode)'}, release limit {args.release_limit})")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({k: {kk: vv for kk, vv in v.items() if not kk.startswith("per_episode")}

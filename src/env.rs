@@ -202,6 +202,10 @@ pub struct EnvConfig {
     /// fast term's error under the plant box's anchor error
     /// ([`planar_floor_rate`]).
     pub fast_term_floor: bool,
+    /// Limit how fast the internal force may fall ([`planar_release_rate`]),
+    /// so that its release does not ring the cables' common mode into slack.
+    #[serde(default)]
+    pub release_limit: bool,
 }
 
 /// The plant settings that `plant_ranges` randomises, in order.
@@ -248,6 +252,7 @@ impl EnvConfig {
             plant_ranges: PLANT_RANGES,
             reference_families: [true; 3],
             fast_term_floor: false,
+            release_limit: false,
         }
     }
 
@@ -283,6 +288,7 @@ impl EnvConfig {
         match name {
             "env.certified" => self.certified = flag(one()?)?,
             "env.fast_term_floor" => self.fast_term_floor = flag(one()?)?,
+            "env.release_limit" => self.release_limit = flag(one()?)?,
             "env.stiffness_range" => match v {
                 [lo, hi] => self.stiffness_range = Some((*lo, *hi)),
                 _ => {
@@ -540,9 +546,10 @@ impl EnvConfig {
 }
 
 /// Names accepted by [`EnvConfig::set`].
-pub const ENV_SETTING_NAMES: [&str; 17] = [
+pub const ENV_SETTING_NAMES: [&str; 18] = [
     "env.certified",
     "env.fast_term_floor",
+    "env.release_limit",
     "env.stiffness_range",
     "env.w_tension",
     "env.w_chatter",
@@ -590,6 +597,33 @@ pub fn planar_floor_rate(base: &SimConfig, boxes: [(f64, f64); 2]) -> Result<[f6
         }
     }
     Ok([bv / base.model.r, bw / base.model.r])
+}
+
+/// Fastest fall (N/s) of the internal force for the env's plants: `t_min
+/// w_max / 4`, with `w_max = r sqrt(K_max / Im_min)` the highest natural
+/// frequency of the cables' common mode (all drums turning along the null
+/// vector, the platform still: `Im q'' + Kv r q' + K r^2 q = r t`) over the
+/// stiffnesses and drum inertias the env draws. A release at rate `R` that
+/// stops leaves that mode with an energy of at most `(R / w)^2 (1 + 4 zeta^2)`
+/// in tension units (from steady ramp-following), and that energy only
+/// decays, so the tension undershoots the released level by at most
+/// `R / w sqrt(1 + 4 zeta^2)`: `0.35 t_min` for `zeta <= 0.5`, the lightly
+/// damped case (large `K`, small `Kv`) in which the paper's instant release
+/// goes slack. `t_min` counts as at least 1 N.
+pub fn planar_release_rate(cfg: &EnvConfig) -> f64 {
+    let task_k = cfg.stiffness.unwrap_or(cfg.task.default_stiffness());
+    let k_max = match cfg.stiffness_range {
+        Some((_, hi)) if cfg.randomize_plant => hi.max(task_k),
+        _ if cfg.randomize_plant => 2.0 * task_k,
+        _ => task_k,
+    };
+    let im_min = if cfg.randomize_plant {
+        cfg.plant_ranges[2].0.min(cfg.base.plant.im.min())
+    } else {
+        cfg.base.plant.im.min()
+    };
+    let w_max = cfg.base.model.r * (k_max / im_min).sqrt();
+    cfg.base.gains.t_min.max(1.0) * w_max / 4.0
 }
 
 /// Per-reset choices that `reset(options=...)` can fix for held-out evaluation.
@@ -663,6 +697,9 @@ impl CableEnv {
                 [(x1 - x0, x1 - x0), (y1 - y0, y1 - y0)]
             };
             cfg.base.gains.floor_rate = planar_floor_rate(&cfg.base, boxes)?;
+        }
+        if cfg.release_limit {
+            cfg.base.gains.release_rate = planar_release_rate(&cfg);
         }
         let sim = Simulation::new(cfg.base, cfg.controller, Trajectory::CaseA)?;
         let mut env = CableEnv {

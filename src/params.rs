@@ -110,6 +110,12 @@ pub struct Gains {
     /// `t_min + max(Kv) (c_v s(|v|) + c_w s(|phi_dot|))`
     /// ([`crate::control::speed_floor`]); zero in paper mode.
     pub floor_rate: [f64; 2],
+    /// Fastest fall of the internal force (N/s of the commanded tensions'
+    /// null-space coordinate); `inf` (the paper's) lets it drop within one
+    /// period. The cables' common mode behind the drums is lightly damped at
+    /// high stiffness and small `Kv`, and a fast release undershoots into slack.
+    #[serde(default = "infinite")]
+    pub release_rate: f64,
     /// Robust PID gains of `composite_pid`.
     pub pid_kp: Pose,
     pub pid_ki: Pose,
@@ -135,6 +141,7 @@ impl Default for Gains {
             rho_max: Pose::repeat(f64::INFINITY),
             t_min: 5.0,
             floor_rate: [0.0; 2],
+            release_rate: f64::INFINITY,
             // F is a drum-side force (N m): the equivalent mass is about 35 on x/y
             // and 0.8 on phi, so these put the PD poles near 8 rad/s with a slow
             // integrator (Ki/Kp = 0.5 1/s), without model feedforward (ref. 26).
@@ -239,6 +246,7 @@ pub const PARAMETER_NAMES: &[&str] = &[
     "ctrl.rho_max",
     "ctrl.t_min",
     "ctrl.floor_rate",
+    "ctrl.release_rate",
     "pid.Kp",
     "pid.Ki",
     "pid.Kd",
@@ -248,6 +256,10 @@ pub const PARAMETER_NAMES: &[&str] = &[
     "sim.control_dt",
     "init.min_tension",
 ];
+
+fn infinite() -> f64 {
+    f64::INFINITY
+}
 
 /// The two rates `[c_v, c_w]` of `ctrl.floor_rate`, or a wrong-length error
 /// (their signs are checked with the other gains).
@@ -345,8 +357,9 @@ impl SimConfig {
     /// cable. Values are checked for finiteness here and for range in
     /// [`SimConfig::validate`].
     pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
-        // Infinity is meaningful only as an upper projection bound.
-        let allow_inf = name == "ctrl.rho_max";
+        // Infinity is meaningful only as an upper bound (a projection bound,
+        // or no limit on the internal force's release).
+        let allow_inf = name == "ctrl.rho_max" || name == "ctrl.release_rate";
         if let Some(bad) = v
             .iter()
             .find(|x| x.is_nan() || (!allow_inf && x.is_infinite()))
@@ -387,6 +400,7 @@ impl SimConfig {
                     "ctrl.rho_max" => g.rho_max = pose(name, v)?,
                     "ctrl.t_min" => g.t_min = scalar(name, v)?,
                     "ctrl.floor_rate" => g.floor_rate = floor_rate(name, v)?,
+                    "ctrl.release_rate" => g.release_rate = scalar(name, v)?,
                     "pid.Kp" => g.pid_kp = pose(name, v)?,
                     "pid.Ki" => g.pid_ki = pose(name, v)?,
                     "pid.Kd" => g.pid_kd = pose(name, v)?,
@@ -491,6 +505,12 @@ impl SimConfig {
         }
         non_negative("ctrl.t_min", &[g.t_min])?;
         non_negative("ctrl.floor_rate", &g.floor_rate)?;
+        if g.release_rate.is_nan() || g.release_rate <= 0.0 {
+            return Err(CdprError::invalid(
+                "ctrl.release_rate",
+                "must be > 0 (inf: no limit)",
+            ));
+        }
         non_negative("pid.Kp", g.pid_kp.as_slice())?;
         non_negative("pid.Ki", g.pid_ki.as_slice())?;
         non_negative("pid.Kd", g.pid_kd.as_slice())?;
@@ -911,6 +931,13 @@ pub const PARAMETER_INFO: &[ParamInfo] = &[
         "speed-dependent raise of the floor: t_min + max(Kv) (c_v s(|v|) + c_w s(|phi_dot|))"
     ),
     p!(
+        "ctrl.release_rate",
+        "N/s",
+        GT0,
+        "> 0 (inf: no limit)",
+        "fastest fall of the internal force"
+    ),
+    p!(
         "pid.Kp",
         "N m per m or rad",
         GE0,
@@ -1016,6 +1043,7 @@ impl SimConfig {
                 "ctrl.rho_max" => g.rho_max.as_slice().to_vec(),
                 "ctrl.t_min" => vec![g.t_min],
                 "ctrl.floor_rate" => g.floor_rate.to_vec(),
+                "ctrl.release_rate" => vec![g.release_rate],
                 "pid.Kp" => g.pid_kp.as_slice().to_vec(),
                 "pid.Ki" => g.pid_ki.as_slice().to_vec(),
                 "pid.Kd" => g.pid_kd.as_slice().to_vec(),

@@ -69,8 +69,9 @@ def test_core_linearisation_matches_numpy_reference(K, lam, kv, gain):
 
 def test_shipped_table_is_the_computed_one():
     lo, hi = certify.compute_table()
-    assert np.array_equal(lo, np.array(_core.CERTIFIED_LO))
-    assert np.array_equal(hi, np.array(_core.CERTIFIED_HI))
+    assert certify.same_table(lo, _core.CERTIFIED_LO)
+    assert certify.same_table(hi, _core.CERTIFIED_HI)
+    assert not certify.same_table(lo, np.array(_core.CERTIFIED_LO) * (1 + 1e-9))
     centre = len(certify.ACTION_GRID) // 2
     assert lo[centre, centre] <= 1.0 <= hi[centre, centre]  # Table 1's gains inside
     assert hi[-1, 0] == 0.0  # Lambda x3 with Kv /3: no stable gain

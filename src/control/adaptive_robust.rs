@@ -11,6 +11,9 @@ use nalgebra::SVector;
 pub struct AdaptiveRobust {
     model: RobotParams,
     gains: Gains,
+    /// Internal force of the last period (its release is rate-limited).
+    #[serde(default)]
+    alpha: f64,
     fast_term: bool,
     rho: Pose,
 }
@@ -22,6 +25,7 @@ impl AdaptiveRobust {
             gains,
             fast_term,
             rho: gains.rho0,
+            alpha: 0.0,
         }
     }
 }
@@ -38,7 +42,16 @@ impl Controller for AdaptiveRobust {
         let xrdd = r.acc - g.lambda.component_mul(&xtd);
         let robust = robust_term(&g.k, &self.rho, &s, &g.eps);
         let f = terms.meq_times(&xrdd) + terms.ceq_times(&xrd) + terms.neq - robust;
-        let out = terms.torques(&f, &self.model, g, m, self.fast_term, s);
+        let out = terms.torques(
+            &f,
+            &self.model,
+            g,
+            m,
+            self.fast_term,
+            s,
+            &mut self.alpha,
+            dt,
+        );
         law9_update(
             &mut self.rho,
             &s,

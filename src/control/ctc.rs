@@ -11,17 +11,24 @@ use crate::trajectory::Reference;
 pub struct CompositeCtc {
     model: RobotParams,
     gains: Gains,
+    /// Internal force of the last period (its release is rate-limited).
+    #[serde(default)]
+    alpha: f64,
 }
 
 impl CompositeCtc {
     pub fn new(model: RobotParams, gains: Gains) -> Self {
-        CompositeCtc { model, gains }
+        CompositeCtc {
+            model,
+            gains,
+            alpha: 0.0,
+        }
     }
 }
 
 impl Controller for CompositeCtc {
     #[inline]
-    fn update(&mut self, m: &Measurement, r: &Reference, _dt: f64) -> ControlOutput {
+    fn update(&mut self, m: &Measurement, r: &Reference, dt: f64) -> ControlOutput {
         let g = &self.gains;
         let terms = ModelTerms::new(&self.model, m);
         let xt = m.x - r.pos;
@@ -29,7 +36,7 @@ impl Controller for CompositeCtc {
         let v = r.acc - g.ctc_kd.component_mul(&xtd) - g.ctc_kp.component_mul(&xt);
         let f = terms.meq_times(&v) + terms.ceq_times(&m.xd) + terms.neq;
         let s = xtd + g.lambda.component_mul(&xt);
-        terms.torques(&f, &self.model, g, m, true, s)
+        terms.torques(&f, &self.model, g, m, true, s, &mut self.alpha, dt)
     }
     fn set_gains(&mut self, gains: Gains) {
         self.gains = gains;

@@ -62,8 +62,10 @@ impl ModelTerms {
     }
 
     /// `u = Jhat_dagger F + r Q (+ Kv (L1dot - L2dot))`, the common tail of every
-    /// composite law.
+    /// composite law. `alpha` is the internal force of the last period (N,
+    /// along the unit null vector), updated here; `dt` the period (s).
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     pub fn torques(
         &self,
         f: &Pose,
@@ -72,6 +74,8 @@ impl ModelTerms {
         m: &Measurement,
         fast_term: bool,
         s: Pose,
+        alpha: &mut f64,
+        dt: f64,
     ) -> ControlOutput {
         let r = model.r;
         let u_f = self.jdag * (f + gains.residual);
@@ -81,7 +85,14 @@ impl ModelTerms {
             let v = (m.xd[0] * m.xd[0] + m.xd[1] * m.xd[1]).sqrt();
             gains.t_min + super::speed_floor(&gains.floor_rate, gains.kv.max(), v, m.xd[2].abs())
         };
-        let (u_r, commanded) = internal_force(&u_f, &self.null, r, t_min);
+        // The internal force may not fall faster than `release_rate`.
+        let alpha_min = if gains.release_rate.is_finite() {
+            *alpha - gains.release_rate * dt
+        } else {
+            f64::NEG_INFINITY
+        };
+        let (u_r, commanded, a) = internal_force(&u_f, &self.null, r, t_min, alpha_min);
+        *alpha = a;
         let mut u = u_r;
         if fast_term {
             let stretch_rate = self.jac * m.xd - m.qd * r;
@@ -101,16 +112,22 @@ impl ModelTerms {
 /// (outside wrench closure) cannot raise their cable and are skipped. Returns
 /// `(u_r, commanded tensions)`.
 #[inline]
-pub fn internal_force(u_f: &Cables, null: &Cables, r: f64, t_min: f64) -> (Cables, Cables) {
+pub fn internal_force(
+    u_f: &Cables,
+    null: &Cables,
+    r: f64,
+    t_min: f64,
+    alpha_min: f64,
+) -> (Cables, Cables, f64) {
     let tc = -u_f / r;
-    let mut alpha: f64 = 0.0;
+    let mut alpha: f64 = alpha_min.max(0.0);
     for i in 0..4 {
         if null[i] > 1e-12 {
             alpha = alpha.max((t_min - tc[i]) / null[i]);
         }
     }
     let tension = tc + null * alpha;
-    (-tension * r, tension)
+    (-tension * r, tension, alpha)
 }
 
 #[cfg(test)]
@@ -124,13 +141,57 @@ mod tests {
         let k = g.kinematics(&Pose::new(0.3, -0.2, 0.1));
         let n = null_vector(&k.jac).unwrap();
         let u_f = Cables::new(-0.5, 0.7, -0.1, 0.2);
-        let (u, t) = internal_force(&u_f, &n, 0.035, 5.0);
+        let (u, t, _) = internal_force(&u_f, &n, 0.035, 5.0, f64::NEG_INFINITY);
         assert!((t.min() - 5.0).abs() < 1e-9, "{t}");
         // The added torques lie in the null space: the wrench is unchanged.
         assert!((k.jac.transpose() * (u - u_f)).norm() < 1e-12);
         // Already high tensions are left alone.
-        let (u2, _) = internal_force(&(-Cables::repeat(50.0) * 0.035), &n, 0.035, 5.0);
+        let (u2, _, _) = internal_force(
+            &(-Cables::repeat(50.0) * 0.035),
+            &n,
+            0.035,
+            5.0,
+            f64::NEG_INFINITY,
+        );
         assert!((u2 + Cables::repeat(50.0 * 0.035)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_release_limit_lets_the_internal_force_fall_at_its_rate_only() {
+        let cfg = crate::params::SimConfig::paper(1e4);
+        let mut gains = cfg.gains;
+        gains.t_min = 20.0;
+        let m = Measurement {
+            x: Pose::new(0.1, 0.05, 0.02),
+            xd: Pose::zeros(),
+            q: Cables::zeros(),
+            qd: Cables::zeros(),
+        };
+        let terms = ModelTerms::new(&cfg.model, &m);
+        // A force that needs a large internal force, then one that needs little.
+        let (big, small) = (Pose::new(-40.0, 5.0, 0.2), Pose::new(0.0, 1.0, 0.0));
+        let dt = 1e-3;
+        let run = |rate: f64| {
+            let mut g = gains;
+            g.release_rate = rate;
+            let mut alpha = 0.0;
+            [&big, &small, &small].map(|f| {
+                let o = terms.torques(f, &cfg.model, &g, &m, false, Pose::zeros(), &mut alpha, dt);
+                // The internal force is the commanded tensions' null coordinate.
+                (o, o.commanded_tension.dot(&terms.null))
+            })
+        };
+        let free = run(f64::INFINITY);
+        let limited = run(500.0);
+        assert!(free[0].1 > 100.0, "{}", free[0].1);
+        // Rising is never limited; falling is, by 500 N/s x 1 ms per period.
+        assert_eq!(free[0].1, limited[0].1);
+        assert!((limited[1].1 - (free[0].1 - 0.5)).abs() < 1e-9);
+        assert!((limited[2].1 - (free[0].1 - 1.0)).abs() < 1e-9);
+        assert!(free[1].1 < free[0].1 - 50.0 && free[1].0.commanded_tension.min() >= 20.0 - 1e-9);
+        // The platform's wrench is the same either way: only the null space differs.
+        let d = terms.jac.transpose() * (limited[1].0.u - free[1].0.u);
+        assert!(d.norm() < 1e-9, "{d}");
     }
 
     #[test]
@@ -146,10 +207,28 @@ mod tests {
         };
         let terms = ModelTerms::new(&cfg.model, &m);
         let f = Pose::new(1.0, -2.0, 0.1);
-        let plain = terms.torques(&f, &cfg.model, &gains, &m, false, Pose::zeros());
+        let plain = terms.torques(
+            &f,
+            &cfg.model,
+            &gains,
+            &m,
+            false,
+            Pose::zeros(),
+            &mut 0.0,
+            1e-3,
+        );
         assert!((plain.commanded_tension.min() - 20.0).abs() < 1e-9);
         gains.floor_rate = [2.0, 0.5];
-        let lifted = terms.torques(&f, &cfg.model, &gains, &m, false, Pose::zeros());
+        let lifted = terms.torques(
+            &f,
+            &cfg.model,
+            &gains,
+            &m,
+            false,
+            Pose::zeros(),
+            &mut 0.0,
+            1e-3,
+        );
         let floor = 20.0 + crate::control::speed_floor(&gains.floor_rate, 600.0, 0.5, 0.2);
         assert!((lifted.commanded_tension.min() - floor).abs() < 1e-9 && floor > 500.0);
         // At rest the floor is t_min.
@@ -164,6 +243,8 @@ mod tests {
             &rest,
             false,
             Pose::zeros(),
+            &mut 0.0,
+            1e-3,
         );
         assert!((t.commanded_tension.min() - 20.0).abs() < 1e-9);
     }

@@ -10,6 +10,9 @@ use crate::trajectory::Reference;
 pub struct CompositePid {
     model: RobotParams,
     gains: Gains,
+    /// Internal force of the last period (its release is rate-limited).
+    #[serde(default)]
+    alpha: f64,
     integral: Pose,
 }
 
@@ -19,6 +22,7 @@ impl CompositePid {
             model,
             gains,
             integral: Pose::zeros(),
+            alpha: 0.0,
         }
     }
 }
@@ -35,7 +39,7 @@ impl Controller for CompositePid {
             - g.pid_ki.component_mul(&self.integral)
             - g.pid_kd.component_mul(&xtd);
         let s = xtd + g.lambda.component_mul(&xt);
-        let out = terms.torques(&f, &self.model, g, m, true, s);
+        let out = terms.torques(&f, &self.model, g, m, true, s, &mut self.alpha, dt);
         self.integral += xt * dt;
         out
     }

@@ -570,6 +570,12 @@ impl CoreEnv {
         self.env.sim.config.gains.floor_rate
     }
 
+    /// Fastest fall (N/s) of the law's internal force (`inf`: no limit).
+    #[getter]
+    fn release_rate(&self) -> f64 {
+        self.env.sim.config.gains.release_rate
+    }
+
     #[getter]
     fn steps(&self) -> u32 {
         self.env.steps()
