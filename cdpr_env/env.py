@@ -118,18 +118,16 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
             raise InvalidParameterError(
                 f"invalid value for parameter '{name}': expected a number, got {v!r}") from None
 
-    if not isinstance(certified, (bool, np.bool_)):
-        raise InvalidParameterError(
-            f"invalid value for parameter 'certified': expected True or False, got {certified!r}")
-    if not isinstance(fast_term_floor, (bool, np.bool_)):
-        raise InvalidParameterError(
-            f"invalid value for parameter 'fast_term_floor': expected True or False, got {fast_term_floor!r}")
-    if not isinstance(release_limit, (bool, np.bool_)):
-        raise InvalidParameterError(
-            f"invalid value for parameter 'release_limit': expected True or False, got {release_limit!r}")
+    switches = {"certified": certified, "fast_term_floor": fast_term_floor,
+                "release_limit": release_limit}
+    for name, v in switches.items():
+        if not isinstance(v, (bool, np.bool_)):
+            raise InvalidParameterError(
+                f"invalid value for parameter '{name}': expected True or False, got {v!r}")
     out = [("env.certified", [float(certified)]), ("env.obs_version", [1.0]),
-           ("env.penalty_per_step_left", [0.0]), ("env.fast_term_floor", [float(fast_term_floor)]),
-           ("env.release_limit", [float(release_limit)])]
+           ("env.penalty_per_step_left", [0.0]), ("env.fast_term_floor", [float(fast_term_floor)])]
+    if release_limit:  # off is the core's default; spatial cores have no such setting
+        out.append(("env.release_limit", [1.0]))
     if stiffness_range is not None:
         rng = list(stiffness_range)
         if len(rng) != 2:

@@ -45,7 +45,6 @@ def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_ma
     out = v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                           w_chatter, termination_penalty, reset_noise_scale, None,
                           reference_families, fast_term_floor)
-    out = [(name, v) for name, v in out if name != "env.release_limit"]
     if plant_ranges is not None:
         if not isinstance(plant_ranges, dict):
             raise InvalidParameterError(

@@ -617,8 +617,9 @@ pub fn planar_release_rate(cfg: &EnvConfig) -> f64 {
         _ if cfg.randomize_plant => 2.0 * task_k,
         _ => task_k,
     };
+    // A randomised plant's drums are drawn from the range alone.
     let im_min = if cfg.randomize_plant {
-        cfg.plant_ranges[2].0.min(cfg.base.plant.im.min())
+        cfg.plant_ranges[2].0
     } else {
         cfg.base.plant.im.min()
     };

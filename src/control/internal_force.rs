@@ -85,12 +85,9 @@ impl ModelTerms {
             let v = (m.xd[0] * m.xd[0] + m.xd[1] * m.xd[1]).sqrt();
             gains.t_min + super::speed_floor(&gains.floor_rate, gains.kv.max(), v, m.xd[2].abs())
         };
-        // The internal force may not fall faster than `release_rate`.
-        let alpha_min = if gains.release_rate.is_finite() {
-            *alpha - gains.release_rate * dt
-        } else {
-            f64::NEG_INFINITY
-        };
+        // The internal force may not fall faster than `release_rate` (an
+        // infinite rate, the paper's, gives -inf: no limit).
+        let alpha_min = *alpha - gains.release_rate * dt;
         let (u_r, commanded, a) = internal_force(&u_f, &self.null, r, t_min, alpha_min);
         *alpha = a;
         let mut u = u_r;
@@ -109,8 +106,9 @@ impl ModelTerms {
 /// Internal-force step: given the torques `u_f = Jhat_dagger F`, add
 /// `r Q = -r alpha n` with the smallest `alpha >= 0` that makes every commanded
 /// tension `tc = -u / r` at least `t_min`. Entries of `n` that are not positive
-/// (outside wrench closure) cannot raise their cable and are skipped. Returns
-/// `(u_r, commanded tensions)`.
+/// (outside wrench closure) cannot raise their cable and are skipped; `alpha`
+/// is at least `alpha_min` (the release limit; `-inf` for none). Returns
+/// `(u_r, commanded tensions, alpha)`.
 #[inline]
 pub fn internal_force(
     u_f: &Cables,
@@ -194,6 +192,19 @@ mod tests {
         assert!(d.norm() < 1e-9, "{d}");
     }
 
+    /// Commanded tensions of one period from a fresh internal force, no fast term.
+    fn commanded(
+        terms: &ModelTerms,
+        model: &RobotParams,
+        f: &Pose,
+        gains: &Gains,
+        m: &Measurement,
+    ) -> Cables {
+        terms
+            .torques(f, model, gains, m, false, Pose::zeros(), &mut 0.0, 1e-3)
+            .commanded_tension
+    }
+
     #[test]
     fn the_speed_floor_lifts_the_commanded_tensions_while_moving() {
         let cfg = crate::params::SimConfig::paper(1e4);
@@ -207,45 +218,24 @@ mod tests {
         };
         let terms = ModelTerms::new(&cfg.model, &m);
         let f = Pose::new(1.0, -2.0, 0.1);
-        let plain = terms.torques(
-            &f,
-            &cfg.model,
-            &gains,
-            &m,
-            false,
-            Pose::zeros(),
-            &mut 0.0,
-            1e-3,
-        );
-        assert!((plain.commanded_tension.min() - 20.0).abs() < 1e-9);
+        let plain = commanded(&terms, &cfg.model, &f, &gains, &m);
+        assert!((plain.min() - 20.0).abs() < 1e-9);
         gains.floor_rate = [2.0, 0.5];
-        let lifted = terms.torques(
-            &f,
-            &cfg.model,
-            &gains,
-            &m,
-            false,
-            Pose::zeros(),
-            &mut 0.0,
-            1e-3,
-        );
+        let lifted = commanded(&terms, &cfg.model, &f, &gains, &m);
         let floor = 20.0 + crate::control::speed_floor(&gains.floor_rate, 600.0, 0.5, 0.2);
-        assert!((lifted.commanded_tension.min() - floor).abs() < 1e-9 && floor > 500.0);
+        assert!((lifted.min() - floor).abs() < 1e-9 && floor > 500.0);
         // At rest the floor is t_min.
         let rest = Measurement {
             xd: Pose::zeros(),
             ..m
         };
-        let t = ModelTerms::new(&cfg.model, &rest).torques(
-            &f,
+        let t = commanded(
+            &ModelTerms::new(&cfg.model, &rest),
             &cfg.model,
+            &f,
             &gains,
             &rest,
-            false,
-            Pose::zeros(),
-            &mut 0.0,
-            1e-3,
         );
-        assert!((t.commanded_tension.min() - 20.0).abs() < 1e-9);
+        assert!((t.min() - 20.0).abs() < 1e-9);
     }
 }
