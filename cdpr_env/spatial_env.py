@@ -259,6 +259,12 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         self._figure = None
         self._attach = robot_description(self.robot)["true"]["attach"]
 
+    @property
+    def release_rate(self) -> float:
+        """``inf``: the spatial law releases its internal force without a
+        limit (``release_limit`` is for planar robots)."""
+        return float("inf")
+
     def state(self) -> np.ndarray:
         """Plant state ``[p (3), quat (4), v (3), omega_body (3), q (m), qd (m)]``."""
         return self._core.state()

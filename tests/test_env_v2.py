@@ -38,6 +38,8 @@ def test_release_limit_is_checked_and_refused_on_spatial_robots():
         CableRobotEnvV1(release_limit=1)
     with pytest.raises(cdpr_env.InvalidParameterError, match="release_limit"):
         gym.make("cdpr_env/CableRobot-v2", robot="ipanema2")
+    # The spatial env inherits the property and has no limit.
+    assert gym.make("cdpr_env/CableRobot-v1", robot="ipanema2").unwrapped.release_rate == np.inf
     with pytest.raises(cdpr_env.InvalidParameterError, match="ctrl.release_rate"):
         cdpr_env.simulate("A", "composite", duration=0.1, settings={"ctrl.release_rate": 0.0})
 
