@@ -498,7 +498,7 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``plant_ranges`` | ``None`` | with ``randomize_plant``, uniform ranges ``{setting: (low, high)}`` overriding some of ``PLANT_RANGES`` (``plant.m`` 2-3 kg, ``plant.Iz`` 0.02-0.04 kg m^2, ``plant.Im`` 0.5-0.7 kg m^2, anchor box ``plant.xA``, ``plant.yA`` 1.8-2.2 m); inside those while ``certified`` |
     | ``reference_families`` | all three | random-task references drawn (equally likely) from these of ``"circle"``, ``"lissajous"``, ``"minjerk"`` |
     | ``fast_term_floor`` | ``False`` | keyword only: raise the internal-force floor with the platform's speed, ``t_min + max(Kv) (c_v s(abs(v)) + c_w s(abs(phi_dot)))``, to cover the fast term's stretch-rate error under the plant box's anchor error (``floor_rate`` gives ``(c_v, c_w)``; docs/spatial_env.md). Off in v1 to keep its results: on, the falsification suite terminates 81 episodes instead of 199, with more observations beyond the knee (docs/usage.md). On by default on spatial robots |
-    | ``release_limit`` | ``False`` (``True`` in v2) | keyword only: the internal force may fall at most ``release_rate = t_min w_max / 4`` N/s, ``w_max = r sqrt(K_max / Im_min)`` the fastest common mode of the cables over the env's stiffnesses and drum inertias, instead of within one period (docs/certified_gains.md, "Releasing the internal force"). With it the falsification suite terminates 1 episode instead of 199 (docs/usage.md) |
+    | ``release_limit`` | ``False`` (``True`` in v2) | keyword only: where the smallest ``Kv`` the agent can reach leaves the cables' common mode underdamped (``Kv < 2 sqrt(Im_max K)``), the internal force may fall at most at ``release_rate = t_min r sqrt(K / Im_min) / 4`` N/s instead of within one period (docs/certified_gains.md, "Releasing the internal force"). With it the falsification suite terminates 6 episodes instead of 199, with the same held-out tracking (docs/usage.md) |
     | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file, this env with the file's settings under ``settings`` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
@@ -511,10 +511,10 @@ class CableRobotEnvV1(CableRobotEnv):
 
     ## Version History
 
-    * v2: v1 with ``release_limit=True``: the internal force is released at
-      most at ``release_rate`` N/s, so that its fall no longer rings the
-      cables' lightly damped common mode (stiff cables, small ``Kv``) into
-      slack; ``cdpr_env/CableRobotResidual-v2`` with residual actions.
+    * v2: v1 with ``release_limit=True``: on episodes where an action could
+      leave the cables' common mode underdamped (stiff cables, small
+      ``Kv``), the internal force is released at most at ``release_rate``
+      N/s, so that its fall no longer rings that mode into slack; ``cdpr_env/CableRobotResidual-v2`` with residual actions.
       Every other argument, the certified set and the zero action's gains
       are v1's.
     * v1: certified action set (with the kinematic-error scan), bounded
@@ -578,8 +578,9 @@ class CableRobotEnvV1(CableRobotEnv):
 
     @property
     def release_rate(self) -> float:
-        """Fastest fall (N/s) of the law's internal force: ``inf`` (the
-        paper's instant release) unless ``release_limit=True``; the
+        """Fastest fall (N/s) of the law's internal force in force since the
+        last step: ``inf`` (the paper's instant release) unless
+        ``release_limit=True`` on a stiff enough episode; the
         ``ctrl.release_rate`` setting of ``simulate`` runs the same law."""
         return float(self._core.release_rate)
 

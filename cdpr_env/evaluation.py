@@ -212,11 +212,13 @@ def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def evaluate(policies: Sequence[Policy], episodes: Sequence[dict[str, Any]], *,
-             trace: str | None = None, num_threads: int = 0) -> dict[str, Any]:
-    """``{"policies": {name: {"episodes": [...], "groups": {...}}}}``."""
+             trace: str | None = None, num_threads: int = 0,
+             env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``{"policies": {name: {"episodes": [...], "groups": {...}}}}``;
+    ``env_kwargs`` go to every episode's env (``{"release_limit": True}``: v2)."""
     out: dict[str, Any] = {"policies": {}}
     for p in policies:
-        eps = run_policy(p, episodes, trace=trace, num_threads=num_threads)
+        eps = run_policy(p, episodes, trace=trace, num_threads=num_threads, env_kwargs=env_kwargs)
         out["policies"][p.name] = {"action_mode": p.action_mode, "controller": p.controller,
                                    "episodes": eps, "groups": summarise(eps)}
     return out

@@ -202,8 +202,9 @@ pub struct EnvConfig {
     /// fast term's error under the plant box's anchor error
     /// ([`planar_floor_rate`]).
     pub fast_term_floor: bool,
-    /// Limit how fast the internal force may fall ([`planar_release_rate`]),
-    /// so that its release does not ring the cables' common mode into slack.
+    /// Limit how fast the internal force may fall, each agent step from the
+    /// gains then in force ([`crate::control::release_rate`]), so that its
+    /// release does not ring the cables' common mode into slack.
     #[serde(default)]
     pub release_limit: bool,
 }
@@ -599,34 +600,6 @@ pub fn planar_floor_rate(base: &SimConfig, boxes: [(f64, f64); 2]) -> Result<[f6
     Ok([bv / base.model.r, bw / base.model.r])
 }
 
-/// Fastest fall (N/s) of the internal force for the env's plants: `t_min
-/// w_max / 4`, with `w_max = r sqrt(K_max / Im_min)` the highest natural
-/// frequency of the cables' common mode (all drums turning along the null
-/// vector, the platform still: `Im q'' + Kv r q' + K r^2 q = r t`) over the
-/// stiffnesses and drum inertias the env draws. A release at rate `R` that
-/// stops leaves that mode with an energy of at most `(R / w)^2 (1 + 4 zeta^2)`
-/// in tension units (from steady ramp-following), and that energy only
-/// decays, so the tension undershoots the released level by at most
-/// `R / w sqrt(1 + 4 zeta^2)`: `0.35 t_min` for `zeta <= 0.5`, the lightly
-/// damped case (large `K`, small `Kv`) in which the paper's instant release
-/// goes slack. `t_min` counts as at least 1 N.
-pub fn planar_release_rate(cfg: &EnvConfig) -> f64 {
-    let task_k = cfg.stiffness.unwrap_or(cfg.task.default_stiffness());
-    let k_max = match cfg.stiffness_range {
-        Some((_, hi)) if cfg.randomize_plant => hi.max(task_k),
-        _ if cfg.randomize_plant => 2.0 * task_k,
-        _ => task_k,
-    };
-    // A randomised plant's drums are drawn from the range alone.
-    let im_min = if cfg.randomize_plant {
-        cfg.plant_ranges[2].0
-    } else {
-        cfg.base.plant.im.min()
-    };
-    let w_max = cfg.base.model.r * (k_max / im_min).sqrt();
-    cfg.base.gains.t_min.max(1.0) * w_max / 4.0
-}
-
 /// Per-reset choices that `reset(options=...)` can fix for held-out evaluation.
 #[derive(Debug, Clone, Default)]
 pub struct ResetOptions {
@@ -698,9 +671,6 @@ impl CableEnv {
                 [(x1 - x0, x1 - x0), (y1 - y0, y1 - y0)]
             };
             cfg.base.gains.floor_rate = planar_floor_rate(&cfg.base, boxes)?;
-        }
-        if cfg.release_limit {
-            cfg.base.gains.release_rate = planar_release_rate(&cfg);
         }
         let sim = Simulation::new(cfg.base, cfg.controller, Trajectory::CaseA)?;
         let mut env = CableEnv {
@@ -949,6 +919,11 @@ impl CableEnv {
         ]
     }
 
+    /// Fastest fall (N/s) of the internal force in force (`inf`: no limit).
+    pub fn release_rate(&self) -> f64 {
+        self.sim.controller.gains().release_rate
+    }
+
     /// Gains in force: `Lambda_x, k_x, eps_x, Gamma_x, Kv_1`.
     pub fn applied_gains(&self) -> [f64; 5] {
         let g = self.sim.controller.gains();
@@ -1044,6 +1019,33 @@ impl CableEnv {
                 gains.residual =
                     Pose::new(a[0], a[1], a[2]).component_mul(&self.cfg.residual_scale);
             }
+        }
+        if self.cfg.release_limit {
+            // The drums the env may draw, the episode's stiffness (the
+            // observation's) and the smallest fast-term gain the agent can
+            // reach: the limit holds on every episode where some action
+            // leaves the common mode underdamped, whatever the action now
+            // (gating on the gain in force lets a release made under a large
+            // Kv ring on once the agent lowers it).
+            let im = if self.cfg.randomize_plant {
+                self.cfg.plant_ranges[2]
+            } else {
+                let im = &self.sim.config.plant.im;
+                (im.min(), im.max())
+            };
+            let kv_nominal = self.nominal.kv.min();
+            let kv_reach = match self.cfg.action_mode {
+                ActionMode::Gains => (kv_nominal / self.cfg.gain_range[4])
+                    .max(1.05 * self.sim.config.model.im.max()),
+                ActionMode::Residual => kv_nominal,
+            };
+            gains.release_rate = crate::control::release_rate(
+                gains.t_min,
+                self.sim.config.model.r,
+                self.sim.config.cable.stiffness.max(),
+                kv_reach,
+                im,
+            );
         }
         self.sim.controller.set_gains(gains);
         chatter

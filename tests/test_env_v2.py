@@ -1,6 +1,7 @@
 """CableRobot-v2: v1 with the internal force's release rate-limited."""
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -10,27 +11,56 @@ import cdpr_env
 from cdpr_env.env import CableRobotEnvV1
 
 
-def _release_rate(t_min, r, k_max, im_min):
-    # docs/certified_gains.md: R = t_min w_max / 4, w_max = r sqrt(K_max / Im_min).
-    return t_min * r * np.sqrt(k_max / im_min) / 4
+EVALUATE = Path(__file__).resolve().parents[1] / "training" / "evaluate.py"
+
+
+def _release_rate(t_min, r, k, kv, im):
+    # docs/certified_gains.md: no limit where even the smallest reachable Kv
+    # damps the common mode critically (Kv >= 2 sqrt(Im_max K)), else
+    # t_min w / 4 with w = r sqrt(K / Im_min).
+    if kv >= 2 * np.sqrt(im[1] * k):
+        return np.inf
+    return t_min * r * np.sqrt(k / im[0]) / 4
+
+
+def _rate_after_a_step(env_id, seed, **kw):
+    env = gym.make(env_id, **kw)
+    _, info = env.reset(seed=seed)
+    env.step(np.zeros(env.action_space.shape, np.float32))
+    return env.unwrapped.release_rate, info["stiffness"]
 
 
 def test_v2_is_v1_with_the_release_limit():
     v2 = gym.make("cdpr_env/CableRobot-v2")
     assert v2.spec.kwargs == {"release_limit": True} and v2.spec.max_episode_steps == 1000
-    assert v2.unwrapped.release_rate == pytest.approx(_release_rate(20.0, 0.035, 1e5, 0.5), rel=1e-12)
-    assert gym.make("cdpr_env/CableRobot-v1").unwrapped.release_rate == np.inf
-    res = gym.make("cdpr_env/CableRobotResidual-v2").unwrapped
-    assert res.action_mode == "residual" and np.isfinite(res.release_rate)
-    # A fixed plant and stiffness: that plant's drum inertia and K.
+    # Kv reaches 600 / 3 = 200 under gain actions; drums 0.5-0.7 kg m^2.
+    for seed in (10007, 10032):  # K = 8.9e4 and 7.0e3 N/m
+        rate, k = _rate_after_a_step("cdpr_env/CableRobot-v2", seed)
+        assert rate == pytest.approx(_release_rate(20.0, 0.035, k, 200.0, (0.5, 0.7)), rel=1e-12)
+        assert (seed == 10007) == np.isfinite(rate), (seed, k, rate)
+        assert _rate_after_a_step("cdpr_env/CableRobot-v1", seed)[0] == np.inf
+        # Residual actions keep Kv = 600, critical above K = 1.3e5: no limit.
+        assert _rate_after_a_step("cdpr_env/CableRobotResidual-v2", seed)[0] == np.inf
+    # A fixed plant: its own drum inertia (0.7) at both ends.
     d = cdpr_env.robot_description("kntu_planar")
-    fixed = CableRobotEnvV1(randomize_plant=False, stiffness=3e4, release_limit=True)
-    assert fixed.release_rate == pytest.approx(
-        _release_rate(20.0, 0.035, 3e4, d["true"]["drum_inertia"].min()), rel=1e-12)
+    im = d["true"]["drum_inertia"].min()
+    rate, _ = _rate_after_a_step("cdpr_env/CableRobot-v2", 0, randomize_plant=False, stiffness=3e4)
+    assert rate == pytest.approx(_release_rate(20.0, 0.035, 3e4, 200.0, (im, im)), rel=1e-12)
     # Same observation space, same first observation: only the law's release differs.
     o1, _ = gym.make("cdpr_env/CableRobot-v1").reset(seed=3)
     o2, _ = v2.reset(seed=3)
     assert np.array_equal(o1, o2)
+
+
+def test_v2_is_v1_bit_for_bit_where_no_action_can_underdamp_the_cables():
+    runs = []
+    for env_id in ("cdpr_env/CableRobot-v1", "cdpr_env/CableRobot-v2"):
+        env = gym.make(env_id)
+        env.reset(seed=10032)  # K = 7.0e3 N/m
+        rng = np.random.default_rng(0)
+        runs.append([env.step(rng.uniform(-1, 1, 5).astype(np.float32))[:2] for _ in range(100)])
+    for (o1, r1), (o2, r2) in zip(*runs):
+        assert np.array_equal(o1, o2) and r1 == r2
 
 
 def test_release_limit_is_checked_and_refused_on_spatial_robots():
@@ -70,3 +100,23 @@ def test_falsification_quick_suite_on_v2_terminates_nothing():
                          capture_output=True, text=True, timeout=300)
     assert "release limit on" in out.stdout, out.stderr
     assert "total terminated: 0 " in out.stdout, out.stdout
+
+
+def test_evaluate_runs_a_suite_in_v2(tmp_path):
+    import json
+
+    ep = {"name": "k1e5", "group": "g", "seed": 10007, "task": "random", "randomize_plant": True,
+          "stiffness": None, "plant": {}, "trajectory": None, "episode_seconds": 2.0}
+    suite = tmp_path / "suite.json"
+    suite.write_text(json.dumps({"episodes": [ep]}))
+    for v in (1, 2):
+        out = subprocess.run([sys.executable, str(EVALUATE), "--suite", str(suite),
+                              "--policy", "paper", "--out", str(tmp_path / f"v{v}"),
+                              "--env-version", str(v)], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        res = json.loads((tmp_path / f"v{v}" / "evaluation.json").read_text())
+        assert res["env_version"] == v and f"CableRobot-v{v}" in out.stdout
+    bad = subprocess.run([sys.executable, str(EVALUATE), "--suite", str(suite), "--policy",
+                          "paper", "--out", str(tmp_path / "x"), "--env-version", "3"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "env-version" in bad.stderr

@@ -1,8 +1,8 @@
-"""Evaluate policies on a suite of fixed held-out episodes of CableRobot-v1.
+"""Evaluate policies on a suite of fixed held-out episodes of CableRobot-v1 (or v2).
 
     .venv/bin/python training/evaluate.py --suite training/suites/test.json \
         --policy paper --policy fixed_gains --policy controller:composite_ctc \
-        --policy controller:composite_pid --out results/evaluation
+        --policy controller:composite_pid --out results/evaluation [--env-version 2]
 
 ``--policy``: ``paper`` (the zero action: Table 1's gains), ``controller:NAME``
 (one of the core's controllers with its own fixed gains, zero residual), or a
@@ -33,20 +33,26 @@ def main(argv=None) -> int:
     p.add_argument("--trace", default=None,
                    help="episode whose gains over time go into rollout.png (default: the suite's first)")
     p.add_argument("--threads", type=int, default=0, help="worker threads (0: all cores)")
+    p.add_argument("--env-version", type=int, choices=[1, 2], default=1,
+                   help="CableRobot-v1, or v2 (v1 with the internal force's release rate-limited)")
     a = p.parse_args(argv)
+    env_kwargs = {"release_limit": True} if a.env_version == 2 else {}
     try:
         eps = evaluation.load_suite(a.suite)
         pols = [policies.resolve(s, POLICIES_DIR) for s in a.policy]
         a.out.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
-        res = evaluation.evaluate(pols, eps, trace=a.trace or eps[0]["name"], num_threads=a.threads)
+        res = evaluation.evaluate(pols, eps, trace=a.trace or eps[0]["name"], num_threads=a.threads,
+                                  env_kwargs=env_kwargs)
     except (CdprError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     res["suite"] = str(a.suite)
+    res["env_version"] = a.env_version
     res["wall_s"] = time.perf_counter() - t0
     write_json(a.out / "evaluation.json", res)
-    text = (f"# Evaluation on {a.suite.name} ({len(eps)} episodes, {res['wall_s']:.1f} s)\n\n"
+    text = (f"# Evaluation on {a.suite.name}, CableRobot-v{a.env_version} "
+            f"({len(eps)} episodes, {res['wall_s']:.1f} s)\n\n"
             + evaluation.markdown(res))
     write_text(a.out / "evaluation.md", text)
     evaluation.figures(res, a.out)

@@ -36,6 +36,24 @@ pub fn speed_floor(floor_rate: &[f64; 2], kv: f64, v: f64, w: f64) -> f64 {
     kv * (floor_rate[0] * s(v, FLOOR_SMOOTHING[0]) + floor_rate[1] * s(w, FLOOR_SMOOTHING[1]))
 }
 
+/// Fastest fall (N/s) of the internal force that keeps the cables' common
+/// mode out of slack: all drums turning along the null vector with the
+/// platform still, `Im q'' + Kv r q' + K r^2 q = r t`, natural frequency `w =
+/// r sqrt(K / Im)`, damping ratio `zeta = Kv / (2 sqrt(Im K))`. With `zeta >=
+/// 1` a drop of any speed gives no undershoot: `inf`. Below, `t_min w / 4`: a
+/// release at rate `R` that stops leaves the mode an energy `z^2 + z'^2 /
+/// w^2` of at most `(R / w)^2 (1 + 4 zeta^2)`, which only decays, so the
+/// tension undershoots by at most `(R / w) sqrt(1 + 4 zeta^2) < 0.56 t_min`.
+/// `k` the cable stiffness (N/m), `kv` the smallest fast-term gain, `im =
+/// (lo, hi)` the range of drum inertias (kg m^2): `w` at `lo`, `zeta` at `hi`,
+/// the worst of each; `t_min` counts as at least 1 N.
+pub fn release_rate(t_min: f64, r: f64, k: f64, kv: f64, im: (f64, f64)) -> f64 {
+    if kv >= 2.0 * (im.1 * k).sqrt() {
+        return f64::INFINITY;
+    }
+    t_min.max(1.0) * r * (k / im.0).sqrt() / 4.0
+}
+
 /// What the controller measures each control period: the exact pose, its rate
 /// and the drum angles and rates (encoders).
 #[derive(Debug, Clone, Copy)]

@@ -570,10 +570,10 @@ impl CoreEnv {
         self.env.sim.config.gains.floor_rate
     }
 
-    /// Fastest fall (N/s) of the law's internal force (`inf`: no limit).
+    /// Fastest fall (N/s) of the law's internal force in force (`inf`: no limit).
     #[getter]
     fn release_rate(&self) -> f64 {
-        self.env.sim.config.gains.release_rate
+        self.env.release_rate()
     }
 
     #[getter]
