@@ -801,6 +801,9 @@ impl CableEnv {
             (None, Task::CaseB) => Trajectory::CaseB,
             (None, Task::Random) => traj_draw,
         };
+        if self.cfg.release_limit {
+            config.gains.release_rate = self.release_rate_for(&config);
+        }
         let mut sim = Simulation::new(config, self.cfg.controller, traj)?;
         if self.cfg.reset_noise_scale > 0.0 {
             let s = self.cfg.reset_noise_scale;
@@ -919,6 +922,34 @@ impl CableEnv {
         ]
     }
 
+    /// The episode's release rate under `release_limit`, from the drums the
+    /// env may draw, the episode's stiffness (the observation's) and the
+    /// smallest fast-term gain the agent can reach: the limit holds on every
+    /// episode where some action leaves the common mode underdamped, whatever
+    /// the action now (gating on the gain in force lets a release made under
+    /// a large Kv ring on once the agent lowers it).
+    fn release_rate_for(&self, config: &SimConfig) -> f64 {
+        let im = if self.cfg.randomize_plant {
+            self.cfg.plant_ranges[2]
+        } else {
+            (config.plant.im.min(), config.plant.im.max())
+        };
+        let kv_nominal = config.gains.kv.min();
+        let kv_reach = match self.cfg.action_mode {
+            ActionMode::Gains => {
+                (kv_nominal / self.cfg.gain_range[4]).max(1.05 * config.model.im.max())
+            }
+            ActionMode::Residual => kv_nominal,
+        };
+        crate::control::release_rate(
+            config.gains.t_min,
+            config.model.r,
+            config.cable.stiffness.max(),
+            kv_reach,
+            im,
+        )
+    }
+
     /// Fastest fall (N/s) of the internal force in force (`inf`: no limit).
     pub fn release_rate(&self) -> f64 {
         self.sim.controller.gains().release_rate
@@ -1019,33 +1050,6 @@ impl CableEnv {
                 gains.residual =
                     Pose::new(a[0], a[1], a[2]).component_mul(&self.cfg.residual_scale);
             }
-        }
-        if self.cfg.release_limit {
-            // The drums the env may draw, the episode's stiffness (the
-            // observation's) and the smallest fast-term gain the agent can
-            // reach: the limit holds on every episode where some action
-            // leaves the common mode underdamped, whatever the action now
-            // (gating on the gain in force lets a release made under a large
-            // Kv ring on once the agent lowers it).
-            let im = if self.cfg.randomize_plant {
-                self.cfg.plant_ranges[2]
-            } else {
-                let im = &self.sim.config.plant.im;
-                (im.min(), im.max())
-            };
-            let kv_nominal = self.nominal.kv.min();
-            let kv_reach = match self.cfg.action_mode {
-                ActionMode::Gains => (kv_nominal / self.cfg.gain_range[4])
-                    .max(1.05 * self.sim.config.model.im.max()),
-                ActionMode::Residual => kv_nominal,
-            };
-            gains.release_rate = crate::control::release_rate(
-                gains.t_min,
-                self.sim.config.model.r,
-                self.sim.config.cable.stiffness.max(),
-                kv_reach,
-                im,
-            );
         }
         self.sim.controller.set_gains(gains);
         chatter
