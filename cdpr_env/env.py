@@ -20,6 +20,10 @@ ENV_ID_V1 = "cdpr_env/CableRobot-v1"
 ENV_ID_V1_RESIDUAL = "cdpr_env/CableRobotResidual-v1"
 ENV_ID_V2 = "cdpr_env/CableRobot-v2"
 ENV_ID_V2_RESIDUAL = "cdpr_env/CableRobotResidual-v2"
+ENV_ID_V3 = "cdpr_env/CableRobot-v3"
+ENV_ID_V3_RESIDUAL = "cdpr_env/CableRobotResidual-v3"
+#: What v3 adds to v1's arguments: v2's release limit, symlog observations.
+V3_KWARGS: dict[str, Any] = {"release_limit": True, "symlog_obs": True}
 
 
 class ConcurrentUseError(CdprError):
@@ -106,10 +110,26 @@ PLANT_RANGES: dict[str, tuple[float, float]] = dict(_core.PLANT_RANGES)
 V1_SETTINGS: dict[str, Any] = {"ctrl.rho_max": 5.0, "ctrl.rho_min": 1e-3, "ctrl.t_min": 20.0}
 
 
+#: ``release_limit`` values: off (v1), v2's energy bound, v3's peak bound.
+RELEASE_LIMITS = ("off", "energy", "peak")
+
+
+def release_rule(release_limit) -> int:
+    """``release_limit`` (``False``/``"off"``, ``True``/``"energy"``,
+    ``"peak"``) as the core's ``env.release_limit`` code 0, 1, 2."""
+    if isinstance(release_limit, (bool, np.bool_)):
+        return int(bool(release_limit))
+    if isinstance(release_limit, str) and release_limit in RELEASE_LIMITS:
+        return RELEASE_LIMITS.index(release_limit)
+    raise InvalidParameterError(
+        f"invalid value for parameter 'release_limit': expected False, True or one of "
+        f"{', '.join(map(repr, RELEASE_LIMITS))}, got {release_limit!r}")
+
+
 def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                     w_chatter, termination_penalty, reset_noise_scale=0.0, plant_ranges=None,
                     reference_families=V1_DEFAULTS["reference_families"], fast_term_floor=False,
-                    release_limit=False) -> list[tuple[str, list[float]]]:
+                    release_limit=False, symlog_obs=False) -> list[tuple[str, list[float]]]:
     """The v1 arguments as the core's ``env.*`` settings."""
     def num(name, v):
         try:
@@ -119,15 +139,16 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
                 f"invalid value for parameter '{name}': expected a number, got {v!r}") from None
 
     switches = {"certified": certified, "fast_term_floor": fast_term_floor,
-                "release_limit": release_limit}
+                "symlog_obs": symlog_obs}
     for name, v in switches.items():
         if not isinstance(v, (bool, np.bool_)):
             raise InvalidParameterError(
                 f"invalid value for parameter '{name}': expected True or False, got {v!r}")
-    out = [("env.certified", [float(certified)]), ("env.obs_version", [1.0]),
+    rule = release_rule(release_limit)
+    out = [("env.certified", [float(certified)]), ("env.obs_version", [2.0 if symlog_obs else 1.0]),
            ("env.penalty_per_step_left", [0.0]), ("env.fast_term_floor", [float(fast_term_floor)])]
-    if release_limit:  # off is the core's default; spatial cores have no such setting
-        out.append(("env.release_limit", [1.0]))
+    if rule:  # off is the core's default; spatial cores have no such setting
+        out.append(("env.release_limit", [float(rule)]))
     if stiffness_range is not None:
         rng = list(stiffness_range)
         if len(rng) != 2:
@@ -452,7 +473,12 @@ class CableRobotEnvV1(CableRobotEnv):
     ``log10(K / 1e4)`` of the episode's cable stiffness and the episode phase
     ``t / episode_seconds``, then (gains mode) the applied gain action. Every
     entry is squashed by ``10 tanh(x / 10)`` instead of being clipped, so no
-    information is lost at the bound.
+    information is lost at the bound. With ``symlog_obs=True`` (v3) entries
+    0-25 first go through ``symlog(x) = sign(x) ln(1 + |x|)``: about linear
+    below one unit of the scale, logarithmic above, so the decimetre errors of a
+    bad gain (up to 70 times the 1 cm scale in the falsification suite, where
+    v1's squash flattens 8-10 % of a family's steps) stay resolved, far below
+    the squash's knee.
 
     ## Rewards
 
@@ -498,7 +524,8 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``plant_ranges`` | ``None`` | with ``randomize_plant``, uniform ranges ``{setting: (low, high)}`` overriding some of ``PLANT_RANGES`` (``plant.m`` 2-3 kg, ``plant.Iz`` 0.02-0.04 kg m^2, ``plant.Im`` 0.5-0.7 kg m^2, anchor box ``plant.xA``, ``plant.yA`` 1.8-2.2 m); inside those while ``certified`` |
     | ``reference_families`` | all three | random-task references drawn (equally likely) from these of ``"circle"``, ``"lissajous"``, ``"minjerk"`` |
     | ``fast_term_floor`` | ``False`` | keyword only: raise the internal-force floor with the platform's speed, ``t_min + max(Kv) (c_v s(abs(v)) + c_w s(abs(phi_dot)))``, to cover the fast term's stretch-rate error under the plant box's anchor error (``floor_rate`` gives ``(c_v, c_w)``; docs/spatial_env.md). Off in v1 to keep its results: on, the falsification suite terminates 81 episodes instead of 199, with more observations beyond the knee (docs/usage.md). On by default on spatial robots |
-    | ``release_limit`` | ``False`` (``True`` in v2) | keyword only: where the smallest ``Kv`` the agent can reach leaves the cables' common mode underdamped (``Kv < 2 sqrt(Im_max K)``), the internal force may fall at most at ``release_rate = t_min r sqrt(K / Im_min) / 4`` N/s instead of within one period (docs/certified_gains.md, "Releasing the internal force"). With it the falsification suite terminates 6 episodes instead of 199, with the same held-out tracking (docs/usage.md) |
+    | ``release_limit`` | ``False`` (``True`` in v2 and v3) | keyword only: where the smallest ``Kv`` the agent can reach leaves the cables' common mode underdamped (``Kv < 2 sqrt(Im_max K)``), the internal force may fall at most at ``release_rate`` N/s instead of within one period (docs/certified_gains.md, "Releasing the internal force"). ``True`` or ``"energy"``: v2's rate ``t_min r sqrt(K / Im_min) / 4``; the falsification suite then terminates 4 episodes instead of 199, with the same held-out tracking. ``"peak"``: the exact peak bound ``(t_min / 2) w / f(zeta)``, 2.7 times faster at 1e5 N/m and more below; 15 terminations (docs/certified_gains.md) |
+    | ``symlog_obs`` | ``False`` (``True`` in v3) | keyword only: entries 0-25 of the observation through ``symlog`` before the squash (above), so that no entry reaches the squash's knee under any family of the falsification suite |
     | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file, this env with the file's settings under ``settings`` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
@@ -511,6 +538,12 @@ class CableRobotEnvV1(CableRobotEnv):
 
     ## Version History
 
+    * v3: v2 with ``symlog_obs=True``: the physical observation entries
+      compressed logarithmically beyond their scale instead of flattened by
+      the squash (no step of the falsification suite has an entry beyond the
+      knee; v2: up to 10.5 % of a family's). Dynamics, rewards and the
+      certified set are v2's, bit for bit; ``cdpr_env/CableRobotResidual-v3``
+      with residual actions.
     * v2: v1 with ``release_limit=True``: on episodes where an action could
       leave the cables' common mode underdamped (stiff cables, small
       ``Kv``), the internal force is released at most at ``release_rate``
@@ -564,7 +597,8 @@ class CableRobotEnvV1(CableRobotEnv):
         *,
         robot: str | None = None,
         fast_term_floor: bool = False,
-        release_limit: bool = False,
+        release_limit: bool | str = False,
+        symlog_obs: bool = False,
     ):
         self.robot = robot
         super().__init__(
@@ -572,7 +606,8 @@ class CableRobotEnvV1(CableRobotEnv):
             disturbance, render_mode, v1_core_settings(settings, robot),
             v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
                             w_vibration, w_chatter, termination_penalty, reset_noise_scale,
-                            plant_ranges, reference_families, fast_term_floor, release_limit),
+                            plant_ranges, reference_families, fast_term_floor, release_limit,
+                            symlog_obs),
             controller,
         )
 

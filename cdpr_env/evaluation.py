@@ -215,7 +215,14 @@ def evaluate(policies: Sequence[Policy], episodes: Sequence[dict[str, Any]], *,
              trace: str | None = None, num_threads: int = 0,
              env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """``{"policies": {name: {"episodes": [...], "groups": {...}}}}``;
-    ``env_kwargs`` go to every episode's env (``{"release_limit": True}``: v2)."""
+    ``env_kwargs`` go to every episode's env (``{"release_limit": True}``: v2;
+    ``V3_KWARGS``: v3, whose observations only policies trained on v3 read)."""
+    observation = "v3" if (env_kwargs or {}).get("symlog_obs") else "v1"
+    for p in policies:
+        if p.observation is not None and p.observation != observation:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'policy': {p.name} reads CableRobot-{p.observation}'s "
+                f"observations, and this evaluation's env gives {observation}'s (symlog from v3 on)")
     out: dict[str, Any] = {"policies": {}}
     for p in policies:
         eps = run_policy(p, episodes, trace=trace, num_threads=num_threads, env_kwargs=env_kwargs)

@@ -15,11 +15,13 @@ own ranges, one native vector env per family:
 
 Goal: no episode ends diverged, slack or outside the workspace. Also reports
 the fraction of steps in which some observation entry lies beyond the
-squashing knee (``|raw| > 10``, v0's clip level).
+squashing knee (``|obs| > 10 tanh(1)``) and the fraction in which some scaled
+entry is beyond v0's clip level (``|raw| > 10``; the same steps unless the
+observation is v3's symlog).
 
     python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--robot NAME|FILE]
         [--families corners,bang_bang,random,adversary,zero_plants] [--fast-term-floor on|off]
-        [--release-limit on|off] [--json FILE]
+        [--env-version 1|2|3] [--release-limit off|on|energy|peak] [--json FILE]
 
 On a spatial robot (``--robot ipanema2``) the env is ``CableRobot-v1`` with
 that robot (certified wherever its robot file has a ``[certified]`` table),
@@ -36,11 +38,24 @@ import time
 import numpy as np
 
 from cdpr_env._core import CdprError
-from cdpr_env.env import OBS_CLIP, TERMINATION_REASONS
+from cdpr_env.env import OBS_CLIP, TERMINATION_REASONS, V3_KWARGS
 from cdpr_env.vector import CableRobotVectorEnvV1
 
 KNEE = OBS_CLIP * np.tanh(1.0)
+#: Observation entries v3's symlog applies to (pose error to reference rate).
+OBS_PHYSICAL = 26
 FAMILIES = ("corners", "bang_bang", "random", "adversary", "zero_plants")
+
+
+def raw_entries(obs: np.ndarray, symlog: bool) -> np.ndarray:
+    """The scaled entries before the env's squash (``10 tanh(x / 10)``) and,
+    with ``symlog``, before v3's ``symlog`` of the physical entries 0-25:
+    beyond 10 is beyond v0's clip level."""
+    with np.errstate(divide="ignore"):
+        y = OBS_CLIP * np.arctanh(np.clip(obs.astype(np.float64) / OBS_CLIP, -1.0, 1.0))
+    if symlog:
+        y[:, :OBS_PHYSICAL] = np.sign(y[:, :OBS_PHYSICAL]) * np.expm1(np.abs(y[:, :OBS_PHYSICAL]))
+    return y
 
 
 def run_family(actions_fn, n_plants: int, n_actions: int, act_dim: int, seconds: float,
@@ -55,13 +70,15 @@ def run_family(actions_fn, n_plants: int, n_actions: int, act_dim: int, seconds:
     done = np.zeros(n, bool)
     reason = np.zeros(n, int)
     peak = np.zeros(n)
-    saturated = 0
+    saturated = beyond = 0
     steps = 0
+    symlog = env_kwargs.get("symlog_obs", False)
     for k in range(int(round(seconds / 0.02))):
         a = np.tile(actions_fn(k, rng), (n_plants, 1))
         obs, _, term, trunc, info = env.step(a)
         live = ~done
         saturated += int((np.abs(obs[live]) > KNEE).any(axis=1).sum())
+        beyond += int((np.abs(raw_entries(obs[live], symlog)) > OBS_CLIP).any(axis=1).sum())
         steps += int(live.sum())
         peak[live] = np.maximum(peak[live], -info["reward_tracking"][live])
         newly = term & live
@@ -71,7 +88,8 @@ def run_family(actions_fn, n_plants: int, n_actions: int, act_dim: int, seconds:
             break
     counts = {r: int((reason == i).sum()) for i, r in enumerate(TERMINATION_REASONS) if r}
     return {"episodes": n, "terminated": int((reason > 0).sum()), **counts,
-            "saturated_fraction": saturated / max(steps, 1), "peak_tracking": float(peak.max()),
+            "saturated_fraction": saturated / max(steps, 1),
+            "beyond_scale_fraction": beyond / max(steps, 1), "peak_tracking": float(peak.max()),
             "per_episode_peak": peak, "per_episode_terminated": reason > 0}
 
 
@@ -90,8 +108,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="write the counts here")
     p.add_argument("--fast-term-floor", choices=["default", "on", "off"], default="default",
                    help="the speed-dependent tension floor (default: the env's, on for spatial robots)")
-    p.add_argument("--release-limit", choices=["on", "off"], default="off",
-                   help="rate-limit the internal force's release (on: CableRobot-v2; planar robots)")
+    p.add_argument("--env-version", type=int, choices=[1, 2, 3], default=1,
+                   help="the planar env's version (2: v2's release limit; 3: v2's and symlog "
+                        "observations)")
+    p.add_argument("--release-limit", choices=["off", "on", "energy", "peak"], default=None,
+                   help="rate-limit the internal force's release (on, energy: v2's energy bound; "
+                        "peak: the exact peak bound; planar robots); overrides --env-version's")
     p.add_argument("--families", default=",".join(FAMILIES),
                    help=f"comma-separated, of {','.join(FAMILIES)} (default: all)")
     args = p.parse_args(argv)
@@ -107,8 +129,11 @@ def main(argv: list[str] | None = None) -> int:
     kw = {"action_mode": args.action_mode}
     if args.fast_term_floor != "default":
         kw["fast_term_floor"] = args.fast_term_floor == "on"
-    if args.release_limit == "on":
-        kw["release_limit"] = True
+    kw.update({1: {}, 2: {"release_limit": True}, 3: dict(V3_KWARGS)}[args.env_version])
+    if args.release_limit is not None:
+        kw["release_limit"] = {"off": False, "on": True}.get(args.release_limit, args.release_limit)
+    if not kw.get("release_limit"):
+        kw.pop("release_limit", None)
     if args.robot is not None:
         kw["robot"] = args.robot
     try:
@@ -141,13 +166,14 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t0
     total = sum(r["terminated"] for r in results.values())
     print(f"{'family':<16} {'episodes':>8} {'terminated':>10} {'diverged':>8} {'slack':>6} "
-          f"{'left_ws':>7} {'saturated':>9} {'peak cost':>9}")
+          f"{'left_ws':>7} {'saturated':>9} {'beyond 10':>9} {'peak cost':>9}")
     for name, r in results.items():
         print(f"{name:<16} {r['episodes']:>8} {r['terminated']:>10} {r['diverged']:>8} "
               f"{r['cable_slack']:>6} {r['left_workspace']:>7} {100 * r['saturated_fraction']:>8.2f}% "
-              f"{r['peak_tracking']:>9.2f}")
+              f"{100 * r['beyond_scale_fraction']:>8.2f}% {r['peak_tracking']:>9.2f}")
     print(f"total terminated: {total} ({wall:.1f} s, {args.plants} plants, action mode {args.action_mode}, "
-          f"robot {args.robot or 'kntu_planar (paper mode)'}, release limit {args.release_limit})")
+          f"robot {args.robot or 'kntu_planar (paper mode)'}, release limit "
+          f"{kw.get('release_limit', False)}, symlog observations {kw.get('symlog_obs', False)})")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({k: {kk: vv for kk, vv in v.items() if not kk.startswith("per_episode")}
@@ -169,7 +195,7 @@ def adversary(args, d: int, kw: dict) -> dict:
     opt = CMA(mean=np.zeros(dim), sigma=0.5, bounds=np.tile([-1.0, 1.0], (dim, 1)),
               seed=args.seed + 1, population_size=pop)
     total = {"episodes": 0, "terminated": 0, "diverged": 0, "cable_slack": 0, "left_workspace": 0}
-    sat_num, sat_den, peak_all = 0.0, 0, 0.0
+    sat_num, beyond_num, sat_den, peak_all = 0.0, 0.0, 0, 0.0
     for _ in range(args.adversary_generations):
         xs = np.array([opt.ask() for _ in range(opt.population_size)])
         cand = xs.reshape(pop, segs, d)
@@ -182,9 +208,11 @@ def adversary(args, d: int, kw: dict) -> dict:
         for key in total:
             total[key] += r[key]
         sat_num += r["saturated_fraction"] * r["episodes"]
+        beyond_num += r["beyond_scale_fraction"] * r["episodes"]
         sat_den += r["episodes"]
         peak_all = max(peak_all, r["peak_tracking"])
-    return {**total, "saturated_fraction": sat_num / max(sat_den, 1), "peak_tracking": peak_all}
+    return {**total, "saturated_fraction": sat_num / max(sat_den, 1),
+            "beyond_scale_fraction": beyond_num / max(sat_den, 1), "peak_tracking": peak_all}
 
 
 if __name__ == "__main__":

@@ -53,6 +53,9 @@ class Policy:
     controller: str = "composite"
     meta: dict[str, Any] = field(default_factory=dict)
     agent_dt: float = 0.02
+    #: The observation layout ``act`` reads: ``"v1"`` (v1's and v2's), ``"v3"``
+    #: (symlog), or ``None`` for policies that ignore the observation.
+    observation: str | None = None
 
 
 def constant(name: str, action, action_mode: str = "gains", controller: str = "composite") -> Policy:
@@ -130,7 +133,8 @@ def linear(name: str, center, weights) -> Policy:
         return np.tanh(z0 + schedule_features(obs) @ w.T).astype(np.float32)
 
     return Policy(name, "gains", act, meta={"kind": "linear", "features": "v1",
-                                             "center": c.tolist(), "weights": w.tolist()})
+                                             "center": c.tolist(), "weights": w.tolist()},
+                  observation="v1")
 
 
 def paper() -> Policy:
@@ -178,6 +182,8 @@ def load_dir(path: str | Path, name: str | None = None) -> Policy:
             f"invalid value for parameter 'kind' in {path / POLICY_FILE}: {kind!r} "
             f"(expected constant, sb3 or linear)")
     p.meta = {**meta, **p.meta}
+    if kind != "constant":  # trained on v1 unless its env says v3
+        p.observation = "v3" if "-v3" in str(meta.get("env_id") or meta.get("env") or "") else "v1"
     dt = meta.get("agent_dt", 0.02)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0 < dt <= 100):
         raise InvalidParameterError(

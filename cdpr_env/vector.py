@@ -250,7 +250,8 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
         reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
         robot: str | None = None,
         fast_term_floor: bool = False,
-        release_limit: bool = False,
+        release_limit: bool | str = False,
+        symlog_obs: bool = False,
     ):
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
@@ -265,7 +266,7 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
             _env_settings=v1_env_settings(certified, stiffness_range, w_tension, w_overload,
                                           t_max, w_vibration, w_chatter, termination_penalty,
                                           reset_noise_scale, plant_ranges, reference_families,
-                                          fast_term_floor, release_limit),
+                                          fast_term_floor, release_limit, symlog_obs),
             controller=controller,
         )
 
@@ -313,7 +314,8 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
         robot: str = "ipanema2",
         tension_method: str = "min_norm",
         fast_term_floor: bool = True,
-        release_limit: bool = False,
+        release_limit: bool | str = False,
+        symlog_obs: bool = False,
     ):
         from cdpr_env.robot import _spec, robot_description
         from cdpr_env.spatial_env import spatial_env_settings
@@ -329,7 +331,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
             _env_settings=spatial_env_settings(
                 certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                 w_chatter, termination_penalty, reset_noise_scale, plant_ranges,
-                reference_families, fast_term_floor, release_limit),
+                reference_families, fast_term_floor, release_limit, symlog_obs),
             controller=controller,
         )
 

@@ -179,8 +179,9 @@ pub struct EnvConfig {
     pub w_vibration: f64,
     /// Termination penalty scaled by the steps left (v0) or fixed (v1).
     pub penalty_per_step_left: bool,
-    /// Observation layout: 0 (v0: hard clip) or 1 (v1: stiffness and phase
-    /// entries, rates rescaled, smooth squashing instead of the clip).
+    /// Observation layout: 0 (v0: hard clip), 1 (v1: stiffness and phase
+    /// entries, rates rescaled, smooth squashing instead of the clip) or 2
+    /// (v3: v1's with its physical entries, 0-25, through `symlog`).
     pub obs_version: u8,
     /// Controller in the loop. Gain actions scale the composite law's gains,
     /// so `gains` mode needs [`ControllerKind::Composite`]; the others (the
@@ -202,11 +203,24 @@ pub struct EnvConfig {
     /// fast term's error under the plant box's anchor error
     /// ([`planar_floor_rate`]).
     pub fast_term_floor: bool,
-    /// Limit how fast the internal force may fall, each agent step from the
-    /// gains then in force ([`crate::control::release_rate`]), so that its
-    /// release does not ring the cables' common mode into slack.
+    /// Limit how fast the internal force may fall, at a rate set once per
+    /// episode from the gains the agent can reach, so that its release does
+    /// not ring the cables' common mode into slack.
     #[serde(default)]
-    pub release_limit: bool,
+    pub release_limit: ReleaseLimit,
+}
+
+/// Which bound sets the internal force's release rate (`env.release_limit`:
+/// 0, 1, 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum ReleaseLimit {
+    /// The paper's release within one period (v0, v1).
+    #[default]
+    Off,
+    /// [`crate::control::release_rate`], v2's energy bound.
+    Energy,
+    /// [`crate::control::release_rate_peak`], the exact peak bound (opt-in).
+    Peak,
 }
 
 /// The plant settings that `plant_ranges` randomises, in order.
@@ -253,7 +267,7 @@ impl EnvConfig {
             plant_ranges: PLANT_RANGES,
             reference_families: [true; 3],
             fast_term_floor: false,
-            release_limit: false,
+            release_limit: ReleaseLimit::Off,
         }
     }
 
@@ -289,7 +303,20 @@ impl EnvConfig {
         match name {
             "env.certified" => self.certified = flag(one()?)?,
             "env.fast_term_floor" => self.fast_term_floor = flag(one()?)?,
-            "env.release_limit" => self.release_limit = flag(one()?)?,
+            "env.release_limit" => {
+                self.release_limit = match one()? {
+                    0.0 => ReleaseLimit::Off,
+                    1.0 => ReleaseLimit::Energy,
+                    2.0 => ReleaseLimit::Peak,
+                    x => {
+                        let rules = "0 (off), 1 (v2's energy bound) or 2 (the peak bound)";
+                        return Err(CdprError::invalid(
+                            name,
+                            format!("must be {rules}, got {x:?}"),
+                        ));
+                    }
+                }
+            }
             "env.stiffness_range" => match v {
                 [lo, hi] => self.stiffness_range = Some((*lo, *hi)),
                 _ => {
@@ -309,10 +336,10 @@ impl EnvConfig {
             "env.penalty_per_step_left" => self.penalty_per_step_left = flag(one()?)?,
             "env.obs_version" => {
                 let x = one()?;
-                if x != 0.0 && x != 1.0 {
+                if x != 0.0 && x != 1.0 && x != 2.0 {
                     return Err(CdprError::invalid(
                         name,
-                        format!("must be 0 or 1, got {x:?}"),
+                        format!("must be 0, 1 or 2, got {x:?}"),
                     ));
                 }
                 self.obs_version = x as u8;
@@ -801,7 +828,7 @@ impl CableEnv {
             (None, Task::CaseB) => Trajectory::CaseB,
             (None, Task::Random) => traj_draw,
         };
-        if self.cfg.release_limit {
+        if self.cfg.release_limit != ReleaseLimit::Off {
             config.gains.release_rate = self.release_rate_for(&config);
         }
         let mut sim = Simulation::new(config, self.cfg.controller, traj)?;
@@ -941,13 +968,16 @@ impl CableEnv {
             }
             ActionMode::Residual => kv_nominal,
         };
-        crate::control::release_rate(
+        let (t_min, r, k) = (
             config.gains.t_min,
             config.model.r,
             config.cable.stiffness.max(),
-            kv_reach,
-            im,
-        )
+        );
+        match self.cfg.release_limit {
+            ReleaseLimit::Off => f64::INFINITY,
+            ReleaseLimit::Energy => crate::control::release_rate(t_min, r, k, kv_reach, im),
+            ReleaseLimit::Peak => crate::control::release_rate_peak(t_min, r, k, kv_reach, im.1),
+        }
     }
 
     /// Fastest fall (N/s) of the internal force in force (`inf`: no limit).
@@ -1213,8 +1243,9 @@ impl CableEnv {
         let tension = sim.plant.tensions(&s);
         let stretch_rate = self.stretch_rate();
         let v1 = self.cfg.obs_version >= 1;
-        // v1 scales: chosen so that no entry exceeds the squashing knee in more
-        // than 1% of steps under any family of the falsification suite.
+        // v1 scales: tensions and stretch rates stay inside the knee under every
+        // family of the falsification suite; the pose error and the sliding
+        // surface of a bad gain do not (v3's symlog is for them).
         let (tension_scale, stretch_scale) = if v1 { (300.0, 0.1) } else { (100.0, 0.01) };
         let next = sim
             .trajectory
@@ -1259,6 +1290,13 @@ impl CableEnv {
         if self.cfg.action_mode == ActionMode::Gains {
             for i in 0..5 {
                 push(self.applied_action[i]);
+            }
+        }
+        if self.cfg.obs_version >= 2 {
+            // Linear near zero, logarithmic beyond one unit: the decimetre
+            // errors of a bad gain stay far from the bound, and resolved.
+            for x in &mut v[..OBS_BASE] {
+                *x = x.signum() * x.abs().ln_1p();
             }
         }
         if v1 {

@@ -98,7 +98,7 @@ def test_v1_counterexample_holds_under_v2():
 def test_falsification_quick_suite_on_v2_terminates_nothing():
     out = subprocess.run([sys.executable, "-m", "cdpr_env.falsify", "--quick", "--release-limit", "on"],
                          capture_output=True, text=True, timeout=300)
-    assert "release limit on" in out.stdout, out.stderr
+    assert "release limit True" in out.stdout, out.stderr
     assert "total terminated: 0 " in out.stdout, out.stdout
 
 
@@ -117,6 +117,6 @@ def test_evaluate_runs_a_suite_in_v2(tmp_path):
         res = json.loads((tmp_path / f"v{v}" / "evaluation.json").read_text())
         assert res["env_version"] == v and f"CableRobot-v{v}" in out.stdout
     bad = subprocess.run([sys.executable, str(EVALUATE), "--suite", str(suite), "--policy",
-                          "paper", "--out", str(tmp_path / "x"), "--env-version", "3"],
+                          "paper", "--out", str(tmp_path / "x"), "--env-version", "4"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "env-version" in bad.stderr

@@ -2,7 +2,7 @@
 
     .venv/bin/python training/evaluate.py --suite training/suites/test.json \
         --policy paper --policy fixed_gains --policy controller:composite_ctc \
-        --policy controller:composite_pid --out results/evaluation [--env-version 2]
+        --policy controller:composite_pid --out results/evaluation [--env-version 1|2|3]
 
 ``--policy``: ``paper`` (the zero action: Table 1's gains), ``controller:NAME``
 (one of the core's controllers with its own fixed gains, zero residual), or a
@@ -19,6 +19,7 @@ from pathlib import Path
 
 from cdpr_env import evaluation, policies
 from cdpr_env._core import CdprError
+from cdpr_env.env import V3_KWARGS
 from cdpr_env.io import write_json, write_text
 
 POLICIES_DIR = Path(__file__).parent / "policies"
@@ -33,10 +34,11 @@ def main(argv=None) -> int:
     p.add_argument("--trace", default=None,
                    help="episode whose gains over time go into rollout.png (default: the suite's first)")
     p.add_argument("--threads", type=int, default=0, help="worker threads (0: all cores)")
-    p.add_argument("--env-version", type=int, choices=[1, 2], default=1,
-                   help="CableRobot-v1, or v2 (v1 with the internal force's release rate-limited)")
+    p.add_argument("--env-version", type=int, choices=[1, 2, 3], default=1,
+                   help="CableRobot-v1, v2 (v1 with the internal force's release rate-limited) "
+                        "or v3 (v3's release rate and symlog observations)")
     a = p.parse_args(argv)
-    env_kwargs = {"release_limit": True} if a.env_version == 2 else {}
+    env_kwargs = {1: {}, 2: {"release_limit": True}, 3: dict(V3_KWARGS)}[a.env_version]
     try:
         eps = evaluation.load_suite(a.suite)
         pols = [policies.resolve(s, POLICIES_DIR) for s in a.policy]

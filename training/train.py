@@ -1,11 +1,12 @@
-"""Train PPO or SAC on CableRobot-v1 through the native vector env, select the
+"""Train PPO or SAC on CableRobot-v1 (or v3) through the native vector env, select the
 checkpoint on the validation suite, and ship it as a policy directory.
 
     .venv/bin/python training/train.py --algo ppo --action-mode gains --seed 0
 
 Hyperparameters come from ``training/hyperparams/<algo>.yml`` (rl-zoo3's
 layout, keyed by env ID: ``cdpr_env/CableRobot-v1`` for gain actions,
-``cdpr_env/CableRobotResidual-v1`` for residual ones). Every ``--eval-every``
+``cdpr_env/CableRobotResidual-v1`` for residual ones; ``-v3`` with
+``--env-version 3``). Every ``--eval-every``
 steps the deterministic policy runs the validation suite
 (``training/suites/validation.json``: neither the training seeds nor the test
 suite); the checkpoint with the lowest validation score (mean tracking cost +
@@ -32,10 +33,14 @@ sys.path.insert(0, str(HERE))
 from tune_fixed import TERMINATION_COST, revision  # noqa: E402
 
 from cdpr_env import evaluation, policies  # noqa: E402
-from cdpr_env.env import ENV_ID_V1, ENV_ID_V1_RESIDUAL  # noqa: E402
+from cdpr_env.env import (ENV_ID_V1, ENV_ID_V1_RESIDUAL, ENV_ID_V3, ENV_ID_V3_RESIDUAL,  # noqa: E402
+                          V3_KWARGS)
 from cdpr_env.io import write_json  # noqa: E402
 
-ENV_IDS = {"gains": ENV_ID_V1, "residual": ENV_ID_V1_RESIDUAL}
+#: Env IDs per version and action mode (v2 shares v1's observations; train on v1 or v3).
+ENV_IDS = {1: {"gains": ENV_ID_V1, "residual": ENV_ID_V1_RESIDUAL},
+           3: {"gains": ENV_ID_V3, "residual": ENV_ID_V3_RESIDUAL}}
+VERSION_KWARGS = {1: {}, 3: V3_KWARGS}
 #: Training seeds: sub-env i of seed k starts from seed 1000 k + i (below every suite's).
 SEED_STRIDE = 1000
 
@@ -92,7 +97,9 @@ def score(summary: dict[str, Any]) -> float:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    p.add_argument("--action-mode", choices=tuple(ENV_IDS), default="gains")
+    p.add_argument("--action-mode", choices=("gains", "residual"), default="gains")
+    p.add_argument("--env-version", type=int, choices=tuple(ENV_IDS), default=1,
+                   help="CableRobot-v1, or v3 (v2's release limit, symlog observations)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=float, default=None, help="override n_timesteps")
     p.add_argument("--n-envs", type=int, default=None, help="override n_envs")
@@ -121,9 +128,11 @@ def main(argv=None) -> int:
             raise SystemExit(f"error: invalid value for parameter '--around': {a.around} is not a "
                              f"constant {a.action_mode} policy")
         offset = np.asarray(base.meta["action"], np.float32)
-    name = a.name or f"{a.algo}_{a.action_mode}_seed{a.seed}"
+    env_id = ENV_IDS[a.env_version][a.action_mode]
+    version_kwargs = dict(VERSION_KWARGS[a.env_version])
+    name = a.name or f"{a.algo}_{a.action_mode}{'_v3' if a.env_version == 3 else ''}_seed{a.seed}"
     config = a.config or HERE / "hyperparams" / f"{a.algo}.yml"
-    hp = load_hyperparams(config, ENV_IDS[a.action_mode])
+    hp = load_hyperparams(config, env_id)
     n_envs = int(a.n_envs or hp.pop("n_envs", 1))
     hp.pop("n_envs", None)
     timesteps = int(a.timesteps or hp.pop("n_timesteps"))
@@ -143,7 +152,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)  # the simulator takes the other core
 
     venv = VecMonitor(CableRobotSB3VecEnvV1(n_envs, action_mode=a.action_mode, num_threads=a.threads,
-                                            agent_dt=agent_dt))
+                                            agent_dt=agent_dt, **version_kwargs))
     venv.seed(SEED_STRIDE * a.seed)
 
     class OffsetActions(VecEnvWrapper):
@@ -180,7 +189,8 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             pol = _current_policy(model, a.action_mode, venv if norm else None, offset)
             pol.agent_dt = agent_dt
-            s = evaluation.summarise(evaluation.run_policy(pol, val, num_threads=a.threads))["all"]
+            s = evaluation.summarise(evaluation.run_policy(pol, val, num_threads=a.threads,
+                                                           env_kwargs=version_kwargs))["all"]
             sc = score(s)
             self.rows.append([self.num_timesteps, s["tracking_cost"], s["terminated"], s["return"], sc])
             self.logger.record("validation/tracking_cost", s["tracking_cost"])
@@ -194,7 +204,7 @@ def main(argv=None) -> int:
                   f"terminated {s['terminated']}, best score {self.best:.4f}", flush=True)
 
     def meta(step, s):
-        return {"env_id": ENV_IDS[a.action_mode], "seed": a.seed, "selected_at_step": int(step),
+        return {"env_id": env_id, "seed": a.seed, "selected_at_step": int(step),
                 "validation": {"suite": a.validation.name, **s}, "config": str(config.name),
                 "hyperparams": {k: (v if not callable(v) else "schedule") for k, v in hp.items()},
                 "n_envs": n_envs, "timesteps": timesteps, "normalize": norm, "revision": revision(),
@@ -225,8 +235,8 @@ def main(argv=None) -> int:
     import yaml
 
     with open(config) as f:
-        entry = yaml.safe_load(f)[ENV_IDS[a.action_mode]]
-    (policy_dir / "config.yml").write_text(yaml.safe_dump({ENV_IDS[a.action_mode]: entry}))
+        entry = yaml.safe_load(f)[env_id]
+    (policy_dir / "config.yml").write_text(yaml.safe_dump({env_id: entry}))
     print(f"{name}: {model.num_timesteps} steps in {wall:.0f} s ({model.num_timesteps / learn_s:.0f} "
           f"env-steps/s while learning); selected the step-{m['selected_at_step']} checkpoint "
           f"(validation score {cb.best:.4f}) into {policy_dir}")

@@ -37,21 +37,63 @@ pub fn speed_floor(floor_rate: &[f64; 2], kv: f64, v: f64, w: f64) -> f64 {
 }
 
 /// Fastest fall (N/s) of the internal force that keeps the cables' common
-/// mode out of slack: all drums turning along the null vector with the
-/// platform still, `Im q'' + Kv r q' + K r^2 q = r t`, natural frequency `w =
-/// r sqrt(K / Im)`, damping ratio `zeta = Kv / (2 sqrt(Im K))`. With `zeta >=
-/// 1` a drop of any speed gives no undershoot: `inf`. Below, `t_min w / 4`: a
-/// release at rate `R` that stops leaves the mode an energy `z^2 + z'^2 /
-/// w^2` of at most `(R / w)^2 (1 + 4 zeta^2)`, which only decays, so the
-/// tension undershoots by at most `(R / w) sqrt(1 + 4 zeta^2) < 0.56 t_min`.
-/// `k` the cable stiffness (N/m), `kv` the smallest fast-term gain, `im =
-/// (lo, hi)` the range of drum inertias (kg m^2): `w` at `lo`, `zeta` at `hi`,
-/// the worst of each; `t_min` counts as at least 1 N.
+/// mode out of slack, by v2's energy bound: all drums turning along the null
+/// vector with the platform still, `Im q'' + Kv r q' + K r^2 q = r t`, natural
+/// frequency `w = r sqrt(K / Im)`, damping ratio `zeta = Kv / (2 sqrt(Im K))`.
+/// With `zeta >= 1` a drop of any speed gives no undershoot: `inf`. Below,
+/// `t_min w / 4`, from the energy `z^2 + z'^2 / w^2` a release at rate `R`
+/// leaves once it has settled on the ramp. `k` the cable stiffness (N/m),
+/// `kv` the smallest fast-term gain, `im = (lo, hi)` the range of drum
+/// inertias (kg m^2), `w` at `lo`, `zeta` at `hi`; `t_min` counts as at least
+/// 1 N. The rule of `CableRobot-v2` and `-v3`, kept for their results;
+/// [`release_rate_peak`] is the exact bound (this one assumes the ramp has
+/// settled, and takes `w` at the wrong end).
 pub fn release_rate(t_min: f64, r: f64, k: f64, kv: f64, im: (f64, f64)) -> f64 {
     if kv >= 2.0 * (im.1 * k).sqrt() {
         return f64::INFINITY;
     }
     t_min.max(1.0) * r * (k / im.0).sqrt() / 4.0
+}
+
+/// Largest tension undershoot of the common mode under any release whose
+/// speed stays in `[0, R]`, in units of `R / w` (dimensionless), as a function
+/// of its damping ratio `zeta`. The tension's lead over the falling command
+/// is `e = G(s) v` with `v` the release speed and `G(s) = (s + 2 zeta w) /
+/// (s^2 + 2 zeta w s + w^2)`, so the worst `v` is `R` exactly where `G`'s
+/// impulse response is negative and the undershoot is `R` times the integral
+/// of its negative part: with `w = 1`, the first negative lobe over one minus
+/// the lobes' decay `exp(-2 pi zeta / w_d)`. Zero for `zeta >= 1` (the
+/// response is positive), infinite for `zeta <= 0`.
+pub fn release_undershoot(zeta: f64) -> f64 {
+    if zeta >= 1.0 {
+        return 0.0;
+    }
+    if zeta <= 0.0 || zeta.is_nan() {
+        return f64::INFINITY;
+    }
+    let wd = (1.0 - zeta * zeta).sqrt();
+    // The step response of G: the integral of the impulse response from 0.
+    let y = |t: f64| {
+        let (s, c) = (wd * t).sin_cos();
+        2.0 * zeta - (-zeta * t).exp() * (2.0 * zeta * c + (2.0 * zeta * zeta - 1.0) / wd * s)
+    };
+    // The impulse response's zeros: tan(w_d t) = -w_d / zeta.
+    let t0 = (std::f64::consts::PI - (wd / zeta).atan()) / wd;
+    let t1 = t0 + std::f64::consts::PI / wd;
+    (y(t0) - y(t1)) / (1.0 - (-2.0 * std::f64::consts::PI * zeta / wd).exp())
+}
+
+/// Fastest fall (N/s) of the internal force under which no release history
+/// takes the tension more than `t_min / 2` below its command, on the
+/// common mode of [`release_rate`]: `R = (t_min / 2) w / f(zeta)` with `f`
+/// [`release_undershoot`], an exact peak bound over every release speed in
+/// `[0, R]`. `w` and `zeta` both fall as the drum inertia grows, and `R` with
+/// them, so both are taken at `im_hi`, the largest drum inertia (kg m^2).
+/// `inf` where `zeta >= 1`; `t_min` counts as at least 1 N.
+pub fn release_rate_peak(t_min: f64, r: f64, k: f64, kv: f64, im_hi: f64) -> f64 {
+    let w = r * (k / im_hi).sqrt();
+    let f = release_undershoot(kv / (2.0 * (im_hi * k).sqrt()));
+    0.5 * t_min.max(1.0) * w / f
 }
 
 /// What the controller measures each control period: the exact pose, its rate
@@ -192,5 +234,107 @@ impl Controller for AnyController {
     }
     fn gains(&self) -> &Gains {
         self.inner().gains()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The impulse response of `G`, integrated numerically.
+    fn undershoot_by_quadrature(zeta: f64) -> f64 {
+        let wd = (1.0 - zeta * zeta).sqrt();
+        let dt = 1e-4;
+        (0..2_000_000)
+            .map(|i| {
+                let t = (i as f64 + 0.5) * dt;
+                let g = (-zeta * t).exp() * ((wd * t).cos() + zeta / wd * (wd * t).sin());
+                (-g).max(0.0) * dt
+            })
+            .sum()
+    }
+
+    #[test]
+    fn the_closed_form_undershoot_is_the_integral_of_the_negative_lobes() {
+        for zeta in [0.1, 0.38, 0.5, 0.77, 0.95] {
+            let (f, q) = (release_undershoot(zeta), undershoot_by_quadrature(zeta));
+            assert!(
+                (f - q).abs() < 1e-6 * q.max(1e-3),
+                "zeta {zeta}: {f} vs {q}"
+            );
+        }
+        assert_eq!(release_undershoot(1.0), 0.0);
+        assert_eq!(release_undershoot(0.0), f64::INFINITY);
+    }
+
+    /// Simulate the common mode under a release speed and return the
+    /// tension's largest fall below its command.
+    fn simulated_undershoot(
+        rate: f64,
+        k: f64,
+        kv: f64,
+        im: f64,
+        speed: impl Fn(f64) -> f64,
+    ) -> f64 {
+        let r = 0.035;
+        // Im q'' + Kv r q' + K r^2 q = r alpha: the tension K r q follows alpha.
+        let (mut q, mut qd, mut alpha) = (100.0 / (k * r), 0.0, 100.0);
+        let dt = 1e-5;
+        let mut worst = 0.0f64;
+        for i in 0..400_000 {
+            let t = i as f64 * dt;
+            alpha -= rate * speed(t) * dt;
+            let qdd = (r * alpha - kv * r * qd - k * r * r * q) / im;
+            qd += qdd * dt;
+            q += qd * dt;
+            worst = worst.max(alpha - k * r * q);
+        }
+        worst
+    }
+
+    #[test]
+    fn no_release_history_undershoots_more_than_half_the_floor() {
+        let (k, kv, im) = (1e5, 200.0, 0.7);
+        let rate = release_rate_peak(20.0, 0.035, k, kv, im);
+        assert!(rate.is_finite() && rate > 100.0, "{rate}");
+        let w = 0.035 * (k / im).sqrt();
+        let period = 2.0 * std::f64::consts::PI
+            / (w * (1.0 - (kv / (2.0 * (im * k).sqrt())).powi(2)).sqrt());
+        // Full speed only where the impulse response is negative (the worst
+        // history), a plain ramp that stops, and a square wave.
+        let g_negative = |t: f64| {
+            let zeta = kv / (2.0 * (im * k).sqrt());
+            let wd = w * (1.0 - zeta * zeta).sqrt();
+            let s = 2.0; // the worst case ends here
+            let tau = s - t;
+            let g = (-zeta * w * tau).exp() * ((wd * tau).cos() + zeta * w / wd * (wd * tau).sin());
+            if tau > 0.0 && g < 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        };
+        let worst = simulated_undershoot(rate, k, kv, im, g_negative);
+        assert!(worst <= 10.0 + 1e-2 && worst > 9.0, "{worst}");
+        for speed in [
+            Box::new(|t: f64| if t < 1.0 { 1.0 } else { 0.0 }) as Box<dyn Fn(f64) -> f64>,
+            Box::new(move |t: f64| {
+                if (t / (0.5 * period)) as i64 % 2 == 0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }),
+        ] {
+            let u = simulated_undershoot(rate, k, kv, im, speed);
+            assert!(u <= 10.0 + 1e-2, "{u}");
+        }
+        // Twice the rate breaks the bound on the worst history.
+        assert!(simulated_undershoot(2.0 * rate, k, kv, im, g_negative) > 18.0);
+        // Critically damped or more: no limit.
+        assert_eq!(
+            release_rate_peak(20.0, 0.035, 1e4, 200.0, 0.7),
+            f64::INFINITY
+        );
     }
 }

@@ -4,7 +4,7 @@
 # training/train.py reads the same file and trains on the native vector env.
 # log_std_init = -1.5 (std 0.22 instead of SB3's 1): exploration that does not
 # sit on the corners of the [-1, 1] box from the first update.
-cdpr_env/CableRobot-v1:
+cdpr_env/CableRobot-v1: &gains
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
@@ -20,7 +20,7 @@ cdpr_env/CableRobot-v1:
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
-cdpr_env/CableRobotResidual-v1:
+cdpr_env/CableRobotResidual-v1: &residual
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
@@ -35,3 +35,7 @@ cdpr_env/CableRobotResidual-v1:
   ent_coef: 0.0
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+
+# v3 (v2's release limit, symlog observations): the same hyperparameters.
+cdpr_env/CableRobot-v3: *gains
+cdpr_env/CableRobotResidual-v3: *residual

@@ -1,5 +1,5 @@
 # SAC on CableRobot-v1, in rl-zoo3's hyperparameter layout (see ppo.yml).
-cdpr_env/CableRobot-v1:
+cdpr_env/CableRobot-v1: &gains
   n_envs: 4
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
@@ -14,7 +14,7 @@ cdpr_env/CableRobot-v1:
   gradient_steps: 1
   policy_kwargs: "dict(log_std_init=-2, net_arch=[256, 256])"
 
-cdpr_env/CableRobotResidual-v1:
+cdpr_env/CableRobotResidual-v1: &residual
   n_envs: 4
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
@@ -28,3 +28,7 @@ cdpr_env/CableRobotResidual-v1:
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(log_std_init=-2, net_arch=[256, 256])"
+
+# v3 (v2's release limit, symlog observations): the same hyperparameters.
+cdpr_env/CableRobot-v3: *gains
+cdpr_env/CableRobotResidual-v3: *residual
