@@ -32,7 +32,7 @@ def _register() -> None:
     import gymnasium
 
     from cdpr_env.env import (ENV_ID, ENV_ID_V1, ENV_ID_V1_RESIDUAL, ENV_ID_V2, ENV_ID_V2_RESIDUAL,
-                              ENV_ID_V3, ENV_ID_V3_RESIDUAL, V3_KWARGS)
+                              ENV_ID_V3, ENV_ID_V3_RESIDUAL, VERSION_KWARGS)
 
     # v1: 20 s episodes at 20 ms, so TimeLimit and the env's own truncation
     # agree; the residual ID bakes its action mode in for rl-zoo3 and make().
@@ -44,11 +44,11 @@ def _register() -> None:
         ENV_ID_V1: v1,
         ENV_ID_V1_RESIDUAL: dict(v1, kwargs={"action_mode": "residual"}),
         # v2: v1 with the internal force's release rate-limited.
-        ENV_ID_V2: dict(v1, kwargs={"release_limit": True}),
-        ENV_ID_V2_RESIDUAL: dict(v1, kwargs={"action_mode": "residual", "release_limit": True}),
+        ENV_ID_V2: dict(v1, kwargs=dict(VERSION_KWARGS[2])),
+        ENV_ID_V2_RESIDUAL: dict(v1, kwargs={"action_mode": "residual", **VERSION_KWARGS[2]}),
         # v3: v2 with symlog observations.
-        ENV_ID_V3: dict(v1, kwargs=V3_KWARGS),
-        ENV_ID_V3_RESIDUAL: dict(v1, kwargs={"action_mode": "residual", **V3_KWARGS}),
+        ENV_ID_V3: dict(v1, kwargs=dict(VERSION_KWARGS[3])),
+        ENV_ID_V3_RESIDUAL: dict(v1, kwargs={"action_mode": "residual", **VERSION_KWARGS[3]}),
     }
     for env_id, spec in specs.items():
         if env_id not in gymnasium.registry:

@@ -22,8 +22,10 @@ ENV_ID_V2 = "cdpr_env/CableRobot-v2"
 ENV_ID_V2_RESIDUAL = "cdpr_env/CableRobotResidual-v2"
 ENV_ID_V3 = "cdpr_env/CableRobot-v3"
 ENV_ID_V3_RESIDUAL = "cdpr_env/CableRobotResidual-v3"
-#: What v3 adds to v1's arguments: v2's release limit, symlog observations.
-V3_KWARGS: dict[str, Any] = {"release_limit": True, "symlog_obs": True}
+#: What each version of ``CableRobot`` from v1 on adds to v1's arguments: v2
+#: the release limit, v3 that and symlog observations.
+VERSION_KWARGS: dict[int, dict[str, Any]] = {
+    1: {}, 2: {"release_limit": True}, 3: {"release_limit": True, "symlog_obs": True}}
 
 
 class ConcurrentUseError(CdprError):

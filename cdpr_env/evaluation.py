@@ -216,7 +216,8 @@ def evaluate(policies: Sequence[Policy], episodes: Sequence[dict[str, Any]], *,
              env_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """``{"policies": {name: {"episodes": [...], "groups": {...}}}}``;
     ``env_kwargs`` go to every episode's env (``{"release_limit": True}``: v2;
-    ``V3_KWARGS``: v3, whose observations only policies trained on v3 read)."""
+    ``env.VERSION_KWARGS[3]``: v3, whose observations only policies trained on v3
+    read)."""
     observation = "v3" if (env_kwargs or {}).get("symlog_obs") else "v1"
     for p in policies:
         if p.observation is not None and p.observation != observation:

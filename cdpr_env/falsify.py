@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from cdpr_env._core import CdprError
-from cdpr_env.env import OBS_CLIP, TERMINATION_REASONS, V3_KWARGS
+from cdpr_env.env import OBS_CLIP, TERMINATION_REASONS, VERSION_KWARGS
 from cdpr_env.vector import CableRobotVectorEnvV1
 
 KNEE = OBS_CLIP * np.tanh(1.0)
@@ -129,11 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     kw = {"action_mode": args.action_mode}
     if args.fast_term_floor != "default":
         kw["fast_term_floor"] = args.fast_term_floor == "on"
-    kw.update({1: {}, 2: {"release_limit": True}, 3: dict(V3_KWARGS)}[args.env_version])
+    kw.update(VERSION_KWARGS[args.env_version])
     if args.release_limit is not None:
         kw["release_limit"] = {"off": False, "on": True}.get(args.release_limit, args.release_limit)
-    if not kw.get("release_limit"):
-        kw.pop("release_limit", None)
     if args.robot is not None:
         kw["robot"] = args.robot
     try:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from cdpr_env import evaluation, policies
 from cdpr_env._core import CdprError
-from cdpr_env.env import V3_KWARGS
+from cdpr_env.env import VERSION_KWARGS
 from cdpr_env.io import write_json, write_text
 
 POLICIES_DIR = Path(__file__).parent / "policies"
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
                    help="CableRobot-v1, v2 (v1 with the internal force's release rate-limited) "
                         "or v3 (v3's release rate and symlog observations)")
     a = p.parse_args(argv)
-    env_kwargs = {1: {}, 2: {"release_limit": True}, 3: dict(V3_KWARGS)}[a.env_version]
+    env_kwargs = dict(VERSION_KWARGS[a.env_version])
     try:
         eps = evaluation.load_suite(a.suite)
         pols = [policies.resolve(s, POLICIES_DIR) for s in a.policy]

@@ -34,13 +34,12 @@ from tune_fixed import TERMINATION_COST, revision  # noqa: E402
 
 from cdpr_env import evaluation, policies  # noqa: E402
 from cdpr_env.env import (ENV_ID_V1, ENV_ID_V1_RESIDUAL, ENV_ID_V3, ENV_ID_V3_RESIDUAL,  # noqa: E402
-                          V3_KWARGS)
+                          VERSION_KWARGS)
 from cdpr_env.io import write_json  # noqa: E402
 
 #: Env IDs per version and action mode (v2 shares v1's observations; train on v1 or v3).
 ENV_IDS = {1: {"gains": ENV_ID_V1, "residual": ENV_ID_V1_RESIDUAL},
            3: {"gains": ENV_ID_V3, "residual": ENV_ID_V3_RESIDUAL}}
-VERSION_KWARGS = {1: {}, 3: V3_KWARGS}
 #: Training seeds: sub-env i of seed k starts from seed 1000 k + i (below every suite's).
 SEED_STRIDE = 1000
 
