@@ -55,6 +55,10 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="reference instead of the case's (the case still sets the default stiffness)")
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="reference parameter, e.g. radius=0.1 or centre=0,0,0 (repeatable)")
+    s.add_argument("--six-coordinate", action="store_true",
+                   help="a spatial robot's six-coordinate --trajectory (setpoint, circle, "
+                        "lissajous, minjerk): offsets x, y, z (m) and ZYX angles yaw, pitch, roll "
+                        "(rad) about home, e.g. --param goal=0.1,0,0.05,0.1,0,0 --param duration=2")
     s.add_argument("--tension-method", choices=["min_norm", "closed_form"], default=None,
                    help="a spatial robot's tension distribution (default min_norm: exact minimum "
                         "2-norm; closed_form: Pott's improved closed-form method)")
@@ -187,6 +191,14 @@ def _simulate(args) -> int:
     case = args.case
     if case is None:
         case = "S" if spatial else "A"
+    trajectory, trajectory_params = args.trajectory, dict(_parse_set(args.param))
+    if args.six_coordinate:
+        if not spatial or trajectory is None:
+            raise InvalidParameterError(
+                "invalid value for parameter 'six-coordinate': needs a spatial --robot and a "
+                "--trajectory")
+        # The Python API's dict form: the family's name and its parameters.
+        trajectory, trajectory_params = {"name": trajectory, **trajectory_params}, None
     # A progress bar on a terminal, for runs that take more than a moment.
     bar = None
     if sys.stderr.isatty() and args.duration >= 1000.0:
@@ -197,7 +209,7 @@ def _simulate(args) -> int:
 
     r = simulate(case, args.controller, duration=args.duration,
                  stiffness=args.stiffness, settings=_parse_set(args.set),
-                 trajectory=args.trajectory, trajectory_params=dict(_parse_set(args.param)),
+                 trajectory=trajectory, trajectory_params=trajectory_params,
                  robot=args.robot, progress=bar, tension_method=args.tension_method)
     if bar is not None:
         bar(args.duration)

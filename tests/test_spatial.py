@@ -496,3 +496,32 @@ def test_six_coordinate_reference_errors_are_named(trajectory, params, match):
     with pytest.raises(cdpr_env.CdprError, match=match):
         cdpr_env.simulate("S", "composite", robot="ipanema2", duration=0.1,
                           trajectory=trajectory, trajectory_params=params)
+
+
+def test_six_coordinate_references_on_the_command_line(tmp_path, capsys):
+    """``--six-coordinate`` runs the Python API's dict form of a reference,
+    row for row; what it cannot run gets one error naming the parameter and
+    writes nothing."""
+    from cdpr_env.cli import main
+
+    base = ["simulate", "--robot", "ipanema2", "--trajectory", "minjerk", "--duration", "1.5"]
+    params = ["--param", "goal=0.1,0,0.05,0.1,0,0", "--param", "duration=1"]
+    assert main(base + ["--six-coordinate", *params, "--csv", str(tmp_path / "six.csv")]) == 0
+    cli = np.loadtxt(tmp_path / "six.csv", delimiter=",", skiprows=1)
+    r = cdpr_env.simulate(None, "composite", duration=1.5, robot="ipanema2",
+                          trajectory={"name": "minjerk", "goal": [0.1, 0, 0.05, 0.1, 0, 0],
+                                      "duration": 1.0})
+    api = np.array(r.csv_rows()[1], dtype=float)
+    np.testing.assert_array_equal(cli, api)
+    home = cdpr_env.robot_description("ipanema2")["home"]
+    header = (tmp_path / "six.csv").read_text().splitlines()[0].split(",")
+    z_d = cli[:, header.index("z_d")]
+    assert z_d[-1] == pytest.approx(home[2] + 0.05) and z_d[0] == pytest.approx(home[2], abs=1e-6)
+    capsys.readouterr()
+    for args, needle in ((["simulate", "--six-coordinate", "--trajectory", "minjerk"], "six-coordinate"),
+                         (["simulate", "--robot", "ipanema2", "--six-coordinate"], "six-coordinate"),
+                         (base + ["--six-coordinate", "--param", "goal=0.1,0,0"], "trajectory.goal")):
+        assert main(args + ["--csv", str(tmp_path / "bad.csv")]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and err.count("\n") == 1, err
+        assert not (tmp_path / "bad.csv").exists()
