@@ -112,7 +112,7 @@ PLANT_RANGES: dict[str, tuple[float, float]] = dict(_core.PLANT_RANGES)
 V1_SETTINGS: dict[str, Any] = {"ctrl.rho_max": 5.0, "ctrl.rho_min": 1e-3, "ctrl.t_min": 20.0}
 
 
-#: ``release_limit`` values: off (v1), v2's energy bound, v3's peak bound.
+#: ``release_limit`` values: off (v1), v2's (and v3's) energy bound, the exact peak bound.
 RELEASE_LIMITS = ("off", "energy", "peak")
 
 

@@ -47,15 +47,14 @@ OBS_PHYSICAL = 26
 FAMILIES = ("corners", "bang_bang", "random", "adversary", "zero_plants")
 
 
-def raw_entries(obs: np.ndarray, symlog: bool) -> np.ndarray:
-    """The scaled entries before the env's squash (``10 tanh(x / 10)``) and,
-    with ``symlog``, before v3's ``symlog`` of the physical entries 0-25:
-    beyond 10 is beyond v0's clip level."""
-    with np.errstate(divide="ignore"):
-        y = OBS_CLIP * np.arctanh(np.clip(obs.astype(np.float64) / OBS_CLIP, -1.0, 1.0))
+def beyond_limits(dim: int, symlog: bool) -> np.ndarray:
+    """Per entry, the observation beyond which the scaled entry is beyond v0's
+    clip level (``|raw| > 10``): the knee, or with ``symlog`` (v3) the squash
+    of ``symlog(10) = ln(11)`` for the physical entries 0-25."""
+    limit = np.full(dim, KNEE)
     if symlog:
-        y[:, :OBS_PHYSICAL] = np.sign(y[:, :OBS_PHYSICAL]) * np.expm1(np.abs(y[:, :OBS_PHYSICAL]))
-    return y
+        limit[:OBS_PHYSICAL] = OBS_CLIP * np.tanh(np.log(11.0) / OBS_CLIP)
+    return limit
 
 
 def run_family(actions_fn, n_plants: int, n_actions: int, act_dim: int, seconds: float,
@@ -72,13 +71,13 @@ def run_family(actions_fn, n_plants: int, n_actions: int, act_dim: int, seconds:
     peak = np.zeros(n)
     saturated = beyond = 0
     steps = 0
-    symlog = env_kwargs.get("symlog_obs", False)
+    limit = beyond_limits(env.single_observation_space.shape[0], env_kwargs.get("symlog_obs", False))
     for k in range(int(round(seconds / 0.02))):
         a = np.tile(actions_fn(k, rng), (n_plants, 1))
         obs, _, term, trunc, info = env.step(a)
         live = ~done
         saturated += int((np.abs(obs[live]) > KNEE).any(axis=1).sum())
-        beyond += int((np.abs(raw_entries(obs[live], symlog)) > OBS_CLIP).any(axis=1).sum())
+        beyond += int((np.abs(obs[live]) > limit).any(axis=1).sum())
         steps += int(live.sum())
         peak[live] = np.maximum(peak[live], -info["reward_tracking"][live])
         newly = term & live
