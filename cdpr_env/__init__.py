@@ -32,7 +32,8 @@ def _register() -> None:
     import gymnasium
 
     from cdpr_env.env import (ENV_ID, ENV_ID_V1, ENV_ID_V1_RESIDUAL, ENV_ID_V2, ENV_ID_V2_RESIDUAL,
-                              ENV_ID_V3, ENV_ID_V3_RESIDUAL, VERSION_KWARGS)
+                              ENV_ID_V3, ENV_ID_V3_RESIDUAL, ENV_ID_V4, ENV_ID_V4_RESIDUAL,
+                              VERSION_KWARGS)
 
     # v1: 20 s episodes at 20 ms, so TimeLimit and the env's own truncation
     # agree; the residual ID bakes its action mode in for rl-zoo3 and make().
@@ -49,6 +50,10 @@ def _register() -> None:
         # v3: v2 with symlog observations.
         ENV_ID_V3: dict(v1, kwargs=dict(VERSION_KWARGS[3])),
         ENV_ID_V3_RESIDUAL: dict(v1, kwargs={"action_mode": "residual", **VERSION_KWARGS[3]}),
+        # v4: v3 with the boundary layer widened; residual actions do not go
+        # through the gain mapping, so the residual ID runs v3's dynamics.
+        ENV_ID_V4: dict(v1, kwargs=dict(VERSION_KWARGS[4])),
+        ENV_ID_V4_RESIDUAL: dict(v1, kwargs={"action_mode": "residual", **VERSION_KWARGS[4]}),
     }
     for env_id, spec in specs.items():
         if env_id not in gymnasium.registry:

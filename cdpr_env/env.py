@@ -22,10 +22,14 @@ ENV_ID_V2 = "cdpr_env/CableRobot-v2"
 ENV_ID_V2_RESIDUAL = "cdpr_env/CableRobotResidual-v2"
 ENV_ID_V3 = "cdpr_env/CableRobot-v3"
 ENV_ID_V3_RESIDUAL = "cdpr_env/CableRobotResidual-v3"
+ENV_ID_V4 = "cdpr_env/CableRobot-v4"
+ENV_ID_V4_RESIDUAL = "cdpr_env/CableRobotResidual-v4"
 #: What each version of ``CableRobot`` from v1 on adds to v1's arguments: v2
-#: the release limit, v3 that and symlog observations.
+#: the release limit, v3 that and symlog observations, v4 those and the
+#: widened boundary layer.
 VERSION_KWARGS: dict[int, dict[str, Any]] = {
-    1: {}, 2: {"release_limit": True}, 3: {"release_limit": True, "symlog_obs": True}}
+    1: {}, 2: {"release_limit": True}, 3: {"release_limit": True, "symlog_obs": True},
+    4: {"release_limit": True, "symlog_obs": True, "widen_layer": True}}
 
 
 class ConcurrentUseError(CdprError):
@@ -131,7 +135,8 @@ def release_rule(release_limit) -> int:
 def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                     w_chatter, termination_penalty, reset_noise_scale=0.0, plant_ranges=None,
                     reference_families=V1_DEFAULTS["reference_families"], fast_term_floor=False,
-                    release_limit=False, symlog_obs=False) -> list[tuple[str, list[float]]]:
+                    release_limit=False, symlog_obs=False,
+                    widen_layer=False) -> list[tuple[str, list[float]]]:
     """The v1 arguments as the core's ``env.*`` settings."""
     def num(name, v):
         try:
@@ -141,7 +146,7 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
                 f"invalid value for parameter '{name}': expected a number, got {v!r}") from None
 
     switches = {"certified": certified, "fast_term_floor": fast_term_floor,
-                "symlog_obs": symlog_obs}
+                "symlog_obs": symlog_obs, "widen_layer": widen_layer}
     for name, v in switches.items():
         if not isinstance(v, (bool, np.bool_)):
             raise InvalidParameterError(
@@ -149,8 +154,11 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
     rule = release_rule(release_limit)
     out = [("env.certified", [float(certified)]), ("env.obs_version", [2.0 if symlog_obs else 1.0]),
            ("env.penalty_per_step_left", [0.0]), ("env.fast_term_floor", [float(fast_term_floor)])]
-    if rule:  # off is the core's default; spatial cores have no such setting
+    # Off is the core's default for these two; spatial cores have neither.
+    if rule:
         out.append(("env.release_limit", [float(rule)]))
+    if widen_layer:
+        out.append(("env.widen_layer", [1.0]))
     if stiffness_range is not None:
         rng = list(stiffness_range)
         if len(rng) != 2:
@@ -527,7 +535,8 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``reference_families`` | all three | random-task references drawn (equally likely) from these of ``"circle"``, ``"lissajous"``, ``"minjerk"`` |
     | ``fast_term_floor`` | ``False`` | keyword only: raise the internal-force floor with the platform's speed, ``t_min + max(Kv) (c_v s(abs(v)) + c_w s(abs(phi_dot)))``, to cover the fast term's stretch-rate error under the plant box's anchor error (``floor_rate`` gives ``(c_v, c_w)``; docs/spatial_env.md). Off in v1 to keep its results: on, the falsification suite terminates 81 episodes instead of 199, with more observations beyond the knee (docs/usage.md). On by default on spatial robots |
     | ``release_limit`` | ``False`` (``True`` in v2 and v3) | keyword only: where the smallest ``Kv`` the agent can reach leaves the cables' common mode underdamped (``Kv < 2 sqrt(Im_max K)``), the internal force may fall at most at ``release_rate`` N/s instead of within one period (docs/certified_gains.md, "Releasing the internal force"). ``True`` or ``"energy"``: v2's rate ``t_min r sqrt(K / Im_min) / 4``; the falsification suite then terminates 4 episodes instead of 199, with the same held-out tracking. ``"peak"``: the exact peak bound ``(t_min / 2) w / f(zeta)``, 2.7 times faster at 1e5 N/m and more below; 15 terminations (docs/certified_gains.md) |
-    | ``symlog_obs`` | ``False`` (``True`` in v3) | keyword only: entries 0-25 of the observation through ``symlog`` before the squash (above), so that no entry reaches the squash's knee under any family of the falsification suite |
+    | ``widen_layer`` | ``False`` (``True`` in v4) | keyword only: with ``certified``, keep each axis' boundary-layer gain ``(k + rho) / eps`` at most ``hi g0`` by widening the layer, ``eps = max(eps, (k + rho) / (hi g0))`` every control period, instead of capping ``k`` and ``rho`` (step 2 above); ``k`` and ``rho_max`` stay as asked. The certificate bounds only that gain; the cap left a small ``eps`` with a weak robust force that a held internal force on a mis-modelled plant could overcome (docs/certified_gains.md, "Widening the boundary layer") |
+    | ``symlog_obs`` | ``False`` (``True`` in v3 and v4) | keyword only: entries 0-25 of the observation through ``symlog`` before the squash (above), so that no entry reaches the squash's knee under any family of the falsification suite |
     | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file, this env with the file's settings under ``settings`` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
@@ -540,6 +549,12 @@ class CableRobotEnvV1(CableRobotEnv):
 
     ## Version History
 
+    * v4: v3 with ``widen_layer=True``: the certified mapping widens the
+      boundary layer where v3 capped the robust term's gain and force.
+      Observations, rewards and the certified ranges are v3's; the zero
+      action is v3's run until ``rho`` reaches v3's bound.
+      ``cdpr_env/CableRobotResidual-v4`` is registered for a uniform table
+      and runs v3's residual dynamics (residual actions bypass the mapping).
     * v3: v2 with ``symlog_obs=True``: the physical observation entries
       compressed logarithmically beyond their scale instead of flattened by
       the squash (no step of the falsification suite has an entry beyond the
@@ -601,6 +616,7 @@ class CableRobotEnvV1(CableRobotEnv):
         fast_term_floor: bool = False,
         release_limit: bool | str = False,
         symlog_obs: bool = False,
+        widen_layer: bool = False,
     ):
         self.robot = robot
         super().__init__(
@@ -609,7 +625,7 @@ class CableRobotEnvV1(CableRobotEnv):
             v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max,
                             w_vibration, w_chatter, termination_penalty, reset_noise_scale,
                             plant_ranges, reference_families, fast_term_floor, release_limit,
-                            symlog_obs),
+                            symlog_obs, widen_layer),
             controller,
         )
 

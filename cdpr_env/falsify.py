@@ -21,7 +21,7 @@ observation is v3's symlog).
 
     python -m cdpr_env.falsify [--quick] [--action-mode gains|residual] [--robot NAME|FILE]
         [--families corners,bang_bang,random,adversary,zero_plants] [--fast-term-floor on|off]
-        [--env-version 1|2|3] [--release-limit off|on|energy|peak] [--json FILE]
+        [--env-version 1|2|3|4] [--release-limit off|on|energy|peak] [--json FILE]
 
 On a spatial robot (``--robot ipanema2``) the env is ``CableRobot-v1`` with
 that robot (certified wherever its robot file has a ``[certified]`` table),
@@ -107,9 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="write the counts here")
     p.add_argument("--fast-term-floor", choices=["default", "on", "off"], default="default",
                    help="the speed-dependent tension floor (default: the env's, on for spatial robots)")
-    p.add_argument("--env-version", type=int, choices=[1, 2, 3], default=1,
+    p.add_argument("--env-version", type=int, choices=sorted(VERSION_KWARGS), default=1,
                    help="the planar env's version (2: v2's release limit; 3: v2's and symlog "
-                        "observations)")
+                        "observations; 4: v3's and the widened boundary layer)")
     p.add_argument("--release-limit", choices=["off", "on", "energy", "peak"], default=None,
                    help="rate-limit the internal force's release (on, energy: v2's energy bound; "
                         "peak: the exact peak bound; planar robots); overrides --env-version's")
@@ -170,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * r['beyond_scale_fraction']:>8.2f}% {r['peak_tracking']:>9.2f}")
     print(f"total terminated: {total} ({wall:.1f} s, {args.plants} plants, action mode {args.action_mode}, "
           f"robot {args.robot or 'kntu_planar (paper mode)'}, release limit "
-          f"{kw.get('release_limit', False)}, symlog observations {kw.get('symlog_obs', False)})")
+          f"{kw.get('release_limit', False)}, symlog observations {kw.get('symlog_obs', False)}, "
+          f"widened layer {kw.get('widen_layer', False)})")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({k: {kk: vv for kk, vv in v.items() if not kk.startswith("per_episode")}

@@ -25,6 +25,7 @@ the action at zero features, so zero weights give that constant exactly).
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -158,6 +159,14 @@ def _read_json(path: Path) -> dict[str, Any]:
     return meta
 
 
+def observation_layout(env_id: str | None) -> str:
+    """The observation layout (``Policy.observation``) of a policy trained on
+    ``env_id``: ``"v3"`` (symlog) for ``CableRobot`` v3 and later, else ``"v1"``
+    (also when no env is recorded: policies from before v3)."""
+    version = re.search(r"-v(\d+)\b", str(env_id or ""))
+    return "v3" if version and int(version.group(1)) >= 3 else "v1"
+
+
 def load_dir(path: str | Path, name: str | None = None) -> Policy:
     """A policy directory (see the module docstring)."""
     path = Path(path)
@@ -182,8 +191,8 @@ def load_dir(path: str | Path, name: str | None = None) -> Policy:
             f"invalid value for parameter 'kind' in {path / POLICY_FILE}: {kind!r} "
             f"(expected constant, sb3 or linear)")
     p.meta = {**meta, **p.meta}
-    if kind != "constant":  # trained on v1 unless its env says v3
-        p.observation = "v3" if "-v3" in str(meta.get("env_id") or meta.get("env") or "") else "v1"
+    if kind != "constant":
+        p.observation = observation_layout(meta.get("env_id") or meta.get("env"))
     dt = meta.get("agent_dt", 0.02)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (0 < dt <= 100):
         raise InvalidParameterError(

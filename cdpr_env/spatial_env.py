@@ -34,12 +34,14 @@ def observation_names(m: int, action_mode: str = "gains") -> list[str]:
 def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                          w_chatter, termination_penalty, reset_noise_scale, plant_ranges,
                          reference_families, fast_term_floor=True,
-                         release_limit=False, symlog_obs=False) -> list[tuple[str, list[float]]]:
+                         release_limit=False, symlog_obs=False,
+                         widen_layer=False) -> list[tuple[str, list[float]]]:
     """The v1 arguments of a spatial env as the core's ``env.*`` settings."""
     from cdpr_env.env import v1_env_settings
 
     planar_only = {"release_limit": (release_limit, "the release limit (v2, v3)"),
-                   "symlog_obs": (symlog_obs, "the symlog observation (v3)")}
+                   "symlog_obs": (symlog_obs, "the symlog observation (v3)"),
+                   "widen_layer": (widen_layer, "the widened boundary layer (v4)")}
     for name, (v, what) in planar_only.items():
         if v is not False:
             raise InvalidParameterError(
@@ -231,6 +233,7 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         fast_term_floor: bool = True,
         release_limit: bool | str = False,
         symlog_obs: bool = False,
+        widen_layer: bool = False,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise InvalidParameterError(
@@ -246,7 +249,7 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
         env_settings = spatial_env_settings(
             certified, stiffness_range, w_tension, w_overload, t_max, w_vibration, w_chatter,
             termination_penalty, reset_noise_scale, plant_ranges, reference_families,
-            fast_term_floor, release_limit, symlog_obs)
+            fast_term_floor, release_limit, symlog_obs, widen_layer)
         self._core = _core.CoreSpatialEnv(**spatial_core_kwargs(
             self.robot, action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
             obs_noise, disturbance, settings, env_settings, controller, tension_method))

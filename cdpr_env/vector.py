@@ -252,6 +252,7 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
         fast_term_floor: bool = False,
         release_limit: bool | str = False,
         symlog_obs: bool = False,
+        widen_layer: bool = False,
     ):
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
@@ -266,7 +267,8 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
             _env_settings=v1_env_settings(certified, stiffness_range, w_tension, w_overload,
                                           t_max, w_vibration, w_chatter, termination_penalty,
                                           reset_noise_scale, plant_ranges, reference_families,
-                                          fast_term_floor, release_limit, symlog_obs),
+                                          fast_term_floor, release_limit, symlog_obs,
+                                          widen_layer),
             controller=controller,
         )
 
@@ -316,6 +318,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
         fast_term_floor: bool = True,
         release_limit: bool | str = False,
         symlog_obs: bool = False,
+        widen_layer: bool = False,
     ):
         from cdpr_env.robot import _spec, robot_description
         from cdpr_env.spatial_env import spatial_env_settings
@@ -331,7 +334,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
             _env_settings=spatial_env_settings(
                 certified, stiffness_range, w_tension, w_overload, t_max, w_vibration,
                 w_chatter, termination_penalty, reset_noise_scale, plant_ranges,
-                reference_families, fast_term_floor, release_limit, symlog_obs),
+                reference_families, fast_term_floor, release_limit, symlog_obs, widen_layer),
             controller=controller,
         )
 

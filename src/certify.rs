@@ -247,9 +247,43 @@ pub fn bound_axis(
     (k, rho_min, rho_max)
 }
 
+/// [`bound_axis`] with the boundary layer widened instead of the gain capped
+/// (`env.widen_layer`, v4): `k` and `rho_max` stay as asked, the slope cap
+/// `hi g0` goes to the controller ([`crate::control::adaptive_robust::widened_layer`]),
+/// and law (9) keeps the lower edge as in [`bound_axis`]. Returns
+/// `(k, rho_min, rho_max, slope_cap)`.
+pub fn widen_axis(
+    k: f64,
+    eps: f64,
+    g0: f64,
+    floor: f64,
+    rho_cap: f64,
+    (lo, hi): (f64, f64),
+) -> (f64, f64, f64, f64) {
+    let rho_min = floor.max(lo * g0 * eps - k).min(rho_cap);
+    (k, rho_min, rho_cap, hi * g0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn widening_keeps_what_capping_keeps_below_the_cap_and_lifts_the_force_above_it() {
+        let (g0, floor, cap, range) = (10.1, 1e-3, 5.0, (0.12, 1.19));
+        // The paper's phi gains: the cap does not bind on k, and both rules
+        // give law (9) the same lower edge.
+        let (k, lo_c, _) = bound_axis(1.0, 0.1, g0, floor, cap, range);
+        let (kw, lo_w, hi_w, slope) = widen_axis(1.0, 0.1, g0, floor, cap, range);
+        assert_eq!((k, lo_c), (kw, lo_w));
+        assert_eq!((hi_w, slope), (cap, 1.19 * g0));
+        // A narrow layer with a large k (the corner eps /4, k x4): capping
+        // leaves a force of at most hi g0 eps; widening keeps k and rho_max.
+        let (k, _, rho_max) = bound_axis(4.0, 0.025, g0, floor, cap, range);
+        assert!(k + rho_max <= 1.19 * g0 * 0.025 + 1e-12, "{k} {rho_max}");
+        let (kw, _, hi_w, _) = widen_axis(4.0, 0.025, g0, floor, cap, range);
+        assert_eq!((kw, hi_w), (4.0, cap));
+    }
 
     #[test]
     fn shipped_table_certifies_the_paper_gains_and_not_the_bad_corner() {

@@ -208,6 +208,11 @@ pub struct EnvConfig {
     /// not ring the cables' common mode into slack.
     #[serde(default)]
     pub release_limit: ReleaseLimit,
+    /// With `certified`: keep each axis' boundary-layer gain in the certified
+    /// range by widening the layer (v4, [`crate::certify::widen_axis`])
+    /// rather than by capping `k` and `rho` ([`crate::certify::bound_axis`]).
+    #[serde(default)]
+    pub widen_layer: bool,
 }
 
 /// Which bound sets the internal force's release rate (`env.release_limit`:
@@ -268,6 +273,7 @@ impl EnvConfig {
             reference_families: [true; 3],
             fast_term_floor: false,
             release_limit: ReleaseLimit::Off,
+            widen_layer: false,
         }
     }
 
@@ -303,6 +309,7 @@ impl EnvConfig {
         match name {
             "env.certified" => self.certified = flag(one()?)?,
             "env.fast_term_floor" => self.fast_term_floor = flag(one()?)?,
+            "env.widen_layer" => self.widen_layer = flag(one()?)?,
             "env.release_limit" => {
                 self.release_limit = match one()? {
                     0.0 => ReleaseLimit::Off,
@@ -574,9 +581,10 @@ impl EnvConfig {
 }
 
 /// Names accepted by [`EnvConfig::set`].
-pub const ENV_SETTING_NAMES: [&str; 18] = [
+pub const ENV_SETTING_NAMES: [&str; 19] = [
     "env.certified",
     "env.fast_term_floor",
+    "env.widen_layer",
     "env.release_limit",
     "env.stiffness_range",
     "env.w_tension",
@@ -1064,6 +1072,22 @@ impl CableEnv {
                     let n = &self.nominal;
                     for i in 0..3 {
                         let g_paper = (n.k[i] + n.rho0[i]) / n.eps[i];
+                        if self.cfg.widen_layer {
+                            (
+                                gains.k[i],
+                                gains.rho_min[i],
+                                gains.rho_max[i],
+                                gains.slope_cap[i],
+                            ) = crate::certify::widen_axis(
+                                gains.k[i],
+                                gains.eps[i],
+                                g_paper,
+                                n.rho_min[i],
+                                n.rho_max[i],
+                                range,
+                            );
+                            continue;
+                        }
                         (gains.k[i], gains.rho_min[i], gains.rho_max[i]) =
                             crate::certify::bound_axis(
                                 gains.k[i],

@@ -116,6 +116,12 @@ pub struct Gains {
     /// high stiffness and small `Kv`, and a fast release undershoots into slack.
     #[serde(default = "infinite")]
     pub release_rate: f64,
+    /// Largest boundary-layer gain `(k + rho) / eps` per axis: where `k + rho`
+    /// would exceed `slope_cap eps`, the layer widens to
+    /// `eps = (k + rho) / slope_cap` instead ([`crate::control::adaptive_robust::widened_layer`]);
+    /// `inf` (the paper's) leaves `eps` as it is.
+    #[serde(default = "infinite_pose")]
+    pub slope_cap: Pose,
     /// Robust PID gains of `composite_pid`.
     pub pid_kp: Pose,
     pub pid_ki: Pose,
@@ -142,6 +148,7 @@ impl Default for Gains {
             t_min: 5.0,
             floor_rate: [0.0; 2],
             release_rate: f64::INFINITY,
+            slope_cap: Pose::repeat(f64::INFINITY),
             // F is a drum-side force (N m): the equivalent mass is about 35 on x/y
             // and 0.8 on phi, so these put the PD poles near 8 rad/s with a slow
             // integrator (Ki/Kp = 0.5 1/s), without model feedforward (ref. 26).
@@ -259,6 +266,10 @@ pub const PARAMETER_NAMES: &[&str] = &[
 
 fn infinite() -> f64 {
     f64::INFINITY
+}
+
+fn infinite_pose() -> Pose {
+    Pose::repeat(f64::INFINITY)
 }
 
 /// The two rates `[c_v, c_w]` of `ctrl.floor_rate`, or a wrong-length error

@@ -117,6 +117,6 @@ def test_evaluate_runs_a_suite_in_v2(tmp_path):
         res = json.loads((tmp_path / f"v{v}" / "evaluation.json").read_text())
         assert res["env_version"] == v and f"CableRobot-v{v}" in out.stdout
     bad = subprocess.run([sys.executable, str(EVALUATE), "--suite", str(suite), "--policy",
-                          "paper", "--out", str(tmp_path / "x"), "--env-version", "4"],
+                          "paper", "--out", str(tmp_path / "x"), "--env-version", "9"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "env-version" in bad.stderr

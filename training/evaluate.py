@@ -2,7 +2,7 @@
 
     .venv/bin/python training/evaluate.py --suite training/suites/test.json \
         --policy paper --policy fixed_gains --policy controller:composite_ctc \
-        --policy controller:composite_pid --out results/evaluation [--env-version 1|2|3]
+        --policy controller:composite_pid --out results/evaluation [--env-version 1|2|3|4]
 
 ``--policy``: ``paper`` (the zero action: Table 1's gains), ``controller:NAME``
 (one of the core's controllers with its own fixed gains, zero residual), or a
@@ -34,9 +34,10 @@ def main(argv=None) -> int:
     p.add_argument("--trace", default=None,
                    help="episode whose gains over time go into rollout.png (default: the suite's first)")
     p.add_argument("--threads", type=int, default=0, help="worker threads (0: all cores)")
-    p.add_argument("--env-version", type=int, choices=[1, 2, 3], default=1,
-                   help="CableRobot-v1, v2 (v1 with the internal force's release rate-limited) "
-                        "or v3 (v3's release rate and symlog observations)")
+    p.add_argument("--env-version", type=int, choices=sorted(VERSION_KWARGS), default=1,
+                   help="CableRobot-v1, v2 (v1 with the internal force's release rate-limited), "
+                        "v3 (v2's release rate and symlog observations) or v4 (v3 with the "
+                        "widened boundary layer)")
     a = p.parse_args(argv)
     env_kwargs = dict(VERSION_KWARGS[a.env_version])
     try:

@@ -34,12 +34,13 @@ from tune_fixed import TERMINATION_COST, revision  # noqa: E402
 
 from cdpr_env import evaluation, policies  # noqa: E402
 from cdpr_env.env import (ENV_ID_V1, ENV_ID_V1_RESIDUAL, ENV_ID_V3, ENV_ID_V3_RESIDUAL,  # noqa: E402
-                          VERSION_KWARGS)
+                          ENV_ID_V4, ENV_ID_V4_RESIDUAL, VERSION_KWARGS)
 from cdpr_env.io import write_json  # noqa: E402
 
-#: Env IDs per version and action mode (v2 shares v1's observations; train on v1 or v3).
+#: Env IDs per version and action mode (v2 shares v1's observations; train on v1, v3 or v4).
 ENV_IDS = {1: {"gains": ENV_ID_V1, "residual": ENV_ID_V1_RESIDUAL},
-           3: {"gains": ENV_ID_V3, "residual": ENV_ID_V3_RESIDUAL}}
+           3: {"gains": ENV_ID_V3, "residual": ENV_ID_V3_RESIDUAL},
+           4: {"gains": ENV_ID_V4, "residual": ENV_ID_V4_RESIDUAL}}
 #: Training seeds: sub-env i of seed k starts from seed 1000 k + i (below every suite's).
 SEED_STRIDE = 1000
 
@@ -98,7 +99,8 @@ def main(argv=None) -> int:
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     p.add_argument("--action-mode", choices=("gains", "residual"), default="gains")
     p.add_argument("--env-version", type=int, choices=tuple(ENV_IDS), default=1,
-                   help="CableRobot-v1, or v3 (v2's release limit, symlog observations)")
+                   help="CableRobot-v1, v3 (v2's release limit, symlog observations) or v4 (v3 "
+                        "with the widened boundary layer)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=float, default=None, help="override n_timesteps")
     p.add_argument("--n-envs", type=int, default=None, help="override n_envs")
@@ -129,7 +131,8 @@ def main(argv=None) -> int:
         offset = np.asarray(base.meta["action"], np.float32)
     env_id = ENV_IDS[a.env_version][a.action_mode]
     version_kwargs = dict(VERSION_KWARGS[a.env_version])
-    name = a.name or f"{a.algo}_{a.action_mode}{'_v3' if a.env_version == 3 else ''}_seed{a.seed}"
+    suffix = f"_v{a.env_version}" if a.env_version > 1 else ""
+    name = a.name or f"{a.algo}_{a.action_mode}{suffix}_seed{a.seed}"
     config = a.config or HERE / "hyperparams" / f"{a.algo}.yml"
     hp = load_hyperparams(config, env_id)
     n_envs = int(a.n_envs or hp.pop("n_envs", 1))

@@ -28,7 +28,10 @@ the mean with the lowest validation cost (the start included, as generation
 0) is shipped to ``training/policies/es_gains_seed<k>/``.
 ``--constant-only`` tunes ``center`` alone (no features) by the same
 procedure and budget and ships a constant policy (``es_constant_seed<k>``):
-the fixed-gain baseline on the same footing.
+the fixed-gain baseline on the same footing. ``--env-version 4`` (or 2, 3)
+tunes on that version of the env (``es_constant_v4_seed<k>``); the linear
+schedule's features read v1's observations, so a later version needs
+``--constant-only``.
 """
 from __future__ import annotations
 
@@ -46,6 +49,7 @@ sys.path.insert(0, str(HERE))
 from tune_fixed import TERMINATION_COST, revision, training_episodes  # noqa: E402
 
 from cdpr_env import evaluation, policies  # noqa: E402
+from cdpr_env.env import VERSION_KWARGS  # noqa: E402
 from cdpr_env.io import write_json  # noqa: E402
 
 SEED_BASE, SEED_STRIDE = 1_000_000, 100_000
@@ -57,8 +61,9 @@ NF = len(policies.SCHEDULE_FEATURES)
 DEFAULT_FEATURES = (0, 1, 2, 3, 5, 7, 8, 9)
 
 
-def cost(policy, episodes, threads: int) -> tuple[float, dict]:
-    s = evaluation.summarise(evaluation.run_policy(policy, episodes, num_threads=threads))["all"]
+def cost(policy, episodes, threads: int, env_kwargs=None) -> tuple[float, dict]:
+    s = evaluation.summarise(evaluation.run_policy(policy, episodes, num_threads=threads,
+                                                   env_kwargs=env_kwargs))["all"]
     return s["tracking_cost"] + TERMINATION_COST * s["terminated"] / s["episodes"], s
 
 
@@ -94,6 +99,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--run-dir", type=Path, default=None)
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--env-version", type=int, choices=sorted(VERSION_KWARGS), default=1,
+                   help="CableRobot-vN to tune on (after v1: --constant-only)")
     a = p.parse_args(argv)
     for name in ("generations", "popsize", "episodes", "eval_every"):
         if getattr(a, name) < 1:
@@ -115,11 +122,17 @@ def main(argv=None) -> int:
         print(f"error: invalid value for parameter '--features': {a.features!r} "
               f"(comma-separated indices in 0 .. {NF - 1}, or 'all')", file=sys.stderr)
         return 2
+    if a.env_version > 1 and not a.constant_only:
+        print("error: invalid value for parameter '--env-version': a linear schedule reads v1's "
+              "observations; use --constant-only for a later version", file=sys.stderr)
+        return 2
     if a.constant_only:
         features = ()
+    env_kwargs = dict(VERSION_KWARGS[a.env_version])
     from cmaes import CMA
 
-    tag = f"es_{'constant' if a.constant_only else 'gains'}_seed{a.seed}"
+    suffix = f"_v{a.env_version}" if a.env_version > 1 else ""
+    tag = f"es_{'constant' if a.constant_only else 'gains'}{suffix}_seed{a.seed}"
     out = a.out or HERE / "policies" / tag
     run_dir = a.run_dir or HERE / "runs" / tag
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -135,7 +148,7 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     learn_s, periods = 0.0, 0
-    best_val, _ = cost(start, validation, a.threads)
+    best_val, _ = cost(start, validation, a.threads, env_kwargs)
     best = (0, *decode(np.zeros(dim), z0, features))
     rows = [{"generation": 0, "episodes_seen": 0, "train_ratio": 1.0, "validation_cost": best_val}]
     print(f"generation 0 (start {a.start}): validation cost {best_val:.4f}", flush=True)
@@ -143,12 +156,12 @@ def main(argv=None) -> int:
         t1 = time.perf_counter()
         eps = training_episodes(a.episodes, SEED_BASE + SEED_STRIDE * a.seed + a.episodes * (g - 1),
                                 a.episode_seconds)
-        ref, _ = cost(start, eps, a.threads)
+        ref, _ = cost(start, eps, a.threads, env_kwargs)
         told = []
         for _ in range(opt.population_size):
             x = opt.ask()
             v, _ = cost(to_policy("candidate", *decode(x, z0, features), a.constant_only),
-                        eps, a.threads)
+                        eps, a.threads, env_kwargs)
             told.append((x, v / ref))
         opt.tell(told)
         learn_s += time.perf_counter() - t1
@@ -158,7 +171,8 @@ def main(argv=None) -> int:
                "validation_cost": ""}
         if g % a.eval_every == 0 or g == a.generations:
             center, w = decode(opt.mean, z0, features)
-            v, _ = cost(to_policy("mean", center, w, a.constant_only), validation, a.threads)
+            v, _ = cost(to_policy("mean", center, w, a.constant_only), validation, a.threads,
+                        env_kwargs)
             row["validation_cost"] = v
             if v < best_val:
                 best_val, best = v, (g, center, w)
@@ -188,7 +202,7 @@ def main(argv=None) -> int:
                      "episodes_simulated": (opt.population_size + 1) * a.episodes * a.generations,
                      "generations": a.generations, "popsize": a.popsize,
                      "episodes_per_generation": a.episodes, "sigma": a.sigma},
-        "env": "cdpr_env/CableRobot-v1 (defaults)", "revision": revision(),
+        "env": f"cdpr_env/CableRobot-v{a.env_version} (defaults)", "revision": revision(),
         "command": "training/train_es.py " + " ".join(argv if argv is not None else sys.argv[1:]),
     })
     (out / "validation.csv").write_text((run_dir / "validation.csv").read_text())

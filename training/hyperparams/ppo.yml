@@ -39,3 +39,6 @@ cdpr_env/CableRobotResidual-v1: &residual
 # v3 (v2's release limit, symlog observations): the same hyperparameters.
 cdpr_env/CableRobot-v3: *gains
 cdpr_env/CableRobotResidual-v3: *residual
+# v4 (v3 with the widened boundary layer): the same hyperparameters.
+cdpr_env/CableRobot-v4: *gains
+cdpr_env/CableRobotResidual-v4: *residual
