@@ -247,21 +247,28 @@ pub fn bound_axis(
     (k, rho_min, rho_max)
 }
 
-/// [`bound_axis`] with the boundary layer widened instead of the gain capped
-/// (`env.widen_layer`, v4): `k` and `rho_max` stay as asked, the slope cap
-/// `hi g0` goes to the controller ([`crate::control::adaptive_robust::widened_layer`]),
-/// and law (9) keeps the lower edge as in [`bound_axis`]. Returns
-/// `(k, rho_min, rho_max, slope_cap)`.
-pub fn widen_axis(
+/// One axis of the certified mapping under either rule: [`bound_axis`]
+/// (`widen: false`, v1-v3) or, with `widen` (`env.widen_layer`, v4), the
+/// boundary layer widened instead of the gain capped: `k` and `rho_max`
+/// stay as asked, the slope cap `hi g0` goes to the controller
+/// ([`crate::control::adaptive_robust::widened_layer`]), and law (9) keeps
+/// the lower edge of [`bound_axis`]. Returns `(k, rho_min, rho_max,
+/// slope_cap)`, the cap infinite without `widen`.
+pub fn certified_axis(
+    widen: bool,
     k: f64,
     eps: f64,
     g0: f64,
-    floor: f64,
-    rho_cap: f64,
+    (floor, rho_cap): (f64, f64),
     (lo, hi): (f64, f64),
 ) -> (f64, f64, f64, f64) {
-    let rho_min = floor.max(lo * g0 * eps - k).min(rho_cap);
-    (k, rho_min, rho_cap, hi * g0)
+    if widen {
+        let rho_min = floor.max(lo * g0 * eps - k).min(rho_cap);
+        (k, rho_min, rho_cap, hi * g0)
+    } else {
+        let (k, rho_min, rho_max) = bound_axis(k, eps, g0, floor, rho_cap, (lo, hi));
+        (k, rho_min, rho_max, f64::INFINITY)
+    }
 }
 
 #[cfg(test)]
@@ -273,15 +280,17 @@ mod tests {
         let (g0, floor, cap, range) = (10.1, 1e-3, 5.0, (0.12, 1.19));
         // The paper's phi gains: the cap does not bind on k, and both rules
         // give law (9) the same lower edge.
-        let (k, lo_c, _) = bound_axis(1.0, 0.1, g0, floor, cap, range);
-        let (kw, lo_w, hi_w, slope) = widen_axis(1.0, 0.1, g0, floor, cap, range);
+        let (k, lo_c, hi_c, inf) = certified_axis(false, 1.0, 0.1, g0, (floor, cap), range);
+        assert_eq!((k, lo_c, hi_c), bound_axis(1.0, 0.1, g0, floor, cap, range));
+        assert_eq!(inf, f64::INFINITY);
+        let (kw, lo_w, hi_w, slope) = certified_axis(true, 1.0, 0.1, g0, (floor, cap), range);
         assert_eq!((k, lo_c), (kw, lo_w));
         assert_eq!((hi_w, slope), (cap, 1.19 * g0));
         // A narrow layer with a large k (the corner eps /4, k x4): capping
         // leaves a force of at most hi g0 eps; widening keeps k and rho_max.
         let (k, _, rho_max) = bound_axis(4.0, 0.025, g0, floor, cap, range);
         assert!(k + rho_max <= 1.19 * g0 * 0.025 + 1e-12, "{k} {rho_max}");
-        let (kw, _, hi_w, _) = widen_axis(4.0, 0.025, g0, floor, cap, range);
+        let (kw, _, hi_w, _) = certified_axis(true, 4.0, 0.025, g0, (floor, cap), range);
         assert_eq!((kw, hi_w), (4.0, cap));
     }
 

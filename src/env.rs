@@ -209,7 +209,7 @@ pub struct EnvConfig {
     #[serde(default)]
     pub release_limit: ReleaseLimit,
     /// With `certified`: keep each axis' boundary-layer gain in the certified
-    /// range by widening the layer (v4, [`crate::certify::widen_axis`])
+    /// range by widening the layer (v4, [`crate::certify::certified_axis`])
     /// rather than by capping `k` and `rho` ([`crate::certify::bound_axis`]).
     #[serde(default)]
     pub widen_layer: bool,
@@ -1020,6 +1020,29 @@ impl CableEnv {
         Ok(())
     }
 
+    /// Keep each axis' boundary-layer gain `(k + rho) / eps` inside the
+    /// certified multipliers `range` of the paper's: cap `k` and bound the
+    /// adaptation, or (v4) widen the layer ([`crate::certify::certified_axis`]).
+    fn bound_layer(&self, gains: &mut Gains, range: (f64, f64)) {
+        let n = &self.nominal;
+        for i in 0..3 {
+            let g_paper = (n.k[i] + n.rho0[i]) / n.eps[i];
+            (
+                gains.k[i],
+                gains.rho_min[i],
+                gains.rho_max[i],
+                gains.slope_cap[i],
+            ) = crate::certify::certified_axis(
+                self.cfg.widen_layer,
+                gains.k[i],
+                gains.eps[i],
+                g_paper,
+                (n.rho_min[i], n.rho_max[i]),
+                range,
+            );
+        }
+    }
+
     fn apply_action(&mut self, a: &[f64]) -> f64 {
         let mut gains = self.nominal;
         let mut chatter = 0.0;
@@ -1067,37 +1090,7 @@ impl CableEnv {
                     gains.kv[i] = gains.kv[i].max(1.05 * im[i]);
                 }
                 if let Some(range) = interval {
-                    // Keep the boundary-layer gain (k + rho) / eps inside the
-                    // certified range: cap k, then bound the adaptation.
-                    let n = &self.nominal;
-                    for i in 0..3 {
-                        let g_paper = (n.k[i] + n.rho0[i]) / n.eps[i];
-                        if self.cfg.widen_layer {
-                            (
-                                gains.k[i],
-                                gains.rho_min[i],
-                                gains.rho_max[i],
-                                gains.slope_cap[i],
-                            ) = crate::certify::widen_axis(
-                                gains.k[i],
-                                gains.eps[i],
-                                g_paper,
-                                n.rho_min[i],
-                                n.rho_max[i],
-                                range,
-                            );
-                            continue;
-                        }
-                        (gains.k[i], gains.rho_min[i], gains.rho_max[i]) =
-                            crate::certify::bound_axis(
-                                gains.k[i],
-                                gains.eps[i],
-                                g_paper,
-                                n.rho_min[i],
-                                n.rho_max[i],
-                                range,
-                            );
-                    }
+                    self.bound_layer(&mut gains, range);
                 }
             }
             ActionMode::Residual => {

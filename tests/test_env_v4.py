@@ -92,3 +92,25 @@ def test_falsification_quick_suite_on_v4_terminates_nothing():
                          capture_output=True, text=True, timeout=300)
     assert "symlog observations True, widened layer True" in out.stdout, out.stderr
     assert "total terminated: 0 " in out.stdout, out.stdout
+
+
+def test_train_es_tunes_a_constant_on_v4_and_refuses_a_linear_schedule_there(tmp_path):
+    import json
+    from pathlib import Path
+
+    train_es = Path(__file__).resolve().parents[1] / "training" / "train_es.py"
+    suite = tmp_path / "suite.json"
+    suite.write_text(json.dumps({"episodes": [{"name": "e", "group": "g", "seed": 5_000_002,
+                                               "episode_seconds": 1.0}]}))
+    common = ["--generations", "1", "--popsize", "2", "--episodes", "1", "--episode-seconds", "1",
+              "--eval-every", "1", "--validation", str(suite), "--env-version", "4",
+              "--run-dir", str(tmp_path / "run")]
+    bad = subprocess.run([sys.executable, str(train_es), *common, "--out", str(tmp_path / "lin")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "'--env-version'" in bad.stderr and bad.stderr.count("\n") == 1
+    assert not (tmp_path / "lin").exists()
+    ok = subprocess.run([sys.executable, str(train_es), *common, "--constant-only",
+                         "--out", str(tmp_path / "c4")], capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    meta = json.loads((tmp_path / "c4" / "policy.json").read_text())
+    assert meta["kind"] == "constant" and meta["env"] == "cdpr_env/CableRobot-v4 (defaults)"
