@@ -247,7 +247,8 @@ def save_sb3(path: str | Path, model, algo: str, action_mode: str, vecnormalize=
 
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    model.save(path / "model.zip")
+    # The TensorBoard folder is this machine's path, not the policy's: leave it out.
+    model.save(path / "model.zip", exclude=["tensorboard_log"])
     norm_file = None
     if vecnormalize is not None and vecnormalize.norm_obs:
         rms = vecnormalize.obs_rms

@@ -41,4 +41,4 @@ def test_a_two_span_schedule_switches_gains_at_half_time():
 def test_bad_segments_is_refused():
     out = subprocess.run([sys.executable, str(TRAINING / "headroom.py"), "--segments", "-1"],
                          capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2 and "segments" in out.stderr
+    assert out.returncode == 2 and "'--segments'" in out.stderr and out.stderr.count("\n") == 1

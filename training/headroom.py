@@ -116,7 +116,9 @@ def main(argv=None) -> int:
     p.add_argument("--skip-families", action="store_true")
     a = p.parse_args(argv)
     if a.segments < 0:
-        p.error(f"invalid value for parameter 'segments': {a.segments} (expected >= 0)")
+        print(f"error: invalid value for parameter '--segments': {a.segments} (expected >= 0)",
+              file=sys.stderr)
+        return 2
     base = policies.resolve(a.constant, HERE / "policies")
     start = np.array(base.meta["action"])
     t0 = time.perf_counter()
