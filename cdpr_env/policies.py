@@ -90,6 +90,13 @@ SCHEDULE_FEATURES = (
 _CENTER_MAX = 0.999
 
 
+def unsquash(obs: np.ndarray) -> np.ndarray:
+    """The scaled entries behind v1's observation: the env squashes each by
+    ``10 tanh(x / 10)``; float64, the bound itself mapped just inside."""
+    return 10.0 * np.arctanh(np.clip(np.asarray(obs, dtype=np.float64) / 10.0,
+                                     -0.9999999, 0.9999999))
+
+
 def schedule_features(obs: np.ndarray) -> np.ndarray:
     """``(n, 15)`` features (:data:`SCHEDULE_FEATURES`) of ``(n, 33)`` planar
     CableRobot-v1 gains-mode observations."""
@@ -98,8 +105,7 @@ def schedule_features(obs: np.ndarray) -> np.ndarray:
         raise InvalidParameterError(
             f"invalid value for parameter 'obs': a linear schedule needs (n, 33) gains-mode "
             f"observations, got shape {obs.shape}")
-    # The env squashes every entry by 10 tanh(x / 10); undo it.
-    o = 10.0 * np.arctanh(np.clip(obs / 10.0, -0.9999999, 0.9999999))
+    o = unsquash(obs)
     f = np.empty((len(o), len(SCHEDULE_FEATURES)))
     f[:, 0] = np.hypot(o[:, 23], o[:, 24]) / 0.2
     f[:, 1] = np.abs(o[:, 25]) / 0.2

@@ -9,6 +9,7 @@ import pytest
 
 import cdpr_env
 from cdpr_env.env import CableRobotEnvV1
+from conftest import quick_falsify
 
 
 EVALUATE = Path(__file__).resolve().parents[1] / "training" / "evaluate.py"
@@ -96,10 +97,7 @@ def test_v1_counterexample_holds_under_v2():
 
 
 def test_falsification_quick_suite_on_v2_terminates_nothing():
-    out = subprocess.run([sys.executable, "-m", "cdpr_env.falsify", "--quick", "--release-limit", "on"],
-                         capture_output=True, text=True, timeout=300)
-    assert "release limit True" in out.stdout, out.stderr
-    assert "total terminated: 0 " in out.stdout, out.stdout
+    assert "release limit True" in quick_falsify("--release-limit", "on")
 
 
 def test_evaluate_runs_a_suite_in_v2(tmp_path):

@@ -10,6 +10,7 @@ import pytest
 
 import cdpr_env
 from cdpr_env.env import CableRobotEnv, CableRobotEnvV1
+from conftest import quick_falsify
 
 EVALUATE = Path(__file__).resolve().parents[1] / "training" / "evaluate.py"
 V1, V2, V3 = (f"cdpr_env/CableRobot-v{v}" for v in (1, 2, 3))
@@ -102,13 +103,11 @@ def test_v2_counterexample_holds_under_the_peak_rate():
 
 
 def test_falsification_quick_suite_on_v3_terminates_nothing_and_nothing_saturates():
-    out = subprocess.run([sys.executable, "-m", "cdpr_env.falsify", "--quick", "--env-version", "3"],
-                         capture_output=True, text=True, timeout=300)
-    assert "release limit True, symlog observations True" in out.stdout, out.stderr
-    assert "total terminated: 0 " in out.stdout, out.stdout
-    rows = [line.split() for line in out.stdout.splitlines() if line.split()[:1]
+    stdout = quick_falsify("--env-version", "3")
+    assert "release limit True, symlog observations True" in stdout
+    rows = [line.split() for line in stdout.splitlines() if line.split()[:1]
             and line.split()[0] in ("corners", "random", "adversary", "zero_plants")]
-    assert len(rows) == 4, out.stdout
+    assert len(rows) == 4, stdout
     for row in rows:  # saturated, beyond v0's clip level
         assert float(row[6].rstrip("%")) < 1.0, row
 

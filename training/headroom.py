@@ -67,7 +67,7 @@ def schedules(actions: np.ndarray) -> policies.Policy:
     n, segs = actions.shape[:2]
 
     def act(obs: np.ndarray) -> np.ndarray:
-        phase = 10.0 * np.arctanh(np.clip(obs[:, PHASE].astype(np.float64) / 10.0, -0.999, 0.999))
+        phase = policies.unsquash(obs[:, PHASE])
         seg = np.clip(np.floor(phase * segs + 1e-6).astype(int), 0, segs - 1)
         return actions[np.arange(n), seg]
 
