@@ -111,7 +111,9 @@ def to_mjcf(robot: str | os.PathLike = "ipanema2", timestep: float = DEFAULT_TIM
     half = np.maximum(np.abs(attach).max(axis=0), 0.02)
     if not spatial:
         half[2] = 0.02
-    out.append(f'    <body name="platform" pos="{_v(home)}">')
+    # A planar platform's slide joints measure from the body's position: it
+    # sits at the origin so that qpos is the pose, as a free joint's is.
+    out.append(f'    <body name="platform" pos="{_v(home if spatial else np.zeros(3))}">')
     if spatial:
         out.append('      <freejoint name="platform"/>')
     else:

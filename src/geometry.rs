@@ -3,9 +3,10 @@
 //! Frames: world frame with `y` up (gravity along `-y`); the pose
 //! `x = [x, y, phi]` is the platform's centre of mass in metres and its angle in
 //! radians. Cable `i` runs from the fixed anchor `A_i` to the platform point
-//! `B_i = p + R(phi) b_i`. A spatial 6-DOF/8-cable robot would add a sibling of
-//! [`Geometry`] with its own pose and Jacobian types; the dynamics, controllers and
-//! integrator are written against the `Pose`/`Cables`/`Jacobian` aliases.
+//! `B_i = p + R(phi) b_i`. This is the planar core's (the paper's robot, which
+//! the planar controllers, simulation and env run on); [`crate::plant`] is the
+//! same model written over any [`crate::platform::Platform`] and cable count,
+//! and a test there checks its planar instance against this one.
 
 use nalgebra::{Matrix3, Matrix4x3, Vector2, Vector3, Vector4};
 

@@ -18,6 +18,8 @@ pub mod geometry;
 pub mod integrate;
 pub mod open_loop;
 pub mod params;
+pub mod plant;
+pub mod platform;
 pub mod rng;
 pub mod robot_file;
 pub mod sim;

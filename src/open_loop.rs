@@ -5,18 +5,11 @@
 
 use nalgebra::SVector;
 
-use crate::dynamics::Plant;
 use crate::error::{CdprError, Result};
-use crate::geometry::{Cables, Pose};
-use crate::integrate;
-use crate::robot_file::{Kind, RobotFile};
-use crate::sim::{initial_state, AUTO_H_OMEGA, MAX_RECORDED_PERIODS, MAX_SUBSTEPS};
-use crate::spatial::{self, Quat, SpatialPlant, SpatialState};
-
-/// Pose columns of a planar robot.
-pub const PLANAR_POSE: [&str; 3] = ["x", "y", "phi"];
-/// Pose columns of a spatial robot: position and orientation quaternion.
-pub const SPATIAL_POSE: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+use crate::plant::{self, Plant, State};
+use crate::platform::Platform;
+use crate::robot_file::RobotFile;
+use crate::sim::{AUTO_H_OMEGA, MAX_RECORDED_PERIODS, MAX_SUBSTEPS};
 
 /// One sample per control period, from `t = 0` (the initial state) to the end.
 #[derive(Debug, Clone, Default)]
@@ -108,16 +101,7 @@ pub(crate) fn substeps(fixed: Option<usize>, omega: f64, control_dt: f64) -> Res
 /// (`h omega_max <= 0.5`, as the planar core does).
 pub fn run(file: &RobotFile, torques: &[f64], control_dt: f64, dt: f64) -> Result<OpenLoopRun> {
     let (rows, fixed) = check(file, torques, control_dt, dt)?;
-    match (file.kind, file.cables()) {
-        (Kind::Spatial, _) => {
-            crate::with_spatial_cables!(file, run_spatial(file, torques, rows, control_dt, fixed))
-        }
-        (Kind::Planar, 4) => run_planar(file, torques, rows, control_dt, fixed),
-        (k, m) => Err(CdprError::invalid(
-            &file.source,
-            format!("open-loop runs of {k:?} robots with {m} cables are not supported yet"),
-        )),
-    }
+    crate::with_robot!(file, run_robot(file, torques, rows, control_dt, fixed))
 }
 
 fn reserve(v: &mut Vec<f64>, n: usize) -> Result<()> {
@@ -125,38 +109,36 @@ fn reserve(v: &mut Vec<f64>, n: usize) -> Result<()> {
         .map_err(|_| CdprError::invalid("torques", "not enough memory to record the run"))
 }
 
-fn run_spatial<const M: usize>(
+fn run_robot<P: Platform<N>, const N: usize, const M: usize>(
     file: &RobotFile,
     torques: &[f64],
     rows: usize,
     control_dt: f64,
     fixed: Option<usize>,
 ) -> Result<OpenLoopRun> {
-    let (truth, _) = file.spatial::<M>()?;
-    let plant = SpatialPlant::new(truth)?;
-    let id = Quat::new(1.0, 0.0, 0.0, 0.0);
-    let (mut s, hold) = plant.equilibrium(&truth.home, &id, file.t_min)?;
+    let (truth, _) = file.robots::<P, N, M>()?;
+    let plant = Plant::new(truth)?;
+    let (mut s, hold) = plant.equilibrium(&P::pose_at(&truth.home), file.pretension())?;
     let n = substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
     let h = control_dt / n as f64;
     let mut out = OpenLoopRun {
-        pose_names: &SPATIAL_POSE,
+        pose_names: P::POSE_NAMES,
         cables: M,
         holding: hold.as_slice().to_vec(),
         substeps: n,
         ..Default::default()
     };
     for (v, w) in [
-        (&mut out.pose, 7),
+        (&mut out.pose, P::POSE_NAMES.len()),
         (&mut out.q, M),
         (&mut out.tension, M),
         (&mut out.t, 1),
     ] {
         reserve(v, (rows + 1) * w)?;
     }
-    let record = |out: &mut OpenLoopRun, t: f64, s: &SpatialState<M>| {
+    let record = |out: &mut OpenLoopRun, t: f64, s: &State<P, N, M>| {
         out.t.push(t);
-        out.pose.extend_from_slice(s.p.as_slice());
-        out.pose.extend_from_slice(s.quat.as_slice());
+        P::extend_coords(&s.pose, &mut out.pose);
         out.q.extend_from_slice(s.q.as_slice());
         out.tension.extend_from_slice(plant.tensions(s).as_slice());
     };
@@ -164,70 +146,9 @@ fn run_spatial<const M: usize>(
     for (k, row) in torques.chunks_exact(M).enumerate() {
         let u = SVector::<f64, M>::from_column_slice(row);
         for _ in 0..n {
-            s = spatial::rk4_step(&plant, &s, &u, h);
+            s = plant::rk4_step(&plant, &s, &u, h);
         }
         let reason = plant.divergence(&s);
-        if reason.is_some() {
-            out.diverged = reason;
-            break;
-        }
-        record(&mut out, (k + 1) as f64 * control_dt, &s);
-    }
-    Ok(out)
-}
-
-fn run_planar(
-    file: &RobotFile,
-    torques: &[f64],
-    rows: usize,
-    control_dt: f64,
-    fixed: Option<usize>,
-) -> Result<OpenLoopRun> {
-    let c = file.planar_config(file.truth.stiffness[0])?;
-    let plant = Plant::new(c.plant, c.cable, c.extras);
-    let (mut s, hold) = initial_state(&plant, c.init_min_tension)?;
-    let n = substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
-    let h = control_dt / n as f64;
-    let mut out = OpenLoopRun {
-        pose_names: &PLANAR_POSE,
-        cables: 4,
-        holding: hold.as_slice().to_vec(),
-        substeps: n,
-        ..Default::default()
-    };
-    for (v, w) in [
-        (&mut out.pose, 3),
-        (&mut out.q, 4),
-        (&mut out.tension, 4),
-        (&mut out.t, 1),
-    ] {
-        reserve(v, (rows + 1) * w)?;
-    }
-    let (x0, x1, y0, y1) = c.plant.geometry.anchor_box();
-    let record = |out: &mut OpenLoopRun, t: f64, s: &crate::dynamics::State| {
-        out.t.push(t);
-        out.pose.extend_from_slice(s.x.as_slice());
-        out.q.extend_from_slice(s.q.as_slice());
-        out.tension.extend_from_slice(plant.tensions(s).as_slice());
-    };
-    record(&mut out, 0.0, &s);
-    let mut t = 0.0;
-    for (k, row) in torques.chunks_exact(4).enumerate() {
-        let u = Cables::from_column_slice(row);
-        for j in 0..n {
-            s = integrate::rk4_step(&plant, t, &s, &u, h);
-            t = k as f64 * control_dt + (j + 1) as f64 * h;
-        }
-        let x: Pose = s.x;
-        let reason = if !s.is_finite() {
-            Some("non_finite")
-        } else if x[0] < x0 || x[0] > x1 || x[1] < y0 || x[1] > y1 {
-            Some("left_workspace")
-        } else if x[2].abs() > std::f64::consts::FRAC_PI_2 {
-            Some("rotation_beyond_pi_over_2")
-        } else {
-            None
-        };
         if reason.is_some() {
             out.diverged = reason;
             break;

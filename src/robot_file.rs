@@ -7,12 +7,14 @@
 //! wrong. The description holds runtime sizes; [`RobotFile::spatial`] and
 //! [`RobotFile::planar_config`] turn it into the concrete models.
 
-use nalgebra::{Matrix3, SVector, Vector3};
+use nalgebra::{Matrix3, SVector};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CdprError, Result};
 use crate::params::SimConfig;
-use crate::spatial::{Quat, SpatialPlant, SpatialRobot};
+use crate::plant::{Plant, Robot};
+use crate::platform::{Platform, Spatial};
+use crate::spatial::SpatialRobot;
 
 /// The shipped robots, by name.
 pub const SHIPPED: [(&str, &str); 2] = [
@@ -83,6 +85,8 @@ struct RawHome {
 struct RawLimits {
     t_min: f64,
     t_max: f64,
+    #[serde(default)]
+    pretension: Option<f64>,
 }
 
 /// Ranges an environment draws a randomised true plant from (`[lo, hi]` each).
@@ -244,6 +248,8 @@ pub struct RobotFile {
     pub home: Vec<f64>,
     pub t_min: f64,
     pub t_max: f64,
+    /// The lowest tension of the state runs start from (N); `None`: `t_min`.
+    pub pretension: Option<f64>,
     pub nominal: Body,
     pub truth: Body,
     /// Ranges of a randomised true plant.
@@ -455,6 +461,17 @@ impl RobotFile {
                 ),
             ));
         }
+        if let Some(p) = raw.limits.pretension {
+            if !(p > 0.0 && p.is_finite() && p < raw.limits.t_max) {
+                return Err(CdprError::invalid(
+                    &field("limits.pretension"),
+                    format!(
+                        "must be a finite number > 0 and below t_max = {:?}, got {p:?}",
+                        raw.limits.t_max
+                    ),
+                ));
+            }
+        }
         let mut randomize = Randomize::around(&nominal, &truth);
         if let Some(r) = &raw.randomize {
             for (slot, given) in [
@@ -532,6 +549,7 @@ impl RobotFile {
             home: raw.home.position,
             t_min: raw.limits.t_min,
             t_max: raw.limits.t_max,
+            pretension: raw.limits.pretension,
             nominal,
             truth,
         };
@@ -542,26 +560,20 @@ impl RobotFile {
     /// The home pose must be held, on both models, by tensions in
     /// `[t_min, t_max]` (wrench closure with room for gravity).
     fn check_home(&self) -> Result<()> {
-        match self.kind {
-            Kind::Spatial => {
-                for (sec, b) in [("true", &self.truth), ("nominal", &self.nominal)] {
-                    crate::with_spatial_cables!(self, check_home_m(self, b)).map_err(
-                        |e| match e {
-                            CdprError::InvalidParameter { .. } => e,
-                            e => CdprError::SingularGeometry {
-                                name: format!("{}: {sec}", self.source),
-                                detail: format!("home pose {:?}: {e}", self.home),
-                            },
-                        },
-                    )?;
-                }
-                Ok(())
-            }
-            Kind::Planar => {
-                self.planar_config(self.truth.stiffness[0])?;
-                Ok(())
-            }
+        if (self.kind, self.cables()) == (Kind::Planar, 4) {
+            // The planar core's own checks, for the robot it runs.
+            self.planar_config(self.truth.stiffness[0])?;
         }
+        for (sec, b) in [("true", &self.truth), ("nominal", &self.nominal)] {
+            crate::with_robot!(self, check_home_robot(self, b)).map_err(|e| match e {
+                CdprError::InvalidParameter { .. } => e,
+                e => CdprError::SingularGeometry {
+                    name: format!("{}: {sec}", self.source),
+                    detail: format!("home pose {:?}: {e}", self.home),
+                },
+            })?;
+        }
+        Ok(())
     }
 
     /// Set one robot setting by name on a spatial robot: `plant.*` (the true
@@ -684,38 +696,41 @@ impl RobotFile {
         self.check_home()
     }
 
-    /// The true and nominal spatial robots with `M` cables.
-    pub fn spatial<const M: usize>(&self) -> Result<(SpatialRobot<M>, SpatialRobot<M>)> {
-        if self.kind != Kind::Spatial || self.cables() != M {
+    /// The true and nominal robots on platform `P` with `M` cables.
+    pub fn robots<P: Platform<N>, const N: usize, const M: usize>(
+        &self,
+    ) -> Result<(Robot<P, N, M>, Robot<P, N, M>)> {
+        if self.kind.dof() != N || self.cables() != M {
             return Err(CdprError::invalid(
                 &self.source,
                 format!(
-                    "a {:?} robot with {} cables, not a spatial one with {M}",
+                    "a {:?} robot with {} cables, not one of {N} DOF with {M}",
                     self.kind,
                     self.cables()
                 ),
             ));
         }
-        Ok((
-            self.spatial_body(&self.truth),
-            self.spatial_body(&self.nominal),
-        ))
+        Ok((self.body(&self.truth), self.body(&self.nominal)))
     }
 
-    fn spatial_body<const M: usize>(&self, b: &Body) -> SpatialRobot<M> {
-        let v3 = |p: &Vec<f64>| Vector3::new(p[0], p[1], p[2]);
-        SpatialRobot {
-            anchors: std::array::from_fn(|i| v3(&b.anchors[i])),
-            attach: std::array::from_fn(|i| v3(&b.attach[i])),
+    /// The true and nominal spatial robots with `M` cables.
+    pub fn spatial<const M: usize>(&self) -> Result<(SpatialRobot<M>, SpatialRobot<M>)> {
+        self.robots::<Spatial, 6, M>()
+    }
+
+    fn body<P: Platform<N>, const N: usize, const M: usize>(&self, b: &Body) -> Robot<P, N, M> {
+        Robot {
+            anchors: std::array::from_fn(|i| P::point(&b.anchors[i])),
+            attach: std::array::from_fn(|i| P::point(&b.attach[i])),
             m: b.mass,
-            inertia: Matrix3::from_row_slice(&b.inertia),
+            inertia: P::inertia(&b.inertia),
             r: b.drum_radius,
             im: SVector::from_fn(|i, _| b.drum_inertia[i]),
             stiffness: SVector::from_fn(|i, _| b.stiffness[i]),
             axial: SVector::from_fn(|i, _| b.axial[i]),
             damping: SVector::from_fn(|i, _| b.damping[i]),
             g: self.gravity,
-            home: v3(&self.home),
+            home: P::point(&self.home),
         }
     }
 
@@ -745,7 +760,14 @@ impl RobotFile {
         }
         out.push(("plant.damping".into(), self.truth.damping.clone()));
         out.push(("ctrl.t_min".into(), vec![self.t_min]));
+        out.push(("init.min_tension".into(), vec![self.pretension()]));
         out
+    }
+
+    /// The lowest tension (N) of the state at rest that open-loop runs and
+    /// simulations start from: `limits.pretension`, or `t_min`.
+    pub fn pretension(&self) -> f64 {
+        self.pretension.unwrap_or(self.t_min)
     }
 
     /// A planar robot as the planar core's run configuration (paper mode for
@@ -839,6 +861,24 @@ pub(crate) fn unknown_spatial(name: &str) -> CdprError {
 /// Cable counts of the spatial instances compiled in: 6 DOF with a
 /// redundancy of 1 to 4 (the tension distribution's range).
 pub const SPATIAL_CABLES: &str = "7, 8, 9 or 10";
+/// Cable counts of the planar instances compiled in: 3 DOF with a
+/// redundancy of 1 to 4.
+pub const PLANAR_CABLES: &str = "4, 5, 6 or 7";
+
+/// The error for a cable count with no compiled instance.
+pub fn unsupported_cables(file: &RobotFile) -> CdprError {
+    let (kind, counts) = match file.kind {
+        Kind::Planar => ("planar", PLANAR_CABLES),
+        Kind::Spatial => ("spatial", SPATIAL_CABLES),
+    };
+    CdprError::invalid(
+        &format!("{}: true.anchors", file.source),
+        format!(
+            "{kind} robots with {} cables are not supported ({counts} are)",
+            file.cables()
+        ),
+    )
+}
 
 /// Call `$f::<M>($args)` for the spatial instance with `$m` cables, or an
 /// error naming the file for a count that has none. The concrete robot is
@@ -851,27 +891,42 @@ macro_rules! with_spatial_cables {
             8 => $f::<8>($($arg),*),
             9 => $f::<9>($($arg),*),
             10 => $f::<10>($($arg),*),
-            m => Err($crate::error::CdprError::invalid(
-                &format!("{}: true.anchors", $file.source),
-                format!(
-                    "spatial robots with {m} cables are not supported ({} are)",
-                    $crate::robot_file::SPATIAL_CABLES
-                ),
-            )),
+            _ => Err($crate::robot_file::unsupported_cables(&$file)),
         }
     };
 }
 
-fn check_home_m<const M: usize>(file: &RobotFile, b: &Body) -> Result<()> {
-    let r: SpatialRobot<M> = file.spatial_body(b);
-    SpatialPlant::new(r)?;
-    r.static_tensions(
-        &r.home,
-        &Quat::new(1.0, 0.0, 0.0, 0.0),
-        file.t_min,
-        file.t_max,
-    )
-    .map(|_| ())
+/// Call `$f::<P, N, M>($args)` for the robot's platform `P` (planar or
+/// spatial, `N` DOF) and its `M` cables, or an error naming the file for a
+/// count that has no compiled instance: the one dispatch of the code written
+/// over [`crate::platform::Platform`].
+#[macro_export]
+macro_rules! with_robot {
+    ($file:expr, $f:ident ( $($arg:expr),* $(,)? )) => {{
+        use $crate::platform::{Planar, Spatial};
+        use $crate::robot_file::Kind;
+        match ($file.kind, $file.cables()) {
+            (Kind::Planar, 4) => $f::<Planar, 3, 4>($($arg),*),
+            (Kind::Planar, 5) => $f::<Planar, 3, 5>($($arg),*),
+            (Kind::Planar, 6) => $f::<Planar, 3, 6>($($arg),*),
+            (Kind::Planar, 7) => $f::<Planar, 3, 7>($($arg),*),
+            (Kind::Spatial, 7) => $f::<Spatial, 6, 7>($($arg),*),
+            (Kind::Spatial, 8) => $f::<Spatial, 6, 8>($($arg),*),
+            (Kind::Spatial, 9) => $f::<Spatial, 6, 9>($($arg),*),
+            (Kind::Spatial, 10) => $f::<Spatial, 6, 10>($($arg),*),
+            _ => Err($crate::robot_file::unsupported_cables(&$file)),
+        }
+    }};
+}
+
+fn check_home_robot<P: Platform<N>, const N: usize, const M: usize>(
+    file: &RobotFile,
+    b: &Body,
+) -> Result<()> {
+    let r: Robot<P, N, M> = file.body(b);
+    Plant::new(r)?;
+    r.static_tensions(&P::pose_at(&r.home), file.t_min, file.t_max)
+        .map(|_| ())
 }
 
 /// The shipped IPAnema 2: `(true plant, nominal model)`.
@@ -902,7 +957,7 @@ mod tests {
         for i in 0..8 {
             let a = nominal.anchors[i];
             let b = truth.anchors[i];
-            assert!((b - Vector3::new(1.05 * a.x, 1.05 * a.y, a.z)).norm() < 1e-12);
+            assert!((b - nalgebra::Vector3::new(1.05 * a.x, 1.05 * a.y, a.z)).norm() < 1e-12);
         }
         assert_eq!((truth.m, nominal.m), (12.0, 10.0));
     }
@@ -961,10 +1016,7 @@ mod tests {
         let (_, nominal) = f.spatial::<8>().unwrap();
         assert!(nominal.axial.iter().all(|&v| v == 2.5e5));
         // K at home is EA / L0.
-        let l0 = nominal.kinematics(
-            &nominal.home,
-            &crate::spatial::Quat::new(1.0, 0.0, 0.0, 0.0),
-        );
+        let l0 = nominal.kinematics(&Spatial::pose_at(&nominal.home));
         for i in 0..8 {
             assert!((f.nominal.stiffness[i] - 2.5e5 / l0.lengths[i]).abs() < 1e-9);
         }
@@ -995,13 +1047,13 @@ mod tests {
         g.set_spatial("plant.EA", &[3e5]).unwrap();
         assert!(g.truth.axial.iter().all(|&v| v == 3e5));
         let (truth, _) = g.spatial::<8>().unwrap();
-        let l = truth.kinematics(&truth.home, &crate::spatial::Quat::new(1.0, 0.0, 0.0, 0.0));
+        let l = truth.kinematics(&Spatial::pose_at(&truth.home));
         assert!((g.truth.stiffness[0] - 3e5 / l.lengths[0]).abs() < 1e-9);
         // Moving the anchors moves K at home with them.
         let wider: Vec<f64> = g.truth.anchors.iter().flatten().map(|v| v * 1.1).collect();
         g.set_spatial("plant.anchors", &wider).unwrap();
         let (truth, _) = g.spatial::<8>().unwrap();
-        let l = truth.kinematics(&truth.home, &crate::spatial::Quat::new(1.0, 0.0, 0.0, 0.0));
+        let l = truth.kinematics(&Spatial::pose_at(&truth.home));
         assert!((g.truth.stiffness[0] - 3e5 / l.lengths[0]).abs() < 1e-9);
         g.set_spatial("plant.K", &[4e4]).unwrap();
         assert!(g.truth.axial.iter().all(|&v| v == 0.0));

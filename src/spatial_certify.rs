@@ -20,8 +20,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CdprError, Result};
+use crate::platform::Platform;
 use crate::robot_file::RobotFile;
-use crate::spatial::{self, Quat, SpatialPlant, SpatialRobot, SpatialState};
+use crate::spatial::{self, Quat, Spatial, SpatialPlant, SpatialRobot, SpatialState};
 use crate::spatial_control::{SpatialComposite, SpatialGains, SpatialLaw};
 use crate::spatial_env::CONTROL_DT;
 use crate::spatial_trajectory::SpatialTrajectory;
@@ -61,8 +62,7 @@ impl<const M: usize> Hold<M> {
             t_min,
             t_max,
         );
-        let id = Quat::new(1.0, 0.0, 0.0, 0.0);
-        let (s, _) = plant.equilibrium(&truth.home, &id, t_min)?;
+        let (s, _) = plant.equilibrium(&Spatial::pose_at(&truth.home), t_min)?;
         let substeps = crate::open_loop::substeps(None, plant.stiffest_mode(&s), CONTROL_DT)?;
         Ok((
             Hold {
@@ -77,13 +77,13 @@ impl<const M: usize> Hold<M> {
 
     fn to_vec(&self, s: &SpatialState<M>) -> DVector<f64> {
         // Tangent coordinates about the home orientation (the identity).
-        let d = unit(&s.quat).scaled_axis();
+        let d = unit(&s.pose.quat).scaled_axis();
         let mut v = DVector::zeros(12 + 2 * M);
         for i in 0..3 {
-            v[i] = s.p[i];
+            v[i] = s.pose.p[i];
             v[3 + i] = d[i];
-            v[6 + i] = s.v[i];
-            v[9 + i] = s.w[i];
+            v[6 + i] = s.v()[i];
+            v[9 + i] = s.w()[i];
         }
         for i in 0..M {
             v[12 + i] = s.q[i];
@@ -94,14 +94,14 @@ impl<const M: usize> Hold<M> {
 
     fn state_of(&self, v: &DVector<f64>) -> SpatialState<M> {
         let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[3], v[4], v[5]));
-        SpatialState {
-            p: Vector3::new(v[0], v[1], v[2]),
-            quat: Quat::new(q.w, q.i, q.j, q.k),
-            v: Vector3::new(v[6], v[7], v[8]),
-            w: Vector3::new(v[9], v[10], v[11]),
-            q: nalgebra::SVector::from_fn(|i, _| v[12 + i]),
-            qd: nalgebra::SVector::from_fn(|i, _| v[12 + M + i]),
-        }
+        SpatialState::new(
+            Vector3::new(v[0], v[1], v[2]),
+            Quat::new(q.w, q.i, q.j, q.k),
+            Vector3::new(v[6], v[7], v[8]),
+            Vector3::new(v[9], v[10], v[11]),
+            nalgebra::SVector::from_fn(|i, _| v[12 + i]),
+            nalgebra::SVector::from_fn(|i, _| v[12 + M + i]),
+        )
     }
 
     /// One control period from tangent state `x`, the reference held at home.
@@ -172,8 +172,8 @@ pub fn spatial_hold_radius<const M: usize>(
     // platform sagged until the saturated robust term balances) does not
     // hold home: the linearisation is not the certificate's.
     let s = hold.state_of(&x);
-    let e_p = s.p - hold.home;
-    let e_r = spatial::orientation_error(&s.quat, &Quat::new(1.0, 0.0, 0.0, 0.0));
+    let e_p = s.pose.p - hold.home;
+    let e_r = spatial::orientation_error(&s.pose.quat, &Quat::new(1.0, 0.0, 0.0, 0.0));
     let g = &hold.ctrl.gains;
     let outside = (0..3).any(|i| {
         (g.lambda[i] * e_p[i]).abs() > g.eps[i] || (g.lambda[3 + i] * e_r[i]).abs() > g.eps[3 + i]

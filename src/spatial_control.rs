@@ -20,8 +20,9 @@
 use nalgebra::{SVector, Vector3, Vector6};
 
 use crate::error::{CdprError, Result};
+use crate::platform::Platform;
 use crate::robot_file::RobotFile;
-use crate::spatial::{self, Quat, SpatialPlant, SpatialRobot, SpatialState};
+use crate::spatial::{self, Quat, Spatial, SpatialPlant, SpatialRobot, SpatialState};
 use crate::tension;
 
 /// Gains of the spatial composite law; six-vectors are `[x, y, z, rx, ry, rz]`.
@@ -335,12 +336,12 @@ impl<const M: usize> SpatialComposite<M> {
     ) -> SpatialOutput<M> {
         let g = &self.gains;
         let md = &self.model;
-        let k = md.kinematics(&m.p, &m.quat);
+        let k = md.kinematics(&m.pose);
         let rot = k.rot;
-        let ww = rot * m.w;
-        let p_err = m.p - r.pos;
-        let v_err = m.v - r.vel;
-        let e_r = spatial::orientation_error(&m.quat, &r.quat);
+        let ww = rot * m.w();
+        let p_err = m.pose.p - r.pos;
+        let v_err = m.v() - r.vel;
+        let e_r = spatial::orientation_error(&m.pose.quat, &r.quat);
         let w_err = ww - r.omega;
         let lam_p = Vector3::new(g.lambda[0], g.lambda[1], g.lambda[2]);
         let lam_o = Vector3::new(g.lambda[3], g.lambda[4], g.lambda[5]);
@@ -354,10 +355,10 @@ impl<const M: usize> SpatialComposite<M> {
         let wr_w = r.omega - lam_o.component_mul(&e_r);
         let alr_w = r.alpha - lam_o.component_mul(&w_err);
         let wr = rot.transpose() * wr_w;
-        let alr = rot.transpose() * alr_w - m.w.cross(&wr);
+        let alr = rot.transpose() * alr_w - m.w().cross(&wr);
         let xr = Vector6::new(vr[0], vr[1], vr[2], wr[0], wr[1], wr[2]);
         let xrd = Vector6::new(ar[0], ar[1], ar[2], alr[0], alr[1], alr[2]);
-        let jd = k.jac_dot(&m.v, &m.w);
+        let jd = k.jac_dot(&m.twist);
         let rr = md.r;
         let mp = |x: &Vector6<f64>| -> Vector6<f64> {
             let a = md.inertia * Vector3::new(x[3], x[4], x[5]);
@@ -367,7 +368,7 @@ impl<const M: usize> SpatialComposite<M> {
         // vectors rather than formed, as the planar ModelTerms does.
         let meq_times =
             |v: &Vector6<f64>| mp(v) * rr + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr;
-        let iw = md.inertia * m.w;
+        let iw = md.inertia * m.w();
         let ceq_times = |v: &Vector6<f64>| {
             let gyro = Vector3::new(v[3], v[4], v[5]).cross(&iw);
             Vector6::new(0.0, 0.0, 0.0, gyro[0], gyro[1], gyro[2]) * rr
@@ -398,7 +399,7 @@ impl<const M: usize> SpatialComposite<M> {
                         - g.ctc_kd.fixed_rows::<3>(3).component_mul(&w_err)
                         - g.ctc_kp.fixed_rows::<3>(3).component_mul(&e_r));
                 let v = Vector6::new(a[0], a[1], a[2], al[0], al[1], al[2]);
-                meq_times(&v) + ceq_times(&m.twist()) + neq
+                meq_times(&v) + ceq_times(&m.twist) + neq
             }
             SpatialLaw::Pid => {
                 neq - g.pid_kp.component_mul(&err)
@@ -414,7 +415,7 @@ impl<const M: usize> SpatialComposite<M> {
         let floor = if g.floor_rate == [0.0; 2] {
             self.t_min
         } else {
-            self.t_min + speed_floor(&g.floor_rate, g.kv, m.v.norm(), m.w.norm())
+            self.t_min + speed_floor(&g.floor_rate, g.kv, m.v().norm(), m.w().norm())
         };
         let lo = SVector::<f64, M>::repeat(floor);
         let hi = SVector::<f64, M>::repeat(self.t_max.max(floor));
@@ -433,7 +434,7 @@ impl<const M: usize> SpatialComposite<M> {
         };
         let mut u = -t * rr;
         if self.law.fast_term() {
-            let stretch_rate = k.jac * m.twist() - m.qd * rr;
+            let stretch_rate = k.jac * m.twist - m.qd * rr;
             u += stretch_rate * g.kv;
         }
         if self.law == SpatialLaw::Pid {
@@ -596,8 +597,7 @@ fn run_m<const M: usize>(
         truth.axial = SVector::zeros();
     }
     let plant = SpatialPlant::new(truth)?;
-    let id = Quat::new(1.0, 0.0, 0.0, 0.0);
-    let (mut s, _) = plant.equilibrium(&truth.home, &id, file.t_min)?;
+    let (mut s, _) = plant.equilibrium(&Spatial::pose_at(&truth.home), file.pretension())?;
     let control_dt = 1e-3;
     let fixed = (dt > 0.0).then(|| ((control_dt / dt).round() as usize).max(1));
     let n = crate::open_loop::substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
@@ -624,8 +624,8 @@ fn run_m<const M: usize>(
         };
         let o = ctrl.update(&s, &r, control_dt);
         out.t.push(t);
-        out.pose.extend_from_slice(s.p.as_slice());
-        out.pose.extend_from_slice(s.quat.as_slice());
+        out.pose.extend_from_slice(s.pose.p.as_slice());
+        out.pose.extend_from_slice(s.pose.quat.as_slice());
         out.pose_ref.extend_from_slice(r.pos.as_slice());
         out.pose_ref.extend_from_slice(r.quat.as_slice());
         out.q.extend_from_slice(s.q.as_slice());

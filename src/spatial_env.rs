@@ -15,9 +15,10 @@ use crate::env::{
     OBS_NOISE_LIMIT,
 };
 use crate::error::{CdprError, Result};
+use crate::platform::Platform;
 use crate::rng::Rng;
 use crate::robot_file::{Kind, Randomize, RobotFile};
-use crate::spatial::{self, Quat, SpatialPlant, SpatialState};
+use crate::spatial::{self, Quat, Spatial, SpatialPlant, SpatialPose, SpatialState};
 use crate::spatial_control::{SpatialComposite, SpatialGains, SpatialLaw, SpatialReference};
 use crate::spatial_trajectory::SpatialTrajectory;
 use crate::tension::{self, TensionMethod};
@@ -108,7 +109,8 @@ pub fn fast_term_floor_rate<const M: usize>(
                         let p = nominal.home + Vector3::new(x, y, z);
                         let u = nalgebra::UnitQuaternion::from_euler_angles(roll, pitch, yaw);
                         let q = Quat::new(u.w, u.i, u.j, u.k);
-                        let d = nominal.kinematics(&p, &q).jac - truth.kinematics(&p, &q).jac;
+                        let pose = SpatialPose::new(p, q);
+                        let d = nominal.kinematics(&pose).jac - truth.kinematics(&pose).jac;
                         for i in 0..M {
                             let r = d.row(i);
                             bv = bv.max(r.columns(0, 3).norm());
@@ -699,8 +701,7 @@ impl<const M: usize> SpatialEnv<M> {
             cfg.gains.floor_rate = fast_term_floor_rate(&nominal, frames);
         }
         let plant = SpatialPlant::new(truth)?;
-        let id = Quat::new(1.0, 0.0, 0.0, 0.0);
-        let (state, _) = plant.equilibrium(&truth.home, &id, cfg.file.t_min)?;
+        let (state, _) = plant.equilibrium(&Spatial::pose_at(&truth.home), cfg.file.t_min)?;
         let ctrl = SpatialComposite::new(
             nominal,
             cfg.gains,
@@ -873,7 +874,7 @@ impl<const M: usize> SpatialEnv<M> {
         let rv = Vector3::new(noise[3], noise[4], noise[5]) * s;
         let q0 = nalgebra::UnitQuaternion::from_scaled_axis(rv);
         let q0 = Quat::new(q0.w, q0.i, q0.j, q0.k);
-        let (state, _) = plant.equilibrium(&p0, &q0, t_min)?;
+        let (state, _) = plant.equilibrium(&SpatialPose::new(p0, q0), t_min)?;
         let fixed =
             (self.cfg.dt > 0.0).then(|| ((CONTROL_DT / self.cfg.dt).round() as usize).max(1));
         let substeps = crate::open_loop::substeps(fixed, plant.stiffest_mode(&state), CONTROL_DT)?;
@@ -1028,7 +1029,7 @@ impl<const M: usize> SpatialEnv<M> {
                 if !in_box {
                     return false;
                 }
-                let k = robot.kinematics(&r.pos, &r.quat);
+                let k = robot.kinematics(&SpatialPose::new(r.pos, r.quat));
                 let mut f = robot.gravity_wrench();
                 for j in 0..3 {
                     f[j] += robot.m * r.acc[j];
@@ -1181,8 +1182,8 @@ impl<const M: usize> SpatialEnv<M> {
     /// Cable stretch rates `L1dot - L2dot` (m/s) as the controller estimates them.
     fn stretch_rate(&self) -> SVector<f64, M> {
         let s = &self.state;
-        let k = self.ctrl.model().kinematics(&s.p, &s.quat);
-        k.jac * s.twist() - s.qd * self.ctrl.model().r
+        let k = self.ctrl.model().kinematics(&s.pose);
+        k.jac * s.twist - s.qd * self.ctrl.model().r
     }
 
     pub fn step(&mut self, a: &[f64]) -> SpatialStepInfo {
@@ -1218,8 +1219,8 @@ impl<const M: usize> SpatialEnv<M> {
             n += 1;
             self.reference = self.trajectory.eval(self.time(), &self.home);
             let s = &self.state;
-            let ep = s.p - self.reference.pos;
-            let er = spatial::orientation_error(&s.quat, &self.reference.quat);
+            let ep = s.pose.p - self.reference.pos;
+            let er = spatial::orientation_error(&s.pose.quat, &self.reference.quat);
             let (np, nr) = (ep.norm(), er.norm());
             tracking += np / 0.01 + nr / 0.1;
             sq[0] += ep[0] * ep[0];
@@ -1253,7 +1254,7 @@ impl<const M: usize> SpatialEnv<M> {
                 reason = Termination::Diverged;
             } else if self.slack_time > self.cfg.slack_limit_s {
                 reason = Termination::Slack;
-            } else if (0..3).any(|j| s.p[j] < lo[j] || s.p[j] > hi[j]) {
+            } else if (0..3).any(|j| s.pose.p[j] < lo[j] || s.pose.p[j] > hi[j]) {
                 reason = Termination::LeftWorkspace;
             }
             if reason != Termination::None {
@@ -1297,11 +1298,11 @@ impl<const M: usize> SpatialEnv<M> {
     pub fn observe(&mut self, out: &mut [f32]) {
         let s = self.state;
         let r = self.reference;
-        let rot = spatial::rotation(&s.quat);
-        let mut ep = s.p - r.pos;
-        let mut er = spatial::orientation_error(&s.quat, &r.quat);
-        let mut ev = s.v - r.vel;
-        let mut ew = rot * s.w - r.omega;
+        let rot = spatial::rotation(&s.pose.quat);
+        let mut ep = s.pose.p - r.pos;
+        let mut er = spatial::orientation_error(&s.pose.quat, &r.quat);
+        let mut ev = s.v() - r.vel;
+        let mut ew = rot * s.w() - r.omega;
         if self.cfg.obs_noise > 0.0 {
             let sd = self.cfg.obs_noise;
             for i in 0..3 {
@@ -1382,11 +1383,11 @@ impl<const M: usize> SpatialEnv<M> {
     /// Anchors, attachment points in the world (both `M x 3`, flat) and tensions.
     pub fn frame(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let r = self.plant.robot();
-        let k = r.kinematics(&self.state.p, &self.state.quat);
+        let k = r.kinematics(&self.state.pose);
         let anchors = r.anchors.iter().flat_map(|a| [a.x, a.y, a.z]).collect();
         let pts = (0..M)
             .flat_map(|i| {
-                let b = self.state.p + k.arms[i];
+                let b = self.state.pose.p + k.arms[i];
                 [b.x, b.y, b.z]
             })
             .collect();
@@ -1401,10 +1402,10 @@ impl<const M: usize> SpatialEnv<M> {
     pub fn state_vec(&self) -> Vec<f64> {
         let s = &self.state;
         let mut v = Vec::with_capacity(13 + 2 * M);
-        v.extend_from_slice(s.p.as_slice());
-        v.extend_from_slice(s.quat.as_slice());
-        v.extend_from_slice(s.v.as_slice());
-        v.extend_from_slice(s.w.as_slice());
+        v.extend_from_slice(s.pose.p.as_slice());
+        v.extend_from_slice(s.pose.quat.as_slice());
+        v.extend_from_slice(s.v().as_slice());
+        v.extend_from_slice(s.w().as_slice());
         v.extend_from_slice(s.q.as_slice());
         v.extend_from_slice(s.qd.as_slice());
         v
@@ -1595,12 +1596,12 @@ mod tests {
             env.step(&[0.0; 5]);
             let row = 20 * (k + 1);
             assert_eq!(
-                env.state.p.as_slice(),
+                env.state.pose.p.as_slice(),
                 &run.pose[7 * row..7 * row + 3],
                 "step {k}"
             );
             assert_eq!(
-                env.state.quat.as_slice(),
+                env.state.pose.quat.as_slice(),
                 &run.pose[7 * row + 3..7 * row + 7]
             );
             assert_eq!(env.state.q.as_slice(), &run.q[8 * row..8 * row + 8]);

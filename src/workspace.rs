@@ -19,12 +19,11 @@
 //! [`crate::tension`] (a feasibility oracle), the margins by bisection on the
 //! bounds, to [`MARGIN_TOL`].
 
-use nalgebra::{SMatrix, SVector, Vector3};
+use nalgebra::{SMatrix, SVector};
 
 use crate::error::{CdprError, Result};
-use crate::geometry::{Geometry, Pose};
+use crate::platform::Platform;
 use crate::robot_file::{Kind, RobotFile};
-use crate::spatial::Quat;
 use crate::tension::{self, ActiveSet};
 
 /// Smallest closure margin counted as inside (the ratio of the least to the
@@ -262,11 +261,7 @@ pub fn evaluate(
     margins: bool,
     wrench: &[f64],
 ) -> Result<Vec<PointResult>> {
-    let body = match model {
-        Model::True => &file.truth,
-        Model::Nominal => &file.nominal,
-    };
-    let dof = if file.kind == Kind::Spatial { 6 } else { 3 };
+    let dof = file.kind.dof();
     if !wrench.is_empty() {
         if kind != WorkspaceKind::Feasible {
             return Err(CdprError::invalid(
@@ -295,50 +290,29 @@ pub fn evaluate(
             ));
         }
     }
-    match (file.kind, file.cables()) {
-        (Kind::Spatial, _) => {
-            if orientation.len() != 4 || orientation.iter().all(|&v| v == 0.0) {
-                return Err(CdprError::invalid(
-                    "orientation",
-                    "a spatial robot takes a quaternion (qw, qx, qy, qz), not all zero",
-                ));
-            }
-            check_positions(positions, 3)?;
-            crate::with_spatial_cables!(
-                file,
-                evaluate_spatial(file, kind, model, positions, orientation, margins, wrench)
-            )
-        }
-        (Kind::Planar, 4) => {
-            if orientation.len() != 1 {
-                return Err(CdprError::invalid(
-                    "orientation",
-                    "a planar robot takes one angle phi (rad)",
-                ));
-            }
-            check_positions(positions, 2)?;
-            let pt = |i: usize, v: &Vec<Vec<f64>>| nalgebra::Vector2::new(v[i][0], v[i][1]);
-            let g = Geometry {
-                anchors: std::array::from_fn(|i| pt(i, &body.anchors)),
-                attach: std::array::from_fn(|i| pt(i, &body.attach)),
-            };
-            // At rest J^T t = -G + w_ext with the planar core's G = [0, m g, 0].
-            let f = Pose::new(0.0, -body.mass * file.gravity, 0.0);
-            let fs = Wrenches::new(&f, wrench, |e| *e);
-            Ok(classify_all(file, kind, margins, positions, 2, &fs, |p| {
-                g.kinematics(&Pose::new(p[0], p[1], orientation[0]))
-                    .jac
-                    .transpose()
-            }))
-        }
-        (k, m) => Err(CdprError::invalid(
-            &file.source,
-            format!("workspace analysis of {k:?} robots with {m} cables is not supported yet"),
-        )),
+    let (dim, ok, what) = match file.kind {
+        Kind::Planar => (
+            2,
+            orientation.len() == 1,
+            "a planar robot takes one angle phi (rad)",
+        ),
+        Kind::Spatial => (
+            3,
+            orientation.len() == 4 && orientation.iter().any(|&v| v != 0.0),
+            "a spatial robot takes a quaternion (qw, qx, qy, qz), not all zero",
+        ),
+    };
+    if !ok {
+        return Err(CdprError::invalid("orientation", what));
     }
+    check_positions(positions, dim)?;
+    crate::with_robot!(
+        file,
+        evaluate_robot(file, kind, model, positions, orientation, margins, wrench)
+    )
 }
 
-fn evaluate_spatial<const M: usize>(
+fn evaluate_robot<P: Platform<N>, const N: usize, const M: usize>(
     file: &RobotFile,
     kind: WorkspaceKind,
     model: Model,
@@ -347,20 +321,22 @@ fn evaluate_spatial<const M: usize>(
     margins: bool,
     wrench: &[f64],
 ) -> Result<Vec<PointResult>> {
-    let (truth, nominal) = file.spatial::<M>()?;
+    let (truth, nominal) = file.robots::<P, N, M>()?;
     let r = if model == Model::True { truth } else { nominal };
-    let quat = Quat::from_column_slice(orientation);
-    // The generalised force is [F (world), M (platform frame)].
-    let rt = crate::spatial::rotation(&quat).transpose();
-    let fs = Wrenches::new(&r.gravity_wrench(), wrench, |e| {
-        let m = rt * Vector3::new(e[3], e[4], e[5]);
-        SVector::<f64, 6>::new(e[0], e[1], e[2], m[0], m[1], m[2])
-    });
-    Ok(classify_all(file, kind, margins, positions, 3, &fs, |p| {
-        r.kinematics(&Vector3::new(p[0], p[1], p[2]), &quat)
-            .jac
-            .transpose()
-    }))
+    // The orientation is the same at every position: the external wrench box
+    // in the platform's wrench coordinates ([F (world), M (platform frame)]
+    // for a spatial robot) is computed once.
+    let rot = P::rotation(&P::pose(&positions[..P::POINT_DIM], orientation));
+    let fs = Wrenches::new(&r.gravity_wrench(), wrench, |e| P::external_wrench(&rot, e));
+    Ok(classify_all(
+        file,
+        kind,
+        margins,
+        positions,
+        P::POINT_DIM,
+        &fs,
+        |p| r.kinematics(&P::pose(p, orientation)).jac.transpose(),
+    ))
 }
 
 /// Every pose of `positions` (rows of `dim`), its structure matrix from
@@ -411,6 +387,7 @@ fn check_positions(p: &[f64], dim: usize) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::platform::Spatial;
 
     fn at(kind: WorkspaceKind, robot: &str, p: &[f64]) -> PointResult {
         let f = RobotFile::shipped(robot).unwrap();
@@ -445,10 +422,9 @@ mod tests {
         let f = RobotFile::shipped("ipanema2").unwrap();
         let p = at(WorkspaceKind::Feasible, "ipanema2", &[0.0, 0.0, 3.5]);
         let (truth, _) = f.spatial::<8>().unwrap();
-        let id = Quat::new(1.0, 0.0, 0.0, 0.0);
         let ok = |s: f64| {
             truth
-                .static_tensions(&truth.home, &id, 20.0 + s, 2000.0 - s)
+                .static_tensions(&Spatial::pose_at(&truth.home), 20.0 + s, 2000.0 - s)
                 .is_ok()
         };
         assert!(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,9 @@ import pytest
 import cdpr_env
 
 mujoco = pytest.importorskip("mujoco")
+
+# A planar robot on six cables (the generic plant's planar instance).
+SIX = str(Path(__file__).parent / "robots" / "planar_six.toml")
 
 
 def load(robot):
@@ -24,7 +28,7 @@ def tensions(model, data):
     return model.tendon_stiffness * np.maximum(data.ten_length - model.tendon_lengthspring[:, 1], 0.0)
 
 
-@pytest.mark.parametrize("robot", ["ipanema2", "kntu_planar"])
+@pytest.mark.parametrize("robot", ["ipanema2", "kntu_planar", SIX])
 def test_home_keyframe_is_the_cores_equilibrium(robot):
     model, data = load(robot)
     mujoco.mj_forward(model, data)
@@ -35,7 +39,7 @@ def test_home_keyframe_is_the_cores_equilibrium(robot):
     assert np.abs(data.qacc).max() < 1e-8
 
 
-@pytest.mark.parametrize("robot, reverse, periods", [("ipanema2", 3.0, 300), ("kntu_planar", 10.0, 2000)])
+@pytest.mark.parametrize("robot, reverse, periods", [("ipanema2", 3.0, 300), ("kntu_planar", 10.0, 2000), (SIX, 10.0, 1000)])
 def test_open_loop_motion_agrees_with_the_core_with_a_slack_cable(robot, reverse, periods):
     model, data = load(robot)
     hold = cdpr_env.holding_torques(robot)

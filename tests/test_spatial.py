@@ -101,10 +101,13 @@ def test_planar_robot_file_runs_the_planar_plant():
     hold = holding("kntu_planar")
     run = _core.open_loop("kntu_planar", np.tile(hold, (50, 1)))
     assert run["pose_names"] == ["x", "y", "phi"]
-    # At rest under its holding torques, with the planar core's pretension.
+    # At rest under its holding torques, with the planar core's pretension
+    # (the file's limits.pretension), from the generic plant on the planar
+    # platform: the planar core's initial state to round-off.
     assert np.abs(run["pose"]).max() < 1e-12 and run["tension"].min() >= 20.0 - 1e-9
+    assert d["pretension"] == 20.0 and d["t_min"] == 5.0
     init, u = _core.initial_condition(1e3)
-    np.testing.assert_array_equal(hold, u)
+    np.testing.assert_allclose(hold, u, rtol=1e-12)
 
 
 def test_robot_files_from_a_path_and_their_errors(tmp_path):

@@ -70,6 +70,7 @@ pub(crate) fn robot_description<'py>(py: Python<'py>, robot: &str) -> PyResult<B
     d.set_item("gravity", f.gravity)?;
     d.set_item("home", PyArray1::from_slice(py, &f.home))?;
     d.set_item("t_min", f.t_min)?;
+    d.set_item("pretension", f.pretension())?;
     d.set_item("t_max", f.t_max)?;
     d.set_item("nominal", body(py, &f.nominal, f.kind)?)?;
     d.set_item("true", body(py, &f.truth, f.kind)?)?;

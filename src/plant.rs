@@ -1,0 +1,592 @@
+//! A rigid platform of either kind ([`Platform`]) on `M` elastic cables wound
+//! on motor drums: the robot's description, its kinematics at a pose, the
+//! mechanical state, the simulated plant and its RK4 step, written once for
+//! the planar and the spatial robot.
+//!
+//! Units: metres, seconds, newtons, radians; frames as in [`crate::platform`].
+//! Cable `i` runs from the anchor `A_i` (world) to `B_i = p + R b_i`; it
+//! obeys `t = K max(L1 - L2, 0) (+ c dL/dt while taut)` with `L2 = r q + L0`,
+//! and its drum `Im qdd = u + r t` (the paper's eqs. 1-2).
+
+use nalgebra::{SMatrix, SVector};
+
+use crate::error::{CdprError, Result};
+use crate::platform::Platform;
+use crate::tension;
+
+/// A robot: geometry, rigid body, drums and cables (one plant, true or
+/// nominal).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct Robot<P: Platform<N>, const N: usize, const M: usize> {
+    /// Anchors `A_i`, world frame (m).
+    #[serde(with = "serde_big_array::BigArray")]
+    pub anchors: [P::Point; M],
+    /// Attachment points `b_i`, platform frame about the centre of mass (m).
+    #[serde(with = "serde_big_array::BigArray")]
+    pub attach: [P::Point; M],
+    /// Platform mass (kg).
+    pub m: f64,
+    /// Platform inertia about the centre of mass, platform frame (kg m^2).
+    pub inertia: P::Inertia,
+    /// Drum radius (m).
+    pub r: f64,
+    /// Drum-side inertia per cable (kg m^2).
+    pub im: SVector<f64, M>,
+    /// Cable stiffness `K_i` (N/m), where `axial` is zero.
+    pub stiffness: SVector<f64, M>,
+    /// Axial stiffness `EA_i` (N), or 0: where positive the cable's stiffness
+    /// is `EA_i / L2_i`, its unstretched length `L2_i` changing as the drum
+    /// turns, and `stiffness` is not used.
+    pub axial: SVector<f64, M>,
+    /// Viscous damping of the stretch rate (N s/m).
+    pub damping: SVector<f64, M>,
+    /// Gravity (m/s^2), along `-y` (planar) or `-z` (spatial).
+    pub g: f64,
+    /// Home position of the centre of mass (m); the home orientation is the
+    /// identity. The drum angles are zero where the cables have their
+    /// geometric length at home.
+    pub home: P::Point,
+}
+
+/// Kinematic quantities at one pose.
+#[derive(Debug, Clone, Copy)]
+pub struct Kinematics<P: Platform<N>, const N: usize, const M: usize> {
+    /// Geometric lengths `L1_i = |B_i - A_i|` (m).
+    pub lengths: SVector<f64, M>,
+    /// Unit vectors `s_i = (B_i - A_i) / L1_i`, world frame.
+    pub units: [P::Point; M],
+    /// Rotated attachment vectors `e_i = R b_i`, world frame (m).
+    pub arms: [P::Point; M],
+    /// `dL1/dt = J twist`.
+    pub jac: SMatrix<f64, M, N>,
+    /// The orientation at the pose.
+    pub rot: P::Rotation,
+}
+
+impl<P: Platform<N>, const N: usize, const M: usize> Kinematics<P, N, M> {
+    /// Time derivative of the Jacobian at `twist`.
+    pub fn jac_dot(&self, twist: &SVector<f64, N>) -> SMatrix<f64, M, N> {
+        let mut jd = SMatrix::<f64, M, N>::zeros();
+        for i in 0..M {
+            let row = P::jac_dot_row(
+                &self.rot,
+                twist,
+                self.lengths[i],
+                &self.units[i],
+                &self.arms[i],
+            );
+            for c in 0..N {
+                jd[(i, c)] = row[c];
+            }
+        }
+        jd
+    }
+}
+
+impl<P: Platform<N>, const N: usize, const M: usize> Robot<P, N, M> {
+    /// Lengths, unit vectors and Jacobian at `pose`.
+    #[inline]
+    pub fn kinematics(&self, pose: &P::Pose) -> Kinematics<P, N, M> {
+        let rot = P::rotation(pose);
+        let p = P::position(pose);
+        let mut lengths = SVector::<f64, M>::zeros();
+        let mut units = self.anchors;
+        let mut arms = self.anchors;
+        let mut jac = SMatrix::<f64, M, N>::zeros();
+        for i in 0..M {
+            let (l, s, e, row) = P::cable(&p, &rot, &self.anchors[i], &self.attach[i]);
+            lengths[i] = l;
+            units[i] = s;
+            arms[i] = e;
+            for c in 0..N {
+                jac[(i, c)] = row[c];
+            }
+        }
+        Kinematics {
+            lengths,
+            units,
+            arms,
+            jac,
+            rot,
+        }
+    }
+
+    /// The weight `m g` as a wrench: tensions `t` hold the platform at rest
+    /// where `J^T t` equals it.
+    pub fn gravity_wrench(&self) -> SVector<f64, N> {
+        P::weight(self.m, self.g)
+    }
+
+    /// Minimum 2-norm tensions with every tension in `[t_min, t_max]` that hold
+    /// the platform at rest at `pose`; an error when the pose is singular
+    /// or no such tensions exist (not in wrench-feasible equilibrium).
+    pub fn static_tensions(
+        &self,
+        pose: &P::Pose,
+        t_min: f64,
+        t_max: f64,
+    ) -> Result<SVector<f64, M>> {
+        let k = self.kinematics(pose);
+        let p = P::position(pose);
+        let at = || (0..P::POINT_DIM).map(|i| p[i]).collect::<Vec<f64>>();
+        let d = tension::min_norm(
+            &k.jac.transpose(),
+            &self.gravity_wrench(),
+            &SVector::repeat(t_min),
+            &SVector::repeat(t_max),
+        )
+        .map_err(|e| match e {
+            tension::TensionError::Singular => CdprError::SingularGeometry {
+                name: "pose".into(),
+                detail: format!(
+                    "the cables do not span every wrench direction at p = {:?}",
+                    at()
+                ),
+            },
+            tension::TensionError::Unbounded => {
+                CdprError::invalid("t_max", "the tension distribution needs finite limits")
+            }
+            tension::TensionError::Redundancy => CdprError::invalid(
+                "cables",
+                format!(
+                    "{M} cables for {N} DOF: redundancy must be 1 to {}",
+                    tension::MAX_REDUNDANCY
+                ),
+            ),
+        })?;
+        if !d.feasible {
+            return Err(CdprError::SingularGeometry {
+                name: "pose".into(),
+                detail: format!(
+                    "no tensions in [{t_min}, {t_max}] N hold the platform at p = {:?}",
+                    at()
+                ),
+            });
+        }
+        Ok(d.tensions)
+    }
+}
+
+/// Mechanical state: the pose, the twist, drum angles `q` (rad) and rates
+/// `qd` (rad/s). In a state derivative `pose` holds the pose's rate.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct State<P: Platform<N>, const N: usize, const M: usize> {
+    pub pose: P::Pose,
+    pub twist: SVector<f64, N>,
+    pub q: SVector<f64, M>,
+    pub qd: SVector<f64, M>,
+}
+
+impl<P: Platform<N>, const N: usize, const M: usize> State<P, N, M> {
+    /// `self + h * d`, the RK4 stage update.
+    #[inline]
+    pub fn add_scaled(&self, d: &Self, h: f64) -> Self {
+        State {
+            pose: P::add_scaled(&self.pose, &d.pose, h),
+            twist: self.twist + d.twist * h,
+            q: self.q + d.q * h,
+            qd: self.qd + d.qd * h,
+        }
+    }
+
+    /// Every entry finite. One sum carries any NaN or infinity (and overflows
+    /// only for states far beyond any divergence bound), so this is one test.
+    #[inline]
+    pub fn is_finite(&self) -> bool {
+        (P::pose_sum(&self.pose) + self.twist.sum() + self.q.sum() + self.qd.sum()).is_finite()
+    }
+}
+
+/// The simulated plant: a robot plus the cable lengths at home (the zero of the
+/// drum angles).
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct Plant<P: Platform<N>, const N: usize, const M: usize> {
+    robot: Robot<P, N, M>,
+    l0: SVector<f64, M>,
+    inv_inertia: P::Inertia,
+    damped: bool,
+    /// The anchors' bounding box `(lo, hi)`: where the centre of mass must stay.
+    anchor_box: (P::Point, P::Point),
+    /// A constant external wrench on the platform: world force (N) and world
+    /// moment (N m) about the centre of mass; zero unless set.
+    #[serde(default = "SVector::<f64, N>::zeros")]
+    external: SVector<f64, N>,
+}
+
+impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
+    pub fn new(robot: Robot<P, N, M>) -> Result<Self> {
+        let inv_inertia = P::invert(&robot.inertia).ok_or_else(|| {
+            CdprError::invalid("inertia", "the platform inertia must be invertible")
+        })?;
+        let l0 = robot.kinematics(&P::pose_at(&robot.home)).lengths;
+        Ok(Plant {
+            robot,
+            l0,
+            inv_inertia,
+            damped: robot.damping.iter().any(|&c| c != 0.0),
+            anchor_box: P::bounds(&robot.anchors),
+            external: SVector::zeros(),
+        })
+    }
+
+    /// Apply a constant external wrench `[f (N), m (N m)]`, both in the world
+    /// frame (the moment about the centre of mass).
+    pub fn set_external(&mut self, w: SVector<f64, N>) {
+        self.external = w;
+    }
+
+    /// Why state `s` counts as diverged (docs/spatial_mode.md), if it does:
+    /// `non_finite`, `left_workspace` (the centre of mass outside the
+    /// anchors' bounding box) or `rotation_beyond_pi_over_2` (from home).
+    pub fn divergence(&self, s: &State<P, N, M>) -> Option<&'static str> {
+        let (lo, hi) = &self.anchor_box;
+        let p = P::position(&s.pose);
+        if !s.is_finite() {
+            Some("non_finite")
+        } else if (0..P::POINT_DIM).any(|i| p[i] < lo[i] || p[i] > hi[i]) {
+            Some("left_workspace")
+        } else if P::tilt(&s.pose) > std::f64::consts::FRAC_PI_2 {
+            Some("rotation_beyond_pi_over_2")
+        } else {
+            None
+        }
+    }
+
+    pub fn robot(&self) -> &Robot<P, N, M> {
+        &self.robot
+    }
+
+    /// The inverse of the platform inertia.
+    pub fn inv_inertia(&self) -> &P::Inertia {
+        &self.inv_inertia
+    }
+
+    /// Cable lengths at the home pose (m).
+    pub fn rest_lengths(&self) -> &SVector<f64, M> {
+        &self.l0
+    }
+
+    /// Stretch `L1 - L2` (m) and its rate (m/s).
+    #[inline]
+    pub fn stretch(
+        &self,
+        k: &Kinematics<P, N, M>,
+        s: &State<P, N, M>,
+    ) -> (SVector<f64, M>, SVector<f64, M>) {
+        let r = self.robot.r;
+        (k.lengths - (s.q * r + self.l0), k.jac * s.twist - s.qd * r)
+    }
+
+    /// Each cable's stiffness (N/m) at drum angles `q`: `K_i`, or
+    /// `EA_i / L2_i` for a cable given by its axial stiffness.
+    #[inline]
+    pub fn stiffness_at(&self, q: &SVector<f64, M>) -> SVector<f64, M> {
+        let p = &self.robot;
+        SVector::from_fn(|i, _| {
+            if p.axial[i] > 0.0 {
+                // A cable paid out to (almost) nothing: the divergence check
+                // ends such runs; here only a finite number matters.
+                p.axial[i] / (p.r * q[i] + self.l0[i]).max(1e-6)
+            } else {
+                p.stiffness[i]
+            }
+        })
+    }
+
+    /// Tensions (N): `K e + c ed` for a taut cable (never pushing), 0 when
+    /// slack; `kq` from [`Self::stiffness_at`].
+    #[inline]
+    pub fn tensions_from(
+        &self,
+        e: &SVector<f64, M>,
+        ed: &SVector<f64, M>,
+        kq: &SVector<f64, M>,
+    ) -> SVector<f64, M> {
+        SVector::from_fn(|i, _| {
+            if e[i] > 0.0 {
+                (kq[i] * e[i] + self.robot.damping[i] * ed[i]).max(0.0)
+            } else {
+                0.0
+            }
+        })
+    }
+
+    pub fn tensions(&self, s: &State<P, N, M>) -> SVector<f64, M> {
+        let k = self.robot.kinematics(&s.pose);
+        let (e, ed) = self.stretch(&k, s);
+        self.tensions_from(&e, &ed, &self.stiffness_at(&s.q))
+    }
+
+    /// Time derivative of the state under drum torques `u` (N m).
+    #[inline]
+    pub fn derivative(&self, s: &State<P, N, M>, u: &SVector<f64, M>) -> State<P, N, M> {
+        let p = &self.robot;
+        let k = p.kinematics(&s.pose);
+        let r = p.r;
+        let e = k.lengths - (s.q * r + self.l0);
+        let kq = self.stiffness_at(&s.q);
+        let t = if self.damped {
+            self.tensions_from(&e, &(k.jac * s.twist - s.qd * r), &kq)
+        } else {
+            self.tensions_from(&e, &SVector::zeros(), &kq)
+        };
+        // Cable forces pull B_i towards A_i: -J^T t.
+        let mut wrench = -(k.jac.transpose() * t) + P::weight(p.m, p.g);
+        if self.external != SVector::<f64, N>::zeros() {
+            wrench += P::external_wrench(&k.rot, &self.external);
+        }
+        State {
+            pose: P::pose_rate(&s.pose, &s.twist),
+            twist: P::acceleration(p.m, &p.inertia, &self.inv_inertia, &s.twist, &wrench),
+            q: s.qd,
+            qd: (u + t * r).component_div(&p.im),
+        }
+    }
+
+    /// Largest natural frequency (rad/s) of the plant linearised at `s` with
+    /// every cable taut (platform and drums on the cable springs, the
+    /// tensions' geometric stiffness left out): the square root of the largest
+    /// eigenvalue of `K^1/2 (J Mp^-1 J^T + r^2 Im^-1) K^1/2`, which has the
+    /// nonzero eigenvalues of the full `(N + M)`-dimensional problem; by power
+    /// iteration (60 steps, started from all ones).
+    pub fn stiffest_mode(&self, s: &State<P, N, M>) -> f64 {
+        let p = &self.robot;
+        let k = p.kinematics(&s.pose);
+        let minv = P::inverse_mass(p.m, &self.inv_inertia);
+        let sk = self.stiffness_at(&s.q).map(f64::sqrt);
+        let mut a = k.jac * minv * k.jac.transpose();
+        for i in 0..M {
+            a[(i, i)] += p.r * p.r / p.im[i];
+        }
+        let a = SMatrix::<f64, M, M>::from_fn(|i, j| sk[i] * a[(i, j)] * sk[j]);
+        let mut v = SVector::<f64, M>::repeat(1.0);
+        let mut lam = 0.0;
+        for _ in 0..60 {
+            let w = a * v;
+            lam = w.norm();
+            if lam == 0.0 {
+                break;
+            }
+            v = w / lam;
+        }
+        lam.sqrt()
+    }
+
+    /// Mechanical energy minus the work potential of constant torques `u` (J);
+    /// conserved for an undamped plant under constant `u` with constant
+    /// cable stiffness. (With an axial stiffness, `EA / (2 L2) e^2` is the
+    /// spring's energy but the drum feels the tension `t`, not `-dV/dL2 = t +
+    /// t^2 / (2 EA)`, as in the usual cable-robot model: conserved to the
+    /// order of the strain only.)
+    pub fn energy(&self, s: &State<P, N, M>, u: &SVector<f64, M>) -> f64 {
+        let p = &self.robot;
+        let k = p.kinematics(&s.pose);
+        let (e, _) = self.stretch(&k, s);
+        let kq = self.stiffness_at(&s.q);
+        let spring: f64 = (0..M).map(|i| 0.5 * kq[i] * e[i].max(0.0).powi(2)).sum();
+        P::kinetic_energy(p.m, &p.inertia, &s.twist)
+            + p.m * p.g * P::height(&s.pose)
+            + 0.5 * p.im.component_mul(&s.qd).dot(&s.qd)
+            + spring
+            - u.dot(&s.q)
+    }
+
+    /// At rest at `pose`, drums at the angles that hold it there with the
+    /// minimum-norm tensions of at least `t_min`, and the torques that keep
+    /// the drums still: an exact equilibrium of [`Self::derivative`].
+    pub fn equilibrium(
+        &self,
+        pose: &P::Pose,
+        t_min: f64,
+    ) -> Result<(State<P, N, M>, SVector<f64, M>)> {
+        let rb = &self.robot;
+        let pose = P::normalized(pose);
+        let t = rb.static_tensions(&pose, t_min, f64::INFINITY)?;
+        let k = rb.kinematics(&pose);
+        // t = K (L1 - L2), L2 = r q + L0  =>  L2 = L1 - t / K; with an axial
+        // stiffness t = EA (L1 - L2) / L2  =>  L2 = L1 EA / (EA + t).
+        let l2 = SVector::<f64, M>::from_fn(|i, _| {
+            if rb.axial[i] > 0.0 {
+                k.lengths[i] * rb.axial[i] / (rb.axial[i] + t[i])
+            } else {
+                k.lengths[i] - t[i] / rb.stiffness[i]
+            }
+        });
+        let q = (l2 - self.l0) / rb.r;
+        let s = State {
+            pose,
+            twist: SVector::zeros(),
+            q,
+            qd: SVector::zeros(),
+        };
+        Ok((s, -t * rb.r))
+    }
+}
+
+/// One RK4 step of length `h` under torques `u`, the pose kept on its
+/// manifold (the quaternion renormalised after the step).
+#[inline]
+pub fn rk4_step<P: Platform<N>, const N: usize, const M: usize>(
+    plant: &Plant<P, N, M>,
+    s: &State<P, N, M>,
+    u: &SVector<f64, M>,
+    h: f64,
+) -> State<P, N, M> {
+    let k1 = plant.derivative(s, u);
+    let k2 = plant.derivative(&s.add_scaled(&k1, 0.5 * h), u);
+    let k3 = plant.derivative(&s.add_scaled(&k2, 0.5 * h), u);
+    let k4 = plant.derivative(&s.add_scaled(&k3, h), u);
+    let c = h / 6.0;
+    State {
+        pose: P::rk4_combine(&s.pose, [&k1.pose, &k2.pose, &k3.pose, &k4.pose], c),
+        twist: s.twist + (k1.twist + (k2.twist + k3.twist) * 2.0 + k4.twist) * c,
+        q: s.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * c,
+        qd: s.qd + (k1.qd + (k2.qd + k3.qd) * 2.0 + k4.qd) * c,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::platform::Planar;
+    use nalgebra::{Vector2, Vector3};
+
+    /// A planar robot on six cables: anchors on a 2.4 m by 2 m frame (four
+    /// corners and the middle of the top and bottom edges), attachment
+    /// points on a 0.3 m by 0.1 m platform.
+    fn six() -> Robot<Planar, 3, 6> {
+        let a = |x, y| Vector2::new(x, y);
+        Robot {
+            anchors: [
+                a(-1.2, -1.0),
+                a(0.0, -1.0),
+                a(1.2, -1.0),
+                a(1.2, 1.0),
+                a(0.0, 1.0),
+                a(-1.2, 1.0),
+            ],
+            attach: [
+                a(-0.15, -0.05),
+                a(0.0, -0.05),
+                a(0.15, -0.05),
+                a(0.15, 0.05),
+                a(0.0, 0.05),
+                a(-0.15, 0.05),
+            ],
+            m: 3.0,
+            inertia: 0.04,
+            r: 0.035,
+            im: SVector::from_fn(|i, _| 0.6 + 0.02 * i as f64),
+            stiffness: SVector::repeat(1e4),
+            axial: SVector::zeros(),
+            damping: SVector::zeros(),
+            g: 9.81,
+            home: Vector2::zeros(),
+        }
+    }
+
+    #[test]
+    fn planar_jacobian_and_its_derivative_match_finite_differences() {
+        let r = six();
+        let x = Vector3::new(0.2, -0.15, 0.3);
+        let xd = Vector3::new(0.4, -0.3, 0.7);
+        let k = r.kinematics(&x);
+        let h = 1e-6;
+        let at = |s: f64| r.kinematics(&(x + xd * (s * h)));
+        let rate = (at(1.0).lengths - at(-1.0).lengths) / (2.0 * h);
+        assert!((rate - k.jac * xd).amax() < 1e-8);
+        let jd = (at(1.0).jac - at(-1.0).jac) / (2.0 * h);
+        assert!((jd - k.jac_dot(&xd)).amax() < 1e-7);
+    }
+
+    #[test]
+    fn the_planar_instance_is_the_planar_core_plant() {
+        // The paper's robot (4 cables) as an instance of the generic plant
+        // against the planar core's own plant, on a moving, damped state.
+        use crate::dynamics;
+        use crate::params::SimConfig;
+        let mut c = SimConfig::paper(1e4);
+        c.cable.damping = crate::geometry::Cables::new(3.0, 1.0, 2.0, 4.0);
+        let p = c.plant;
+        let core = dynamics::Plant::new(p, c.cable, c.extras);
+        let generic = Plant::new(Robot::<Planar, 3, 4> {
+            anchors: p.geometry.anchors,
+            attach: p.geometry.attach,
+            m: p.m,
+            inertia: p.iz,
+            r: p.r,
+            im: p.im,
+            stiffness: c.cable.stiffness,
+            axial: SVector::zeros(),
+            damping: c.cable.damping,
+            g: p.g,
+            home: Vector2::zeros(),
+        })
+        .unwrap();
+        let (s0, u) = crate::sim::initial_state(&core, 20.0).unwrap();
+        let s = dynamics::State {
+            x: s0.x + Vector3::new(0.01, -0.02, 0.03),
+            xd: Vector3::new(0.1, 0.2, -0.3),
+            q: s0.q,
+            qd: s0.qd + crate::geometry::Cables::new(0.1, -0.2, 0.05, 0.0),
+        };
+        let g = State {
+            pose: s.x,
+            twist: s.xd,
+            q: s.q,
+            qd: s.qd,
+        };
+        assert_eq!(core.rest_lengths(), generic.rest_lengths());
+        let (a, b) = (core.derivative(0.0, &s, &u), generic.derivative(&g, &u));
+        let close = |x: &[f64], y: &[f64]| {
+            x.iter()
+                .zip(y)
+                .all(|(p, q)| (p - q).abs() <= 1e-12 * p.abs().max(1.0))
+        };
+        assert!(close(a.xd.as_slice(), b.twist.as_slice()), "{a:?} {b:?}");
+        assert!(close(a.qd.as_slice(), b.qd.as_slice()), "{a:?} {b:?}");
+        assert_eq!(a.x, b.pose);
+        assert!(close(
+            core.tensions(&s).as_slice(),
+            generic.tensions(&g).as_slice()
+        ));
+        assert!((core.energy(&s, &u) - generic.energy(&g, &u)).abs() < 1e-9);
+        let (wa, wb) = (core.stiffest_mode(&s), generic.stiffest_mode(&g));
+        assert!((wa - wb).abs() < 1e-9 * wa, "{wa} {wb}");
+        // The same initial state: the planar core's pretension with the
+        // generic minimum-norm distribution.
+        let (e, ue) = generic.equilibrium(&Vector3::zeros(), 20.0).unwrap();
+        assert!((e.q - s0.q).amax() < 1e-12 && (ue - u).amax() < 1e-9);
+    }
+
+    #[test]
+    fn six_cable_planar_rest_is_an_equilibrium_and_energy_is_conserved() {
+        let r = six();
+        let plant = Plant::new(r).unwrap();
+        let (s0, u) = plant.equilibrium(&Vector3::zeros(), 50.0).unwrap();
+        assert!(plant.tensions(&s0).min() >= 50.0 - 1e-9);
+        let d = plant.derivative(&s0, &u);
+        assert!(d.twist.amax() < 1e-9 && d.qd.amax() < 1e-9, "{d:?}");
+        let mut s = s0;
+        s.pose += Vector3::new(0.002, -0.001, 0.004);
+        s.twist = Vector3::new(0.01, 0.02, -0.03);
+        let e0 = plant.energy(&s, &u);
+        let moving = (e0 - plant.energy(&s0, &u)).abs();
+        let mut worst = 0.0f64;
+        for _ in 0..20_000 {
+            s = rk4_step(&plant, &s, &u, 5e-5);
+            worst = worst.max((plant.energy(&s, &u) - e0).abs());
+            assert!(plant.tensions(&s).min() > 0.0, "a cable went slack");
+        }
+        assert!(worst < 1e-6 * moving, "{worst} of {moving}");
+        assert!(plant.divergence(&s).is_none());
+        // Far outside the frame and turned over: both reasons, by name.
+        s.pose = Vector3::new(2.0, 0.0, 0.0);
+        assert_eq!(plant.divergence(&s), Some("left_workspace"));
+        s.pose = Vector3::new(0.0, 0.0, 1.7);
+        assert_eq!(plant.divergence(&s), Some("rotation_beyond_pi_over_2"));
+    }
+}

@@ -1,0 +1,145 @@
+"""Planar robots with more than four cables: robot files, open-loop runs and
+workspaces through the generic plant on the planar platform, against an
+independent NumPy plant written here."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cdpr_env
+
+from numpy_spatial import min_norm_tensions
+
+SIX_FILE = Path(__file__).parent / "robots" / "planar_six.toml"
+SIX = SIX_FILE.read_text()
+
+
+@pytest.fixture
+def six():
+    return SIX_FILE
+
+
+class PlanarPlant:
+    """The planar plant from the robot description, per cable and with a
+    rotation matrix (the core uses sin/cos products and one Jacobian)."""
+
+    def __init__(self, d, section="true"):
+        b = d[section]
+        self.A, self.b = np.asarray(b["anchors"]), np.asarray(b["attach"])
+        self.m, self.iz = b["mass"], float(b["inertia"])
+        self.r, self.im, self.K = b["drum_radius"], np.asarray(b["drum_inertia"]), np.asarray(b["stiffness"])
+        self.g, self.home = d["gravity"], np.asarray(d["home"])
+        self.n = len(self.A)
+        self.L0 = self.geometry(np.array([*self.home, 0.0]))[0]
+
+    def geometry(self, x):
+        c, s = np.cos(x[2]), np.sin(x[2])
+        R = np.array([[c, -s], [s, c]])
+        L, J = np.empty(self.n), np.empty((self.n, 3))
+        for i in range(self.n):
+            e = R @ self.b[i]
+            d = x[:2] + e - self.A[i]
+            L[i] = np.linalg.norm(d)
+            u = d / L[i]
+            J[i] = [u[0], u[1], e[0] * u[1] - e[1] * u[0]]
+        return L, J
+
+    def deriv(self, y, u):
+        x, xd, q, qd = y[:3], y[3:6], y[6:6 + self.n], y[6 + self.n:]
+        L, J = self.geometry(x)
+        t = self.K * np.maximum(L - (self.r * q + self.L0), 0.0)
+        f = -J.T @ t + np.array([0.0, -self.m * self.g, 0.0])
+        xdd = f / np.array([self.m, self.m, self.iz])
+        return np.concatenate([xd, xdd, qd, (u + self.r * t) / self.im])
+
+    def rk4(self, y, u, h):
+        k1 = self.deriv(y, u)
+        k2 = self.deriv(y + h / 2 * k1, u)
+        k3 = self.deriv(y + h / 2 * k2, u)
+        k4 = self.deriv(y + h * k3, u)
+        return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def test_six_cable_planar_file_is_described_and_starts_at_the_minimum_norm_tensions(six):
+    d = cdpr_env.robot_description(six)
+    assert (d["kind"], d["dof"], d["cables"], d["pretension"]) == ("planar", 3, 6, 10.0)
+    ref = PlanarPlant(d)
+    _, J = ref.geometry(np.array([*ref.home, 0.0]))
+    t = min_norm_tensions(J.T, np.array([0.0, -ref.m * ref.g, 0.0]), d["t_min"])
+    run = cdpr_env.open_loop(six, np.zeros((1, 6)))
+    assert run.pose_names == ["x", "y", "phi"] and run.pose.shape == (2, 3)
+    np.testing.assert_allclose(run.tension[0], t, rtol=1e-10)
+    np.testing.assert_allclose(cdpr_env.holding_torques(six), -ref.r * t, rtol=1e-10)
+    # Held there: the holding torques keep it at rest.
+    hold = cdpr_env.holding_torques(six)
+    rest = cdpr_env.open_loop(six, np.tile(hold, (200, 1)))
+    assert np.abs(rest.pose - [*ref.home, 0.0]).max() < 1e-12
+
+
+def test_six_cable_open_loop_run_agrees_with_the_numpy_plant(six):
+    d = cdpr_env.robot_description(six)
+    ref = PlanarPlant(d)
+    hold = cdpr_env.holding_torques(six)
+    steps, dt, h = 1000, 1e-3, 2.5e-4
+    tt = np.arange(steps) * dt
+    torques = hold + 0.05 * np.sin(2 * np.pi * 2.0 * tt[:, None] + np.arange(6)[None, :])
+    run = cdpr_env.open_loop(six, torques, control_dt=dt, dt=h)
+    assert run.diverged is None and run.pose.shape == (steps + 1, 3)
+    y = np.concatenate([run.pose[0], np.zeros(3), run.q[0], np.zeros(6)])
+    worst = 0.0
+    for k in range(steps):
+        for _ in range(4):
+            y = ref.rk4(y, torques[k], h)
+        worst = max(worst, np.abs(y[:3] - run.pose[k + 1]).max(), np.abs(y[6:12] - run.q[k + 1]).max())
+    assert worst < 1e-9, worst
+    # It moved, and every cable stayed taut (the reference's max(., 0) unused).
+    assert np.abs(run.pose[-1] - run.pose[0]).max() > 1e-4
+    assert run.tension.min() > 0.0
+
+
+def test_six_cable_workspace(six):
+    r = cdpr_env.workspace(six, points=[[0.05, -0.1], [0.0, 0.5], [1.3, 0.0]], margins=True)
+    assert list(r.inside) == [True, True, False]
+    assert r.margin[0] > r.margin[1] > 0.0
+    f = cdpr_env.workspace(six, "feasible", points=[[0.05, -0.1]], margins=True)
+    # The home is held by tensions in [t_min, t_max], with the margin to spare.
+    assert f.inside[0] and f.margin[0] > 0.0
+
+
+def test_planar_robots_outside_the_compiled_counts_and_the_planar_core_refuse_by_name(six, tmp_path):
+    # The planar core (simulate, the env) runs the paper's 4-cable robot only.
+    with pytest.raises(cdpr_env.InvalidParameterError, match="4 cables"):
+        cdpr_env.simulate("A", robot=six, duration=0.1)
+    # Eight cables: redundancy 5, beyond the tension distribution.
+    src = SIX.replace('[-1.2, 1.0]]', '[-1.2, 1.0], [-1.2, 0.0], [1.2, 0.0]]', 1)
+    src = src.replace('[-0.15, 0.05]]', '[-0.15, 0.05], [-0.15, 0.0], [0.15, 0.0]]', 1)
+    src = src.replace('[-1.25, 1.0]]', '[-1.25, 1.0], [-1.25, 0.0], [1.25, 0.0]]', 1)
+    src = src.replace('[-0.15, 0.05]]', '[-0.15, 0.05], [-0.15, 0.0], [0.15, 0.0]]', 1)
+    src = src.replace("[0.60, 0.62, 0.64, 0.66, 0.68, 0.70]", "0.6").replace(
+        "[1.0e4, 1.2e4, 1.4e4, 1.6e4, 1.8e4, 2.0e4]", "1.0e4")
+    eight = tmp_path / "eight.toml"
+    eight.write_text(src)
+    with pytest.raises(cdpr_env.InvalidParameterError, match=r"eight\.toml.*8 cables.*4, 5, 6 or 7"):
+        cdpr_env.robot_description(eight)
+    out = tmp_path / "never.csv"
+    bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "open-loop", "--robot", str(eight),
+                          "--duration", "0.1", "--csv", str(out)], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "8 cables" in bad.stderr
+    assert not out.exists()
+    # A pretension outside (0, t_max) is named.
+    worse = tmp_path / "worse.toml"
+    worse.write_text(SIX.replace("t_max = 5.0e3", "t_max = 5.0e3\npretension = 6.0e3"))
+    with pytest.raises(cdpr_env.InvalidParameterError, match=r"worse\.toml: limits\.pretension"):
+        cdpr_env.robot_description(worse)
+
+
+def test_six_cable_open_loop_on_the_command_line(six, tmp_path, capsys):
+    from cdpr_env.cli import main
+    out = tmp_path / "six.csv"
+    assert main(["open-loop", "--robot", str(six), "--duration", "0.05", "--csv", str(out)]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[:4] == ["t", "x", "y", "phi"] and "t6" in header and "q6" in header
