@@ -37,16 +37,16 @@ fn time<F: FnMut()>(name: &str, per: &str, iters: usize, mut f: F) -> f64 {
 
 fn main() {
     let c = SimConfig::paper(10000.0);
-    let plant = Plant::new(c.plant, c.cable, c.extras);
+    let plant = Plant::from_config(&c.plant, &c.cable, &c.extras).unwrap();
     let (mut s, u) = initial_state(&plant, 20.0).unwrap();
-    s.x += Pose::new(0.01, -0.02, 0.03);
+    s.pose += Pose::new(0.01, -0.02, 0.03);
     time("plant derivative", "call", 2_000_000, || {
         black_box(plant.derivative(0.0, black_box(&s), black_box(&u)));
     });
     let mut ctrl = _core::control::AnyController::new(ControllerKind::Composite, c.model, c.gains);
     let m = Measurement {
-        x: s.x,
-        xd: s.xd,
+        x: s.pose,
+        xd: s.twist,
         q: s.q,
         qd: s.qd,
     };

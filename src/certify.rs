@@ -29,8 +29,8 @@ fn to_vec(s: &State) -> Vec14 {
 
 fn from_vec(v: &Vec14) -> State {
     State {
-        x: Pose::new(v[0], v[1], v[2]),
-        xd: Pose::new(v[3], v[4], v[5]),
+        pose: Pose::new(v[0], v[1], v[2]),
+        twist: Pose::new(v[3], v[4], v[5]),
         q: Cables::new(v[6], v[7], v[8], v[9]),
         qd: Cables::new(v[10], v[11], v[12], v[13]),
     }

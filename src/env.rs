@@ -946,14 +946,14 @@ impl CableEnv {
     /// inertia (kg m^2), anchor box width and height (m), cable stiffness (N/m).
     pub fn episode_plant(&self) -> [f64; 6] {
         let p = self.sim.plant.robot();
-        let (x0, x1, y0, y1) = p.geometry.anchor_box();
+        let (lo, hi) = self.sim.plant.anchor_box();
         [
             p.m,
-            p.iz,
+            p.inertia,
             p.im[0],
-            x1 - x0,
-            y1 - y0,
-            self.sim.plant.cable().stiffness[0],
+            hi.x - lo.x,
+            hi.y - lo.y,
+            p.stiffness[0],
         ]
     }
 
@@ -1140,7 +1140,7 @@ impl CableEnv {
             self.sim.advance();
             n += 1;
             let s = &self.sim.state;
-            let e = s.x - self.sim.reference().pos;
+            let e = s.pose - self.sim.reference().pos;
             tracking += (e[0] * e[0] + e[1] * e[1]).sqrt() / 0.01 + e[2].abs() / 0.1;
             for (acc, ei) in sq_error.iter_mut().zip(e.iter()) {
                 *acc += ei * ei;
@@ -1170,10 +1170,10 @@ impl CableEnv {
                 reason = Termination::Diverged;
             } else if self.slack_time > self.cfg.slack_limit_s {
                 reason = Termination::Slack;
-            } else if s.x[0] < x0 + margin
-                || s.x[0] > x1 - margin
-                || s.x[1] < y0 + margin
-                || s.x[1] > y1 - margin
+            } else if s.pose[0] < x0 + margin
+                || s.pose[0] > x1 - margin
+                || s.pose[1] < y0 + margin
+                || s.pose[1] > y1 - margin
             {
                 reason = Termination::LeftWorkspace;
             }
@@ -1236,7 +1236,7 @@ impl CableEnv {
     fn stretch_rate(&self) -> crate::geometry::Cables {
         let s = &self.sim.state;
         let model = &self.sim.config.model;
-        model.geometry.kinematics(&s.x).jac * s.xd - s.qd * model.r
+        model.geometry.kinematics(&s.pose).jac * s.twist - s.qd * model.r
     }
 
     /// Write the observation (see the env docstring's table) into `out`.
@@ -1245,8 +1245,8 @@ impl CableEnv {
         let s = sim.state;
         let t = sim.time();
         let r = *sim.reference();
-        let mut xt = s.x - r.pos;
-        let mut xtd = s.xd - r.vel;
+        let mut xt = s.pose - r.pos;
+        let mut xtd = s.twist - r.vel;
         if self.cfg.obs_noise > 0.0 {
             let sd = self.cfg.obs_noise;
             for i in 0..3 {
@@ -1298,7 +1298,7 @@ impl CableEnv {
             push(next.vel[i]);
         }
         if v1 {
-            push((sim.plant.cable().stiffness.mean() / 1e4).log10());
+            push((sim.plant.robot().stiffness.mean() / 1e4).log10());
             let horizon = self.cfg.max_steps as f64
                 * self.cfg.periods_per_step as f64
                 * sim.config.control_dt;

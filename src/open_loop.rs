@@ -145,8 +145,8 @@ fn run_robot<P: Platform<N>, const N: usize, const M: usize>(
     record(&mut out, 0.0, &s);
     for (k, row) in torques.chunks_exact(M).enumerate() {
         let u = SVector::<f64, M>::from_column_slice(row);
-        for _ in 0..n {
-            s = plant::rk4_step(&plant, &s, &u, h);
+        for j in 0..n {
+            s = plant::rk4_step(&plant, k as f64 * control_dt + j as f64 * h, &s, &u, h);
         }
         let reason = plant.divergence(&s);
         if reason.is_some() {

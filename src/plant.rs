@@ -41,6 +41,10 @@ pub struct Robot<P: Platform<N>, const N: usize, const M: usize> {
     pub axial: SVector<f64, M>,
     /// Viscous damping of the stretch rate (N s/m).
     pub damping: SVector<f64, M>,
+    /// `false` (default): a slack cable carries nothing, `t = K max(L1 - L2,
+    /// 0)`. `true`: the paper's linear spring `t = K (L1 - L2)`, which may
+    /// push (the planar core's `plant.bilateral`).
+    pub bilateral: bool,
     /// Gravity (m/s^2), along `-y` (planar) or `-z` (spatial).
     pub g: f64,
     /// Home position of the centre of mass (m); the home orientation is the
@@ -86,7 +90,7 @@ impl<P: Platform<N>, const N: usize, const M: usize> Kinematics<P, N, M> {
 
 impl<P: Platform<N>, const N: usize, const M: usize> Robot<P, N, M> {
     /// Lengths, unit vectors and Jacobian at `pose`.
-    #[inline]
+    #[inline(always)]
     pub fn kinematics(&self, pose: &P::Pose) -> Kinematics<P, N, M> {
         let rot = P::rotation(pose);
         let p = P::position(pose);
@@ -199,6 +203,45 @@ impl<P: Platform<N>, const N: usize, const M: usize> State<P, N, M> {
     }
 }
 
+/// Effects a true plant may have beyond the cables and gravity, in the
+/// platform's wrench coordinates; zero by default (the paper's eq. 1 terms
+/// `Fd xd + Fs(xd) + Td` on its left-hand side).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Extras<const N: usize> {
+    /// Viscous friction `Fd` per axis (N s/m, N m s).
+    pub fd: SVector<f64, N>,
+    /// Coulomb friction level `Fs` per axis, smoothed as `Fs tanh(xd / v_s)`.
+    pub fs: SVector<f64, N>,
+    /// Smoothing speed `v_s` of the Coulomb friction (m/s or rad/s).
+    pub fs_vel: f64,
+    /// Constant part of the disturbance wrench `Td`.
+    pub td: SVector<f64, N>,
+    /// Amplitude of its sinusoidal part.
+    pub td_amp: SVector<f64, N>,
+    /// Frequency of its sinusoidal part (Hz).
+    pub td_freq: f64,
+}
+
+impl<const N: usize> Default for Extras<N> {
+    fn default() -> Self {
+        Extras {
+            fd: SVector::zeros(),
+            fs: SVector::zeros(),
+            fs_vel: 1e-3,
+            td: SVector::zeros(),
+            td_amp: SVector::zeros(),
+            td_freq: 0.0,
+        }
+    }
+}
+
+impl<const N: usize> Extras<N> {
+    /// `Td(t) = td + td_amp sin(2 pi td_freq t)`.
+    pub fn disturbance(&self, t: f64) -> SVector<f64, N> {
+        self.td + self.td_amp * (2.0 * std::f64::consts::PI * self.td_freq * t).sin()
+    }
+}
+
 /// The simulated plant: a robot plus the cable lengths at home (the zero of the
 /// drum angles).
 #[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
@@ -206,36 +249,67 @@ impl<P: Platform<N>, const N: usize, const M: usize> State<P, N, M> {
 pub struct Plant<P: Platform<N>, const N: usize, const M: usize> {
     robot: Robot<P, N, M>,
     l0: SVector<f64, M>,
+    /// `1/m`, the inverse inertia and `1/Im`: the derivative multiplies
+    /// rather than divides.
+    inv_m: f64,
     inv_inertia: P::Inertia,
+    inv_im: SVector<f64, M>,
+    extras: Extras<N>,
+    // Which terms are nonzero, so that the derivative skips the rest.
     damped: bool,
+    axial: bool,
+    frictional: bool,
+    coulomb: bool,
+    disturbed: bool,
     /// The anchors' bounding box `(lo, hi)`: where the centre of mass must stay.
     anchor_box: (P::Point, P::Point),
     /// A constant external wrench on the platform: world force (N) and world
-    /// moment (N m) about the centre of mass; zero unless set.
-    #[serde(default = "SVector::<f64, N>::zeros")]
-    external: SVector<f64, N>,
+    /// moment (N m) about the centre of mass; `None` unless set.
+    external: Option<SVector<f64, N>>,
 }
 
 impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     pub fn new(robot: Robot<P, N, M>) -> Result<Self> {
+        Self::with_extras(robot, Extras::default())
+    }
+
+    /// A plant with friction and a disturbance wrench.
+    pub fn with_extras(robot: Robot<P, N, M>, extras: Extras<N>) -> Result<Self> {
         let inv_inertia = P::invert(&robot.inertia).ok_or_else(|| {
             CdprError::invalid("inertia", "the platform inertia must be invertible")
         })?;
         let l0 = robot.kinematics(&P::pose_at(&robot.home)).lengths;
+        let nonzero = |v: &SVector<f64, N>| v.iter().any(|&x| x != 0.0);
         Ok(Plant {
             robot,
             l0,
+            inv_m: robot.m.recip(),
             inv_inertia,
+            inv_im: robot.im.map(f64::recip),
+            extras,
             damped: robot.damping.iter().any(|&c| c != 0.0),
+            axial: robot.axial.iter().any(|&a| a > 0.0),
+            frictional: nonzero(&extras.fd),
+            coulomb: nonzero(&extras.fs),
+            disturbed: nonzero(&extras.td) || nonzero(&extras.td_amp),
             anchor_box: P::bounds(&robot.anchors),
-            external: SVector::zeros(),
+            external: None,
         })
+    }
+
+    pub fn extras(&self) -> &Extras<N> {
+        &self.extras
+    }
+
+    /// The anchors' bounding box `(lo, hi)`, where the centre of mass must stay.
+    pub fn anchor_box(&self) -> &(P::Point, P::Point) {
+        &self.anchor_box
     }
 
     /// Apply a constant external wrench `[f (N), m (N m)]`, both in the world
     /// frame (the moment about the centre of mass).
     pub fn set_external(&mut self, w: SVector<f64, N>) {
-        self.external = w;
+        self.external = (w != SVector::<f64, N>::zeros()).then_some(w);
     }
 
     /// Why state `s` counts as diverged (docs/spatial_mode.md), if it does:
@@ -285,6 +359,9 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     #[inline]
     pub fn stiffness_at(&self, q: &SVector<f64, M>) -> SVector<f64, M> {
         let p = &self.robot;
+        if !self.axial {
+            return p.stiffness;
+        }
         SVector::from_fn(|i, _| {
             if p.axial[i] > 0.0 {
                 // A cable paid out to (almost) nothing: the divergence check
@@ -297,7 +374,8 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     }
 
     /// Tensions (N): `K e + c ed` for a taut cable (never pushing), 0 when
-    /// slack; `kq` from [`Self::stiffness_at`].
+    /// slack (signed, both ways, for a bilateral spring); `kq` from
+    /// [`Self::stiffness_at`].
     #[inline]
     pub fn tensions_from(
         &self,
@@ -305,9 +383,13 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         ed: &SVector<f64, M>,
         kq: &SVector<f64, M>,
     ) -> SVector<f64, M> {
+        let c = &self.robot.damping;
+        if self.robot.bilateral {
+            return SVector::from_fn(|i, _| kq[i] * e[i] + c[i] * ed[i]);
+        }
         SVector::from_fn(|i, _| {
             if e[i] > 0.0 {
-                (kq[i] * e[i] + self.robot.damping[i] * ed[i]).max(0.0)
+                (kq[i] * e[i] + c[i] * ed[i]).max(0.0)
             } else {
                 0.0
             }
@@ -320,29 +402,42 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         self.tensions_from(&e, &ed, &self.stiffness_at(&s.q))
     }
 
-    /// Time derivative of the state under drum torques `u` (N m).
+    /// Time derivative of the state at time `t` (s) under drum torques `u`
+    /// (N m).
     #[inline]
-    pub fn derivative(&self, s: &State<P, N, M>, u: &SVector<f64, M>) -> State<P, N, M> {
+    pub fn derivative(&self, t: f64, s: &State<P, N, M>, u: &SVector<f64, M>) -> State<P, N, M> {
         let p = &self.robot;
         let k = p.kinematics(&s.pose);
         let r = p.r;
         let e = k.lengths - (s.q * r + self.l0);
         let kq = self.stiffness_at(&s.q);
-        let t = if self.damped {
+        // The stretch rate only matters to damped cables; skipping it (and the
+        // friction and disturbance terms when they are zero) is most of the cost.
+        let tension = if self.damped {
             self.tensions_from(&e, &(k.jac * s.twist - s.qd * r), &kq)
         } else {
             self.tensions_from(&e, &SVector::zeros(), &kq)
         };
         // Cable forces pull B_i towards A_i: -J^T t.
-        let mut wrench = -(k.jac.transpose() * t) + P::weight(p.m, p.g);
-        if self.external != SVector::<f64, N>::zeros() {
-            wrench += P::external_wrench(&k.rot, &self.external);
+        let mut wrench = -(k.jac.transpose() * tension) + P::weight(p.m, p.g);
+        let ex = &self.extras;
+        if self.frictional {
+            wrench -= ex.fd.component_mul(&s.twist);
+        }
+        if self.coulomb {
+            wrench -= SVector::<f64, N>::from_fn(|i, _| ex.fs[i] * (s.twist[i] / ex.fs_vel).tanh());
+        }
+        if self.disturbed {
+            wrench -= ex.disturbance(t);
+        }
+        if let Some(w) = &self.external {
+            wrench += P::external_wrench(&k.rot, w);
         }
         State {
             pose: P::pose_rate(&s.pose, &s.twist),
-            twist: P::acceleration(p.m, &p.inertia, &self.inv_inertia, &s.twist, &wrench),
+            twist: P::acceleration(self.inv_m, &p.inertia, &self.inv_inertia, &s.twist, &wrench),
             q: s.qd,
-            qd: (u + t * r).component_div(&p.im),
+            qd: (u + tension * r).component_mul(&self.inv_im),
         }
     }
 
@@ -386,7 +481,8 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         let k = p.kinematics(&s.pose);
         let (e, _) = self.stretch(&k, s);
         let kq = self.stiffness_at(&s.q);
-        let spring: f64 = (0..M).map(|i| 0.5 * kq[i] * e[i].max(0.0).powi(2)).sum();
+        let stretched = |e: f64| if p.bilateral { e } else { e.max(0.0) };
+        let spring: f64 = (0..M).map(|i| 0.5 * kq[i] * stretched(e[i]).powi(2)).sum();
         P::kinetic_energy(p.m, &p.inertia, &s.twist)
             + p.m * p.g * P::height(&s.pose)
             + 0.5 * p.im.component_mul(&s.qd).dot(&s.qd)
@@ -426,19 +522,21 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     }
 }
 
-/// One RK4 step of length `h` under torques `u`, the pose kept on its
-/// manifold (the quaternion renormalised after the step).
+/// One RK4 step of length `h` from time `t` under torques `u` held constant,
+/// the pose kept on its manifold (the quaternion renormalised after the
+/// step).
 #[inline]
 pub fn rk4_step<P: Platform<N>, const N: usize, const M: usize>(
     plant: &Plant<P, N, M>,
+    t: f64,
     s: &State<P, N, M>,
     u: &SVector<f64, M>,
     h: f64,
 ) -> State<P, N, M> {
-    let k1 = plant.derivative(s, u);
-    let k2 = plant.derivative(&s.add_scaled(&k1, 0.5 * h), u);
-    let k3 = plant.derivative(&s.add_scaled(&k2, 0.5 * h), u);
-    let k4 = plant.derivative(&s.add_scaled(&k3, h), u);
+    let k1 = plant.derivative(t, s, u);
+    let k2 = plant.derivative(t + 0.5 * h, &s.add_scaled(&k1, 0.5 * h), u);
+    let k3 = plant.derivative(t + 0.5 * h, &s.add_scaled(&k2, 0.5 * h), u);
+    let k4 = plant.derivative(t + h, &s.add_scaled(&k3, h), u);
     let c = h / 6.0;
     State {
         pose: P::rk4_combine(&s.pose, [&k1.pose, &k2.pose, &k3.pose, &k4.pose], c),
@@ -483,6 +581,7 @@ mod tests {
             stiffness: SVector::repeat(1e4),
             axial: SVector::zeros(),
             damping: SVector::zeros(),
+            bilateral: false,
             g: 9.81,
             home: Vector2::zeros(),
         }
@@ -503,63 +602,54 @@ mod tests {
     }
 
     #[test]
-    fn the_planar_instance_is_the_planar_core_plant() {
-        // The paper's robot (4 cables) as an instance of the generic plant
-        // against the planar core's own plant, on a moving, damped state.
-        use crate::dynamics;
+    fn the_paper_plants_friction_and_disturbance_enter_as_eq_1_says() {
+        // M xdd + G + Fd xd + Fs tanh(xd / v_s) + Td(t) = J^T z on the
+        // paper's robot: the derivative with the terms, less the one
+        // without, is minus their sum over the mass.
         use crate::params::SimConfig;
         let mut c = SimConfig::paper(1e4);
-        c.cable.damping = crate::geometry::Cables::new(3.0, 1.0, 2.0, 4.0);
-        let p = c.plant;
-        let core = dynamics::Plant::new(p, c.cable, c.extras);
-        let generic = Plant::new(Robot::<Planar, 3, 4> {
-            anchors: p.geometry.anchors,
-            attach: p.geometry.attach,
-            m: p.m,
-            inertia: p.iz,
-            r: p.r,
-            im: p.im,
-            stiffness: c.cable.stiffness,
-            axial: SVector::zeros(),
-            damping: c.cable.damping,
-            g: p.g,
-            home: Vector2::zeros(),
-        })
-        .unwrap();
-        let (s0, u) = crate::sim::initial_state(&core, 20.0).unwrap();
-        let s = dynamics::State {
-            x: s0.x + Vector3::new(0.01, -0.02, 0.03),
-            xd: Vector3::new(0.1, 0.2, -0.3),
-            q: s0.q,
-            qd: s0.qd + crate::geometry::Cables::new(0.1, -0.2, 0.05, 0.0),
-        };
-        let g = State {
-            pose: s.x,
-            twist: s.xd,
-            q: s.q,
-            qd: s.qd,
-        };
-        assert_eq!(core.rest_lengths(), generic.rest_lengths());
-        let (a, b) = (core.derivative(0.0, &s, &u), generic.derivative(&g, &u));
-        let close = |x: &[f64], y: &[f64]| {
-            x.iter()
-                .zip(y)
-                .all(|(p, q)| (p - q).abs() <= 1e-12 * p.abs().max(1.0))
-        };
-        assert!(close(a.xd.as_slice(), b.twist.as_slice()), "{a:?} {b:?}");
-        assert!(close(a.qd.as_slice(), b.qd.as_slice()), "{a:?} {b:?}");
-        assert_eq!(a.x, b.pose);
-        assert!(close(
-            core.tensions(&s).as_slice(),
-            generic.tensions(&g).as_slice()
-        ));
-        assert!((core.energy(&s, &u) - generic.energy(&g, &u)).abs() < 1e-9);
-        let (wa, wb) = (core.stiffest_mode(&s), generic.stiffest_mode(&g));
-        assert!((wa - wb).abs() < 1e-9 * wa, "{wa} {wb}");
-        // The same initial state: the planar core's pretension with the
-        // generic minimum-norm distribution.
-        let (e, ue) = generic.equilibrium(&Vector3::zeros(), 20.0).unwrap();
-        assert!((e.q - s0.q).amax() < 1e-12 && (ue - u).amax() < 1e-9);
+        let bare = Plant::from_config(&c.plant, &c.cable, &c.extras).unwrap();
+        c.plant.fd = Vector3::new(2.0, 3.0, 0.1);
+        c.extras.fs = Vector3::new(1.5, 0.5, 0.05);
+        c.extras.td = Vector3::new(0.3, -0.2, 0.01);
+        c.extras.td_amp = Vector3::new(0.5, 0.0, 0.02);
+        c.extras.td_freq = 2.0;
+        let full = Plant::from_config(&c.plant, &c.cable, &c.extras).unwrap();
+        let (mut s, u) = crate::sim::initial_state(&bare, 20.0).unwrap();
+        s.twist = Vector3::new(0.1, -0.2, 0.3);
+        let t = 0.1;
+        let d = full.derivative(t, &s, &u).twist - bare.derivative(t, &s, &u).twist;
+        let e = &c.extras;
+        let terms = c.plant.fd.component_mul(&s.twist)
+            + Vector3::from_fn(|i, _| e.fs[i] * (s.twist[i] / e.fs_vel).tanh())
+            + e.td
+            + e.td_amp * (2.0 * std::f64::consts::PI * 2.0 * t).sin();
+        let want = -terms.component_div(&Vector3::new(c.plant.m, c.plant.m, c.plant.iz));
+        assert!((d - want).amax() < 1e-12, "{d} {want}");
+        // The drums feel none of it.
+        assert_eq!(full.derivative(t, &s, &u).qd, bare.derivative(t, &s, &u).qd);
+    }
+
+    #[test]
+    fn slack_cables_carry_nothing_and_a_bilateral_spring_pushes() {
+        let mut r = six();
+        r.damping = SVector::repeat(5.0);
+        let plant = Plant::new(r).unwrap();
+        let (mut s, _) = plant.equilibrium(&Vector3::zeros(), 50.0).unwrap();
+        s.q[0] += 0.02 / r.r; // 2 cm paid out: slack
+        s.qd[1] = -100.0; // reeling in fast: damping may not make it push
+        let t = plant.tensions(&s);
+        assert_eq!(t[0], 0.0);
+        assert!(t[2] > 0.0);
+        r.bilateral = true;
+        let spring = Plant::new(r).unwrap();
+        let (e, ed) = spring.stretch(&r.kinematics(&s.pose), &s);
+        let t = spring.tensions(&s);
+        assert!(t[0] < 0.0, "{t}");
+        assert!((t[0] - (1e4 * e[0] + 5.0 * ed[0])).abs() < 1e-9);
+        // Its energy counts the compression too.
+        let u = SVector::zeros();
+        assert!(spring.energy(&s, &u) > plant.energy(&s, &u));
     }
 
     #[test]
@@ -568,7 +658,7 @@ mod tests {
         let plant = Plant::new(r).unwrap();
         let (s0, u) = plant.equilibrium(&Vector3::zeros(), 50.0).unwrap();
         assert!(plant.tensions(&s0).min() >= 50.0 - 1e-9);
-        let d = plant.derivative(&s0, &u);
+        let d = plant.derivative(0.0, &s0, &u);
         assert!(d.twist.amax() < 1e-9 && d.qd.amax() < 1e-9, "{d:?}");
         let mut s = s0;
         s.pose += Vector3::new(0.002, -0.001, 0.004);
@@ -577,7 +667,7 @@ mod tests {
         let moving = (e0 - plant.energy(&s0, &u)).abs();
         let mut worst = 0.0f64;
         for _ in 0..20_000 {
-            s = rk4_step(&plant, &s, &u, 5e-5);
+            s = rk4_step(&plant, 0.0, &s, &u, 5e-5);
             worst = worst.max((plant.energy(&s, &u) - e0).abs());
             assert!(plant.tensions(&s).min() > 0.0, "a cable went slack");
         }

@@ -98,9 +98,10 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
     fn weight(m: f64, g: f64) -> SVector<f64, N>;
     /// A world-frame external wrench in the platform's wrench coordinates.
     fn external_wrench(rot: &Self::Rotation, world: &SVector<f64, N>) -> SVector<f64, N>;
-    /// The platform's acceleration (the twist's rate) under `wrench`.
+    /// The platform's acceleration (the twist's rate) under `wrench`, from
+    /// the inverse mass `inv_m`.
     fn acceleration(
-        m: f64,
+        inv_m: f64,
         inertia: &Self::Inertia,
         inv_inertia: &Self::Inertia,
         twist: &SVector<f64, N>,
@@ -273,13 +274,13 @@ impl Platform<3> for Planar {
 
     #[inline]
     fn acceleration(
-        m: f64,
+        inv_m: f64,
         _: &f64,
         inv_iz: &f64,
         _: &Vector3<f64>,
         w: &Vector3<f64>,
     ) -> Vector3<f64> {
-        Vector3::new(w[0] / m, w[1] / m, w[2] * inv_iz)
+        Vector3::new(w[0] * inv_m, w[1] * inv_m, w[2] * inv_iz)
     }
 
     fn kinetic_energy(m: f64, iz: &f64, xd: &Vector3<f64>) -> f64 {
@@ -455,7 +456,7 @@ impl Platform<6> for Spatial {
 
     #[inline]
     fn acceleration(
-        m: f64,
+        inv_m: f64,
         inertia: &Matrix3<f64>,
         inv_inertia: &Matrix3<f64>,
         twist: &SVector<f64, 6>,
@@ -465,9 +466,9 @@ impl Platform<6> for Spatial {
         let iw = inertia * w;
         let wd = inv_inertia * (Vector3::new(wrench[3], wrench[4], wrench[5]) - w.cross(&iw));
         SVector::<f64, 6>::new(
-            wrench[0] / m,
-            wrench[1] / m,
-            wrench[2] / m,
+            wrench[0] * inv_m,
+            wrench[1] * inv_m,
+            wrench[2] * inv_m,
             wd[0],
             wd[1],
             wd[2],

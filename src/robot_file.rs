@@ -729,6 +729,7 @@ impl RobotFile {
             stiffness: SVector::from_fn(|i, _| b.stiffness[i]),
             axial: SVector::from_fn(|i, _| b.axial[i]),
             damping: SVector::from_fn(|i, _| b.damping[i]),
+            bilateral: false,
             g: self.gravity,
             home: P::point(&self.home),
         }

@@ -40,7 +40,7 @@ pub fn initial_state(p: &Plant, min_tension: f64) -> Result<(State, Cables)> {
 /// As [`initial_state`], balanced at rest at `pose` instead of the origin: the
 /// drums at `q = (L(pose) - L(0) - t / K) / r`.
 pub fn initial_state_at(p: &Plant, pose: &Pose, min_tension: f64) -> Result<(State, Cables)> {
-    let k = p.robot().geometry.kinematics(pose);
+    let k = p.robot().kinematics(pose);
     let singular = || CdprError::SingularGeometry {
         name: "plant.anchors".into(),
         detail: format!(
@@ -48,8 +48,8 @@ pub fn initial_state_at(p: &Plant, pose: &Pose, min_tension: f64) -> Result<(Sta
             pose.as_slice()
         ),
     };
-    // Static balance J^T z = G with z = -t: t_p = -pinv(J^T) G.
-    let tp = -min_norm_tensions(&k.jac, &p.robot().gravity()).ok_or_else(singular)?;
+    // Static balance J^T t = m g (the weight): t_p = pinv(J^T) m g.
+    let tp = min_norm_tensions(&k.jac, &p.robot().gravity_wrench()).ok_or_else(singular)?;
     let n = null_vector(&k.jac).ok_or_else(singular)?;
     let alpha = (0..4)
         .map(|i| (min_tension - tp[i]) / n[i])
@@ -58,10 +58,10 @@ pub fn initial_state_at(p: &Plant, pose: &Pose, min_tension: f64) -> Result<(Sta
     // Bilateral or unilateral, the cable is stretched by t / K at rest.
     // (At the origin the first term is exactly 0: the same q0 as always, bit for bit.)
     let q = (k.lengths - p.rest_lengths()) / p.robot().r
-        - t.component_div(&(p.cable().stiffness * p.robot().r));
+        - t.component_div(&(p.robot().stiffness * p.robot().r));
     let state = State {
-        x: *pose,
-        xd: Pose::zeros(),
+        pose: *pose,
+        twist: Pose::zeros(),
         q,
         qd: Cables::zeros(),
     };
@@ -127,7 +127,7 @@ pub struct Simulation {
 impl Simulation {
     pub fn new(config: SimConfig, kind: ControllerKind, trajectory: Trajectory) -> Result<Self> {
         config.validate()?;
-        let plant = Plant::new(config.plant, config.cable, config.extras);
+        let plant = Plant::from_config(&config.plant, &config.cable, &config.extras)?;
         let (state, _) = initial_state(&plant, config.init_min_tension)?;
         if !state.is_finite() {
             return Err(CdprError::invalid(
@@ -238,8 +238,8 @@ impl Simulation {
 
     fn measurement(&self) -> Measurement {
         Measurement {
-            x: self.state.x,
-            xd: self.state.xd,
+            x: self.state.pose,
+            xd: self.state.twist,
             q: self.state.q,
             qd: self.state.qd,
         }
@@ -249,9 +249,9 @@ impl Simulation {
         let (x0, x1, y0, y1) = self.bounds;
         if !s.is_finite() {
             Some(Divergence::NonFinite)
-        } else if s.x[0] <= x0 || s.x[0] >= x1 || s.x[1] <= y0 || s.x[1] >= y1 {
+        } else if s.pose[0] <= x0 || s.pose[0] >= x1 || s.pose[1] <= y0 || s.pose[1] >= y1 {
             Some(Divergence::LeftWorkspace)
-        } else if s.x[2].abs() > std::f64::consts::FRAC_PI_2 {
+        } else if s.pose[2].abs() > std::f64::consts::FRAC_PI_2 {
             Some(Divergence::Overturned)
         } else {
             None
@@ -396,7 +396,7 @@ mod tests {
 
     fn frictionless_plant(k: f64) -> Plant {
         let c = SimConfig::paper(k);
-        Plant::new(c.plant, c.cable, c.extras)
+        Plant::from_config(&c.plant, &c.cable, &c.extras).unwrap()
     }
 
     #[test]
@@ -413,10 +413,10 @@ mod tests {
         let p = frictionless_plant(1000.0);
         let pose = Pose::new(0.12, -0.08, 0.05);
         let (s, u) = initial_state_at(&p, &pose, 20.0).unwrap();
-        assert_eq!(s.x, pose);
+        assert_eq!(s.pose, pose);
         assert!((p.tensions(&s).min() - 20.0).abs() < 1e-9);
         let d = p.derivative(0.0, &s, &u);
-        assert!(d.xd.norm() < 1e-10 && d.qd.norm() < 1e-10, "{d:?}");
+        assert!(d.twist.norm() < 1e-10 && d.qd.norm() < 1e-10, "{d:?}");
         let (s0, _) = initial_state(&p, 20.0).unwrap();
         let (s1, _) = initial_state_at(&p, &Pose::zeros(), 20.0).unwrap();
         assert_eq!(s0.q, s1.q);
@@ -428,11 +428,15 @@ mod tests {
         let (mut s, u) = initial_state(&p, 20.0).unwrap();
         assert!((p.tensions(&s).min() - 20.0).abs() < 1e-9);
         let d = p.derivative(0.0, &s, &u);
-        assert!(d.xd.norm() < 1e-10 && d.qd.norm() < 1e-10, "{d:?}");
+        assert!(d.twist.norm() < 1e-10 && d.qd.norm() < 1e-10, "{d:?}");
         for i in 0..10_000 {
             s = rk4_step(&p, i as f64 * 1e-4, &s, &u, 1e-4);
         }
-        assert!(s.x.norm() < 1e-10 && s.xd.norm() < 1e-9, "{:?}", s.x);
+        assert!(
+            s.pose.norm() < 1e-10 && s.twist.norm() < 1e-9,
+            "{:?}",
+            s.pose
+        );
     }
 
     #[test]
@@ -445,8 +449,8 @@ mod tests {
             // platform then drifts slowly, so the kick is kept small.)
             // The static stretch is 20 N / K: scale the kick with it.
             let a = 1000.0 / k;
-            s.x += Pose::new(0.002, -0.001, 0.005) * a;
-            s.xd += Pose::new(0.01, 0.005, -0.02) * a;
+            s.pose += Pose::new(0.002, -0.001, 0.005) * a;
+            s.twist += Pose::new(0.01, 0.005, -0.02) * a;
             s.qd += Cables::new(0.002, -0.004, 0.0, 0.003) * a;
             let e0 = p.energy(&s, &u);
             let scale = e0.abs().max(1.0);
@@ -465,9 +469,9 @@ mod tests {
     fn damping_dissipates_energy() {
         let mut c = SimConfig::paper(1000.0);
         c.cable.damping = Cables::repeat(20.0);
-        let p = Plant::new(c.plant, c.cable, c.extras);
+        let p = Plant::from_config(&c.plant, &c.cable, &c.extras).unwrap();
         let (mut s, u) = initial_state(&p, 20.0).unwrap();
-        s.xd += Pose::new(0.05, 0.0, 0.0);
+        s.twist += Pose::new(0.05, 0.0, 0.0);
         let e0 = p.energy(&s, &u);
         for i in 0..5000 {
             s = rk4_step(&p, i as f64 * 1e-4, &s, &u, 1e-4);

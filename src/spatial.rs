@@ -141,7 +141,7 @@ mod tests {
                     t[i + 4]
                 );
             }
-            let d = plant.derivative(&s, &u);
+            let d = plant.derivative(0.0, &s, &u);
             assert!(d.twist.amax() < 1e-9 && d.qd.amax() < 1e-9);
         }
     }
@@ -155,7 +155,7 @@ mod tests {
             .equilibrium(&Spatial::pose_at(&truth.home), 20.0)
             .unwrap();
         // Still an exact equilibrium, with the same minimum-norm tensions.
-        let d = plant.derivative(&s, &u);
+        let d = plant.derivative(0.0, &s, &u);
         assert!(d.twist.amax() < 1e-9 && d.qd.amax() < 1e-9);
         let t = plant.tensions(&s);
         assert!((t[0] - 112.965).abs() < 0.01 && (t[4] - 20.0).abs() < 1e-9);
@@ -194,7 +194,7 @@ mod tests {
             let mut worst = 0.0f64;
             let mut lowest = f64::INFINITY;
             for _ in 0..50_000 {
-                s = rk4_step(&plant, &s, &u, h);
+                s = rk4_step(&plant, 0.0, &s, &u, h);
                 worst = worst.max((plant.energy(&s, &u) - e0).abs());
                 lowest = lowest.min(plant.tensions(&s).min());
             }
@@ -222,13 +222,13 @@ mod tests {
             .unwrap();
         let f = Vector3::new(12.0, -7.0, 5.0);
         plant.set_external(Twist::new(f[0], f[1], f[2], 0.0, 0.0, 0.0));
-        let d = plant.derivative(&s0, &u);
+        let d = plant.derivative(0.0, &s0, &u);
         assert!((d.v() - f / truth.m).norm() < 1e-9, "{}", d.v());
         let e = |s: &SpatialState<8>| plant.energy(s, &u) - f.dot(&s.pose.p);
         let (mut s, e0) = (s0, e(&s0));
         let mut worst = 0.0f64;
         for _ in 0..20_000 {
-            s = rk4_step(&plant, &s, &u, 5e-5);
+            s = rk4_step(&plant, 0.0, &s, &u, 5e-5);
             worst = worst.max((e(&s) - e0).abs());
         }
         let moved = (s.pose.p - s0.pose.p).norm();
@@ -241,9 +241,9 @@ mod tests {
         let mut s1 = s0;
         s1.pose.quat = Quat::new(q.w, q.i, q.j, q.k);
         plant.set_external(Twist::new(0.0, 0.0, 0.0, m[0], m[1], m[2]));
-        let with = plant.derivative(&s1, &u);
+        let with = plant.derivative(0.0, &s1, &u);
         plant.set_external(Twist::zeros());
-        let without = plant.derivative(&s1, &u);
+        let without = plant.derivative(0.0, &s1, &u);
         let expect = plant.inv_inertia() * (rotation(&s1.pose.quat).transpose() * m);
         assert!((with.w() - without.w() - expect).norm() < 1e-9);
     }

@@ -112,7 +112,8 @@ impl<const M: usize> Hold<M> {
         let o = c.update(&s, &r, CONTROL_DT);
         let h = CONTROL_DT / self.substeps as f64;
         for _ in 0..self.substeps {
-            s = spatial::rk4_step(&self.plant, &s, &o.u, h);
+            // The plant is time-invariant here (no disturbance).
+            s = spatial::rk4_step(&self.plant, 0.0, &s, &o.u, h);
         }
         self.to_vec(&s)
     }

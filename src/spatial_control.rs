@@ -633,8 +633,8 @@ fn run_m<const M: usize>(
         out.u.extend_from_slice(o.u.as_slice());
         out.rho.extend_from_slice(rho_now.as_slice());
         out.feasible.push(o.feasible);
-        for _ in 0..n {
-            s = spatial::rk4_step(&plant, &s, &o.u, h);
+        for j in 0..n {
+            s = spatial::rk4_step(&plant, t + j as f64 * h, &s, &o.u, h);
         }
         let reason = plant.divergence(&s);
         if reason.is_some() {

@@ -1212,8 +1212,10 @@ impl<const M: usize> SpatialEnv<M> {
                 break;
             }
             let o = self.ctrl.update(&self.state, &self.reference, CONTROL_DT);
-            for _ in 0..self.substeps {
-                self.state = spatial::rk4_step(&self.plant, &self.state, &o.u, h);
+            let t0 = self.time();
+            for j in 0..self.substeps {
+                self.state =
+                    spatial::rk4_step(&self.plant, t0 + j as f64 * h, &self.state, &o.u, h);
             }
             self.periods += 1;
             n += 1;

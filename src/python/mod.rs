@@ -194,7 +194,7 @@ fn initial_condition<'py>(
     settings: Vec<(String, Vec<f64>)>,
 ) -> PyResult<(Array1Py<'py>, Array1Py<'py>)> {
     let c = build_config(stiffness, &settings)?;
-    let plant = Plant::new(c.plant, c.cable, c.extras);
+    let plant = Plant::from_config(&c.plant, &c.cable, &c.extras).map_err(to_py)?;
     let (s, u) = initial_state(&plant, c.init_min_tension).map_err(to_py)?;
     Ok((
         PyArray1::from_slice(py, &s.to_array()),
@@ -691,7 +691,7 @@ impl CoreEnv {
     ) {
         let sim = &self.env.sim;
         let g = &sim.config.plant.geometry;
-        let k = g.kinematics(&sim.state.x);
+        let k = g.kinematics(&sim.state.pose);
         let anchors: Vec<f64> = g.anchors.iter().flat_map(|a| [a.x, a.y]).collect();
         let pts: Vec<f64> = (0..4)
             .flat_map(|i| {
