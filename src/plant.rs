@@ -154,8 +154,8 @@ impl<P: Platform<N>, const N: usize, const M: usize> Robot<P, N, M> {
             tension::TensionError::Redundancy => CdprError::invalid(
                 "cables",
                 format!(
-                    "{M} cables for {N} DOF: redundancy must be 1 to {}",
-                    tension::MAX_REDUNDANCY
+                    "{M} cables for {N} DOF: more cables than DOF, at most {}",
+                    tension::MAX_CABLES
                 ),
             ),
         })?;

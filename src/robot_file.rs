@@ -559,11 +559,9 @@ impl RobotFile {
 
     /// The home pose must be held, on both models, by tensions in
     /// `[t_min, t_max]` (wrench closure with room for gravity).
+    /// (The planar core's own conditions, a 4-cable robot with its home at
+    /// the origin, are checked where it runs one: [`Self::planar_config`].)
     fn check_home(&self) -> Result<()> {
-        if (self.kind, self.cables()) == (Kind::Planar, 4) {
-            // The planar core's own checks, for the robot it runs.
-            self.planar_config(self.truth.stiffness[0])?;
-        }
         for (sec, b) in [("true", &self.truth), ("nominal", &self.nominal)] {
             crate::with_robot!(self, check_home_robot(self, b)).map_err(|e| match e {
                 CdprError::InvalidParameter { .. } => e,
@@ -859,12 +857,13 @@ pub(crate) fn unknown_spatial(name: &str) -> CdprError {
     }
 }
 
-/// Cable counts of the spatial instances compiled in: 6 DOF with a
-/// redundancy of 1 to 4 (the tension distribution's range).
-pub const SPATIAL_CABLES: &str = "7, 8, 9 or 10";
-/// Cable counts of the planar instances compiled in: 3 DOF with a
-/// redundancy of 1 to 4.
-pub const PLANAR_CABLES: &str = "4, 5, 6 or 7";
+/// Cable counts of the spatial instances compiled in (each count is one
+/// monomorphised robot, env and controller: compile time and binary size
+/// grow with the list; the tension distribution takes up to
+/// `tension::MAX_CABLES`).
+pub const SPATIAL_CABLES: &str = "7 to 12";
+/// Cable counts of the planar instances compiled in.
+pub const PLANAR_CABLES: &str = "4 to 8";
 
 /// The error for a cable count with no compiled instance.
 pub fn unsupported_cables(file: &RobotFile) -> CdprError {
@@ -892,6 +891,8 @@ macro_rules! with_spatial_cables {
             8 => $f::<8>($($arg),*),
             9 => $f::<9>($($arg),*),
             10 => $f::<10>($($arg),*),
+            11 => $f::<11>($($arg),*),
+            12 => $f::<12>($($arg),*),
             _ => Err($crate::robot_file::unsupported_cables(&$file)),
         }
     };
@@ -911,10 +912,13 @@ macro_rules! with_robot {
             (Kind::Planar, 5) => $f::<Planar, 3, 5>($($arg),*),
             (Kind::Planar, 6) => $f::<Planar, 3, 6>($($arg),*),
             (Kind::Planar, 7) => $f::<Planar, 3, 7>($($arg),*),
+            (Kind::Planar, 8) => $f::<Planar, 3, 8>($($arg),*),
             (Kind::Spatial, 7) => $f::<Spatial, 6, 7>($($arg),*),
             (Kind::Spatial, 8) => $f::<Spatial, 6, 8>($($arg),*),
             (Kind::Spatial, 9) => $f::<Spatial, 6, 9>($($arg),*),
             (Kind::Spatial, 10) => $f::<Spatial, 6, 10>($($arg),*),
+            (Kind::Spatial, 11) => $f::<Spatial, 6, 11>($($arg),*),
+            (Kind::Spatial, 12) => $f::<Spatial, 6, 12>($($arg),*),
             _ => Err($crate::robot_file::unsupported_cables(&$file)),
         }
     }};

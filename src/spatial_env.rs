@@ -1439,6 +1439,8 @@ pub enum AnySpatialEnv {
     M8(SpatialEnv<8>),
     M9(SpatialEnv<9>),
     M10(SpatialEnv<10>),
+    M11(SpatialEnv<11>),
+    M12(SpatialEnv<12>),
 }
 
 /// `$body` with `$e` bound to the concrete env.
@@ -1450,6 +1452,8 @@ macro_rules! on_spatial_env {
             $crate::spatial_env::AnySpatialEnv::M8($e) => $body,
             $crate::spatial_env::AnySpatialEnv::M9($e) => $body,
             $crate::spatial_env::AnySpatialEnv::M10($e) => $body,
+            $crate::spatial_env::AnySpatialEnv::M11($e) => $body,
+            $crate::spatial_env::AnySpatialEnv::M12($e) => $body,
         }
     };
 }
@@ -1461,6 +1465,8 @@ impl AnySpatialEnv {
             8 => AnySpatialEnv::M8(SpatialEnv::new(cfg, seed)?),
             9 => AnySpatialEnv::M9(SpatialEnv::new(cfg, seed)?),
             10 => AnySpatialEnv::M10(SpatialEnv::new(cfg, seed)?),
+            11 => AnySpatialEnv::M11(SpatialEnv::new(cfg, seed)?),
+            12 => AnySpatialEnv::M12(SpatialEnv::new(cfg, seed)?),
             m => {
                 return Err(CdprError::invalid(
                     "robot",

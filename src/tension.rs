@@ -13,7 +13,10 @@
 //! most `d` linearly independent active bounds; the method projects onto every
 //! such set of at most `d` bounds and keeps the feasible point of least norm
 //! (for `d = 2` and `m = 8`: 137 projections of at most 2 x 2). It is meant for
-//! small redundancy, `d <= MAX_REDUNDANCY`.
+//! small redundancy, `d <= MAX_REDUNDANCY`; beyond it [`min_norm_warm`] hands
+//! the same problem to [`min_norm_dual`], Goldfarb and Idnani's dual
+//! active-set method (exact too, at most `MAX_CABLES` cables), so any
+//! redundancy is solved.
 //!
 //! A second method, [`closed_form`], is the improved closed-form method (A.
 //! Pott, "An improved force distribution algorithm for over-constrained
@@ -25,7 +28,8 @@
 
 use nalgebra::{SMatrix, SVector};
 
-/// Largest redundancy `m - n` handled (face sets of at most this many bounds).
+/// Largest redundancy `m - n` the enumeration handles (face sets of at most
+/// this many bounds); [`min_norm_dual`] takes larger ones.
 pub const MAX_REDUNDANCY: usize = 4;
 
 /// Most cables handled.
@@ -50,7 +54,7 @@ pub struct Distribution<const M: usize> {
 pub enum TensionError {
     /// `W W^T` is singular: the cables do not span every wrench direction.
     Singular,
-    /// `m - n` is larger than [`MAX_REDUNDANCY`] or not positive.
+    /// `m - n` is not positive, or `m` above [`MAX_CABLES`].
     Redundancy,
     /// [`closed_form`] was given an infinite bound.
     Unbounded,
@@ -65,6 +69,35 @@ fn ill_conditioned<const N: usize>(chol: &nalgebra::Cholesky<f64, nalgebra::Cons
     });
     // NaN on the diagonal counts as singular too.
     mn.is_nan() || mx.is_nan() || mn <= 1e-7 * mx
+}
+
+/// `W W^T` factored and the minimum-norm particular solution
+/// `t_p = W^T (W W^T)^-1 f`; an error when the cables do not span every
+/// wrench direction.
+fn particular<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+) -> Result<(nalgebra::Cholesky<f64, nalgebra::Const<N>>, SVector<f64, M>), TensionError> {
+    let chol = (w * w.transpose())
+        .cholesky()
+        .filter(|c| !ill_conditioned(c))
+        .ok_or(TensionError::Singular)?;
+    let tp = w.transpose() * chol.solve(f);
+    if !tp.iter().all(|v| v.is_finite()) {
+        return Err(TensionError::Singular);
+    }
+    Ok((chol, tp))
+}
+
+/// The feasibility tolerance on the bounds. Round-off scales with the
+/// tensions involved (the floor and the particular solution), not with a
+/// ceiling that may be far above them.
+fn bound_tolerance<const M: usize>(lo: &SVector<f64, M>, tp: &SVector<f64, M>) -> f64 {
+    let scale = lo
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold(1.0f64 + tp.amax(), |s, v| s.max(v.abs()));
+    FEAS_TOL * scale
 }
 
 /// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
@@ -219,19 +252,15 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     hi: &SVector<f64, M>,
     hint: &mut ActiveSet,
 ) -> Result<Distribution<M>, TensionError> {
-    if M <= N || M - N > MAX_REDUNDANCY || M > MAX_CABLES {
+    if M > N && M - N > MAX_REDUNDANCY {
+        // Beyond the enumeration's range: the dual active-set method.
+        return min_norm_dual(w, f, lo, hi);
+    }
+    if M <= N || M > MAX_CABLES {
         return Err(TensionError::Redundancy);
     }
     let d = M - N;
-    let wwt = w * w.transpose();
-    let chol = wwt
-        .cholesky()
-        .filter(|c| !ill_conditioned(c))
-        .ok_or(TensionError::Singular)?;
-    let tp = w.transpose() * chol.solve(f);
-    if !tp.iter().all(|v| v.is_finite()) {
-        return Err(TensionError::Singular);
-    }
+    let (chol, tp) = particular(w, f)?;
     // Null-space basis: pivoted Gram-Schmidt on the columns of the projector
     // I - W^T (W W^T)^-1 W, whose range is the null space (rank d).
     let proj = SMatrix::<f64, M, M>::identity() - w.transpose() * chol.solve(w);
@@ -266,13 +295,7 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
         rhs[i] = hi[i] - tp[i];
         rhs[i + M] = tp[i] - lo[i];
     }
-    // Round-off scales with the tensions involved (the floor and the
-    // particular solution), not with a ceiling that may be far above them.
-    let scale = lo
-        .iter()
-        .filter(|v| v.is_finite())
-        .fold(1.0f64 + tp.amax(), |s, v| s.max(v.abs()));
-    let tol = FEAS_TOL * scale;
+    let tol = bound_tolerance(lo, &tp);
     let feasible = |l: &[f64; MAX_REDUNDANCY]| -> bool {
         (0..2 * M).all(|j| {
             let lhs: f64 = (0..d).map(|k| rows[j][k] * l[k]).sum();
@@ -344,6 +367,177 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
             feasible: false,
         }),
     }
+}
+
+/// Most constraint additions and drops [`min_norm_dual`] makes before it
+/// gives up (a bound on its cost; it ends far sooner on any problem seen).
+const DUAL_MAX_STEPS: usize = 8 * MAX_CABLES;
+
+/// The exact minimum 2-norm tensions for any redundancy `1 <= m - n` with
+/// `m <= MAX_CABLES`: the dual active-set method of Goldfarb and Idnani
+/// ("A numerically stable dual method for solving strictly convex quadratic
+/// programs", Math. Programming 27, 1983) on `min |t|^2 / 2`, `W t = f`,
+/// `lo <= t <= hi`, whose Hessian is the identity.
+///
+/// From the unconstrained minimum `t = 0` it adds the `n` wrench equations,
+/// then, while a bound is violated, the most violated one, each time
+/// stepping along the part of its normal orthogonal to the active
+/// constraints and dropping an active bound whose multiplier would change
+/// sign. The dual objective grows at every step, so no active set repeats;
+/// the search stops at `DUAL_MAX_STEPS` additions and drops (then reported
+/// infeasible). A constraint that cannot be added without dropping none
+/// (its normal in the span of the active ones with no multiplier to give)
+/// proves the bounds infeasible. The result then is the minimum-norm
+/// particular solution clamped to the bounds, as in [`min_norm_warm`]. Fixed
+/// sizes, no allocation; each step solves a Gram system of the active
+/// normals (at most `m`).
+pub fn min_norm_dual<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+) -> Result<Distribution<M>, TensionError> {
+    if M <= N || M > MAX_CABLES {
+        return Err(TensionError::Redundancy);
+    }
+    let (_, tp) = particular(w, f)?;
+    let clamped = |t: &SVector<f64, M>| t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)));
+    let infeasible = Ok(Distribution {
+        tensions: clamped(&tp),
+        feasible: false,
+    });
+    // Constraint c, as n_c . t >= b_c: c < N the wrench equation c (its sign
+    // chosen when it is added), then t_i >= lo_i (c = N + i) and
+    // -t_i >= -hi_i (c = N + M + i); infinite bounds never bind.
+    let mut flip = [1.0f64; MAX_CABLES];
+    let normal = |c: usize, flip: &[f64; MAX_CABLES]| -> SVector<f64, M> {
+        if c < N {
+            w.row(c).transpose() * flip[c]
+        } else if c < N + M {
+            SVector::from_fn(|i, _| if i == c - N { 1.0 } else { 0.0 })
+        } else {
+            SVector::from_fn(|i, _| if i == c - N - M { -1.0 } else { 0.0 })
+        }
+    };
+    let bound = |c: usize, flip: &[f64; MAX_CABLES]| -> f64 {
+        if c < N {
+            f[c] * flip[c]
+        } else if c < N + M {
+            lo[c - N]
+        } else {
+            -hi[c - N - M]
+        }
+    };
+    let tol = bound_tolerance(lo, &tp);
+    // The active set (at most M independent normals) and its multipliers.
+    let mut act = [0usize; MAX_CABLES];
+    let mut u = [0.0f64; MAX_CABLES];
+    let mut q = 0usize;
+    let mut t = SVector::<f64, M>::zeros();
+    // z = (I - A G^-1 A^T) n and r = G^-1 A^T n for the active normals A.
+    let directions = |act: &[usize], flip: &[f64; MAX_CABLES], n: &SVector<f64, M>| {
+        let q = act.len();
+        let mut g = SMatrix::<f64, M, M>::identity();
+        let mut b = SVector::<f64, M>::zeros();
+        for i in 0..q {
+            let ni = normal(act[i], flip);
+            b[i] = ni.dot(n);
+            for j in 0..=i {
+                let v = ni.dot(&normal(act[j], flip));
+                g[(i, j)] = v;
+                g[(j, i)] = v;
+            }
+        }
+        let r = g.cholesky()?.solve(&b);
+        let mut z = *n;
+        for i in 0..q {
+            z -= normal(act[i], flip) * r[i];
+        }
+        Some((z, r))
+    };
+    let mut steps = 0;
+    let mut next = 0usize;
+    loop {
+        // The next constraint: the wrench equations in turn, then the most
+        // violated bound.
+        let p = if next < N {
+            let c = next;
+            next += 1;
+            if normal(c, &flip).dot(&t) - bound(c, &flip) > 0.0 {
+                flip[c] = -1.0;
+            }
+            c
+        } else {
+            let mut worst = (-tol, usize::MAX);
+            for c in N..N + 2 * M {
+                let s = normal(c, &flip).dot(&t) - bound(c, &flip);
+                if s < worst.0 && bound(c, &flip).is_finite() {
+                    worst = (s, c);
+                }
+            }
+            if worst.1 == usize::MAX {
+                break;
+            }
+            worst.1
+        };
+        let np = normal(p, &flip);
+        let mut up = 0.0;
+        loop {
+            steps += 1;
+            if steps > DUAL_MAX_STEPS {
+                return infeasible;
+            }
+            let Some((z, r)) = directions(&act[..q], &flip, &np) else {
+                return infeasible;
+            };
+            // The dual step: the largest before an active bound's
+            // multiplier reaches zero (the equations' multipliers are free).
+            let mut t1 = (f64::INFINITY, usize::MAX);
+            for i in 0..q {
+                if act[i] >= N && r[i] > 0.0 && u[i] / r[i] < t1.0 {
+                    t1 = (u[i] / r[i], i);
+                }
+            }
+            let zn = z.dot(&np);
+            // Independent of the active normals (M of them span everything).
+            let full = q < M && zn > 1e-10 * np.norm_squared();
+            let t2 = if full {
+                -(np.dot(&t) - bound(p, &flip)) / zn
+            } else {
+                f64::INFINITY
+            };
+            let step = t1.0.min(t2);
+            if !step.is_finite() {
+                // The normal is in the span of the active ones and none can go.
+                return infeasible;
+            }
+            if full {
+                t += z * step;
+            }
+            for i in 0..q {
+                u[i] -= step * r[i];
+            }
+            up += step;
+            if step == t2 {
+                act[q] = p;
+                u[q] = up;
+                q += 1;
+                break;
+            }
+            // Drop active bound k, keeping the order of the rest.
+            let k = t1.1;
+            for i in k..q - 1 {
+                act[i] = act[i + 1];
+                u[i] = u[i + 1];
+            }
+            q -= 1;
+        }
+    }
+    let tensions = clamped(&t);
+    Ok(Distribution {
+        feasible: supplies(w, &tensions, f),
+        tensions,
+    })
 }
 
 /// Projection of the origin onto `{l : a_j l = b_j, j in set}` (`None` when
@@ -480,6 +674,137 @@ mod tests {
             }
         }
         assert!(checked >= 10, "only {checked} feasible problems");
+    }
+
+    /// An independent optimality certificate for `min |t|`, `W t = f`,
+    /// `lo <= t <= hi`: `t` feasible and `t = W^T lambda + mu` with
+    /// `mu_i >= 0` where `t_i` sits on its floor, `<= 0` on its ceiling and
+    /// zero in between (lambda by least squares on the free cables).
+    fn kkt_holds<const N: usize, const M: usize>(
+        w: &SMatrix<f64, N, M>,
+        f: &SVector<f64, N>,
+        lo: f64,
+        hi: f64,
+        t: &SVector<f64, M>,
+    ) -> bool {
+        let tol = 1e-7 * t.amax().max(1.0);
+        if (w * t - f).norm() > 1e-7 * f.norm().max(1.0)
+            || t.iter().any(|&v| v < lo - tol || v > hi + tol)
+        {
+            return false;
+        }
+        let free: Vec<usize> = (0..M)
+            .filter(|&i| t[i] > lo + tol && t[i] < hi - tol)
+            .collect();
+        // t_free = W_free^T lambda: solve the normal equations.
+        let wf = nalgebra::DMatrix::from_fn(free.len(), N, |r, c| w[(c, free[r])]);
+        let tf = nalgebra::DVector::from_fn(free.len(), |r, _| t[free[r]]);
+        let lambda = (wf.transpose() * &wf).pseudo_inverse(1e-12).unwrap() * (wf.transpose() * &tf);
+        let lambda = SVector::<f64, N>::from_column_slice(lambda.as_slice());
+        let mu = t - w.transpose() * lambda;
+        (0..M).all(|i| {
+            let slack = 1e-6 * t.amax().max(1.0);
+            if free.contains(&i) {
+                mu[i].abs() < slack
+            } else if t[i] <= lo + tol {
+                mu[i] > -slack
+            } else {
+                mu[i] < slack
+            }
+        })
+    }
+
+    #[test]
+    fn the_dual_method_equals_the_enumeration_where_both_apply() {
+        let mut rng = Rng::new(17);
+        let (lo, hi) = (
+            SVector::<f64, 8>::repeat(10.0),
+            SVector::<f64, 8>::repeat(400.0),
+        );
+        let mut feasible = 0;
+        for _ in 0..300 {
+            let (w, f) = random_problem(&mut rng);
+            let a = min_norm(&w, &f, &lo, &hi).unwrap();
+            let b = min_norm_dual(&w, &f, &lo, &hi).unwrap();
+            assert_eq!(a.feasible, b.feasible);
+            if a.feasible {
+                feasible += 1;
+                assert!((a.tensions - b.tensions).norm() < 1e-9 * a.tensions.norm());
+            }
+        }
+        assert!(feasible > 50, "{feasible}");
+        // Planar size, redundancy 4 (3 x 7), with a one-sided floor.
+        let inf = SVector::<f64, 7>::repeat(f64::INFINITY);
+        for _ in 0..200 {
+            let w = SMatrix::<f64, 3, 7>::from_fn(|_, _| rng.range(-1.0, 1.0));
+            let f = w * SVector::<f64, 7>::from_fn(|_, _| rng.range(0.0, 50.0));
+            let lo = SVector::<f64, 7>::repeat(5.0);
+            let a = min_norm(&w, &f, &lo, &inf).unwrap();
+            let b = min_norm_dual(&w, &f, &lo, &inf).unwrap();
+            assert_eq!(a.feasible, b.feasible);
+            assert!((a.tensions - b.tensions).norm() < 1e-9 * a.tensions.norm().max(1.0));
+        }
+    }
+
+    #[test]
+    fn the_dual_method_is_optimal_at_every_redundancy_up_to_sixteen_cables() {
+        fn check<const M: usize>(rng: &mut Rng) -> usize {
+            let mut ok = 0;
+            for _ in 0..100 {
+                let w = SMatrix::<f64, 6, M>::from_fn(|_, _| rng.range(-1.0, 1.0));
+                let f = w * SVector::<f64, M>::from_fn(|_, _| rng.range(0.0, 100.0));
+                let (lo, hi) = (10.0, 150.0);
+                let d = min_norm_dual(&w, &f, &SVector::repeat(lo), &SVector::repeat(hi)).unwrap();
+                if d.feasible {
+                    assert!(
+                        kkt_holds(&w, &f, lo, hi, &d.tensions),
+                        "M = {M}: {}",
+                        d.tensions
+                    );
+                    ok += 1;
+                } else {
+                    // The bounds are honoured even so.
+                    assert!(d.tensions.iter().all(|&v| (lo..=hi).contains(&v)));
+                }
+            }
+            ok
+        }
+        let mut rng = Rng::new(23);
+        for (m, ok) in [
+            (11, check::<11>(&mut rng)),
+            (12, check::<12>(&mut rng)),
+            (16, check::<16>(&mut rng)),
+        ] {
+            assert!(ok > 20, "M = {m}: only {ok} feasible");
+        }
+        // The certificate is not vacuous: a feasible but longer point fails it.
+        let w = SMatrix::<f64, 6, 12>::from_fn(|_, _| rng.range(-1.0, 1.0));
+        let t = SVector::<f64, 12>::from_fn(|i, _| 20.0 + 5.0 * i as f64);
+        let f = w * t;
+        let best = min_norm_dual(&w, &f, &SVector::repeat(10.0), &SVector::repeat(150.0)).unwrap();
+        assert!(best.feasible && best.tensions.norm() < t.norm() - 1.0);
+        assert!(!kkt_holds(&w, &f, 10.0, 150.0, &t));
+        assert!(kkt_holds(&w, &f, 10.0, 150.0, &best.tensions));
+    }
+
+    #[test]
+    fn the_dual_method_reports_infeasible_bounds_and_errors() {
+        let mut rng = Rng::new(5);
+        let w = SMatrix::<f64, 6, 12>::from_fn(|_, _| rng.range(-1.0, 1.0));
+        let f = w * SVector::<f64, 12>::repeat(50.0);
+        let d = min_norm_dual(&w, &f, &SVector::repeat(0.0), &SVector::repeat(1e-3)).unwrap();
+        assert!(!d.feasible && d.tensions.iter().all(|&v| (0.0..=1e-3).contains(&v)));
+        let z = SMatrix::<f64, 6, 12>::zeros();
+        assert_eq!(
+            min_norm_dual(&z, &SVector::zeros(), &SVector::zeros(), &SVector::zeros()),
+            Err(TensionError::Singular)
+        );
+        let sq = SMatrix::<f64, 3, 3>::identity();
+        let z3 = SVector::<f64, 3>::zeros();
+        assert_eq!(
+            min_norm_dual(&sq, &z3, &z3, &z3),
+            Err(TensionError::Redundancy)
+        );
     }
 
     #[test]

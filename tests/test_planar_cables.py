@@ -110,26 +110,48 @@ def test_six_cable_workspace(six):
     assert f.inside[0] and f.margin[0] > 0.0
 
 
-def test_planar_robots_outside_the_compiled_counts_and_the_planar_core_refuse_by_name(six, tmp_path):
+def with_more_cables(tmp_path, name, extra):
+    """The six-cable file with `extra` cables: (anchor, attach) pairs, the
+    same on both models, one drum inertia and stiffness for all."""
+    src = SIX.replace("[0.60, 0.62, 0.64, 0.66, 0.68, 0.70]", "0.6").replace(
+        "[1.0e4, 1.2e4, 1.4e4, 1.6e4, 1.8e4, 2.0e4]", "1.0e4")
+    anchors = "".join(f", [{a[0]}, {a[1]}]" for a, _ in extra)
+    attach = "".join(f", [{b[0]}, {b[1]}]" for _, b in extra)
+    for last in ("[-1.2, 1.0]]", "[-1.25, 1.0]]"):
+        src = src.replace(last, last[:-1] + anchors + "]")
+    src = src.replace("[-0.15, 0.05]]", "[-0.15, 0.05]" + attach + "]")
+    f = tmp_path / name
+    f.write_text(src)
+    return f
+
+
+def test_eight_cable_planar_robot_and_the_limits_by_name(six, tmp_path):
+    # Eight cables: redundancy 5, beyond the enumeration; the dual
+    # active-set method finds the same minimum-norm tensions as the
+    # reference's enumeration.
+    sides = [((-1.2, 0.0), (-0.15, 0.0)), ((1.2, 0.0), (0.15, 0.0))]
+    eight = with_more_cables(tmp_path, "eight.toml", sides)
+    d = cdpr_env.robot_description(eight)
+    assert d["cables"] == 8
+    ref = PlanarPlant(d)
+    _, J = ref.geometry(np.array([*ref.home, 0.0]))
+    t = min_norm_tensions(J.T, np.array([0.0, -ref.m * ref.g, 0.0]), d["t_min"])
+    run = cdpr_env.open_loop(eight, np.tile(cdpr_env.holding_torques(eight), (100, 1)))
+    np.testing.assert_allclose(run.tension[0], t, rtol=1e-9)
+    assert np.abs(run.pose[-1] - [*ref.home, 0.0]).max() < 1e-12
+    assert cdpr_env.workspace(eight, "feasible", points=[[0.0, 0.0]]).inside[0]
+    # Nine: beyond the compiled instances, named on the file.
+    nine = with_more_cables(tmp_path, "nine.toml", sides + [((0.6, 1.0), (0.1, 0.05))])
+    with pytest.raises(cdpr_env.InvalidParameterError, match=r"nine\.toml.*9 cables.*4 to 8"):
+        cdpr_env.robot_description(nine)
+    out = tmp_path / "never.csv"
+    bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "open-loop", "--robot", str(nine),
+                          "--duration", "0.1", "--csv", str(out)], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "9 cables" in bad.stderr
+    assert not out.exists()
     # The planar core (simulate, the env) runs the paper's 4-cable robot only.
     with pytest.raises(cdpr_env.InvalidParameterError, match="4 cables"):
         cdpr_env.simulate("A", robot=six, duration=0.1)
-    # Eight cables: redundancy 5, beyond the tension distribution.
-    src = SIX.replace('[-1.2, 1.0]]', '[-1.2, 1.0], [-1.2, 0.0], [1.2, 0.0]]', 1)
-    src = src.replace('[-0.15, 0.05]]', '[-0.15, 0.05], [-0.15, 0.0], [0.15, 0.0]]', 1)
-    src = src.replace('[-1.25, 1.0]]', '[-1.25, 1.0], [-1.25, 0.0], [1.25, 0.0]]', 1)
-    src = src.replace('[-0.15, 0.05]]', '[-0.15, 0.05], [-0.15, 0.0], [0.15, 0.0]]', 1)
-    src = src.replace("[0.60, 0.62, 0.64, 0.66, 0.68, 0.70]", "0.6").replace(
-        "[1.0e4, 1.2e4, 1.4e4, 1.6e4, 1.8e4, 2.0e4]", "1.0e4")
-    eight = tmp_path / "eight.toml"
-    eight.write_text(src)
-    with pytest.raises(cdpr_env.InvalidParameterError, match=r"eight\.toml.*8 cables.*4, 5, 6 or 7"):
-        cdpr_env.robot_description(eight)
-    out = tmp_path / "never.csv"
-    bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "open-loop", "--robot", str(eight),
-                          "--duration", "0.1", "--csv", str(out)], capture_output=True, text=True)
-    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "8 cables" in bad.stderr
-    assert not out.exists()
     # A pretension outside (0, t_max) is named.
     worse = tmp_path / "worse.toml"
     worse.write_text(SIX.replace("t_max = 5.0e3", "t_max = 5.0e3\npretension = 6.0e3"))
@@ -143,3 +165,15 @@ def test_six_cable_open_loop_on_the_command_line(six, tmp_path, capsys):
     assert main(["open-loop", "--robot", str(six), "--duration", "0.05", "--csv", str(out)]) == 0
     header = out.read_text().splitlines()[0].split(",")
     assert header[:4] == ["t", "x", "y", "phi"] and "t6" in header and "q6" in header
+
+
+def test_a_four_cable_planar_file_off_the_origin_runs_open_loop_but_not_the_planar_core(tmp_path):
+    src = (cdpr_env.ROBOTS_DIR / "kntu_planar.toml").read_text()
+    moved = tmp_path / "moved.toml"
+    moved.write_text(src.replace("position = [0.0, 0.0]", "position = [0.1, -0.05]"))
+    hold = cdpr_env.holding_torques(moved)
+    run = cdpr_env.open_loop(moved, np.tile(hold, (100, 1)))
+    assert np.abs(run.pose - [0.1, -0.05, 0.0]).max() < 1e-12
+    # The planar core starts at the origin of the anchor frame: refused by name.
+    with pytest.raises(cdpr_env.InvalidParameterError, match=r"moved\.toml: home\.position"):
+        cdpr_env.simulate("A", robot=moved, duration=0.1)

@@ -391,12 +391,33 @@ def test_spatial_robots_with_other_cable_counts(tmp_path):
     run = cdpr_env.open_loop(ten, np.tile(hold, (100, 1)))
     assert run.tension.shape == (101, 10) and np.abs(run.pose[-1, :3] - [0, 0, 3.5]).max() < 1e-9
     assert cdpr_env.workspace(ten, "feasible", points=[[0, 0, 3.5]]).inside[0]
-    # Eleven: redundancy 5, beyond the compiled instances; the error says so.
-    eleven = _ipanema_variant(tmp_path, "eleven.toml", "[0.0, 3.15, 5.0], [0.0, -3.15, 5.0], [3.0, 0.0, 5.0],",
-                              "[0.0, 3.0, 5.0], [0.0, -3.0, 5.0], [3.0, 0.0, 5.0],",
-                              "[0.0, 0.125, -0.25], [0.0, -0.125, -0.25], [0.5, 0.0, -0.25],")
-    with pytest.raises(cdpr_env.InvalidParameterError, match="11 cables are not supported"):
-        cdpr_env.robot_description(eleven)
+    # Twelve: two lower cables more at the middle of the short edges;
+    # redundancy 6, beyond the enumeration, so the dual active-set method
+    # distributes the tensions (the same minimum-norm problem).
+    up = "[0.0, 3.15, 5.0], [0.0, -3.15, 5.0],"
+    up_nominal = "[0.0, 3.0, 5.0], [0.0, -3.0, 5.0],"
+    up_attach = "[0.0, 0.125, -0.25], [0.0, -0.125, -0.25],"
+    twelve = _ipanema_variant(tmp_path, "twelve.toml", up + "[4.2, 0.0, 1.0], [-4.2, 0.0, 1.0],",
+                              up_nominal + "[4.0, 0.0, 1.0], [-4.0, 0.0, 1.0],",
+                              up_attach + "[0.75, 0.0, 0.25], [-0.75, 0.0, 0.25],")
+    assert cdpr_env.robot_description(twelve)["cables"] == 12
+    m = cdpr_env.simulate("S", robot=twelve, duration=8.0).metrics()
+    assert not m["diverged"] and m["min_tension"] > 0 and max(m["rms_position_error_after_5s"]) < 0.01
+    assert m["infeasible_periods"] == 0
+    run = cdpr_env.open_loop(twelve, np.tile(cdpr_env.holding_torques(twelve), (100, 1)))
+    assert run.tension.shape == (101, 12) and np.abs(run.pose[-1, :3] - [0, 0, 3.5]).max() < 1e-9
+    # Its home tensions are the minimum-norm ones (the reference enumerates).
+    d = cdpr_env.robot_description(twelve)
+    ref = Spatial(d)
+    _, J = ref.lengths(ref.home, ID)
+    t = min_norm_tensions(J.T, np.array([0, 0, -ref.m * ref.g, 0, 0, 0]), d["t_min"])
+    np.testing.assert_allclose(run.tension[0], t, rtol=1e-9)
+    # Thirteen: beyond the compiled instances; the error says so.
+    thirteen = _ipanema_variant(tmp_path, "thirteen.toml", up + "[4.2, 0.0, 1.0], [-4.2, 0.0, 1.0], [0.0, 3.15, 1.0],",
+                                up_nominal + "[4.0, 0.0, 1.0], [-4.0, 0.0, 1.0], [0.0, 3.0, 1.0],",
+                                up_attach + "[0.75, 0.0, 0.25], [-0.75, 0.0, 0.25], [0.0, 0.10, 0.25],")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="13 cables are not supported.*7 to 12"):
+        cdpr_env.robot_description(thirteen)
 
 
 def test_workspace_command_takes_a_wrench_box(capsys):
