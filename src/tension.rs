@@ -237,7 +237,8 @@ pub fn min_norm<const N: usize, const M: usize>(
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ActiveSet {
     len: usize,
-    idx: [usize; MAX_REDUNDANCY],
+    /// Bound `j < m` is cable `j`'s ceiling, `j >= m` cable `j - m`'s floor.
+    idx: [usize; MAX_CABLES],
 }
 
 /// As [`min_norm`], trying the bounds of `hint` first. A candidate that is
@@ -254,7 +255,7 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
 ) -> Result<Distribution<M>, TensionError> {
     if M > N && M - N > MAX_REDUNDANCY {
         // Beyond the enumeration's range: the dual active-set method.
-        return min_norm_dual(w, f, lo, hi);
+        return min_norm_dual_warm(w, f, lo, hi, hint);
     }
     if M <= N || M > MAX_CABLES {
         return Err(TensionError::Redundancy);
@@ -397,6 +398,70 @@ pub fn min_norm_dual<const N: usize, const M: usize>(
     lo: &SVector<f64, M>,
     hi: &SVector<f64, M>,
 ) -> Result<Distribution<M>, TensionError> {
+    min_norm_dual_warm(w, f, lo, hi, &mut ActiveSet::default())
+}
+
+/// The optimum with the bounds of `hint` held, if it is the optimum: the
+/// tensions with `W t = f` and those cables at their bounds of least norm,
+/// accepted when every other tension is within its bounds and the
+/// multipliers of the held bounds have the KKT signs.
+fn try_active_set<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+    hint: &ActiveSet,
+    tol: f64,
+) -> Option<SVector<f64, M>> {
+    if hint.len > M - N || hint.idx[..hint.len].iter().any(|&j| j >= 2 * M) {
+        return None;
+    }
+    let mut held = SVector::<f64, M>::zeros();
+    let mut free = SVector::<f64, M>::repeat(1.0);
+    let mut ceiling = [false; MAX_CABLES];
+    for &j in &hint.idx[..hint.len] {
+        let (i, v) = if j < M {
+            (j, hi[j])
+        } else {
+            (j - M, lo[j - M])
+        };
+        if free[i] == 0.0 || !v.is_finite() {
+            return None;
+        }
+        free[i] = 0.0;
+        held[i] = v;
+        ceiling[i] = j < M;
+    }
+    // t = W_F^T lambda + held with W_F W_F^T lambda = f - W held.
+    let wf = SMatrix::<f64, N, M>::from_fn(|r, c| w[(r, c)] * free[c]);
+    let chol = (wf * wf.transpose())
+        .cholesky()
+        .filter(|c| !ill_conditioned(c))?;
+    let lambda = chol.solve(&(f - w * held));
+    let t = wf.transpose() * lambda + held;
+    let mu = t - w.transpose() * lambda;
+    let ok = (0..M).all(|i| {
+        if free[i] == 1.0 {
+            t[i] >= lo[i] - tol && t[i] <= hi[i] + tol
+        } else if ceiling[i] {
+            mu[i] <= tol
+        } else {
+            mu[i] >= -tol
+        }
+    });
+    ok.then_some(t)
+}
+
+/// As [`min_norm_dual`], trying the bounds of `hint` first (accepted only
+/// where they give the KKT point, so the result does not depend on `hint`
+/// beyond round-off) and leaving the solution's active bounds there.
+pub fn min_norm_dual_warm<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+    hint: &mut ActiveSet,
+) -> Result<Distribution<M>, TensionError> {
     if M <= N || M > MAX_CABLES {
         return Err(TensionError::Redundancy);
     }
@@ -429,6 +494,13 @@ pub fn min_norm_dual<const N: usize, const M: usize>(
         }
     };
     let tol = bound_tolerance(lo, &tp);
+    if let Some(t) = try_active_set(w, f, lo, hi, hint, tol) {
+        let tensions = clamped(&t);
+        return Ok(Distribution {
+            feasible: supplies(w, &tensions, f),
+            tensions,
+        });
+    }
     // The active set (at most M independent normals) and its multipliers.
     let mut act = [0usize; MAX_CABLES];
     let mut u = [0.0f64; MAX_CABLES];
@@ -532,6 +604,12 @@ pub fn min_norm_dual<const N: usize, const M: usize>(
             }
             q -= 1;
         }
+    }
+    // The bounds held, for the next call.
+    hint.len = 0;
+    for &c in act[..q].iter().filter(|&&c| c >= N) {
+        hint.idx[hint.len] = if c < N + M { c - N + M } else { c - N - M };
+        hint.len += 1;
     }
     let tensions = clamped(&t);
     Ok(Distribution {
@@ -785,6 +863,37 @@ mod tests {
         assert!(best.feasible && best.tensions.norm() < t.norm() - 1.0);
         assert!(!kkt_holds(&w, &f, 10.0, 150.0, &t));
         assert!(kkt_holds(&w, &f, 10.0, 150.0, &best.tensions));
+    }
+
+    #[test]
+    fn the_dual_method_warm_started_finds_the_same_optimum() {
+        let mut rng = Rng::new(29);
+        let (lo, hi) = (
+            SVector::<f64, 12>::repeat(10.0),
+            SVector::<f64, 12>::repeat(150.0),
+        );
+        let mut hint = ActiveSet::default();
+        let w0 = SMatrix::<f64, 6, 12>::from_fn(|_, _| rng.range(-1.0, 1.0));
+        let t0 = SVector::<f64, 12>::from_fn(|_, _| rng.range(0.0, 100.0));
+        let mut reused = 0;
+        for k in 0..200 {
+            // A slowly moving problem (as a controller's), now and then a jump.
+            let w = if k % 50 == 49 {
+                SMatrix::<f64, 6, 12>::from_fn(|_, _| rng.range(-1.0, 1.0))
+            } else {
+                w0 + SMatrix::<f64, 6, 12>::from_fn(|_, _| 1e-3 * rng.range(-1.0, 1.0))
+            };
+            let f = w * t0;
+            let cold = min_norm_dual(&w, &f, &lo, &hi).unwrap();
+            let before = hint;
+            let warm = min_norm_dual_warm(&w, &f, &lo, &hi, &mut hint).unwrap();
+            assert_eq!(cold.feasible, warm.feasible);
+            assert!((cold.tensions - warm.tensions).norm() < 1e-9 * cold.tensions.norm());
+            if cold.feasible && try_active_set(&w, &f, &lo, &hi, &before, 1e-6).is_some() {
+                reused += 1;
+            }
+        }
+        assert!(reused > 100, "the hint was reused {reused} times");
     }
 
     #[test]
