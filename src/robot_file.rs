@@ -777,7 +777,9 @@ impl RobotFile {
             return Err(CdprError::invalid(
                 &self.source,
                 format!(
-                    "the planar core takes planar robots with 4 cables, got a {:?} one with {}",
+                    "the planar core (simulations, the env) takes planar robots with 4 \
+                     cables, got a {:?} one with {} (open-loop runs, workspaces and \
+                     the MuJoCo export take it)",
                     self.kind,
                     self.cables()
                 ),
