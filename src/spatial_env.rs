@@ -1467,15 +1467,7 @@ impl AnySpatialEnv {
             10 => AnySpatialEnv::M10(SpatialEnv::new(cfg, seed)?),
             11 => AnySpatialEnv::M11(SpatialEnv::new(cfg, seed)?),
             12 => AnySpatialEnv::M12(SpatialEnv::new(cfg, seed)?),
-            m => {
-                return Err(CdprError::invalid(
-                    "robot",
-                    format!(
-                        "spatial robots with {m} cables are not supported ({} are)",
-                        crate::robot_file::SPATIAL_CABLES
-                    ),
-                ))
-            }
+            _ => return Err(crate::robot_file::unsupported_cables(&cfg.file)),
         })
     }
 

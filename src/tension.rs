@@ -100,6 +100,43 @@ fn bound_tolerance<const M: usize>(lo: &SVector<f64, M>, tp: &SVector<f64, M>) -
     FEAS_TOL * scale
 }
 
+/// `t` clamped to the bounds: round-off may leave a bound crossed by ~1e-12.
+fn clamped<const M: usize>(
+    t: &SVector<f64, M>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+) -> SVector<f64, M> {
+    t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)))
+}
+
+/// A solution found, clamped to the bounds and feasible only where the clamp
+/// left the wrench met (bounds far narrower than the tolerance would not).
+fn solution<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+    t: &SVector<f64, M>,
+) -> Distribution<M> {
+    let tensions = clamped(t, lo, hi);
+    Distribution {
+        feasible: supplies(w, &tensions, f),
+        tensions,
+    }
+}
+
+/// No solution: `t` clamped to the bounds, reported infeasible.
+fn no_solution<const M: usize>(
+    t: &SVector<f64, M>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+) -> Distribution<M> {
+    Distribution {
+        tensions: clamped(t, lo, hi),
+        feasible: false,
+    }
+}
+
 /// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
 fn supplies<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
@@ -169,7 +206,6 @@ pub fn closed_form<const N: usize, const M: usize>(
     let mut t = (lo + hi) * 0.5;
     let mut rhs = *f;
     let mut free = M;
-    let clamped = |t: &SVector<f64, M>| t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)));
     loop {
         // W_free W_free^T and the residual the free cables must supply.
         let mut a = SMatrix::<f64, N, N>::zeros();
@@ -183,10 +219,7 @@ pub fn closed_form<const N: usize, const M: usize>(
             return if free == M {
                 Err(TensionError::Singular)
             } else {
-                Ok(Distribution {
-                    tensions: clamped(&t),
-                    feasible: false,
-                })
+                Ok(no_solution(&t, lo, hi))
             };
         };
         let y = chol.solve(&r);
@@ -202,17 +235,10 @@ pub fn closed_form<const N: usize, const M: usize>(
             }
         }
         let Some((i, _)) = worst else {
-            let tensions = clamped(&t);
-            return Ok(Distribution {
-                feasible: supplies(w, &tensions, f),
-                tensions,
-            });
+            return Ok(solution(w, f, lo, hi, &t));
         };
         if free == N {
-            return Ok(Distribution {
-                tensions: clamped(&t),
-                feasible: false,
-            });
+            return Ok(no_solution(&t, lo, hi));
         }
         t[i] = if t[i] < lo[i] { lo[i] } else { hi[i] };
         rhs -= w.column(i) * t[i];
@@ -354,19 +380,9 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
             for k in 0..d {
                 t += basis[k] * l[k];
             }
-            // Round-off may leave a bound crossed by ~1e-12; a clamp that
-            // moves the wrench (bounds far narrower than the tolerance)
-            // is no solution.
-            let tensions = t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)));
-            Ok(Distribution {
-                feasible: supplies(w, &tensions, f),
-                tensions,
-            })
+            Ok(solution(w, f, lo, hi, &t))
         }
-        None => Ok(Distribution {
-            tensions: tp.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a))),
-            feasible: false,
-        }),
+        None => Ok(no_solution(&tp, lo, hi)),
     }
 }
 
@@ -466,11 +482,7 @@ pub fn min_norm_dual_warm<const N: usize, const M: usize>(
         return Err(TensionError::Redundancy);
     }
     let (_, tp) = particular(w, f)?;
-    let clamped = |t: &SVector<f64, M>| t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)));
-    let infeasible = Ok(Distribution {
-        tensions: clamped(&tp),
-        feasible: false,
-    });
+    let infeasible = Ok(no_solution(&tp, lo, hi));
     // Constraint c, as n_c . t >= b_c: c < N the wrench equation c (its sign
     // chosen when it is added), then t_i >= lo_i (c = N + i) and
     // -t_i >= -hi_i (c = N + M + i); infinite bounds never bind.
@@ -495,11 +507,7 @@ pub fn min_norm_dual_warm<const N: usize, const M: usize>(
     };
     let tol = bound_tolerance(lo, &tp);
     if let Some(t) = try_active_set(w, f, lo, hi, hint, tol) {
-        let tensions = clamped(&t);
-        return Ok(Distribution {
-            feasible: supplies(w, &tensions, f),
-            tensions,
-        });
+        return Ok(solution(w, f, lo, hi, &t));
     }
     // The active set (at most M independent normals) and its multipliers.
     let mut act = [0usize; MAX_CABLES];
@@ -611,11 +619,7 @@ pub fn min_norm_dual_warm<const N: usize, const M: usize>(
         hint.idx[hint.len] = if c < N + M { c - N + M } else { c - N - M };
         hint.len += 1;
     }
-    let tensions = clamped(&t);
-    Ok(Distribution {
-        feasible: supplies(w, &tensions, f),
-        tensions,
-    })
+    Ok(solution(w, f, lo, hi, &t))
 }
 
 /// Projection of the origin onto `{l : a_j l = b_j, j in set}` (`None` when
