@@ -16,6 +16,7 @@ pub mod env;
 pub mod error;
 pub mod geometry;
 pub mod integrate;
+pub mod law;
 pub mod open_loop;
 pub mod params;
 pub mod plant;

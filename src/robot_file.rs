@@ -574,13 +574,16 @@ impl RobotFile {
         Ok(())
     }
 
-    /// Set one robot setting by name on a spatial robot: `plant.*` (the true
-    /// plant) or `model.*` (the controller's), with `m`, `inertia` (3 or 9
-    /// values), `r`, `Im`, `K`, `damping` (1 or one per cable), `anchors` and
-    /// `attach` (3 per cable); then `t_min`, `t_max` as `ctrl.t_min`,
-    /// `ctrl.t_max`. The home pose is checked again afterwards.
-    pub fn set_spatial(&mut self, name: &str, v: &[f64]) -> Result<()> {
+    /// Set one robot setting by name: `plant.*` (the true plant) or
+    /// `model.*` (the controller's), with `m`, `inertia` (planar 1 value,
+    /// spatial 3 or 9), `r`, `Im`, `K`, `EA` (spatial robots), `damping` (1
+    /// or one per cable), `anchors` and `attach` (2 or 3 coordinates per
+    /// cable); then `t_min`, `t_max` as `ctrl.t_min`, `ctrl.t_max`. The home
+    /// pose is checked again afterwards.
+    pub fn set_field(&mut self, name: &str, v: &[f64]) -> Result<()> {
         let m = self.cables();
+        let planar = self.kind == Kind::Planar;
+        let dim = if planar { 2 } else { 3 };
         let bad_len = |expected: String| CdprError::WrongLength {
             name: name.into(),
             expected,
@@ -646,6 +649,10 @@ impl RobotFile {
                         check(false)?;
                         body.drum_radius = crate::params::scalar(name, v)?;
                     }
+                    "inertia" if planar => {
+                        check(false)?;
+                        body.inertia = vec![crate::params::scalar(name, v)?];
+                    }
                     "inertia" => {
                         check(true)?;
                         body.inertia = match v.len() {
@@ -666,11 +673,18 @@ impl RobotFile {
                         body.stiffness = per_cable(false)?;
                         body.axial = vec![0.0; m];
                     }
+                    // The planar core takes a constant K.
+                    "EA" if planar => {
+                        return Err(CdprError::invalid(
+                            name,
+                            "planar robots take K (a constant stiffness), not EA",
+                        ))
+                    }
                     "EA" => body.axial = per_cable(false)?,
                     "damping" => body.damping = per_cable(true)?,
                     "anchors" | "attach" => {
-                        if v.len() != 3 * m {
-                            return Err(bad_len(format!("{} (3 per cable)", 3 * m)));
+                        if v.len() != dim * m {
+                            return Err(bad_len(format!("{} ({dim} per cable)", dim * m)));
                         }
                         if let Some(x) = v.iter().find(|x| !x.is_finite()) {
                             return Err(CdprError::invalid(
@@ -678,7 +692,7 @@ impl RobotFile {
                                 format!("must be finite, got {x:?}"),
                             ));
                         }
-                        let pts = v.chunks_exact(3).map(|c| c.to_vec()).collect();
+                        let pts = v.chunks_exact(dim).map(|c| c.to_vec()).collect();
                         if field == "anchors" {
                             body.anchors = pts;
                         } else {
@@ -811,8 +825,8 @@ impl RobotFile {
     }
 }
 
-/// Names [`RobotFile::set_spatial`] takes, and the gains of
-/// `spatial_control::SpatialGains::set`.
+/// Names [`RobotFile::set_field`] takes, and the gains of
+/// [`crate::law::LawGains::set`].
 pub const SPATIAL_SETTING_NAMES: [&str; 36] = [
     "plant.m",
     "plant.inertia",
@@ -1051,18 +1065,18 @@ mod tests {
         assert!(e.contains("axial_stiffness") && e.contains("planar"), "{e}");
         // By name, as a setting: EA on, then K back.
         let mut g = RobotFile::shipped("ipanema2").unwrap();
-        g.set_spatial("plant.EA", &[3e5]).unwrap();
+        g.set_field("plant.EA", &[3e5]).unwrap();
         assert!(g.truth.axial.iter().all(|&v| v == 3e5));
         let (truth, _) = g.spatial::<8>().unwrap();
         let l = truth.kinematics(&Spatial::pose_at(&truth.home));
         assert!((g.truth.stiffness[0] - 3e5 / l.lengths[0]).abs() < 1e-9);
         // Moving the anchors moves K at home with them.
         let wider: Vec<f64> = g.truth.anchors.iter().flatten().map(|v| v * 1.1).collect();
-        g.set_spatial("plant.anchors", &wider).unwrap();
+        g.set_field("plant.anchors", &wider).unwrap();
         let (truth, _) = g.spatial::<8>().unwrap();
         let l = truth.kinematics(&Spatial::pose_at(&truth.home));
         assert!((g.truth.stiffness[0] - 3e5 / l.lengths[0]).abs() < 1e-9);
-        g.set_spatial("plant.K", &[4e4]).unwrap();
+        g.set_field("plant.K", &[4e4]).unwrap();
         assert!(g.truth.axial.iter().all(|&v| v == 0.0));
     }
 

@@ -277,7 +277,7 @@ impl SpatialEnvConfig {
             || name == "ctrl.t_min"
             || name == "ctrl.t_max"
         {
-            self.file.set_spatial(name, v)
+            self.file.set_field(name, v)
         } else if name == "sim.dt" {
             self.dt = crate::params::scalar(name, v)?;
             Ok(())
@@ -863,7 +863,7 @@ impl<const M: usize> SpatialEnv<M> {
             b.stiffness = truth.stiffness.as_slice().to_vec();
             b.axial = truth.axial.as_slice().to_vec();
             for (name, v) in &opts.settings {
-                file.set_spatial(name, v)?;
+                file.set_field(name, v)?;
             }
             truth = file.spatial::<M>()?.0;
         }

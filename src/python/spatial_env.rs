@@ -609,7 +609,7 @@ fn spatial_hold_radius(
 ) -> PyResult<f64> {
     let mut file = super::robot::load(robot)?;
     for (name, v) in &settings {
-        file.set_spatial(name, v).map_err(to_py)?;
+        file.set_field(name, v).map_err(to_py)?;
     }
     for (name, v) in [("m_lambda", m_lambda), ("m_kv", m_kv), ("m_gain", m_gain)] {
         if !(v > 0.0 && v.is_finite()) {
@@ -619,7 +619,7 @@ fn spatial_hold_radius(
         }
     }
     if let Some(k) = stiffness {
-        file.set_spatial("plant.K", &[k]).map_err(to_py)?;
+        file.set_field("plant.K", &[k]).map_err(to_py)?;
     }
     py.detach(|| -> crate::error::Result<f64> {
         crate::with_spatial_cables!(file, radius_m(&file, m_lambda, m_kv, m_gain))

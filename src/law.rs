@@ -1,0 +1,889 @@
+//! The composite law (paper eqs 4-9) and its three baselines on any platform
+//! ([`Platform`]: planar or spatial) with any cable count: one code path for
+//! every robot a robot file describes (docs/spatial_mode.md,
+//! docs/robot_files.md).
+//!
+//! Coordinates: the generalised velocity is the platform's twist and the
+//! generalised force a wrench in the same coordinates (planar `[Fx, Fy, Mz]`;
+//! spatial `[F (world), M (body)]`), in which the cables act as `-J^T t`. The
+//! rigid-cable reduction of the plant (eq. 10) is
+//! `Meq xi' + Ceq xi + Neq = J^T u` with `Meq = r Mp + J^T Im J / r`,
+//! `Ceq xi_r = r C(omega) xi_r + J^T Im Jdot xi_r / r`, `Neq = -r W` (`W` the
+//! weight wrench) and `Mp` the rigid body's mass matrix. `C(omega)` is the
+//! gyroscopic term, `C(omega) xi_r = [0, omega_r x I omega]` for a spatial
+//! platform (the factorisation with `Mp' - 2C` skew-symmetric) and zero for a
+//! planar one.
+//!
+//! Errors ([`Tracking::errors`]): a planar platform's pose minus the
+//! reference, coordinate by coordinate (the paper's); a spatial platform's
+//! position error, its orientation error as the rotation vector `e_R` of
+//! `R R_d^T` (world) and its angular-velocity error `R omega - omega_d`
+//! (world). The sliding surface is `S = xi_err + Lambda [p_err, e_R]`, its
+//! angular part in the generalised coordinates (rotated into the body frame
+//! for a spatial platform); the robust term and law (9) act on its entries.
+//!
+//! The internal-force step distributes `J^T t = -F / r` over the cables with
+//! every tension in `[t_min, t_max]` ([`tension`]); with one degree of
+//! redundancy its minimum-norm solution is the paper's smallest shift along
+//! the null vector (the planar core's `internal_force`) wherever `t_max` is
+//! not reached.
+
+use std::fmt::Debug;
+
+use nalgebra::{Matrix3, SVector, Vector3};
+use serde::{de::DeserializeOwned, Serialize};
+
+use crate::error::{CdprError, Result};
+use crate::params::Gains;
+use crate::plant::Robot;
+use crate::platform::{orientation_error, Planar, Platform, Spatial};
+use crate::spatial_control::SpatialReference;
+use crate::tension;
+use crate::trajectory::Reference;
+
+pub use crate::control::{speed_floor, FLOOR_SMOOTHING};
+
+/// The tracking errors of one period, in the generalised coordinates unless
+/// named world.
+#[derive(Debug, Clone, Copy)]
+pub struct Errors<const N: usize> {
+    /// The sliding surface `S`.
+    pub s: SVector<f64, N>,
+    /// The reference twist `xi_r` and its rate.
+    pub xr: SVector<f64, N>,
+    pub xrd: SVector<f64, N>,
+    /// The pose error (angular part: the rotation vector) and its rate.
+    pub err: SVector<f64, N>,
+    pub derr: SVector<f64, N>,
+    /// The same two with their angular parts in the world frame (planar: the
+    /// same as `err`, `derr`).
+    pub err_world: SVector<f64, N>,
+    pub derr_world: SVector<f64, N>,
+}
+
+/// What the laws need of a platform beyond its dynamics: the reference it
+/// tracks, the tracking errors, and the rigid body's mass matrix and
+/// gyroscopic term.
+pub trait Tracking<const N: usize>: Platform<N> {
+    /// A reference pose with its rate and acceleration.
+    type Reference: Copy + Debug + PartialEq + Send + Sync + Serialize + DeserializeOwned;
+
+    /// The reference holding the home pose at centre of mass `home`.
+    fn hold(home: &Self::Point) -> Self::Reference;
+    /// The tracking errors at a measured pose and twist, under slopes `lambda`.
+    fn errors(
+        pose: &Self::Pose,
+        twist: &SVector<f64, N>,
+        rot: &Self::Rotation,
+        r: &Self::Reference,
+        lambda: &SVector<f64, N>,
+    ) -> Errors<N>;
+    /// `composite_ctc`'s commanded acceleration (the twist's rate) under
+    /// outer-loop gains `kp`, `kd` acting on the world-frame errors.
+    fn ctc_acceleration(
+        rot: &Self::Rotation,
+        r: &Self::Reference,
+        e: &Errors<N>,
+        kp: &SVector<f64, N>,
+        kd: &SVector<f64, N>,
+    ) -> SVector<f64, N>;
+    /// `Mp v`: the rigid body's mass matrix times `v`.
+    fn mass_times(m: f64, inertia: &Self::Inertia, v: &SVector<f64, N>) -> SVector<f64, N>;
+    /// `C(omega) v`, the gyroscopic term at the measured `twist`.
+    fn gyroscopic(
+        inertia: &Self::Inertia,
+        twist: &SVector<f64, N>,
+        v: &SVector<f64, N>,
+    ) -> SVector<f64, N>;
+    /// Speed (m/s) and angular rate (rad/s) of a twist.
+    fn speeds(twist: &SVector<f64, N>) -> (f64, f64);
+    /// Append the reference pose's coordinates, in the order of
+    /// [`Platform::POSE_NAMES`].
+    fn extend_reference(r: &Self::Reference, out: &mut Vec<f64>);
+}
+
+impl Tracking<3> for Planar {
+    /// Pose `[x, y, phi]`, its rate and acceleration.
+    type Reference = Reference;
+
+    fn hold(home: &nalgebra::Vector2<f64>) -> Reference {
+        Reference {
+            pos: Planar::pose_at(home),
+            vel: Vector3::zeros(),
+            acc: Vector3::zeros(),
+        }
+    }
+
+    #[inline]
+    fn errors(
+        pose: &Vector3<f64>,
+        twist: &Vector3<f64>,
+        _: &(f64, f64),
+        r: &Reference,
+        lambda: &Vector3<f64>,
+    ) -> Errors<3> {
+        let err = pose - r.pos;
+        let derr = twist - r.vel;
+        Errors {
+            s: derr + lambda.component_mul(&err),
+            xr: r.vel - lambda.component_mul(&err),
+            xrd: r.acc - lambda.component_mul(&derr),
+            err,
+            derr,
+            err_world: err,
+            derr_world: derr,
+        }
+    }
+
+    #[inline]
+    fn ctc_acceleration(
+        _: &(f64, f64),
+        r: &Reference,
+        e: &Errors<3>,
+        kp: &Vector3<f64>,
+        kd: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        r.acc - kd.component_mul(&e.derr) - kp.component_mul(&e.err)
+    }
+
+    #[inline]
+    fn mass_times(m: f64, iz: &f64, v: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(m * v[0], m * v[1], iz * v[2])
+    }
+
+    #[inline]
+    fn gyroscopic(_: &f64, _: &Vector3<f64>, _: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::zeros()
+    }
+
+    #[inline]
+    fn speeds(twist: &Vector3<f64>) -> (f64, f64) {
+        (
+            (twist[0] * twist[0] + twist[1] * twist[1]).sqrt(),
+            twist[2].abs(),
+        )
+    }
+
+    fn extend_reference(r: &Reference, out: &mut Vec<f64>) {
+        out.extend_from_slice(r.pos.as_slice());
+    }
+}
+
+fn split(x: &SVector<f64, 6>) -> (Vector3<f64>, Vector3<f64>) {
+    (
+        Vector3::new(x[0], x[1], x[2]),
+        Vector3::new(x[3], x[4], x[5]),
+    )
+}
+
+fn join(a: &Vector3<f64>, b: &Vector3<f64>) -> SVector<f64, 6> {
+    SVector::<f64, 6>::new(a[0], a[1], a[2], b[0], b[1], b[2])
+}
+
+impl Tracking<6> for Spatial {
+    type Reference = SpatialReference;
+
+    fn hold(home: &Vector3<f64>) -> SpatialReference {
+        SpatialReference {
+            pos: *home,
+            vel: Vector3::zeros(),
+            acc: Vector3::zeros(),
+            quat: crate::platform::Quat::from(crate::spatial::IDENTITY),
+            omega: Vector3::zeros(),
+            alpha: Vector3::zeros(),
+        }
+    }
+
+    #[inline]
+    fn errors(
+        pose: &crate::platform::SpatialPose,
+        twist: &SVector<f64, 6>,
+        rot: &Matrix3<f64>,
+        r: &SpatialReference,
+        lambda: &SVector<f64, 6>,
+    ) -> Errors<6> {
+        let (v, w) = split(twist);
+        let (lam_p, lam_o) = split(lambda);
+        let p_err = pose.p - r.pos;
+        let v_err = v - r.vel;
+        let e_r = orientation_error(&pose.quat, &r.quat);
+        let w_err = rot * w - r.omega;
+        let s_lin = v_err + lam_p.component_mul(&p_err);
+        let s_ang = rot.transpose() * (w_err + lam_o.component_mul(&e_r));
+        // Reference twist and its rate, world, then in the generalised frame.
+        let vr = r.vel - lam_p.component_mul(&p_err);
+        let ar = r.acc - lam_p.component_mul(&v_err);
+        let wr = rot.transpose() * (r.omega - lam_o.component_mul(&e_r));
+        let alr = rot.transpose() * (r.alpha - lam_o.component_mul(&w_err)) - w.cross(&wr);
+        Errors {
+            s: join(&s_lin, &s_ang),
+            xr: join(&vr, &wr),
+            xrd: join(&ar, &alr),
+            err: join(&p_err, &(rot.transpose() * e_r)),
+            derr: join(&v_err, &(rot.transpose() * w_err)),
+            err_world: join(&p_err, &e_r),
+            derr_world: join(&v_err, &w_err),
+        }
+    }
+
+    #[inline]
+    fn ctc_acceleration(
+        rot: &Matrix3<f64>,
+        r: &SpatialReference,
+        e: &Errors<6>,
+        kp: &SVector<f64, 6>,
+        kd: &SVector<f64, 6>,
+    ) -> SVector<f64, 6> {
+        let a = r.acc
+            - kd.fixed_rows::<3>(0)
+                .component_mul(&e.derr_world.fixed_rows::<3>(0))
+            - kp.fixed_rows::<3>(0)
+                .component_mul(&e.err_world.fixed_rows::<3>(0));
+        // The body rate's derivative is R^T times the world one's.
+        let al = rot.transpose()
+            * (r.alpha
+                - kd.fixed_rows::<3>(3)
+                    .component_mul(&e.derr_world.fixed_rows::<3>(3))
+                - kp.fixed_rows::<3>(3)
+                    .component_mul(&e.err_world.fixed_rows::<3>(3)));
+        join(&a, &al)
+    }
+
+    #[inline]
+    fn mass_times(m: f64, inertia: &Matrix3<f64>, v: &SVector<f64, 6>) -> SVector<f64, 6> {
+        let a = inertia * Vector3::new(v[3], v[4], v[5]);
+        SVector::<f64, 6>::new(m * v[0], m * v[1], m * v[2], a[0], a[1], a[2])
+    }
+
+    #[inline]
+    fn gyroscopic(
+        inertia: &Matrix3<f64>,
+        twist: &SVector<f64, 6>,
+        v: &SVector<f64, 6>,
+    ) -> SVector<f64, 6> {
+        let iw = inertia * Vector3::new(twist[3], twist[4], twist[5]);
+        let gyro = Vector3::new(v[3], v[4], v[5]).cross(&iw);
+        SVector::<f64, 6>::new(0.0, 0.0, 0.0, gyro[0], gyro[1], gyro[2])
+    }
+
+    #[inline]
+    fn speeds(twist: &SVector<f64, 6>) -> (f64, f64) {
+        let (v, w) = split(twist);
+        (v.norm(), w.norm())
+    }
+
+    fn extend_reference(r: &SpatialReference, out: &mut Vec<f64>) {
+        out.extend_from_slice(r.pos.as_slice());
+        out.extend_from_slice(r.quat.as_slice());
+    }
+}
+
+/// Gains of the laws on an `N`-DOF platform; `N`-vectors are per error axis
+/// (planar `[x, y, phi]`, spatial `[x, y, z, rx, ry, rz]`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LawGains<const N: usize> {
+    /// Fast-term gain `Kv` (N m s/m), one for every drum.
+    pub kv: f64,
+    pub lambda: SVector<f64, N>,
+    pub k: SVector<f64, N>,
+    pub gamma: SVector<f64, N>,
+    pub eps: SVector<f64, N>,
+    pub rho0: SVector<f64, N>,
+    pub rho_min: SVector<f64, N>,
+    pub rho_max: SVector<f64, N>,
+    /// `composite_ctc`: outer-loop stiffness and damping (1/s^2, 1/s).
+    pub ctc_kp: SVector<f64, N>,
+    pub ctc_kd: SVector<f64, N>,
+    /// `composite_pid`: drum-side gains (N m per m or rad, per m s, per m/s).
+    pub pid_kp: SVector<f64, N>,
+    pub pid_ki: SVector<f64, N>,
+    pub pid_kd: SVector<f64, N>,
+    /// Speed-dependent internal-force floor `[c_v, c_w]` (1/s, m/s): the
+    /// distribution's lower bound is `t_min + Kv (c_v s(|v|, v0) + c_w s(|w|,
+    /// w0))`, `s(x, x0) = sqrt(x^2 + x0^2) - x0`; zero (the default) leaves
+    /// the law as the paper's. See [`speed_floor`].
+    pub floor_rate: [f64; 2],
+    /// Cap on the boundary-layer gain `(k + rho) / eps` per axis: the layer
+    /// widens to `max(eps, (k + rho) / cap)` as `rho` grows past it, so the
+    /// saturated force `k + rho` may rise while the linear gain near the
+    /// surface stays capped (the certified env's mapping). Infinite (the
+    /// default): the paper's fixed `eps`.
+    pub gain_cap: SVector<f64, N>,
+}
+
+impl LawGains<6> {
+    /// The IPAnema 2 defaults (docs/spatial_mode.md, "Controller"): Table 1's
+    /// `Lambda`, `k`, `Gamma`, `eps` and `rho0` per axis type (translations
+    /// like the paper's `x`, `y`; rotations like its `phi`), bounded
+    /// adaptation as in `CableRobot-v1`, and `Kv` for critical damping of the
+    /// drum-cable mode at the nominal stiffness:
+    /// `Kv = 2 sqrt(r^2 K / Im) Im / r` (70 at `K = 5e4`, `Im = 0.024`).
+    pub fn ipanema2() -> Self {
+        let tr = |a: f64, b: f64| SVector::<f64, 6>::new(a, a, a, b, b, b);
+        LawGains {
+            kv: 70.0,
+            lambda: SVector::repeat(10.0),
+            k: tr(2.0, 1.0),
+            gamma: tr(0.25, 0.05),
+            eps: tr(0.05, 0.1),
+            rho0: tr(0.1, 0.01),
+            rho_min: SVector::repeat(1e-3),
+            rho_max: SVector::repeat(5.0),
+            // As the planar robot's: critically damped at 10 rad/s, the
+            // bandwidth of Lambda.
+            ctc_kp: SVector::repeat(100.0),
+            ctc_kd: SVector::repeat(20.0),
+            // The planar PID's poles (near 8 rad/s, Ki / Kp = 0.5 1/s) on this
+            // robot's drum-side equivalent mass and inertia (about 1.5 kg m
+            // and 0.5 kg m^2 m against the planar robot's 35 and 0.8).
+            pid_kp: tr(86.0, 32.0),
+            pid_ki: tr(43.0, 16.0),
+            pid_kd: tr(21.0, 8.0),
+            floor_rate: [0.0; 2],
+            gain_cap: SVector::repeat(f64::INFINITY),
+        }
+    }
+}
+
+impl LawGains<3> {
+    /// The planar core's gains as this law's: `Kv` the first drum's (one
+    /// for all), the rest as they are. `t_min`, the release limit and the
+    /// residual are not gains here (the robot file's limits and the env set
+    /// them).
+    pub fn from_planar(g: &Gains) -> Self {
+        LawGains {
+            kv: g.kv[0],
+            lambda: g.lambda,
+            k: g.k,
+            gamma: g.gamma,
+            eps: g.eps,
+            rho0: g.rho0,
+            rho_min: g.rho_min,
+            rho_max: g.rho_max,
+            ctc_kp: g.ctc_kp,
+            ctc_kd: g.ctc_kd,
+            pid_kp: g.pid_kp,
+            pid_ki: g.pid_ki,
+            pid_kd: g.pid_kd,
+            floor_rate: g.floor_rate,
+            gain_cap: g.slope_cap,
+        }
+    }
+
+    /// The paper's Table 1 gains (the planar core's defaults), for any planar
+    /// robot file.
+    pub fn paper() -> Self {
+        Self::from_planar(&Gains::default())
+    }
+}
+
+impl<const N: usize> LawGains<N> {
+    /// Set one gain by name (`ctrl.Kv`, `ctrl.Lambda`, `ctrl.k`, `ctrl.Gamma`,
+    /// `ctrl.eps`, `ctrl.rho0`, `ctrl.rho_min`, `ctrl.rho_max`,
+    /// `ctrl.floor_rate`, `ctrl.gain_cap`, `ctc.Kp`, `ctc.Kd`, `pid.Kp`,
+    /// `pid.Ki`, `pid.Kd`); `N`-vectors take 1 or `N` values.
+    pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        // +inf (no bound, no cap) is allowed for rho_max and gain_cap.
+        let open = name == "ctrl.rho_max" || name == "ctrl.gain_cap";
+        if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
+            if !(open && *x == f64::INFINITY) {
+                return Err(CdprError::invalid(
+                    name,
+                    format!("must be finite and >= 0, got {x:?}"),
+                ));
+            }
+        }
+        let axes = || -> Result<SVector<f64, N>> {
+            match v.len() {
+                1 => Ok(SVector::repeat(v[0])),
+                n if n == N => Ok(SVector::from_column_slice(v)),
+                n => Err(CdprError::WrongLength {
+                    name: name.into(),
+                    expected: format!("1 or {N}"),
+                    got: n,
+                }),
+            }
+        };
+        let positive = |x: SVector<f64, N>, what: &str| -> Result<SVector<f64, N>> {
+            if x.iter().all(|&a| a > 0.0) {
+                Ok(x)
+            } else {
+                Err(CdprError::invalid(name, what))
+            }
+        };
+        match name {
+            "ctrl.Kv" => self.kv = crate::params::scalar(name, v)?,
+            "ctrl.Lambda" => self.lambda = axes()?,
+            "ctrl.k" => self.k = axes()?,
+            "ctrl.Gamma" => self.gamma = positive(axes()?, "must be > 0")?,
+            "ctrl.eps" => self.eps = positive(axes()?, "must be > 0")?,
+            "ctrl.rho0" => self.rho0 = axes()?,
+            "ctrl.rho_min" => self.rho_min = axes()?,
+            "ctrl.rho_max" => self.rho_max = axes()?,
+            "ctc.Kp" => self.ctc_kp = axes()?,
+            "ctc.Kd" => self.ctc_kd = axes()?,
+            "pid.Kp" => self.pid_kp = axes()?,
+            "pid.Ki" => self.pid_ki = axes()?,
+            "pid.Kd" => self.pid_kd = axes()?,
+            "ctrl.floor_rate" => self.floor_rate = crate::params::floor_rate(name, v)?,
+            "ctrl.gain_cap" => self.gain_cap = positive(axes()?, "must be > 0 (inf: no cap)")?,
+            _ => return Err(crate::robot_file::unknown_spatial(name)),
+        }
+        if (0..N).any(|i| self.rho_min[i] > self.rho_max[i]) {
+            return Err(CdprError::invalid(name, "rho_min must not exceed rho_max"));
+        }
+        Ok(())
+    }
+}
+
+/// The laws by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Law {
+    /// The paper's adaptive robust law with the fast term (`composite`) or
+    /// without it (`adaptive_robust`).
+    Adaptive { fast_term: bool },
+    /// Inverse dynamics on the nominal model plus the fast term.
+    Ctc,
+    /// Gravity compensation and PID plus the fast term.
+    Pid,
+}
+
+/// Names accepted by [`Law::from_name`].
+pub const LAW_NAMES: &str = "composite, adaptive_robust, composite_pid, composite_ctc";
+
+impl Law {
+    pub fn from_name(name: &str) -> Result<Self> {
+        Ok(match name {
+            "composite" => Law::Adaptive { fast_term: true },
+            "adaptive_robust" => Law::Adaptive { fast_term: false },
+            "composite_ctc" => Law::Ctc,
+            "composite_pid" => Law::Pid,
+            other => {
+                return Err(CdprError::UnknownChoice {
+                    what: "controller".into(),
+                    name: other.into(),
+                    expected: LAW_NAMES.into(),
+                })
+            }
+        })
+    }
+
+    pub(crate) fn fast_term(self) -> bool {
+        !matches!(self, Law::Adaptive { fast_term: false })
+    }
+}
+
+/// The controller's output for one period.
+#[derive(Debug, Clone, Copy)]
+pub struct LawOutput<const M: usize> {
+    pub u: SVector<f64, M>,
+    pub commanded_tension: SVector<f64, M>,
+    /// `false` when no tensions in `[t_min, t_max]` realise `F`.
+    pub feasible: bool,
+}
+
+/// One of the laws of [`Law`] on a robot with platform `P` and `M` cables.
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct Composite<P: Tracking<N>, const N: usize, const M: usize> {
+    model: Robot<P, N, M>,
+    pub gains: LawGains<N>,
+    law: Law,
+    pub rho: SVector<f64, N>,
+    /// `composite_pid`'s integral of the generalised pose error.
+    integral: SVector<f64, N>,
+    t_min: f64,
+    t_max: f64,
+    /// The tension distribution's active bounds last period (a warm start).
+    active: tension::ActiveSet,
+    /// How commanded tensions are distributed over the cables.
+    pub tension_method: tension::TensionMethod,
+    /// A generalised force added to `F` before the tension distribution
+    /// (drum-side units, as `F`): the env's residual action.
+    pub residual: SVector<f64, N>,
+}
+
+impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
+    /// The boundary layer in force: `eps`, widened to `(k + rho) / gain_cap`
+    /// where that is wider (exactly `eps` without a cap).
+    pub(crate) fn layer(&self) -> SVector<f64, N> {
+        let g = &self.gains;
+        SVector::from_fn(|i, _| g.eps[i].max((g.k[i] + self.rho[i]) / g.gain_cap[i]))
+    }
+
+    pub fn new(
+        model: Robot<P, N, M>,
+        gains: LawGains<N>,
+        law: Law,
+        t_min: f64,
+        t_max: f64,
+    ) -> Self {
+        Composite {
+            model,
+            gains,
+            law,
+            rho: gains.rho0,
+            integral: SVector::zeros(),
+            t_min,
+            t_max,
+            active: tension::ActiveSet::default(),
+            tension_method: tension::TensionMethod::MinNorm,
+            residual: SVector::zeros(),
+        }
+    }
+
+    /// The controller's model of the robot.
+    pub fn model(&self) -> &Robot<P, N, M> {
+        &self.model
+    }
+
+    /// The law.
+    pub fn law(&self) -> Law {
+        self.law
+    }
+
+    /// Torques for the measured state `m` (exact pose and rates, drum
+    /// encoders) against `r`; then law (9) over one period `dt`.
+    pub fn update(
+        &mut self,
+        m: &crate::plant::State<P, N, M>,
+        r: &P::Reference,
+        dt: f64,
+    ) -> LawOutput<M> {
+        let g = &self.gains;
+        let md = &self.model;
+        let k = md.kinematics(&m.pose);
+        let e = P::errors(&m.pose, &m.twist, &k.rot, r, &g.lambda);
+        let jd = k.jac_dot(&m.twist);
+        let rr = md.r;
+        // Meq v and Ceq v, applied to vectors rather than formed, as the
+        // planar ModelTerms does.
+        let meq_times = |v: &SVector<f64, N>| {
+            P::mass_times(md.m, &md.inertia, v) * rr
+                + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr
+        };
+        let ceq_times = |v: &SVector<f64, N>| {
+            P::gyroscopic(&md.inertia, &m.twist, v) * rr
+                + k.jac.tr_mul(&md.im.component_mul(&(jd * v))) / rr
+        };
+        let neq = -P::weight(md.m, md.g) * rr;
+        // The layer in force this period, for the robust term and law (9) alike.
+        let layer = self.layer();
+        let mut f = match self.law {
+            Law::Adaptive { .. } => {
+                let robust = crate::control::robust_term(&g.k, &self.rho, &e.s, &layer);
+                meq_times(&e.xrd) + ceq_times(&e.xr) + neq - robust
+            }
+            Law::Ctc => {
+                let a = P::ctc_acceleration(&k.rot, r, &e, &g.ctc_kp, &g.ctc_kd);
+                meq_times(&a) + ceq_times(&m.twist) + neq
+            }
+            Law::Pid => {
+                neq - g.pid_kp.component_mul(&e.err)
+                    - g.pid_ki.component_mul(&self.integral)
+                    - g.pid_kd.component_mul(&e.derr)
+            }
+        };
+        if self.residual != SVector::<f64, N>::zeros() {
+            f += self.residual;
+        }
+        // J^T u = F with u = -r t: tensions with J^T t = -F / r, in bounds.
+        let w = k.jac.transpose();
+        let floor = if g.floor_rate == [0.0; 2] {
+            self.t_min
+        } else {
+            let (v, om) = P::speeds(&m.twist);
+            self.t_min + speed_floor(&g.floor_rate, g.kv, v, om)
+        };
+        let lo = SVector::<f64, M>::repeat(floor);
+        let hi = SVector::<f64, M>::repeat(self.t_max.max(floor));
+        let wrench = -f / rr;
+        let dist = match self.tension_method {
+            tension::TensionMethod::MinNorm => {
+                tension::min_norm_warm(&w, &wrench, &lo, &hi, &mut self.active)
+            }
+            tension::TensionMethod::ClosedForm => tension::closed_form(&w, &wrench, &lo, &hi),
+        };
+        let (t, feasible) = match dist {
+            Ok(d) => (d.tensions, d.feasible),
+            // A singular pose: hold the floor rather than produce NaN; the
+            // divergence check ends such runs.
+            Err(_) => (lo, false),
+        };
+        let mut u = -t * rr;
+        if self.law.fast_term() {
+            let stretch_rate = k.jac * m.twist - m.qd * rr;
+            u += stretch_rate * g.kv;
+        }
+        if self.law == Law::Pid {
+            self.integral += e.err * dt;
+        }
+        if matches!(self.law, Law::Adaptive { .. }) {
+            let (g, rho) = (&self.gains, &mut self.rho);
+            crate::control::law9_update(rho, &e.s, &layer, &g.gamma, &g.rho_min, &g.rho_max, dt);
+        }
+        LawOutput {
+            u,
+            commanded_tension: t,
+            feasible,
+        }
+    }
+}
+
+/// A reference for [`run`]: a planar family of [`crate::trajectory`] (on a
+/// planar robot about its home pose; on a spatial one [`lift`]ed: `x`, `y`
+/// about home and the third coordinate as a yaw), or one of the spatial
+/// six-coordinate families.
+///
+/// [`lift`]: crate::spatial_control::lift
+#[derive(Debug, Clone, Copy)]
+pub enum Path {
+    Lifted(crate::trajectory::Trajectory),
+    Six(crate::spatial_trajectory::SpatialTrajectory),
+}
+
+/// The reference a platform follows at time `t` along a [`Path`] (`None`:
+/// its own default case).
+pub trait Follow<const N: usize>: Tracking<N> {
+    /// The gains of this platform's reference robot.
+    fn default_gains() -> LawGains<N>;
+    /// The reference at `t` (s), the robot's home at centre of mass `home`.
+    fn reference(path: Option<&Path>, t: f64, home: &Self::Point) -> Self::Reference;
+    /// Why `path` does not apply to this platform, if it does not.
+    fn refuse(path: Option<&Path>) -> Option<&'static str>;
+}
+
+impl Follow<3> for Planar {
+    fn default_gains() -> LawGains<3> {
+        LawGains::paper()
+    }
+
+    fn reference(path: Option<&Path>, t: f64, home: &nalgebra::Vector2<f64>) -> Reference {
+        match path {
+            Some(Path::Lifted(tr)) => {
+                let r = tr.eval(t);
+                Reference {
+                    pos: r.pos + Planar::pose_at(home),
+                    ..r
+                }
+            }
+            // Refused before a run starts ([`Follow::refuse`]).
+            _ => Planar::hold(home),
+        }
+    }
+
+    fn refuse(path: Option<&Path>) -> Option<&'static str> {
+        match path {
+            Some(Path::Lifted(_)) => None,
+            None => Some("a planar robot needs a planar reference (Case S is spatial)"),
+            Some(Path::Six(_)) => {
+                Some("a six-coordinate reference needs a spatial robot; give a planar one")
+            }
+        }
+    }
+}
+
+impl Follow<6> for Spatial {
+    fn default_gains() -> LawGains<6> {
+        LawGains::ipanema2()
+    }
+
+    fn reference(path: Option<&Path>, t: f64, home: &Vector3<f64>) -> SpatialReference {
+        use crate::spatial_control::{case_s, lift};
+        match path {
+            None => case_s(t, home),
+            Some(Path::Lifted(tr)) => lift(&tr.eval(t), home),
+            Some(Path::Six(tr)) => tr.eval(t, home),
+        }
+    }
+
+    fn refuse(_: Option<&Path>) -> Option<&'static str> {
+        None
+    }
+}
+
+/// A closed-loop run, one row per control period from `t = 0`.
+#[derive(Debug, Clone, Default)]
+pub struct LawRun {
+    pub cables: usize,
+    /// Degrees of freedom: the width of `rho` (one per error axis).
+    pub dof: usize,
+    /// The pose's coordinates (the width of `pose` and `pose_ref`): planar
+    /// `x, y, phi`, spatial `x, y, z, qw, qx, qy, qz`.
+    pub pose_names: &'static [&'static str],
+    pub t: Vec<f64>,
+    pub pose: Vec<f64>,
+    pub pose_ref: Vec<f64>,
+    pub q: Vec<f64>,
+    pub tension: Vec<f64>,
+    pub u: Vec<f64>,
+    /// The adaptive gains in force (NaN for the laws without).
+    pub rho: Vec<f64>,
+    /// Per row: the tension distribution was feasible.
+    pub feasible: Vec<bool>,
+    pub substeps: usize,
+    pub diverged: Option<&'static str>,
+}
+
+/// Run `controller` (one of [`LAW_NAMES`]) on any robot file for `duration`
+/// s along `trajectory` (`None`: a spatial robot's Case S), the plant's cables
+/// at `stiffness` (N/m; `None`: the file's), its tensions distributed by
+/// `tension_method` (one of [`tension::TENSION_METHOD_NAMES`]). `settings`
+/// apply in order: robot fields ([`RobotFile::set_field`]) on a copy of the
+/// file, gains ([`LawGains::set`]) on the platform's defaults (planar: the
+/// paper's Table 1, [`LawGains::paper`]; spatial: [`LawGains::ipanema2`]),
+/// and `sim.dt` as `dt` (s; 0 picks the step from the stiffest mode).
+///
+/// [`RobotFile::set_field`]: crate::robot_file::RobotFile::set_field
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    file: &crate::robot_file::RobotFile,
+    controller: &str,
+    duration: f64,
+    stiffness: Option<f64>,
+    dt: f64,
+    settings: &[(String, Vec<f64>)],
+    tension_method: &str,
+    trajectory: Option<Path>,
+) -> Result<LawRun> {
+    let law = Law::from_name(controller)?;
+    if let Some(Path::Six(t)) = &trajectory {
+        t.validate()?;
+    }
+    let method = tension::TensionMethod::from_name(tension_method).ok_or_else(|| {
+        CdprError::UnknownChoice {
+            what: "tension_method".into(),
+            name: tension_method.into(),
+            expected: tension::TENSION_METHOD_NAMES.into(),
+        }
+    })?;
+    let mut file = file.clone();
+    let mut gain_settings = Vec::new();
+    let mut dt = dt;
+    for (name, v) in settings {
+        if name.starts_with("plant.")
+            || name.starts_with("model.")
+            || name == "ctrl.t_min"
+            || name == "ctrl.t_max"
+        {
+            file.set_field(name, v)?;
+        } else if name == "sim.dt" {
+            dt = crate::params::scalar(name, v)?;
+        } else {
+            gain_settings.push((name.as_str(), v.as_slice()));
+        }
+    }
+    let file = &file;
+    if method == tension::TensionMethod::ClosedForm && !file.t_max.is_finite() {
+        return Err(CdprError::invalid(
+            "tension_method",
+            format!(
+                "closed_form starts from the mid-range tensions and needs a finite t_max, got {:?}",
+                file.t_max
+            ),
+        ));
+    }
+    if !(duration > 0.0 && duration <= 3600.0) {
+        return Err(CdprError::invalid(
+            "duration",
+            format!("must be in (0, 3600] s, got {duration:?}"),
+        ));
+    }
+    if !(dt >= 0.0 && dt.is_finite()) {
+        return Err(CdprError::invalid(
+            "dt",
+            format!("must be >= 0, got {dt:?}"),
+        ));
+    }
+    if let Some(k) = stiffness {
+        if !(k > 0.0 && k.is_finite()) {
+            return Err(CdprError::invalid(
+                "stiffness",
+                format!("must be > 0, got {k:?}"),
+            ));
+        }
+    }
+    let run = RunSpec {
+        law,
+        gain_settings: &gain_settings,
+        method,
+        duration,
+        stiffness,
+        dt,
+        trajectory: trajectory.as_ref(),
+    };
+    crate::with_robot!(file, run_m(file, &run))
+}
+
+/// A run's choices, past their checks.
+struct RunSpec<'a> {
+    law: Law,
+    gain_settings: &'a [(&'a str, &'a [f64])],
+    method: tension::TensionMethod,
+    duration: f64,
+    stiffness: Option<f64>,
+    dt: f64,
+    trajectory: Option<&'a Path>,
+}
+
+fn run_m<P: Follow<N>, const N: usize, const M: usize>(
+    file: &crate::robot_file::RobotFile,
+    spec: &RunSpec,
+) -> Result<LawRun> {
+    if let Some(why) = P::refuse(spec.trajectory) {
+        return Err(CdprError::invalid("trajectory", why));
+    }
+    let mut gains = P::default_gains();
+    for (name, v) in spec.gain_settings {
+        gains.set(name, v)?;
+    }
+    let (mut truth, nominal) = file.robots::<P, N, M>()?;
+    if let Some(k) = spec.stiffness {
+        truth.stiffness = SVector::repeat(k);
+        truth.axial = SVector::zeros();
+    }
+    let plant = crate::plant::Plant::new(truth)?;
+    let (mut s, _) = plant.equilibrium(&P::pose_at(&truth.home), file.pretension())?;
+    let control_dt = 1e-3;
+    let fixed = (spec.dt > 0.0).then(|| ((control_dt / spec.dt).round() as usize).max(1));
+    let n = crate::open_loop::substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
+    let h = control_dt / n as f64;
+    let mut ctrl = Composite::new(nominal, gains, spec.law, file.t_min, file.t_max);
+    ctrl.tension_method = spec.method;
+    let periods = (spec.duration / control_dt).round() as usize;
+    let mut out = LawRun {
+        cables: M,
+        dof: N,
+        pose_names: P::POSE_NAMES,
+        substeps: n,
+        ..Default::default()
+    };
+    let adaptive = matches!(spec.law, Law::Adaptive { .. });
+    for k in 0..periods {
+        let t = k as f64 * control_dt;
+        let r = P::reference(spec.trajectory, t, &truth.home);
+        let rho_now = if adaptive {
+            ctrl.rho
+        } else {
+            SVector::repeat(f64::NAN)
+        };
+        let o = ctrl.update(&s, &r, control_dt);
+        out.t.push(t);
+        P::extend_coords(&s.pose, &mut out.pose);
+        P::extend_reference(&r, &mut out.pose_ref);
+        out.q.extend_from_slice(s.q.as_slice());
+        out.tension.extend_from_slice(plant.tensions(&s).as_slice());
+        out.u.extend_from_slice(o.u.as_slice());
+        out.rho.extend_from_slice(rho_now.as_slice());
+        out.feasible.push(o.feasible);
+        for j in 0..n {
+            s = crate::plant::rk4_step(&plant, t + j as f64 * h, &s, &o.u, h);
+        }
+        let reason = plant.divergence(&s);
+        if reason.is_some() {
+            out.diverged = reason;
+            break;
+        }
+    }
+    Ok(out)
+}
