@@ -272,7 +272,7 @@ def robot_description(robot: str) -> dict[str, Any]: ...
 def open_loop(
     robot: str, torques: F64, control_dt: float = 1e-3, dt: float = 0.0
 ) -> dict[str, Any]: ...
-def spatial_simulate(
+def robot_simulate(
     robot: str,
     controller: str = "composite",
     duration: float = 20.0,

@@ -117,6 +117,9 @@ def holding_torques(robot: str | os.PathLike) -> np.ndarray:
 
 #: Spatial reference cases (docs/spatial_mode.md): Case S, K = 5e4 N/m.
 SPATIAL_CASES = ("S",)
+#: A planar robot file's cases in :func:`simulate_robot`: the paper's
+#: trajectories (about the file's home, at the file's stiffness).
+PLANAR_CASES = {"A": "case_a", "B": "case_b"}
 SPATIAL_CONTROLLERS = ("composite", "adaptive_robust", "composite_pid", "composite_ctc")
 #: Error metrics skip the first 5 s, as the planar ones do.
 TRANSIENT_S = 5.0
@@ -130,11 +133,12 @@ def _angle(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RobotResult:
-    """A closed-loop run on a spatial robot, one row per control period from
-    ``t = 0``. ``pose``, ``pose_ref``: ``x, y, z, qw, qx, qy, qz``; ``q``:
-    drum angles (rad); ``tension``: cable tensions (N); ``u``: drum torques
-    (N m); ``rho``: adaptive gains in force (``x, y, z, rx, ry, rz``; NaN
-    for the non-adaptive laws);
+    """A closed-loop run on a robot file's robot, one row per control period
+    from ``t = 0``. ``pose``, ``pose_ref``: the columns of ``pose_names``
+    (planar ``x, y, phi``; spatial ``x, y, z, qw, qx, qy, qz``); ``q``: drum
+    angles (rad); ``tension``: cable tensions (N); ``u``: drum torques (N m);
+    ``rho``: adaptive gains in force, one per error axis (planar ``x, y,
+    phi``; spatial ``x, y, z, rx, ry, rz``; NaN for the non-adaptive laws);
     ``feasible``: the tension distribution found tensions in ``[t_min,
     t_max]`` that period."""
 
@@ -154,16 +158,27 @@ class RobotResult:
     substeps: int
     diverged: str | None
     wall_s: float
+    pose_names: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
 
-    pose_names = ("x", "y", "z", "qw", "qx", "qy", "qz")
+    @property
+    def planar(self) -> bool:
+        return self.pose_names[2] == "phi"
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        """The error axes (the columns of ``rho``)."""
+        return ("x", "y", "phi") if self.planar else ("x", "y", "z", "rx", "ry", "rz")
 
     @property
     def position_error(self) -> np.ndarray:
-        return self.pose[:, :3] - self.pose_ref[:, :3]
+        n = 2 if self.planar else 3
+        return self.pose[:, :n] - self.pose_ref[:, :n]
 
     @property
     def orientation_error(self) -> np.ndarray:
         """Angle (rad) of the rotation from the reference orientation."""
+        if self.planar:
+            return np.abs(self.pose[:, 2] - self.pose_ref[:, 2])
         return _angle(self.pose[:, 3:], self.pose_ref[:, 3:])
 
     def csv_rows(self) -> tuple[list[str], np.ndarray]:
@@ -176,7 +191,7 @@ class RobotResult:
         header = (["t", *self.pose_names, *(f"{n}_d" for n in self.pose_names)]
                   + [f"t{i + 1}" for i in range(m)] + [f"q{i + 1}" for i in range(m)]
                   + [f"u{i + 1}" for i in range(m)]
-                  + [f"rho_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")] + ["feasible"])
+                  + [f"rho_{a}" for a in self.axes] + ["feasible"])
         data = np.column_stack([self.t, self.pose, self.pose_ref, self.tension, self.q, self.u,
                                 self.rho, self.feasible.astype(np.float64)])
         return header, data
@@ -215,14 +230,21 @@ def spatial_parameter_names() -> list[str]:
     return list(_core.spatial_parameter_names())
 
 
-def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S",
+def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = None,
                    controller: str = "composite", *, duration: float = 20.0,
                    stiffness: float | None = None, dt: float = 0.0,
                    settings=None, tension_method: str = "min_norm",
                    trajectory=None, trajectory_params=None) -> RobotResult:
-    """Run a spatial robot's reference case under ``controller`` (one of
-    :data:`SPATIAL_CONTROLLERS`, gains of docs/spatial_mode.md; ``settings``
-    ``{name: value}`` from :func:`spatial_parameter_names`, applied in order);
+    """Run a robot file's robot on a reference case under ``controller`` (one
+    of :data:`SPATIAL_CONTROLLERS`; ``settings`` ``{name: value}`` from
+    :func:`spatial_parameter_names`, applied in order), through the one
+    composite law of every robot (docs/robot_files.md, "Closed loop").
+
+    ``case``: a spatial robot's ``"S"`` (the default), a planar robot's
+    ``"A"`` (the default) or ``"B"``, the paper's trajectories about the
+    robot's home at the file's stiffness; gains default to
+    docs/spatial_mode.md's on a spatial robot and to the paper's Table 1 on a
+    planar one. ``phi`` errors of a planar robot are ``phi - phi_d``.
     ``stiffness`` (N/m) replaces the true plant's cable stiffness;
     ``tension_method`` is ``"min_norm"`` (exact minimum 2-norm tensions in
     ``[t_min, t_max]``) or ``"closed_form"`` (Pott's improved closed-form
@@ -243,6 +265,8 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
 
     from cdpr_env.simulation import _as_pairs, _trajectory_params
 
+    spec = _spec(robot)
+    planar = robot_description(spec)["kind"] == "planar"
     six = None
     if isinstance(trajectory, Mapping):
         if trajectory_params:
@@ -264,16 +288,25 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = "S"
     elif trajectory_params:
         raise _core.InvalidParameterError(
             "invalid value for parameter 'trajectory_params': given without a trajectory")
+    elif planar:
+        case = "A" if case is None else case
+        if case not in PLANAR_CASES:
+            raise _core.UnknownParameterError(
+                f"unknown case '{case}' for a planar robot (expected one of: "
+                f"{', '.join(PLANAR_CASES)})")
+        trajectory = PLANAR_CASES[case]
+    elif case is None:
+        case = "S"
     elif case != "S":
         raise _core.UnknownParameterError(
             f"unknown case '{case}' for a spatial robot (expected one of: S)")
-    spec = _spec(robot)
     t0 = time.perf_counter()
-    r = _core.spatial_simulate(spec, controller, float(duration),
-                               None if stiffness is None else float(stiffness), float(dt),
-                               _as_pairs(settings), str(tension_method), trajectory,
-                               _trajectory_params(trajectory_params), six)
+    r = _core.robot_simulate(spec, controller, float(duration),
+                             None if stiffness is None else float(stiffness), float(dt),
+                             _as_pairs(settings), str(tension_method), trajectory,
+                             _trajectory_params(trajectory_params), six)
     wall = time.perf_counter() - t0
+    r["pose_names"] = tuple(r["pose_names"])
     return RobotResult(robot=spec, case=case, controller=controller,
                        tension_method=str(tension_method),
                        stiffness=None if stiffness is None else float(stiffness),

@@ -181,6 +181,12 @@ CSV_COLUMNS = [
 ]  # fmt: skip
 
 
+def _planar_core_takes(d: Mapping[str, Any]) -> bool:
+    """The planar core runs planar robots with 4 cables and home at the
+    origin; every other robot runs through the law of any robot."""
+    return d["cables"] == 4 and not any(d["home"])
+
+
 def simulate(
     case: str | None = "A",
     controller: str = "composite",
@@ -213,9 +219,13 @@ def simulate(
             control periods of a planar run (what the command line's
             progress bar uses).
         robot: a shipped robot name or a robot file path (docs/robot_files.md).
-            A planar robot's file sets the plant and model (``settings`` apply
-            on top); a spatial one (``"ipanema2"``) runs ``case="S"`` with
-            any of the four controllers and returns a
+            A planar robot's file with 4 cables and home at the origin sets
+            the plant and model of the paper-mode run (``settings`` apply on
+            top). Any other robot file runs through the law written for every
+            robot (:func:`cdpr_env.robot.simulate_robot`: a planar one with
+            5 to 8 cables on ``case`` ``"A"`` or ``"B"``'s trajectory about its
+            home, at the file's stiffness); a spatial one (``"ipanema2"``)
+            runs ``case="S"`` with any of the four controllers. Both return a
             :class:`cdpr_env.robot.RobotResult`; its ``settings`` names are
             :func:`cdpr_env.robot.spatial_parameter_names`; a ``trajectory``
             there replaces Case S (:func:`cdpr_env.robot.simulate_robot`): a
@@ -234,8 +244,9 @@ def simulate(
         from cdpr_env import robot as robots
 
         spec = robots._spec(robot)
-        if robots.robot_description(spec)["kind"] == "spatial":
-            return robots.simulate_robot(spec, "S" if case is None else case, controller,
+        d = robots.robot_description(spec)
+        if d["kind"] == "spatial" or not _planar_core_takes(d):
+            return robots.simulate_robot(spec, case, controller,
                                          duration=duration, stiffness=stiffness, settings=settings,
                                          tension_method=tension_method or "min_norm",
                                          trajectory=trajectory, trajectory_params=trajectory_params)

@@ -887,3 +887,89 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::ControllerKind;
+    use crate::robot_file::RobotFile;
+    use crate::sim::Simulation;
+    use crate::trajectory::Trajectory;
+
+    /// The paper's robot through this law and through the planar core
+    /// (`control/`, its internal-force step the 1-D null-space shift).
+    fn both(law: &str, traj: Trajectory, k: f64, seconds: f64) -> (LawRun, crate::sim::Recording) {
+        let f = RobotFile::shipped("kntu_planar").unwrap();
+        let config = f.planar_config(k).unwrap();
+        let kind = ControllerKind::from_name(law).unwrap();
+        let rec = Simulation::new(config, kind, traj)
+            .unwrap()
+            .run(seconds)
+            .unwrap();
+        let run = run(
+            &f,
+            law,
+            seconds,
+            Some(k),
+            0.0,
+            &[],
+            "min_norm",
+            Some(Path::Lifted(traj)),
+        )
+        .unwrap();
+        (run, rec)
+    }
+
+    #[test]
+    fn the_paper_robot_runs_as_in_the_planar_core() {
+        for (law, traj, k) in [
+            ("composite", Trajectory::CaseA, 1e3),
+            ("composite_pid", Trajectory::CaseA, 1e3),
+            ("composite_ctc", Trajectory::CaseA, 1e3),
+            ("composite", Trajectory::CaseB, 1e4),
+            ("adaptive_robust", Trajectory::CaseA, 1e3),
+        ] {
+            let (run, rec) = both(law, traj, k, 4.0);
+            assert_eq!(run.pose_names, ["x", "y", "phi"]);
+            // The planar core takes no t_max: where this law's distribution
+            // meets it (feasible false) the two part.
+            let same = run.feasible.iter().position(|&f| !f).unwrap_or(run.t.len());
+            let (mut pose, mut tension, mut u) = (0.0f64, 0.0f64, 0.0f64);
+            let (mut t_big, mut u_big) = (0.0f64, 0.0f64);
+            for (i, smp) in rec.samples[..same].iter().enumerate() {
+                assert_eq!(run.t[i], smp.t);
+                for j in 0..3 {
+                    assert_eq!(run.pose_ref[3 * i + j], smp.reference[j], "{law} ref");
+                    pose = pose.max((run.pose[3 * i + j] - smp.state.pose[j]).abs());
+                }
+                for j in 0..4 {
+                    tension = tension.max((run.tension[4 * i + j] - smp.tension[j]).abs());
+                    u = u.max((run.u[4 * i + j] - smp.u[j]).abs());
+                    t_big = t_big.max(smp.tension[j].abs());
+                    u_big = u_big.max(smp.u[j].abs());
+                }
+            }
+            // Equal up to rounding: the two internal-force steps solve the
+            // same minimum-norm problem in different orders.
+            eprintln!("{law} {traj:?}: {same} periods, pose {pose:e} m, tension {tension:e} N, torque {u:e} N m");
+            assert!(pose < 1e-12, "{law} {traj:?}: pose {pose:e}");
+            assert!(tension < 1e-12 * t_big, "{law}: tension {tension:e}");
+            assert!(u < 1e-10 * u_big, "{law}: torque {u:e} of {u_big:e}");
+            if law == "adaptive_robust" {
+                // The paper's instability: the planar core overturns; this
+                // law meets t_max first and holds it, bounded but infeasible.
+                assert!(rec.diverged.is_some() && same < 1200, "{same}");
+                let cap = 1e6 * 0.035;
+                assert!(
+                    run.u.iter().all(|&x| x >= -cap - 1e-6),
+                    "torques past t_max"
+                );
+            } else {
+                assert!(run.diverged.is_none() && rec.diverged.is_none(), "{law}");
+                assert_eq!(same, 4000, "{law}");
+                // The planar core's recording ends with the state at 4 s.
+                assert_eq!(rec.samples.len(), 4001);
+            }
+        }
+    }
+}

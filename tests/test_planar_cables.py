@@ -149,9 +149,14 @@ def test_eight_cable_planar_robot_and_the_limits_by_name(six, tmp_path):
                           "--duration", "0.1", "--csv", str(out)], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "9 cables" in bad.stderr
     assert not out.exists()
-    # The planar core (simulate, the env) runs the paper's 4-cable robot only.
+    # The planar core (the planar env) runs the paper's 4-cable robot only.
+    import gymnasium as gym
     with pytest.raises(cdpr_env.InvalidParameterError, match="4 cables"):
-        cdpr_env.simulate("A", robot=six, duration=0.1)
+        gym.make("cdpr_env/CableRobot-v1", robot=str(six))
+    # Closed loop, through the law of any robot: eight cables track Case A.
+    r = cdpr_env.simulate("A", robot=eight, duration=6.0)
+    assert r.diverged is None and r.tension.shape == (6000, 8) and r.feasible.all()
+    assert np.abs(r.position_error[-1000:]).max() < 0.01
     # A pretension outside (0, t_max) is named.
     worse = tmp_path / "worse.toml"
     worse.write_text(SIX.replace("t_max = 5.0e3", "t_max = 5.0e3\npretension = 6.0e3"))
@@ -175,5 +180,115 @@ def test_a_four_cable_planar_file_off_the_origin_runs_open_loop_but_not_the_plan
     run = cdpr_env.open_loop(moved, np.tile(hold, (100, 1)))
     assert np.abs(run.pose - [0.1, -0.05, 0.0]).max() < 1e-12
     # The planar core starts at the origin of the anchor frame: refused by name.
+    import gymnasium as gym
     with pytest.raises(cdpr_env.InvalidParameterError, match=r"moved\.toml: home\.position"):
-        cdpr_env.simulate("A", robot=moved, duration=0.1)
+        gym.make("cdpr_env/CableRobot-v1", robot=str(moved))
+    # simulate() runs it through the law of any robot, Case A about its home.
+    r = cdpr_env.simulate("A", robot=moved, duration=3.0)
+    assert isinstance(r, cdpr_env.RobotResult) and r.diverged is None
+    ref = cdpr_env.simulate("A", robot="kntu_planar", duration=3.0, stiffness=1e3)
+    np.testing.assert_allclose(r.pose_ref - [0.1, -0.05, 0.0], ref.x_ref[:-1], atol=1e-15)
+
+
+class PlanarComposite:
+    """The composite law (eqs 4-9) on a planar robot with any cable count,
+    written from the paper and docs/robot_files.md: Table 1's gains, the
+    minimum-norm tensions of at least t_min by enumeration, Jdot by central
+    differences along the motion (the core differentiates analytically)."""
+
+    def __init__(self, model: PlanarPlant, t_min, kv=600.0):
+        self.md, self.t_min, self.kv = model, t_min, kv
+        self.lam = np.full(3, 10.0)
+        self.k, self.gamma = np.array([2.0, 2.0, 1.0]), np.array([0.25, 0.25, 0.05])
+        self.eps, self.rho = np.array([0.05, 0.05, 0.1]), np.array([0.1, 0.1, 0.01])
+
+    def update(self, y, ref, dt, h=1e-7):
+        md, n = self.md, self.md.n
+        x, xd, qd = y[:3], y[3:6], y[6 + n:]
+        pos, vel, acc = ref
+        _, J = md.geometry(x)
+        Jd = (md.geometry(x + h * xd)[1] - md.geometry(x - h * xd)[1]) / (2 * h)
+        xt, xtd = x - pos, xd - vel
+        S = xtd + self.lam * xt
+        xr, xrd = vel - self.lam * xt, acc - self.lam * xtd
+        M = np.array([md.m, md.m, md.iz])
+        meq = md.r * M * xrd + J.T @ (md.im * (J @ xrd)) / md.r
+        ceq = J.T @ (md.im * (Jd @ xr)) / md.r
+        F = meq + ceq + md.r * np.array([0.0, md.m * md.g, 0.0]) - (self.k + self.rho) * np.tanh(S / self.eps)
+        t = min_norm_tensions(J.T, -F / md.r, self.t_min)
+        u = -md.r * t + self.kv * (J @ xd - md.r * qd)
+        a = np.abs(S)
+        self.rho = np.maximum(self.rho + dt * a * np.sign(a - self.eps) * self.rho / self.gamma, 0.0)
+        return u
+
+
+def test_six_cable_closed_loop_agrees_with_the_numpy_law_and_plant(six):
+    """A circle from home, 1.5 s: the core's composite law and plant
+    against the NumPy law above on the NumPy plant."""
+    d = cdpr_env.robot_description(six)
+    plant, model = PlanarPlant(d), PlanarPlant(d, "nominal")
+    law = PlanarComposite(model, d["t_min"])
+    centre, radius, period = np.array([-0.15, 0.0, 0.0]), 0.15, 4.0
+    steps, h = 1500, 2.5e-4
+    run = cdpr_env.simulate(None, robot=six, trajectory="circle", duration=steps * 1e-3,
+                            trajectory_params={"centre": centre, "radius": radius, "period": period},
+                            settings={"sim.dt": h})
+    assert run.substeps == 4 and run.pose_names == ("x", "y", "phi")
+    home = np.array([*plant.home, 0.0])
+    np.testing.assert_array_equal(run.pose[0], home)
+    y = np.concatenate([home, np.zeros(3), run.q[0], np.zeros(6)])
+    w = 2 * np.pi / period
+    worst = 0.0
+    for k in range(steps):
+        c, s = np.cos(w * k * 1e-3), np.sin(w * k * 1e-3)
+        ref = (home + centre + radius * np.array([c, s, 0.0]), radius * w * np.array([-s, c, 0.0]),
+               -radius * w * w * np.array([c, s, 0.0]))
+        np.testing.assert_allclose(run.pose_ref[k], ref[0], atol=1e-14)
+        rho = law.rho.copy()  # the gains in force this period, as the run records them
+        u = law.update(y, ref, 1e-3)
+        worst = max(worst, np.abs(y[:3] - run.pose[k]).max())
+        if k < 5 or k % 100 == 0:
+            np.testing.assert_allclose(run.u[k], u, rtol=1e-6, atol=1e-6)
+        for _ in range(4):
+            y = plant.rk4(y, u, h)
+    assert worst < 1e-6, worst
+    # It moved along the circle, every cable taut, rho adapted.
+    assert np.abs(run.pose[-1] - home).max() > 0.05 and run.tension.min() > 0.0
+    np.testing.assert_allclose(run.rho[-1], rho, rtol=1e-6)
+    assert np.abs(rho - [0.1, 0.1, 0.01]).max() > 1e-3
+
+
+def test_planar_closed_loop_runs_every_law_and_names_its_outputs(six, tmp_path):
+    from cdpr_env.robot import simulate_robot
+    for c in ("composite", "adaptive_robust", "composite_pid", "composite_ctc"):
+        r = simulate_robot(six, "B", c, duration=0.5)
+        assert r.case == "B" and r.pose.shape == (500, 3) and r.u.shape == (500, 6)
+        assert np.isfinite(r.pose).all() and np.isfinite(r.u).all()
+        assert np.isnan(r.rho).all() == (c in ("composite_pid", "composite_ctc"))
+    header, rows = r.csv_rows()
+    assert header[:7] == ["t", "x", "y", "phi", "x_d", "y_d", "phi_d"]
+    assert [h for h in header if h.startswith("rho_")] == ["rho_x", "rho_y", "rho_phi"]
+    assert rows.shape == (500, len(header))
+    m = r.metrics()
+    assert m["t_end"] == pytest.approx(0.499)
+    # Settings name the planar robot's fields: two coordinates per anchor.
+    moved = simulate_robot(six, "A", duration=0.2, settings={
+        "model.anchors": np.asarray(cdpr_env.robot_description(six)["true"]["anchors"]).ravel(),
+        "model.inertia": 0.04, "ctrl.Kv": 300.0})
+    assert not np.array_equal(moved.u, simulate_robot(six, "A", duration=0.2).u)
+    for settings, what in [({"plant.anchors": [0.0] * 18}, r"plant\.anchors.*12 \(2 per cable\)"),
+                           ({"plant.EA": 1e5}, r"plant\.EA.*planar robots take K"),
+                           ({"ctrl.Lambda": [1.0, 2.0]}, r"ctrl\.Lambda.*1 or 3"),
+                           ({"plant.inertia": [0.1, 0.1]}, r"plant\.inertia")]:
+        with pytest.raises(cdpr_env.CdprError, match=what):
+            simulate_robot(six, "A", duration=0.1, settings=settings)
+    with pytest.raises(cdpr_env.UnknownParameterError, match="planar robot.*A, B"):
+        simulate_robot(six, "S")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="trajectory.*needs a spatial robot"):
+        simulate_robot(six, trajectory={"name": "setpoint", "pose": [0.1, 0, 0, 0, 0, 0]})
+    # On the command line: the same run, its CSV and metrics.
+    from cdpr_env.cli import main
+    out = tmp_path / "six.csv"
+    assert main(["simulate", "--robot", str(six), "--case", "B", "--duration", "0.3",
+                 "--csv", str(out)]) == 0
+    assert out.read_text().splitlines()[0].startswith("t,x,y,phi,x_d,y_d,phi_d,t1,")

@@ -60,7 +60,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gain_bounds, m)?)?;
     m.add_function(wrap_pyfunction!(robot::robot_description, m)?)?;
     m.add_function(wrap_pyfunction!(robot::open_loop, m)?)?;
-    m.add_function(wrap_pyfunction!(robot::spatial_simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(robot::robot_simulate, m)?)?;
     m.add_function(wrap_pyfunction!(robot::planar_settings, m)?)?;
     m.add_function(wrap_pyfunction!(robot::workspace, m)?)?;
     m.add_function(wrap_pyfunction!(robot::spatial_parameter_names, m)?)?;

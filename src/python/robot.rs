@@ -130,12 +130,13 @@ pub(crate) fn open_loop<'py>(
     Ok(d)
 }
 
-/// Case S on a spatial robot under `controller`; a dict of arrays.
+/// A closed-loop run of any robot file under `controller` (Case S on a
+/// spatial robot unless a trajectory is given); a dict of arrays.
 #[pyfunction]
 #[pyo3(signature = (robot, controller="composite", duration=20.0, stiffness=None, dt=0.0, settings=Vec::new(), tension_method="min_norm", trajectory=None, trajectory_params=std::collections::HashMap::new(), spatial_trajectory=None))]
 // One argument per Python keyword argument.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn spatial_simulate<'py>(
+pub(crate) fn robot_simulate<'py>(
     py: Python<'py>,
     robot: &str,
     controller: &str,
@@ -148,7 +149,7 @@ pub(crate) fn spatial_simulate<'py>(
     trajectory_params: std::collections::HashMap<String, Vec<f64>>,
     spatial_trajectory: Option<(String, std::collections::HashMap<String, Vec<f64>>)>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use crate::spatial_control::SpatialPath;
+    use crate::law::Path;
     let f = load(robot)?;
     let traj = match (trajectory, spatial_trajectory) {
         (Some(_), Some(_)) => {
@@ -157,26 +158,20 @@ pub(crate) fn spatial_simulate<'py>(
                 "give a planar reference's name or a six-coordinate one, not both",
             )))
         }
-        (Some(name), None) => Some(SpatialPath::Lifted(super::build_trajectory(
+        (Some(name), None) => Some(Path::Lifted(super::build_trajectory(
             name,
             &trajectory_params,
         )?)),
-        (None, Some((name, params))) => Some(SpatialPath::Six(
-            super::spatial_env::spatial_trajectory(&name, &params)?,
-        )),
+        (None, Some((name, params))) => Some(Path::Six(super::spatial_env::spatial_trajectory(
+            &name, &params,
+        )?)),
         (None, None) => None,
     };
-    if f.kind != Kind::Spatial {
-        return Err(to_py(CdprError::invalid(
-            "robot",
-            format!("{} is a planar robot: Case S needs a spatial one", f.name),
-        )));
-    }
     let controller = controller.to_string();
     let method = tension_method.to_string();
     let run = py
         .detach(|| {
-            crate::spatial_control::run_spatial(
+            crate::law::run(
                 &f,
                 &controller,
                 duration,
@@ -193,12 +188,14 @@ pub(crate) fn spatial_simulate<'py>(
     let d = PyDict::new(py);
     let mat = |v: Vec<f64>, w: usize| PyArray1::from_vec(py, v).reshape([rows, w]);
     d.set_item("t", PyArray1::from_vec(py, run.t))?;
-    d.set_item("pose", mat(run.pose, 7)?)?;
-    d.set_item("pose_ref", mat(run.pose_ref, 7)?)?;
+    let width = run.pose_names.len();
+    d.set_item("pose_names", run.pose_names.to_vec())?;
+    d.set_item("pose", mat(run.pose, width)?)?;
+    d.set_item("pose_ref", mat(run.pose_ref, width)?)?;
     d.set_item("q", mat(run.q, m)?)?;
     d.set_item("tension", mat(run.tension, m)?)?;
     d.set_item("u", mat(run.u, m)?)?;
-    d.set_item("rho", mat(run.rho, 6)?)?;
+    d.set_item("rho", mat(run.rho, run.dof)?)?;
     d.set_item("feasible", PyArray1::from_vec(py, run.feasible))?;
     d.set_item("substeps", run.substeps)?;
     d.set_item("diverged", run.diverged)?;
