@@ -182,9 +182,11 @@ CSV_COLUMNS = [
 
 
 def _planar_core_takes(d: Mapping[str, Any]) -> bool:
-    """The planar core runs planar robots with 4 cables and home at the
-    origin; every other robot runs through the law of any robot."""
-    return d["cables"] == 4 and not any(d["home"])
+    """The planar core runs planar robots with 4 cables, home at the origin
+    and a constant stiffness; every other robot runs through the law of any
+    robot."""
+    return (d["cables"] == 4 and not any(d["home"])
+            and not any(np.any(d[s]["axial_stiffness"] > 0) for s in ("true", "nominal")))
 
 
 def simulate(

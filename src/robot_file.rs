@@ -400,12 +400,6 @@ impl RobotFile {
                 match (&b.stiffness, &b.axial_stiffness) {
                     (Some(k), None) => (per_cable("stiffness", k, false)?, vec![0.0; m]),
                     (None, Some(ea)) => {
-                        if kind == Kind::Planar {
-                            return Err(CdprError::invalid(
-                                &field(&f("axial_stiffness")),
-                                "the planar core takes a constant stiffness; give 'stiffness'",
-                            ));
-                        }
                         let ea = per_cable("axial_stiffness", ea, false)?;
                         // K at home is filled in once the home pose is checked.
                         let k = vec![0.0; m];
@@ -576,7 +570,7 @@ impl RobotFile {
 
     /// Set one robot setting by name: `plant.*` (the true plant) or
     /// `model.*` (the controller's), with `m`, `inertia` (planar 1 value,
-    /// spatial 3 or 9), `r`, `Im`, `K`, `EA` (spatial robots), `damping` (1
+    /// spatial 3 or 9), `r`, `Im`, `K`, `EA`, `damping` (1
     /// or one per cable), `anchors` and `attach` (2 or 3 coordinates per
     /// cable); then `t_min`, `t_max` as `ctrl.t_min`, `ctrl.t_max`. The home
     /// pose is checked again afterwards.
@@ -672,13 +666,6 @@ impl RobotFile {
                     "K" => {
                         body.stiffness = per_cable(false)?;
                         body.axial = vec![0.0; m];
-                    }
-                    // The planar core takes a constant K.
-                    "EA" if planar => {
-                        return Err(CdprError::invalid(
-                            name,
-                            "planar robots take K (a constant stiffness), not EA",
-                        ))
                     }
                     "EA" => body.axial = per_cable(false)?,
                     "damping" => body.damping = per_cable(true)?,
@@ -787,13 +774,15 @@ impl RobotFile {
     /// everything the file does not describe: gains, friction, stepping),
     /// with cable stiffness `stiffness` (N/m).
     pub fn planar_config(&self, stiffness: f64) -> Result<SimConfig> {
+        // Where such a file does run.
+        const ELSEWHERE: &str = "simulate() runs it through the law of any robot; open-loop runs, \
+                                 workspaces and the MuJoCo export take it too";
         if self.kind != Kind::Planar || self.cables() != 4 {
             return Err(CdprError::invalid(
                 &self.source,
                 format!(
-                    "the planar core (simulations, the env) takes planar robots with 4 \
-                     cables, got a {:?} one with {} (open-loop runs, workspaces and \
-                     the MuJoCo export take it)",
+                    "the planar core (paper mode, the planar env) takes planar robots with 4 \
+                     cables, got a {:?} one with {} ({ELSEWHERE})",
                     self.kind,
                     self.cables()
                 ),
@@ -802,7 +791,19 @@ impl RobotFile {
         if self.home.iter().any(|&v| v != 0.0) {
             return Err(CdprError::invalid(
                 &format!("{}: home.position", self.source),
-                "the planar core's home is the origin of the anchor frame",
+                format!("the planar core's home is the origin of the anchor frame ({ELSEWHERE})"),
+            ));
+        }
+        if self
+            .truth
+            .axial
+            .iter()
+            .chain(&self.nominal.axial)
+            .any(|&a| a > 0.0)
+        {
+            return Err(CdprError::invalid(
+                &format!("{}: axial_stiffness", self.source),
+                format!("the planar core takes a constant stiffness K, not EA ({ELSEWHERE})"),
             ));
         }
         let mut c = SimConfig::paper(stiffness);
@@ -1061,8 +1062,12 @@ mod tests {
         let planar = SHIPPED[0]
             .1
             .replacen("stiffness = 1.0e3", "axial_stiffness = 1.0e3", 1);
-        let e = RobotFile::parse(&planar, "p.toml").unwrap_err().to_string();
-        assert!(e.contains("axial_stiffness") && e.contains("planar"), "{e}");
+        // A planar file may give EA; the planar core, which takes a
+        // constant K, refuses it by name.
+        let p = RobotFile::parse(&planar, "p.toml").unwrap();
+        assert_eq!(p.nominal.axial[0], 1.0e3);
+        let e = p.planar_config(1e3).unwrap_err().to_string();
+        assert!(e.contains("p.toml: axial_stiffness"), "{e}");
         // By name, as a setting: EA on, then K back.
         let mut g = RobotFile::shipped("ipanema2").unwrap();
         g.set_field("plant.EA", &[3e5]).unwrap();

@@ -110,29 +110,8 @@ pub fn run_case_s(
 }
 
 /// As [`run_case_s`], on `trajectory` instead of Case S when one is given:
-/// [`crate::law::run`] on a spatial robot.
-#[allow(clippy::too_many_arguments)]
-pub fn run_spatial(
-    file: &RobotFile,
-    controller: &str,
-    duration: f64,
-    stiffness: Option<f64>,
-    dt: f64,
-    settings: &[(String, Vec<f64>)],
-    tension_method: &str,
-    trajectory: Option<SpatialPath>,
-) -> Result<SpatialRun> {
-    crate::law::run(
-        file,
-        controller,
-        duration,
-        stiffness,
-        dt,
-        settings,
-        tension_method,
-        trajectory,
-    )
-}
+/// the closed-loop run of any robot.
+pub use crate::law::run as run_spatial;
 
 #[cfg(test)]
 mod tests {

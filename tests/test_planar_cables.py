@@ -32,6 +32,8 @@ class PlanarPlant:
         self.A, self.b = np.asarray(b["anchors"]), np.asarray(b["attach"])
         self.m, self.iz = b["mass"], float(b["inertia"])
         self.r, self.im, self.K = b["drum_radius"], np.asarray(b["drum_inertia"]), np.asarray(b["stiffness"])
+        # EA (N) where given: K = EA / L2, L2 the unstretched length.
+        self.EA = np.asarray(b.get("axial_stiffness", np.zeros(len(b["anchors"]))), float)
         self.g, self.home = d["gravity"], np.asarray(d["home"])
         self.n = len(self.A)
         self.L0 = self.geometry(np.array([*self.home, 0.0]))[0]
@@ -51,7 +53,9 @@ class PlanarPlant:
     def deriv(self, y, u):
         x, xd, q, qd = y[:3], y[3:6], y[6:6 + self.n], y[6 + self.n:]
         L, J = self.geometry(x)
-        t = self.K * np.maximum(L - (self.r * q + self.L0), 0.0)
+        L2 = self.r * q + self.L0
+        K = np.where(self.EA > 0, self.EA / L2, self.K)
+        t = K * np.maximum(L - L2, 0.0)
         f = -J.T @ t + np.array([0.0, -self.m * self.g, 0.0])
         xdd = f / np.array([self.m, self.m, self.iz])
         return np.concatenate([xd, xdd, qd, (u + self.r * t) / self.im])
@@ -277,7 +281,7 @@ def test_planar_closed_loop_runs_every_law_and_names_its_outputs(six, tmp_path):
         "model.inertia": 0.04, "ctrl.Kv": 300.0})
     assert not np.array_equal(moved.u, simulate_robot(six, "A", duration=0.2).u)
     for settings, what in [({"plant.anchors": [0.0] * 18}, r"plant\.anchors.*12 \(2 per cable\)"),
-                           ({"plant.EA": 1e5}, r"plant\.EA.*planar robots take K"),
+                           ({"plant.EA": [1e5, 2e5]}, r"plant\.EA.*1 or 6"),
                            ({"ctrl.Lambda": [1.0, 2.0]}, r"ctrl\.Lambda.*1 or 3"),
                            ({"plant.inertia": [0.1, 0.1]}, r"plant\.inertia")]:
         with pytest.raises(cdpr_env.CdprError, match=what):
@@ -292,3 +296,43 @@ def test_planar_closed_loop_runs_every_law_and_names_its_outputs(six, tmp_path):
     assert main(["simulate", "--robot", str(six), "--case", "B", "--duration", "0.3",
                  "--csv", str(out)]) == 0
     assert out.read_text().splitlines()[0].startswith("t,x,y,phi,x_d,y_d,phi_d,t1,")
+
+
+def test_an_axial_stiffness_planar_file_runs_open_and_closed_loop_but_not_the_planar_core(tmp_path):
+    ea = tmp_path / "ea.toml"
+    ea.write_text(SIX.replace("stiffness = 1.0e4", "axial_stiffness = 1.2e4").replace(
+        "stiffness = [1.0e4, 1.2e4, 1.4e4, 1.6e4, 1.8e4, 2.0e4]",
+        "axial_stiffness = [1.0e4, 1.2e4, 1.4e4, 1.6e4, 1.8e4, 2.0e4]"))
+    d = cdpr_env.robot_description(ea)
+    assert (d["true"]["axial_stiffness"] > 0).all() and (d["nominal"]["axial_stiffness"] > 0).all()
+    ref = PlanarPlant(d)
+    assert ref.EA[5] == 2.0e4
+    # Open loop against the NumPy plant with K = EA / L2 (L2 changing as the drums turn).
+    hold = cdpr_env.holding_torques(ea)
+    steps, h = 500, 2.5e-4
+    torques = hold + 0.05 * np.sin(2 * np.pi * 2.0 * np.arange(steps)[:, None] * 1e-3 + np.arange(6))
+    run = cdpr_env.open_loop(ea, torques, dt=h)
+    y = np.concatenate([run.pose[0], np.zeros(3), run.q[0], np.zeros(6)])
+    worst = 0.0
+    for k in range(steps):
+        for _ in range(4):
+            y = ref.rk4(y, torques[k], h)
+        worst = max(worst, np.abs(y[:3] - run.pose[k + 1]).max())
+    assert worst < 1e-9, worst
+    assert np.abs(run.q[-1]).max() > 1e-4  # the drums turned: L2, and so K, changed
+    # Closed loop through the law of any robot; the planar core refuses it by name.
+    r = cdpr_env.simulate("B", robot=ea, duration=2.0)
+    assert isinstance(r, cdpr_env.RobotResult) and r.diverged is None
+    # A four-cable EA file is still refused by the planar core, by name.
+    import gymnasium as gym
+    four = tmp_path / "four_ea.toml"
+    four.write_text((cdpr_env.ROBOTS_DIR / "kntu_planar.toml").read_text().replace(
+        "stiffness = 1.0e3", "axial_stiffness = 2.0e3"))
+    with pytest.raises(cdpr_env.InvalidParameterError,
+                       match=r"four_ea\.toml: axial_stiffness.*not EA.*simulate\(\)"):
+        gym.make("cdpr_env/CableRobot-v1", robot=str(four))
+    r4 = cdpr_env.simulate("A", robot=four, duration=1.0)
+    assert isinstance(r4, cdpr_env.RobotResult) and r4.diverged is None
+    # By name, as a setting, on the file that gives K.
+    k = cdpr_env.simulate("B", robot=SIX_FILE, duration=2.0, settings={"plant.EA": 1.2e4})
+    assert not np.array_equal(k.pose, cdpr_env.simulate("B", robot=SIX_FILE, duration=2.0).pose)
