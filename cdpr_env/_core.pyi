@@ -52,13 +52,9 @@ def gain_bounds(
 ) -> list[tuple[float, float]]: ...
 def _env_from_bytes(data: bytes) -> CoreEnv: ...
 
-class CoreEnv:
-    obs_dim: int
-    act_dim: int
-    max_steps: int
-    steps: int
-    floor_rate: list[float]
-    release_rate: float
+class EnvConfig:
+    """A planar env's configuration, checked when made (``CoreEnv``, ``CoreBatch``)."""
+
     def __init__(
         self,
         action_mode: str = "gains",
@@ -70,18 +66,55 @@ class CoreEnv:
         obs_noise: float = 0.0,
         disturbance: float = 0.0,
         settings: Settings = ...,
-        seed: int = 0,
         env_settings: Settings = ...,
         controller: str = "composite",
     ) -> None: ...
-    def seed(self, seed: int) -> None: ...
-    def reset(
+
+class ResetOptions:
+    """``reset()``'s options, for every core's ``reset`` and ``reset_one``."""
+
+    def __init__(
         self,
         task: str | None = None,
         trajectory: str | None = None,
         trajectory_params: dict[str, list[float]] = ...,
         stiffness: float | None = None,
         settings: Settings = ...,
+    ) -> None: ...
+
+class SpatialEnvConfig:
+    """A spatial env's configuration, checked when made (``CoreSpatialEnv``,
+    ``CoreSpatialBatch``)."""
+
+    def __init__(
+        self,
+        robot: str,
+        action_mode: str = "gains",
+        task: str = "random",
+        randomize_plant: bool = True,
+        stiffness: float | None = None,
+        agent_dt: float = 0.02,
+        episode_seconds: float = 20.0,
+        obs_noise: float = 0.0,
+        disturbance: float = 0.0,
+        settings: Settings = ...,
+        env_settings: Settings = ...,
+        controller: str = "composite",
+        tension_method: str = "min_norm",
+    ) -> None: ...
+
+class CoreEnv:
+    obs_dim: int
+    act_dim: int
+    max_steps: int
+    steps: int
+    floor_rate: list[float]
+    release_rate: float
+    def __init__(self, config: EnvConfig, seed: int = 0) -> None: ...
+    def seed(self, seed: int) -> None: ...
+    def reset(
+        self,
+        options: ResetOptions,
     ) -> F32: ...
     def step(self, action: F64) -> tuple[F32, float, bool, bool, dict[str, Any]]: ...
     def state(self) -> F64: ...
@@ -99,41 +132,20 @@ class CoreBatch:
     obs_dim: int
     act_dim: int
     def __init__(
-        self,
-        seeds: list[int],
-        action_mode: str = "gains",
-        task: str = "case_a",
-        randomize_plant: bool = False,
-        stiffness: float | None = None,
-        agent_dt: float = 0.02,
-        episode_seconds: float = 10.0,
-        obs_noise: float = 0.0,
-        disturbance: float = 0.0,
-        settings: Settings = ...,
-        same_step: bool = False,
+        self, seeds: list[int], config: EnvConfig, same_step: bool = False,
         num_threads: int = 0,
-        env_settings: Settings = ...,
-        controller: str = "composite",
     ) -> None: ...
     def seed(self, seeds: npt.NDArray[np.uint64]) -> None: ...
     def reset(
         self,
         obs: F32,
-        task: str | None = None,
-        trajectory: str | None = None,
-        trajectory_params: dict[str, list[float]] = ...,
-        stiffness: float | None = None,
-        settings: Settings = ...,
+        options: ResetOptions,
     ) -> None: ...
     def reset_one(
         self,
         index: int,
         obs: F32,
-        task: str | None = None,
-        trajectory: str | None = None,
-        trajectory_params: dict[str, list[float]] = ...,
-        stiffness: float | None = None,
-        settings: Settings = ...,
+        options: ResetOptions,
     ) -> None: ...
     def step(
         self,
@@ -161,31 +173,11 @@ class CoreSpatialEnv:
     steps: int
     cables: int
     floor_rate: list[float]
-    def __init__(
-        self,
-        robot: str,
-        action_mode: str = "gains",
-        task: str = "random",
-        randomize_plant: bool = True,
-        stiffness: float | None = None,
-        agent_dt: float = 0.02,
-        episode_seconds: float = 20.0,
-        obs_noise: float = 0.0,
-        disturbance: float = 0.0,
-        settings: Settings = ...,
-        seed: int = 0,
-        env_settings: Settings = ...,
-        controller: str = "composite",
-        tension_method: str = "min_norm",
-    ) -> None: ...
+    def __init__(self, config: SpatialEnvConfig, seed: int = 0) -> None: ...
     def seed(self, seed: int) -> None: ...
     def reset(
         self,
-        task: str | None = None,
-        trajectory: str | None = None,
-        trajectory_params: dict[str, list[float]] = ...,
-        stiffness: float | None = None,
-        settings: Settings = ...,
+        options: ResetOptions,
     ) -> F32: ...
     def step(self, action: F64) -> tuple[F32, float, bool, bool, dict[str, Any]]: ...
     def state(self) -> F64: ...
@@ -213,43 +205,20 @@ class CoreSpatialBatch:
     obs_dim: int
     act_dim: int
     def __init__(
-        self,
-        seeds: list[int],
-        robot: str,
-        action_mode: str = "gains",
-        task: str = "random",
-        randomize_plant: bool = True,
-        stiffness: float | None = None,
-        agent_dt: float = 0.02,
-        episode_seconds: float = 20.0,
-        obs_noise: float = 0.0,
-        disturbance: float = 0.0,
-        settings: Settings = ...,
-        same_step: bool = False,
+        self, seeds: list[int], config: SpatialEnvConfig, same_step: bool = False,
         num_threads: int = 0,
-        env_settings: Settings = ...,
-        controller: str = "composite",
-        tension_method: str = "min_norm",
     ) -> None: ...
     def seed(self, seeds: npt.NDArray[np.uint64]) -> None: ...
     def reset(
         self,
         obs: F32,
-        task: str | None = None,
-        trajectory: str | None = None,
-        trajectory_params: dict[str, list[float]] = ...,
-        stiffness: float | None = None,
-        settings: Settings = ...,
+        options: ResetOptions,
     ) -> None: ...
     def reset_one(
         self,
         index: int,
         obs: F32,
-        task: str | None = None,
-        trajectory: str | None = None,
-        trajectory_params: dict[str, list[float]] = ...,
-        stiffness: float | None = None,
-        settings: Settings = ...,
+        options: ResetOptions,
     ) -> None: ...
     def step(
         self,

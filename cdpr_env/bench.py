@@ -152,7 +152,7 @@ def batched_core(quick: bool) -> list[dict]:
     base = {}
     for threads in (1, 2):
         for n in sizes:
-            b = _core.CoreBatch(seeds=list(range(n)), task="case_b", num_threads=threads)
+            b = _core.CoreBatch(list(range(n)), _core.EnvConfig(task="case_b"), num_threads=threads)
             obs = np.zeros((n, b.obs_dim), np.float32)
             b.reset(obs)
             steps = max(3, 4000 // n)

@@ -86,7 +86,8 @@ def derive_core_seed(seed: int | None) -> int:
 def core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
                 obs_noise, disturbance, settings, env_settings=(),
                 controller="composite") -> dict[str, Any]:
-    """Constructor arguments as the Rust cores take them (single and batched)."""
+    """The arguments of the cores' configuration, ``_core.EnvConfig`` (one for
+    the single and the batched env)."""
     if not isinstance(randomize_plant, (bool, np.bool_)):
         raise InvalidParameterError(
             f"invalid value for parameter 'randomize_plant': expected True or False, got {randomize_plant!r}")
@@ -203,12 +204,13 @@ def v1_env_settings(certified, stiffness_range, w_tension, w_overload, t_max, w_
     return out
 
 
-def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
+def parse_reset_options(options: dict[str, Any] | None) -> _core.ResetOptions:
     """``reset(options=...)`` keys: ``task`` (str), ``trajectory`` (a name, or a
     dict with ``name`` and its parameters), ``stiffness`` (N/m) and ``plant``
-    (``{setting name: value}``, e.g. a held-out true plant ``{"plant.m": 2.2}``)."""
+    (``{setting name: value}``, e.g. a held-out true plant ``{"plant.m": 2.2}``),
+    as the one object every core's ``reset`` takes."""
     if not options:
-        return {}
+        return _core.ResetOptions()
     allowed = {"task", "trajectory", "stiffness", "plant"}
     unknown = set(options) - allowed
     if unknown:
@@ -236,7 +238,7 @@ def parse_reset_options(options: dict[str, Any] | None) -> dict[str, Any]:
         out["stiffness"] = float(options["stiffness"])
     if options.get("plant"):
         out["settings"] = _as_pairs(options["plant"])
-    return out
+    return _core.ResetOptions(**out)
 
 
 class CableRobotEnv(gym.Env):
@@ -380,9 +382,9 @@ class CableRobotEnv(gym.Env):
                 f"(expected None or one of {self.metadata['render_modes']})"
             )
         self.render_mode = render_mode
-        self._core = _core.CoreEnv(**core_kwargs(
+        self._core = _core.CoreEnv(_core.EnvConfig(**core_kwargs(
             action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
-            obs_noise, disturbance, settings, _env_settings, controller))
+            obs_noise, disturbance, settings, _env_settings, controller)))
         self.controller = controller
         self.action_mode, self.task, self.agent_dt = action_mode, task, float(agent_dt)
         self.dt = self.agent_dt
@@ -401,7 +403,7 @@ class CableRobotEnv(gym.Env):
             # The first draw of a freshly seeded np_random: see derive_core_seed.
             self._core.seed(int(self.np_random.integers(0, 2**63)))
             self._seeded = True
-        obs = guard_concurrent(self._core.reset, **opts)
+        obs = guard_concurrent(self._core.reset, opts)
         plant = dict(self._core.episode_plant())
         return obs, {"time": 0.0, "gains": self.gains(), "plant": plant,
                      "stiffness": plant["plant.K"]}

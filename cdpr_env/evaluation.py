@@ -132,7 +132,7 @@ def _run_batch(policy, eps, task, randomize, seconds, trace, num_threads, env_kw
     core.seed(core_seeds([ep["seed"] for ep in eps], n))
     plants = []
     for i, ep in enumerate(eps):
-        core.reset_one(i, venv._obs[i], **parse_reset_options(_options(ep)))
+        core.reset_one(i, venv._obs[i], parse_reset_options(_options(ep)))
         plants.append(dict(core.env(i).episode_plant()))
     cols = {name: j for j, name in enumerate(_core.INFO_COLUMNS)}
     gain_cols = [cols[f"gain_{g}"] for g in _core.GAIN_NAMES]

@@ -26,7 +26,7 @@ class _SubEnv:
 
     def reset(self, options: dict[str, Any] | None = None) -> np.ndarray:
         obs = np.zeros(self._parent._vec._core.obs_dim, np.float32)
-        self._parent._vec._core.reset_one(self._index, obs, **parse_reset_options(options))
+        self._parent._vec._core.reset_one(self._index, obs, parse_reset_options(options))
         return obs
 
 
@@ -53,7 +53,7 @@ class CableRobotSB3VecEnv(VecEnv):
             self._vec._core.seed(core_seeds(seeds if seeds[0] is not None else None, self.num_envs))
             self._seeded = True
         opts = self._options[0] if self._options and self._options[0] else None
-        self._vec._core.reset(self._vec._obs, **parse_reset_options(opts))
+        self._vec._core.reset(self._vec._obs, parse_reset_options(opts))
         self._reset_seeds()
         self._reset_options()
         plants, gains = self._vec.episode_plants(), self._vec.current_gains()

@@ -250,9 +250,9 @@ class SpatialCableRobotEnvV1(CableRobotEnvV1):
             certified, stiffness_range, w_tension, w_overload, t_max, w_vibration, w_chatter,
             termination_penalty, reset_noise_scale, plant_ranges, reference_families,
             fast_term_floor, release_limit, symlog_obs, widen_layer)
-        self._core = _core.CoreSpatialEnv(**spatial_core_kwargs(
+        self._core = _core.CoreSpatialEnv(_core.SpatialEnvConfig(**spatial_core_kwargs(
             self.robot, action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
-            obs_noise, disturbance, settings, env_settings, controller, tension_method))
+            obs_noise, disturbance, settings, env_settings, controller, tension_method)))
         self.controller = controller
         self.action_mode, self.task, self.agent_dt = action_mode, task, float(agent_dt)
         self.dt = self.agent_dt
@@ -294,8 +294,8 @@ def spatial_vector_core(num_envs, num_threads, same_step, robot, action_mode, ta
                         randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,
                         disturbance, settings, env_settings, controller, tension_method):
     return _core.CoreSpatialBatch(
-        seeds=[0] * num_envs, same_step=same_step, num_threads=int(num_threads),
-        **spatial_core_kwargs(robot, action_mode, task, randomize_plant, stiffness, agent_dt,
-                              episode_seconds, obs_noise, disturbance, settings, env_settings,
-                              controller, tension_method))
+        [0] * num_envs, _core.SpatialEnvConfig(**spatial_core_kwargs(
+            robot, action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
+            obs_noise, disturbance, settings, env_settings, controller, tension_method)),
+        same_step=same_step, num_threads=int(num_threads))
 

@@ -130,11 +130,10 @@ class CableRobotVectorEnv(VectorEnv):
                    stiffness, agent_dt, episode_seconds, obs_noise, disturbance, settings,
                    env_settings, controller):
         return _core.CoreBatch(
-            seeds=[0] * self.num_envs, same_step=same_step, num_threads=int(num_threads),
-            **core_kwargs(action_mode, task, randomize_plant, stiffness, agent_dt,
-                          episode_seconds, obs_noise, disturbance, settings, env_settings,
-                          controller),
-        )
+            [0] * self.num_envs, _core.EnvConfig(**core_kwargs(
+                action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds,
+                obs_noise, disturbance, settings, env_settings, controller)),
+            same_step=same_step, num_threads=int(num_threads))
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
         # Checked before anything moves: seeds, then options.
@@ -144,7 +143,7 @@ class CableRobotVectorEnv(VectorEnv):
         if seeds is not None:
             self._core.seed(seeds)
             self._seeded = True
-        guard_concurrent(self._core.reset, self._obs, **opts)
+        guard_concurrent(self._core.reset, self._obs, opts)
         plants = self.episode_plants()
         info = {"time": np.zeros(self.num_envs), "gains": self._dict_of_columns(
                     _core.GAIN_NAMES, self.current_gains()),

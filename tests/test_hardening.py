@@ -408,7 +408,7 @@ def test_item7_ctrl_c_stops_a_long_batched_bench():
 
     from cdpr_env import _core
 
-    b = _core.CoreBatch(seeds=[0] * 64, num_threads=1)
+    b = _core.CoreBatch([0] * 64, _core.EnvConfig(), num_threads=1)
     timer = threading.Timer(0.3, lambda: signal.raise_signal(signal.SIGINT))
     t0 = time.perf_counter()
     timer.start()

@@ -1,7 +1,7 @@
 //! N environments stepped by one call (`CoreBatch`), and the batched step
 //! and bench shared with the spatial batch.
 
-use super::env::{env_config, reset_options};
+use super::env::{PyEnvConfig, PyResetOptions};
 use super::*;
 
 /// Batched steps of at least this many control periods (all envs together,
@@ -137,39 +137,14 @@ pub(super) struct CoreBatch {
 #[pymethods]
 impl CoreBatch {
     #[new]
-    #[pyo3(signature = (seeds, action_mode="gains", task="case_a", randomize_plant=false, stiffness=None,
-        agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(),
-        same_step=false, num_threads=0, env_settings=Vec::new(), controller="composite"))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (seeds, config, same_step=false, num_threads=0))]
     fn new(
         seeds: Vec<u64>,
-        action_mode: &str,
-        task: &str,
-        randomize_plant: bool,
-        stiffness: Option<f64>,
-        agent_dt: f64,
-        episode_seconds: f64,
-        obs_noise: f64,
-        disturbance: f64,
-        settings: Vec<(String, Vec<f64>)>,
+        config: PyRef<'_, PyEnvConfig>,
         same_step: bool,
         num_threads: usize,
-        env_settings: Vec<(String, Vec<f64>)>,
-        controller: &str,
     ) -> PyResult<Self> {
-        let cfg = env_config(
-            action_mode,
-            task,
-            randomize_plant,
-            stiffness,
-            agent_dt,
-            episode_seconds,
-            obs_noise,
-            disturbance,
-            &settings,
-            &env_settings,
-            controller,
-        )?;
+        let cfg = config.cfg.clone();
         let mode = if same_step {
             Autoreset::SameStep
         } else {
@@ -201,37 +176,25 @@ impl CoreBatch {
         self.b.seed(s).map_err(to_py)
     }
 
-    #[pyo3(signature = (obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
-    #[allow(clippy::too_many_arguments)]
     fn reset(
         &mut self,
         py: Python<'_>,
         mut obs: PyReadwriteArray2<'_, f32>,
-        task: Option<&str>,
-        trajectory: Option<&str>,
-        trajectory_params: HashMap<String, Vec<f64>>,
-        stiffness: Option<f64>,
-        settings: Vec<(String, Vec<f64>)>,
+        options: PyRef<'_, PyResetOptions>,
     ) -> PyResult<()> {
-        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let opts = options.planar()?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         let b = &mut self.b;
         py.detach(|| b.reset(&opts, o)).map_err(to_py)
     }
 
-    #[pyo3(signature = (index, obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
-    #[allow(clippy::too_many_arguments)]
     fn reset_one(
         &mut self,
         index: usize,
         mut obs: PyReadwriteArray1<'_, f32>,
-        task: Option<&str>,
-        trajectory: Option<&str>,
-        trajectory_params: HashMap<String, Vec<f64>>,
-        stiffness: Option<f64>,
-        settings: Vec<(String, Vec<f64>)>,
+        options: PyRef<'_, PyResetOptions>,
     ) -> PyResult<()> {
-        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let opts = options.planar()?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         self.b.reset_one(index, &opts, o).map_err(to_py)
     }

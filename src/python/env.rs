@@ -3,48 +3,120 @@
 
 use super::*;
 
-/// Constructor arguments of the RL env, shared by the single and batched cores.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn env_config(
-    action_mode: &str,
-    task: &str,
-    randomize_plant: bool,
-    stiffness: Option<f64>,
-    agent_dt: f64,
-    episode_seconds: f64,
-    obs_noise: f64,
-    disturbance: f64,
-    settings: &[(String, Vec<f64>)],
-    env_settings: &[(String, Vec<f64>)],
-    controller: &str,
-) -> PyResult<EnvConfig> {
-    let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
-    let task = Task::from_name(task).map_err(to_py)?;
-    let mut cfg = EnvConfig::paper(mode, task);
-    cfg.controller = ControllerKind::from_name(controller).map_err(to_py)?;
-    for (name, v) in settings {
-        cfg.base.set(name, v).map_err(to_py)?;
-    }
-    cfg.base.validate().map_err(to_py)?;
-    let cdt = cfg.base.control_dt;
-    cfg.periods_per_step = whole("agent_dt", agent_dt, cdt)?;
-    cfg.max_steps = whole(
-        "episode_seconds",
-        episode_seconds,
-        cfg.periods_per_step as f64 * cdt,
-    )?;
-    cfg.randomize_plant = randomize_plant;
-    cfg.stiffness = stiffness;
-    cfg.obs_noise = obs_noise;
-    cfg.disturbance = disturbance;
-    for (name, v) in env_settings {
-        cfg.set(name, v).map_err(to_py)?;
-    }
-    cfg.validate().map_err(to_py)?;
-    Ok(cfg)
+/// A planar env's configuration, checked once when it is made: what
+/// `CoreEnv` and `CoreBatch` are built from (one object across the boundary
+/// instead of the same argument list on each constructor).
+#[pyclass(name = "EnvConfig", module = "cdpr_env._core", frozen)]
+pub(super) struct PyEnvConfig {
+    pub(super) cfg: EnvConfig,
 }
 
-pub(super) fn reset_options(
+#[pymethods]
+impl PyEnvConfig {
+    #[new]
+    #[pyo3(signature = (action_mode="gains", task="case_a", randomize_plant=false, stiffness=None,
+        agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(),
+        env_settings=Vec::new(), controller="composite"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        action_mode: &str,
+        task: &str,
+        randomize_plant: bool,
+        stiffness: Option<f64>,
+        agent_dt: f64,
+        episode_seconds: f64,
+        obs_noise: f64,
+        disturbance: f64,
+        settings: Vec<(String, Vec<f64>)>,
+        env_settings: Vec<(String, Vec<f64>)>,
+        controller: &str,
+    ) -> PyResult<Self> {
+        let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
+        let task = Task::from_name(task).map_err(to_py)?;
+        let mut cfg = EnvConfig::paper(mode, task);
+        cfg.controller = ControllerKind::from_name(controller).map_err(to_py)?;
+        for (name, v) in &settings {
+            cfg.base.set(name, v).map_err(to_py)?;
+        }
+        cfg.base.validate().map_err(to_py)?;
+        let cdt = cfg.base.control_dt;
+        cfg.periods_per_step = whole("agent_dt", agent_dt, cdt)?;
+        cfg.max_steps = whole(
+            "episode_seconds",
+            episode_seconds,
+            cfg.periods_per_step as f64 * cdt,
+        )?;
+        cfg.randomize_plant = randomize_plant;
+        cfg.stiffness = stiffness;
+        cfg.obs_noise = obs_noise;
+        cfg.disturbance = disturbance;
+        for (name, v) in &env_settings {
+            cfg.set(name, v).map_err(to_py)?;
+        }
+        cfg.validate().map_err(to_py)?;
+        Ok(PyEnvConfig { cfg })
+    }
+}
+
+/// `reset()`'s options (`cdpr_env.env.parse_reset_options` makes them): one
+/// object for the single and batched envs of both platforms, read by each
+/// as its own reset options.
+#[pyclass(name = "ResetOptions", module = "cdpr_env._core", frozen)]
+pub(super) struct PyResetOptions {
+    task: Option<String>,
+    trajectory: Option<String>,
+    trajectory_params: HashMap<String, Vec<f64>>,
+    stiffness: Option<f64>,
+    settings: Vec<(String, Vec<f64>)>,
+}
+
+#[pymethods]
+impl PyResetOptions {
+    #[new]
+    #[pyo3(signature = (task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
+    fn new(
+        task: Option<String>,
+        trajectory: Option<String>,
+        trajectory_params: HashMap<String, Vec<f64>>,
+        stiffness: Option<f64>,
+        settings: Vec<(String, Vec<f64>)>,
+    ) -> Self {
+        PyResetOptions {
+            task,
+            trajectory,
+            trajectory_params,
+            stiffness,
+            settings,
+        }
+    }
+}
+
+impl PyResetOptions {
+    /// As a planar env's reset options.
+    pub(super) fn planar(&self) -> PyResult<ResetOptions> {
+        reset_options(
+            self.task.as_deref(),
+            self.trajectory.as_deref(),
+            &self.trajectory_params,
+            self.stiffness,
+            self.settings.clone(),
+        )
+    }
+
+    /// As a spatial env's: the trajectory is one of the six-coordinate
+    /// families.
+    pub(super) fn spatial(&self) -> PyResult<crate::spatial_env::SpatialResetOptions> {
+        super::spatial_env::reset_options(
+            self.task.as_deref(),
+            self.trajectory.as_deref(),
+            &self.trajectory_params,
+            self.stiffness,
+            self.settings.clone(),
+        )
+    }
+}
+
+fn reset_options(
     task: Option<&str>,
     trajectory: Option<&str>,
     trajectory_params: &HashMap<String, Vec<f64>>,
@@ -84,39 +156,10 @@ pub(super) struct CoreEnv {
 #[pymethods]
 impl CoreEnv {
     #[new]
-    #[pyo3(signature = (action_mode="gains", task="case_a", randomize_plant=false, stiffness=None,
-        agent_dt=0.02, episode_seconds=10.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(), seed=0, env_settings=Vec::new(),
-        controller="composite"))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        action_mode: &str,
-        task: &str,
-        randomize_plant: bool,
-        stiffness: Option<f64>,
-        agent_dt: f64,
-        episode_seconds: f64,
-        obs_noise: f64,
-        disturbance: f64,
-        settings: Vec<(String, Vec<f64>)>,
-        seed: u64,
-        env_settings: Vec<(String, Vec<f64>)>,
-        controller: &str,
-    ) -> PyResult<Self> {
-        let cfg = env_config(
-            action_mode,
-            task,
-            randomize_plant,
-            stiffness,
-            agent_dt,
-            episode_seconds,
-            obs_noise,
-            disturbance,
-            &settings,
-            &env_settings,
-            controller,
-        )?;
+    #[pyo3(signature = (config, seed=0))]
+    fn new(config: PyRef<'_, PyEnvConfig>, seed: u64) -> PyResult<Self> {
         Ok(CoreEnv {
-            env: CableEnv::new(cfg, seed).map_err(to_py)?,
+            env: CableEnv::new(config.cfg.clone(), seed).map_err(to_py)?,
         })
     }
 
@@ -156,17 +199,12 @@ impl CoreEnv {
         self.env.seed(seed);
     }
 
-    #[pyo3(signature = (task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        task: Option<&str>,
-        trajectory: Option<&str>,
-        trajectory_params: HashMap<String, Vec<f64>>,
-        stiffness: Option<f64>,
-        settings: Vec<(String, Vec<f64>)>,
+        options: PyRef<'_, PyResetOptions>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let opts = options.planar()?;
         // A failed reset leaves the env as it was.
         let mut next = self.env.clone();
         next.reset(&opts).map_err(to_py)?;

@@ -16,7 +16,7 @@ mod spatial_env;
 
 use batch::CoreBatch;
 pub(crate) use batch::{batch_bench, batch_step};
-use env::{_env_from_bytes, env_size_bytes, CoreEnv};
+use env::{_env_from_bytes, env_size_bytes, CoreEnv, PyEnvConfig, PyResetOptions};
 pub(crate) use errors::{
     not_contiguous, to_py, whole, CdprError, InvalidParameterError, SingularGeometryError,
     UnknownParameterError,
@@ -64,6 +64,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(robot::planar_settings, m)?)?;
     m.add_function(wrap_pyfunction!(robot::workspace, m)?)?;
     m.add_function(wrap_pyfunction!(robot::spatial_parameter_names, m)?)?;
+    m.add_class::<PyEnvConfig>()?;
+    m.add_class::<PyResetOptions>()?;
     m.add_class::<CoreEnv>()?;
     m.add_class::<CoreBatch>()?;
     spatial_env::register(m)?;

@@ -22,53 +22,66 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyString};
 use std::collections::HashMap;
 
-/// Constructor arguments as one config, shared by the single env and the batch.
-#[allow(clippy::too_many_arguments)]
-fn config(
-    robot: &str,
-    action_mode: &str,
-    task: &str,
-    randomize_plant: bool,
-    stiffness: Option<f64>,
-    agent_dt: f64,
-    episode_seconds: f64,
-    obs_noise: f64,
-    disturbance: f64,
-    settings: &[(String, Vec<f64>)],
-    env_settings: &[(String, Vec<f64>)],
-    controller: &str,
-    tension_method: &str,
-) -> PyResult<SpatialEnvConfig> {
-    let file = super::robot::load(robot)?;
-    let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
-    let task = SpatialTask::from_name(task).map_err(to_py)?;
-    let mut cfg = SpatialEnvConfig::v1(file, mode, task).map_err(to_py)?;
-    cfg.controller = SpatialLaw::from_name(controller).map_err(to_py)?;
-    cfg.tension_method = TensionMethod::from_name(tension_method).ok_or_else(|| {
-        to_py(CoreError::UnknownChoice {
-            what: "tension_method".into(),
-            name: tension_method.into(),
-            expected: crate::tension::TENSION_METHOD_NAMES.into(),
-        })
-    })?;
-    for (name, v) in settings {
-        cfg.set_robot(name, v).map_err(to_py)?;
+/// A spatial env's configuration, checked once when it is made: what
+/// `CoreSpatialEnv` and `CoreSpatialBatch` are built from.
+#[pyclass(name = "SpatialEnvConfig", module = "cdpr_env._core", frozen)]
+pub(crate) struct PySpatialEnvConfig {
+    cfg: SpatialEnvConfig,
+}
+
+#[pymethods]
+impl PySpatialEnvConfig {
+    #[new]
+    #[pyo3(signature = (robot, action_mode="gains", task="random", randomize_plant=true, stiffness=None,
+        agent_dt=0.02, episode_seconds=20.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(),
+        env_settings=Vec::new(), controller="composite", tension_method="min_norm"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        robot: &str,
+        action_mode: &str,
+        task: &str,
+        randomize_plant: bool,
+        stiffness: Option<f64>,
+        agent_dt: f64,
+        episode_seconds: f64,
+        obs_noise: f64,
+        disturbance: f64,
+        settings: Vec<(String, Vec<f64>)>,
+        env_settings: Vec<(String, Vec<f64>)>,
+        controller: &str,
+        tension_method: &str,
+    ) -> PyResult<Self> {
+        let file = super::robot::load(robot)?;
+        let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
+        let task = SpatialTask::from_name(task).map_err(to_py)?;
+        let mut cfg = SpatialEnvConfig::v1(file, mode, task).map_err(to_py)?;
+        cfg.controller = SpatialLaw::from_name(controller).map_err(to_py)?;
+        cfg.tension_method = TensionMethod::from_name(tension_method).ok_or_else(|| {
+            to_py(CoreError::UnknownChoice {
+                what: "tension_method".into(),
+                name: tension_method.into(),
+                expected: crate::tension::TENSION_METHOD_NAMES.into(),
+            })
+        })?;
+        for (name, v) in &settings {
+            cfg.set_robot(name, v).map_err(to_py)?;
+        }
+        cfg.periods_per_step = whole("agent_dt", agent_dt, CONTROL_DT)?;
+        cfg.max_steps = whole(
+            "episode_seconds",
+            episode_seconds,
+            cfg.periods_per_step as f64 * CONTROL_DT,
+        )?;
+        cfg.randomize_plant = randomize_plant;
+        cfg.stiffness = stiffness;
+        cfg.obs_noise = obs_noise;
+        cfg.disturbance = disturbance;
+        for (name, v) in &env_settings {
+            cfg.set(name, v).map_err(to_py)?;
+        }
+        cfg.validate().map_err(to_py)?;
+        Ok(PySpatialEnvConfig { cfg })
     }
-    cfg.periods_per_step = whole("agent_dt", agent_dt, CONTROL_DT)?;
-    cfg.max_steps = whole(
-        "episode_seconds",
-        episode_seconds,
-        cfg.periods_per_step as f64 * CONTROL_DT,
-    )?;
-    cfg.randomize_plant = randomize_plant;
-    cfg.stiffness = stiffness;
-    cfg.obs_noise = obs_noise;
-    cfg.disturbance = disturbance;
-    for (name, v) in env_settings {
-        cfg.set(name, v).map_err(to_py)?;
-    }
-    cfg.validate().map_err(to_py)?;
-    Ok(cfg)
 }
 
 fn vec_of<const N: usize>(
@@ -143,7 +156,7 @@ pub(crate) fn spatial_trajectory(
     Ok(t)
 }
 
-fn reset_options(
+pub(super) fn reset_options(
     task: Option<&str>,
     traj: Option<&str>,
     params: &HashMap<String, Vec<f64>>,
@@ -171,43 +184,10 @@ pub(crate) struct CoreSpatialEnv {
 #[pymethods]
 impl CoreSpatialEnv {
     #[new]
-    #[pyo3(signature = (robot, action_mode="gains", task="random", randomize_plant=true, stiffness=None,
-        agent_dt=0.02, episode_seconds=20.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(), seed=0,
-        env_settings=Vec::new(), controller="composite", tension_method="min_norm"))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        robot: &str,
-        action_mode: &str,
-        task: &str,
-        randomize_plant: bool,
-        stiffness: Option<f64>,
-        agent_dt: f64,
-        episode_seconds: f64,
-        obs_noise: f64,
-        disturbance: f64,
-        settings: Vec<(String, Vec<f64>)>,
-        seed: u64,
-        env_settings: Vec<(String, Vec<f64>)>,
-        controller: &str,
-        tension_method: &str,
-    ) -> PyResult<Self> {
-        let cfg = config(
-            robot,
-            action_mode,
-            task,
-            randomize_plant,
-            stiffness,
-            agent_dt,
-            episode_seconds,
-            obs_noise,
-            disturbance,
-            &settings,
-            &env_settings,
-            controller,
-            tension_method,
-        )?;
+    #[pyo3(signature = (config, seed=0))]
+    fn new(config: PyRef<'_, PySpatialEnvConfig>, seed: u64) -> PyResult<Self> {
         Ok(CoreSpatialEnv {
-            env: AnySpatialEnv::new(cfg, seed).map_err(to_py)?,
+            env: AnySpatialEnv::new(config.cfg.clone(), seed).map_err(to_py)?,
         })
     }
 
@@ -246,17 +226,12 @@ impl CoreSpatialEnv {
         crate::batch::AgentEnv::seed(&mut self.env, seed);
     }
 
-    #[pyo3(signature = (task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        task: Option<&str>,
-        trajectory: Option<&str>,
-        trajectory_params: HashMap<String, Vec<f64>>,
-        stiffness: Option<f64>,
-        settings: Vec<(String, Vec<f64>)>,
+        options: PyRef<'_, super::env::PyResetOptions>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let opts = options.spatial()?;
         crate::batch::AgentEnv::reset(&mut self.env, &opts).map_err(to_py)?;
         let mut obs = vec![0f32; self.obs_dim()];
         crate::batch::AgentEnv::observe(&mut self.env, &mut obs);
@@ -405,44 +380,14 @@ pub(crate) struct CoreSpatialBatch {
 #[pymethods]
 impl CoreSpatialBatch {
     #[new]
-    #[pyo3(signature = (seeds, robot, action_mode="gains", task="random", randomize_plant=true, stiffness=None,
-        agent_dt=0.02, episode_seconds=20.0, obs_noise=0.0, disturbance=0.0, settings=Vec::new(),
-        same_step=false, num_threads=0, env_settings=Vec::new(), controller="composite",
-        tension_method="min_norm"))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (seeds, config, same_step=false, num_threads=0))]
     fn new(
         seeds: Vec<u64>,
-        robot: &str,
-        action_mode: &str,
-        task: &str,
-        randomize_plant: bool,
-        stiffness: Option<f64>,
-        agent_dt: f64,
-        episode_seconds: f64,
-        obs_noise: f64,
-        disturbance: f64,
-        settings: Vec<(String, Vec<f64>)>,
+        config: PyRef<'_, PySpatialEnvConfig>,
         same_step: bool,
         num_threads: usize,
-        env_settings: Vec<(String, Vec<f64>)>,
-        controller: &str,
-        tension_method: &str,
     ) -> PyResult<Self> {
-        let cfg = config(
-            robot,
-            action_mode,
-            task,
-            randomize_plant,
-            stiffness,
-            agent_dt,
-            episode_seconds,
-            obs_noise,
-            disturbance,
-            &settings,
-            &env_settings,
-            controller,
-            tension_method,
-        )?;
+        let cfg = &config.cfg;
         let envs = seeds
             .iter()
             .map(|&s| AnySpatialEnv::new(cfg.clone(), s))
@@ -479,37 +424,25 @@ impl CoreSpatialBatch {
         self.b.seed(s).map_err(to_py)
     }
 
-    #[pyo3(signature = (obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
-    #[allow(clippy::too_many_arguments)]
     fn reset(
         &mut self,
         py: Python<'_>,
         mut obs: PyReadwriteArray2<'_, f32>,
-        task: Option<&str>,
-        trajectory: Option<&str>,
-        trajectory_params: HashMap<String, Vec<f64>>,
-        stiffness: Option<f64>,
-        settings: Vec<(String, Vec<f64>)>,
+        options: PyRef<'_, super::env::PyResetOptions>,
     ) -> PyResult<()> {
-        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let opts = options.spatial()?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         let b = &mut self.b;
         py.detach(|| b.reset(&opts, o)).map_err(to_py)
     }
 
-    #[pyo3(signature = (index, obs, task=None, trajectory=None, trajectory_params=HashMap::new(), stiffness=None, settings=Vec::new()))]
-    #[allow(clippy::too_many_arguments)]
     fn reset_one(
         &mut self,
         index: usize,
         mut obs: PyReadwriteArray1<'_, f32>,
-        task: Option<&str>,
-        trajectory: Option<&str>,
-        trajectory_params: HashMap<String, Vec<f64>>,
-        stiffness: Option<f64>,
-        settings: Vec<(String, Vec<f64>)>,
+        options: PyRef<'_, super::env::PyResetOptions>,
     ) -> PyResult<()> {
-        let opts = reset_options(task, trajectory, &trajectory_params, stiffness, settings)?;
+        let opts = options.spatial()?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         self.b.reset_one(index, &opts, o).map_err(to_py)
     }
@@ -679,6 +612,7 @@ fn spatial_certify<'py>(
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(spatial_hold_radius, m)?)?;
     m.add_function(wrap_pyfunction!(spatial_certify, m)?)?;
+    m.add_class::<PySpatialEnvConfig>()?;
     m.add_class::<CoreSpatialEnv>()?;
     m.add_class::<CoreSpatialBatch>()?;
     m.add_function(wrap_pyfunction!(_spatial_env_from_bytes, m)?)?;
