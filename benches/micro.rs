@@ -1,5 +1,6 @@
 //! Rust-side micro-benchmarks (no external harness): the plant derivative, the
-//! controller update, one control period, and one batched step.
+//! controller update, one control period, and one batched step; the same
+//! pieces of a Case S period on the IPAnema 2.
 //! `cargo bench --bench micro`
 
 use _core::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
@@ -67,6 +68,7 @@ fn main() {
             },
         );
     }
+    spatial();
     for n in [1usize, 64, 1024] {
         let cfg = EnvConfig::paper(ActionMode::Gains, Task::CaseB);
         let seeds: Vec<u64> = (0..n as u64).collect();
@@ -99,10 +101,91 @@ fn main() {
                 .unwrap();
             },
         );
-        println!(
-            "{:<44} {:>10.0} control periods/s",
-            "",
-            n as f64 * 20.0 / per
-        );
+        if per.is_finite() {
+            println!(
+                "{:<44} {:>10.0} control periods/s",
+                "",
+                n as f64 * 20.0 / per
+            );
+        }
     }
+}
+
+/// A Case S period on the IPAnema 2 (8 cables), piece by piece: the plant's
+/// derivative, its RK4 step, and the composite law with its tension
+/// distribution (warm-started, as in a run).
+fn spatial() {
+    use _core::law::Tracking;
+    use _core::platform::{Platform, Spatial};
+    use _core::spatial::SpatialPlant;
+    use _core::spatial_control::{case_s, SpatialComposite, SpatialGains, SpatialLaw};
+    let (truth, nominal) = _core::robot_file::ipanema2();
+    let plant = SpatialPlant::new(truth).unwrap();
+    let (s, u) = plant
+        .equilibrium(&Spatial::pose_at(&truth.home), 20.0)
+        .unwrap();
+    time(
+        "spatial plant derivative (8 cables)",
+        "call",
+        1_000_000,
+        || {
+            black_box(plant.derivative(0.0, black_box(&s), black_box(&u)));
+        },
+    );
+    time("spatial RK4 step (8 cables)", "step", 300_000, || {
+        black_box(_core::plant::rk4_step(&plant, 0.0, black_box(&s), &u, 1e-3));
+    });
+    let mut law = SpatialComposite::<8>::new(
+        nominal,
+        SpatialGains::ipanema2(),
+        SpatialLaw::Adaptive { fast_term: true },
+        20.0,
+        2000.0,
+    );
+    let r = case_s(3.0, &truth.home);
+    time(
+        "spatial composite update (8 cables)",
+        "call",
+        300_000,
+        || {
+            black_box(law.update(black_box(&s), black_box(&r), 1e-3));
+        },
+    );
+    let k = nominal.kinematics(&s.pose);
+    time(
+        "spatial kinematics and Jdot (8 cables)",
+        "call",
+        1_000_000,
+        || {
+            let k = nominal.kinematics(black_box(&s.pose));
+            black_box(k.jac_dot(black_box(&s.twist)));
+        },
+    );
+    let w = k.jac.transpose();
+    let f = -truth.gravity_wrench();
+    let (lo, hi) = (
+        nalgebra::SVector::<f64, 8>::repeat(20.0),
+        nalgebra::SVector::<f64, 8>::repeat(2000.0),
+    );
+    let mut hint = _core::tension::ActiveSet::default();
+    time(
+        "spatial tension distribution, warm (8 cables)",
+        "call",
+        1_000_000,
+        || {
+            black_box(
+                _core::tension::min_norm_warm(black_box(&w), black_box(&f), &lo, &hi, &mut hint)
+                    .ok(),
+            );
+        },
+    );
+    time("spatial tracking errors", "call", 1_000_000, || {
+        black_box(Spatial::errors(
+            black_box(&s.pose),
+            &s.twist,
+            &k.rot,
+            &r,
+            &SpatialGains::ipanema2().lambda,
+        ));
+    });
 }

@@ -287,7 +287,20 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
         return Err(TensionError::Redundancy);
     }
     let d = M - N;
+    // The previous period's bounds first, straight from the wrench equations
+    // (the particular solution and null-space basis below cost more): the
+    // optimum wherever they give the KKT point, as they do in almost every
+    // period of a smooth run.
+    if hint.len > 0 {
+        if let Some(t) = try_active_set(w, f, lo, hi, hint, None) {
+            return Ok(solution(w, f, lo, hi, &t));
+        }
+    }
     let (chol, tp) = particular(w, f)?;
+    let tol = bound_tolerance(lo, &tp);
+    if hint.len == 0 && (0..M).all(|i| tp[i] >= lo[i] - tol && tp[i] <= hi[i] + tol) {
+        return Ok(solution(w, f, lo, hi, &tp));
+    }
     // Null-space basis: pivoted Gram-Schmidt on the columns of the projector
     // I - W^T (W W^T)^-1 W, whose range is the null space (rank d).
     let proj = SMatrix::<f64, M, M>::identity() - w.transpose() * chol.solve(w);
@@ -322,7 +335,6 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
         rhs[i] = hi[i] - tp[i];
         rhs[i + M] = tp[i] - lo[i];
     }
-    let tol = bound_tolerance(lo, &tp);
     let feasible = |l: &[f64; MAX_REDUNDANCY]| -> bool {
         (0..2 * M).all(|j| {
             let lhs: f64 = (0..d).map(|k| rows[j][k] * l[k]).sum();
@@ -337,12 +349,6 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     if feasible(&[0.0; MAX_REDUNDANCY]) {
         found = Some([0.0; MAX_REDUNDANCY]);
         *hint = ActiveSet::default();
-    } else if (1..=d).contains(&hint.len) && hint.idx[..hint.len].iter().all(|&j| j < 2 * M) {
-        if let Some((l, mu)) = project(&hint.idx[..hint.len], &rows, &rhs, d) {
-            if kkt(&mu, hint.len) && feasible(&l) {
-                found = Some(l);
-            }
-        }
     }
     let mut set = [0usize; MAX_REDUNDANCY];
     'search: for k in 1..=d {
@@ -427,7 +433,7 @@ fn try_active_set<const N: usize, const M: usize>(
     lo: &SVector<f64, M>,
     hi: &SVector<f64, M>,
     hint: &ActiveSet,
-    tol: f64,
+    tol: Option<f64>,
 ) -> Option<SVector<f64, M>> {
     if hint.len > M - N || hint.idx[..hint.len].iter().any(|&j| j >= 2 * M) {
         return None;
@@ -456,6 +462,9 @@ fn try_active_set<const N: usize, const M: usize>(
     let lambda = chol.solve(&(f - w * held));
     let t = wf.transpose() * lambda + held;
     let mu = t - w.transpose() * lambda;
+    // Without a tolerance given: one scaled by these tensions, as
+    // [`bound_tolerance`] scales by the particular solution's.
+    let tol = tol.unwrap_or_else(|| bound_tolerance(lo, &t));
     let ok = (0..M).all(|i| {
         if free[i] == 1.0 {
             t[i] >= lo[i] - tol && t[i] <= hi[i] + tol
@@ -506,7 +515,7 @@ pub fn min_norm_dual_warm<const N: usize, const M: usize>(
         }
     };
     let tol = bound_tolerance(lo, &tp);
-    if let Some(t) = try_active_set(w, f, lo, hi, hint, tol) {
+    if let Some(t) = try_active_set(w, f, lo, hi, hint, Some(tol)) {
         return Ok(solution(w, f, lo, hi, &t));
     }
     // The active set (at most M independent normals) and its multipliers.
@@ -870,6 +879,47 @@ mod tests {
     }
 
     #[test]
+    fn any_hint_gives_the_cold_optimum_and_a_right_one_skips_the_search() {
+        // The enumeration's warm start takes the hint straight from the
+        // wrench equations: whatever bounds it names, the result is the cold
+        // optimum, and the optimum's own bounds are kept as the next hint.
+        let mut rng = Rng::new(31);
+        let (lo, hi) = (
+            SVector::<f64, 8>::repeat(5.0),
+            SVector::<f64, 8>::repeat(60.0),
+        );
+        let mut kept = 0;
+        for _ in 0..300 {
+            let (w, f) = random_problem(&mut rng);
+            let cold = min_norm(&w, &f, &lo, &hi).unwrap();
+            let mut hint = ActiveSet {
+                len: 1 + (rng.range(0.0, 2.0) as usize).min(1),
+                idx: [0; MAX_CABLES],
+            };
+            for j in 0..hint.len {
+                hint.idx[j] = (rng.range(0.0, 16.0) as usize).min(15);
+            }
+            let warm = min_norm_warm(&w, &f, &lo, &hi, &mut hint).unwrap();
+            assert_eq!(cold.feasible, warm.feasible);
+            assert!((cold.tensions - warm.tensions).norm() < 1e-9 * (1.0 + cold.tensions.norm()));
+            if warm.feasible {
+                // Called again with what it left: the same tensions.
+                let again = min_norm_warm(&w, &f, &lo, &hi, &mut hint).unwrap();
+                assert!(
+                    (again.tensions - cold.tensions).norm() < 1e-9 * (1.0 + cold.tensions.norm())
+                );
+                if hint.len > 0 && try_active_set(&w, &f, &lo, &hi, &hint, None).is_some() {
+                    kept += 1;
+                }
+            }
+        }
+        assert!(
+            kept > 10,
+            "the optimum's bounds were a usable hint {kept} times"
+        );
+    }
+
+    #[test]
     fn the_dual_method_warm_started_finds_the_same_optimum() {
         let mut rng = Rng::new(29);
         let (lo, hi) = (
@@ -893,7 +943,7 @@ mod tests {
             let warm = min_norm_dual_warm(&w, &f, &lo, &hi, &mut hint).unwrap();
             assert_eq!(cold.feasible, warm.feasible);
             assert!((cold.tensions - warm.tensions).norm() < 1e-9 * cold.tensions.norm());
-            if cold.feasible && try_active_set(&w, &f, &lo, &hi, &before, 1e-6).is_some() {
+            if cold.feasible && try_active_set(&w, &f, &lo, &hi, &before, Some(1e-6)).is_some() {
                 reused += 1;
             }
         }
