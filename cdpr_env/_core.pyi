@@ -114,7 +114,7 @@ class CoreEnv:
     def seed(self, seed: int) -> None: ...
     def reset(
         self,
-        options: ResetOptions,
+        options: ResetOptions | None = None,
     ) -> F32: ...
     def step(self, action: F64) -> tuple[F32, float, bool, bool, dict[str, Any]]: ...
     def state(self) -> F64: ...
@@ -139,13 +139,13 @@ class CoreBatch:
     def reset(
         self,
         obs: F32,
-        options: ResetOptions,
+        options: ResetOptions | None = None,
     ) -> None: ...
     def reset_one(
         self,
         index: int,
         obs: F32,
-        options: ResetOptions,
+        options: ResetOptions | None = None,
     ) -> None: ...
     def step(
         self,
@@ -177,7 +177,7 @@ class CoreSpatialEnv:
     def seed(self, seed: int) -> None: ...
     def reset(
         self,
-        options: ResetOptions,
+        options: ResetOptions | None = None,
     ) -> F32: ...
     def step(self, action: F64) -> tuple[F32, float, bool, bool, dict[str, Any]]: ...
     def state(self) -> F64: ...
@@ -212,13 +212,13 @@ class CoreSpatialBatch:
     def reset(
         self,
         obs: F32,
-        options: ResetOptions,
+        options: ResetOptions | None = None,
     ) -> None: ...
     def reset_one(
         self,
         index: int,
         obs: F32,
-        options: ResetOptions,
+        options: ResetOptions | None = None,
     ) -> None: ...
     def step(
         self,

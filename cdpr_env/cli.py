@@ -52,7 +52,8 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="override a parameter, e.g. ctrl.Kv=300 or ctrl.Lambda=10,10,5 (repeatable)")
     s.add_argument("--trajectory", default=None,
                    choices=["case_a", "case_b", "setpoint", "circle", "lissajous", "minjerk"],
-                   help="reference instead of the case's (the case still sets the default stiffness)")
+                   help="reference instead of the case's (the case still sets the default stiffness; "
+                        "a robot file run through the law of any robot keeps the file's)")
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="reference parameter, e.g. radius=0.1 or centre=0,0,0 (repeatable)")
     s.add_argument("--six-coordinate", action="store_true",
@@ -60,8 +61,8 @@ def _build_parser() -> argparse.ArgumentParser:
                         "lissajous, minjerk): offsets x, y, z (m) and ZYX angles yaw, pitch, roll "
                         "(rad) about home, e.g. --param goal=0.1,0,0.05,0.1,0,0 --param duration=2")
     s.add_argument("--tension-method", choices=["min_norm", "closed_form"], default=None,
-                   help="a spatial robot's tension distribution (default min_norm: exact minimum "
-                        "2-norm; closed_form: Pott's improved closed-form method)")
+                   help="a robot file's tension distribution (not paper mode's; default min_norm: "
+                        "exact minimum 2-norm; closed_form: Pott's improved closed-form method)")
     s.add_argument("--csv", type=Path, help="write one row per control period")
     s.add_argument("--json", type=Path, help="write the run's metrics")
     s.add_argument("--gif", type=Path, help="a spatial robot: the run as an animated GIF (the whole run in about 5 s)")
@@ -342,7 +343,8 @@ def _params(args) -> int:
         return ",".join(f"{x:g}" for x in v)
 
     print("paper mode's planar robot; `simulate --set NAME=VALUE` (a scalar broadcasts). "
-          "Spatial robots: cdpr_env.robot.spatial_parameter_names().")
+          "Spatial robots and the other planar robot files: "
+          "cdpr_env.robot.spatial_parameter_names().")
     print("| name | default | unit | range | meaning |")
     print("|---|---|---|---|---|")
     for name, default, unit, rng, meaning in rows:

@@ -36,7 +36,9 @@ def robot_description(robot: str | os.PathLike) -> dict[str, Any]:
     ``spatial``), ``dof``, ``cables``, ``gravity``, ``home``, ``t_min``,
     ``t_max`` and the ``nominal`` and ``true`` sections (mass, inertia, drum
     radius and inertia, stiffness, damping, anchors and attachment points as
-    arrays, one row per cable)."""
+    arrays, one row per cable); ``planar_core``: whether the planar core
+    (paper mode, the planar env) runs it (4 cables, home at the origin, a
+    constant stiffness), where :func:`cdpr_env.simulate` sends it."""
     return _core.robot_description(_spec(robot))
 
 
@@ -119,7 +121,7 @@ def holding_torques(robot: str | os.PathLike) -> np.ndarray:
 SPATIAL_CASES = ("S",)
 #: A planar robot file's cases in :func:`simulate_robot`: the paper's
 #: trajectories (about the file's home, at the file's stiffness).
-PLANAR_CASES = {"A": "case_a", "B": "case_b"}
+PLANAR_CASES = ("A", "B")
 SPATIAL_CONTROLLERS = ("composite", "adaptive_robust", "composite_pid", "composite_ctc")
 #: Error metrics skip the first 5 s, as the planar ones do.
 TRANSIENT_S = 5.0
@@ -222,11 +224,13 @@ class RobotResult:
 
 
 def spatial_parameter_names() -> list[str]:
-    """Setting names a spatial robot's run takes: ``plant.*`` and ``model.*``
-    (``m``, ``inertia``, ``r``, ``Im``, ``K``, ``damping``, ``anchors``,
-    ``attach``), ``ctrl.t_min``, ``ctrl.t_max``, the gains (``ctrl.Kv``,
-    ``ctrl.Lambda``, ... six-vectors ``x, y, z, rx, ry, rz`` take 1 or 6
-    values) and ``sim.dt``."""
+    """Setting names a run of :func:`simulate_robot` takes, on a spatial robot
+    or a planar one: ``plant.*`` and ``model.*`` (``m``, ``inertia``, ``r``,
+    ``Im``, ``K``, ``EA``, ``damping``, ``anchors``, ``attach``; a planar
+    robot's ``inertia`` is ``Iz`` and its points have 2 coordinates),
+    ``ctrl.t_min``, ``ctrl.t_max``, the gains (``ctrl.Kv``, ``ctrl.Lambda``,
+    ...: per error axis, 1 or 6 values ``x, y, z, rx, ry, rz`` on a spatial
+    robot, 1 or 3 ``x, y, phi`` on a planar one) and ``sim.dt``."""
     return list(_core.spatial_parameter_names())
 
 
@@ -251,8 +255,9 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = Non
     method, docs/spatial_mode.md). ``trajectory`` (any planar reference:
     ``setpoint``, ``circle``, ``lissajous``, ``minjerk``, ``case_a``,
     ``case_b``, with ``trajectory_params`` as for the planar robot) replaces
-    Case S: its ``x``, ``y`` about the home position, at the home height, and
-    its third coordinate as a yaw about ``z``. A ``trajectory`` given as a
+    the case: about the home pose on a planar robot; on a spatial one its
+    ``x``, ``y`` about the home position, at the home height, and its third
+    coordinate as a yaw about ``z``. A ``trajectory`` given as a
     dict, ``{"name": "setpoint" | "circle" | "lissajous" | "minjerk", params}``
     (the spatial env's reset option), is one of the six-coordinate families
     instead: position offsets ``x, y, z`` (m) and ZYX angles ``yaw, pitch,
@@ -289,12 +294,17 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = Non
         raise _core.InvalidParameterError(
             "invalid value for parameter 'trajectory_params': given without a trajectory")
     elif planar:
+        from cdpr_env.simulation import CASES
+
         case = "A" if case is None else case
+        if case == "S":
+            raise _core.InvalidParameterError(
+                f"invalid value for parameter 'case': 'S' needs a spatial robot, {spec!r} is planar")
         if case not in PLANAR_CASES:
             raise _core.UnknownParameterError(
                 f"unknown case '{case}' for a planar robot (expected one of: "
                 f"{', '.join(PLANAR_CASES)})")
-        trajectory = PLANAR_CASES[case]
+        trajectory = CASES[case][0]
     elif case is None:
         case = "S"
     elif case != "S":

@@ -181,14 +181,6 @@ CSV_COLUMNS = [
 ]  # fmt: skip
 
 
-def _planar_core_takes(d: Mapping[str, Any]) -> bool:
-    """The planar core runs planar robots with 4 cables, home at the origin
-    and a constant stiffness; every other robot runs through the law of any
-    robot."""
-    return (d["cables"] == 4 and not any(d["home"])
-            and not any(np.any(d[s]["axial_stiffness"] > 0) for s in ("true", "nominal")))
-
-
 def simulate(
     case: str | None = "A",
     controller: str = "composite",
@@ -205,11 +197,13 @@ def simulate(
     """Run one closed-loop simulation in paper mode unless told otherwise.
 
     Args:
-        case: ``"A"`` or ``"B"`` (the paper's trajectory and stiffness), or ``None``
-            together with ``trajectory``.
+        case: ``"A"`` or ``"B"`` (the paper's trajectory and stiffness; a
+            robot file run through the law of any robot keeps its own
+            stiffness), or ``None`` together with ``trajectory``.
         controller: one of :data:`CONTROLLERS`.
         duration: simulated time (s), > 0.
-        stiffness: cable stiffness ``K`` (N/m); defaults to the case's value.
+        stiffness: cable stiffness ``K`` (N/m); defaults to the case's value
+            (to the file's, for a robot file run through the law of any robot).
         settings: ``{name: value}`` overrides applied in order; names from
             :func:`cdpr_env.parameter_names` (e.g. ``"ctrl.Kv"``, ``"plant.m"``).
             Scalars broadcast to every axis or cable.
@@ -224,20 +218,21 @@ def simulate(
             A planar robot's file with 4 cables and home at the origin sets
             the plant and model of the paper-mode run (``settings`` apply on
             top). Any other robot file runs through the law written for every
-            robot (:func:`cdpr_env.robot.simulate_robot`: a planar one with
-            5 to 8 cables on ``case`` ``"A"`` or ``"B"``'s trajectory about its
-            home, at the file's stiffness); a spatial one (``"ipanema2"``)
-            runs ``case="S"`` with any of the four controllers. Both return a
+            robot (:func:`cdpr_env.robot.simulate_robot`): a planar one (5 to
+            8 cables, a home off the origin, or ``EA`` cables) on ``case``
+            ``"A"`` or ``"B"``'s trajectory about its home at the file's
+            stiffness, a spatial one (``"ipanema2"``) on ``case="S"``, with
+            any of the four controllers. Both return a
             :class:`cdpr_env.robot.RobotResult`; its ``settings`` names are
             :func:`cdpr_env.robot.spatial_parameter_names`; a ``trajectory``
             there replaces Case S (:func:`cdpr_env.robot.simulate_robot`): a
             planar reference's name (in ``x``, ``y`` and yaw), or a dict
             ``{"name": ..., params}`` for the six-coordinate families.
-        tension_method: a spatial robot's tension distribution,
-            ``"min_norm"`` (the default: the exact minimum 2-norm tensions
-            within the limits) or ``"closed_form"`` (Pott's improved
-            closed-form method). The planar robot's internal-force step is
-            the paper's and takes none.
+        tension_method: the tension distribution of a robot file run through
+            the law of any robot, ``"min_norm"`` (the default: the exact
+            minimum 2-norm tensions within the limits) or ``"closed_form"``
+            (Pott's improved closed-form method). Paper mode's
+            internal-force step is the paper's and takes none.
 
     Raises:
         CdprError: a subclass of ``ValueError`` naming the bad parameter.
@@ -247,7 +242,10 @@ def simulate(
 
         spec = robots._spec(robot)
         d = robots.robot_description(spec)
-        if d["kind"] == "spatial" or not _planar_core_takes(d):
+        # The planar core runs planar robots with 4 cables, home at the
+        # origin and a constant K (the core says); every other robot runs
+        # through the law of any robot.
+        if not d["planar_core"]:
             return robots.simulate_robot(spec, case, controller,
                                          duration=duration, stiffness=stiffness, settings=settings,
                                          tension_method=tension_method or "min_norm",

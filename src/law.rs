@@ -508,7 +508,7 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
     /// where that is wider (exactly `eps` without a cap).
     pub(crate) fn layer(&self) -> SVector<f64, N> {
         let g = &self.gains;
-        SVector::from_fn(|i, _| g.eps[i].max((g.k[i] + self.rho[i]) / g.gain_cap[i]))
+        crate::control::widened_layer(&g.eps, &g.k, &self.rho, &g.gain_cap)
     }
 
     pub fn new(
@@ -750,13 +750,7 @@ pub fn run(
     if let Some(Path::Six(t)) = &trajectory {
         t.validate()?;
     }
-    let method = tension::TensionMethod::from_name(tension_method).ok_or_else(|| {
-        CdprError::UnknownChoice {
-            what: "tension_method".into(),
-            name: tension_method.into(),
-            expected: tension::TENSION_METHOD_NAMES.into(),
-        }
-    })?;
+    let method = tension::TensionMethod::parse(tension_method)?;
     let mut file = file.clone();
     let mut gain_settings = Vec::new();
     let mut dt = dt;
@@ -918,6 +912,67 @@ mod tests {
         )
         .unwrap();
         (run, rec)
+    }
+
+    #[test]
+    fn every_listed_setting_is_known_to_the_run_of_either_platform() {
+        // The names list is kept by hand beside the setters it names: each
+        // listed name is known (a wrong value count is refused for its
+        // count, not as an unknown name) on a planar and a spatial robot,
+        // and an unlisted one is refused as unknown with the list.
+        let planar = RobotFile::parse(
+            include_str!("../tests/robots/planar_six.toml"),
+            "planar_six.toml",
+        )
+        .unwrap();
+        let spatial = RobotFile::shipped("ipanema2").unwrap();
+        let case_a = Some(Path::Lifted(Trajectory::CaseA));
+        for file in [&planar, &spatial] {
+            for name in crate::robot_file::SPATIAL_SETTING_NAMES {
+                let bad = [(name.to_string(), vec![1.0; 99])];
+                let e =
+                    run(file, "composite", 0.01, None, 0.0, &bad, "min_norm", case_a).unwrap_err();
+                assert!(
+                    !matches!(e, CdprError::UnknownParameter { .. }),
+                    "{}: {name}: {e}",
+                    file.name
+                );
+            }
+            let e = run(
+                file,
+                "composite",
+                0.01,
+                None,
+                0.0,
+                &[("ctrl.Kvv".into(), vec![1.0])],
+                "min_norm",
+                case_a,
+            )
+            .unwrap_err();
+            assert!(
+                matches!(e, CdprError::UnknownParameter { .. })
+                    && e.to_string().contains("ctrl.Kv"),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_planar_robot_refuses_the_spatial_references_by_name() {
+        let f = RobotFile::shipped("kntu_planar").unwrap();
+        let six = crate::spatial_trajectory::SpatialTrajectory::Setpoint {
+            pose: [0.1, 0.0, 0.0, 0.0, 0.0, 0.0],
+        };
+        for (path, what) in [
+            (None, "Case S is spatial"),
+            (Some(Path::Six(six)), "needs a spatial robot"),
+        ] {
+            let e = run(&f, "composite", 0.1, None, 0.0, &[], "min_norm", path).unwrap_err();
+            assert!(
+                e.to_string().contains("'trajectory'") && e.to_string().contains(what),
+                "{e}"
+            );
+        }
     }
 
     #[test]

@@ -554,7 +554,8 @@ impl RobotFile {
     /// The home pose must be held, on both models, by tensions in
     /// `[t_min, t_max]` (wrench closure with room for gravity).
     /// (The planar core's own conditions, a 4-cable robot with its home at
-    /// the origin, are checked where it runs one: [`Self::planar_config`].)
+    /// the origin and a constant `K`, are checked where it runs one:
+    /// [`Self::planar_core_fit`].)
     fn check_home(&self) -> Result<()> {
         for (sec, b) in [("true", &self.truth), ("nominal", &self.nominal)] {
             crate::with_robot!(self, check_home_robot(self, b)).map_err(|e| match e {
@@ -770,10 +771,10 @@ impl RobotFile {
         self.pretension.unwrap_or(self.t_min)
     }
 
-    /// A planar robot as the planar core's run configuration (paper mode for
-    /// everything the file does not describe: gains, friction, stepping),
-    /// with cable stiffness `stiffness` (N/m).
-    pub fn planar_config(&self, stiffness: f64) -> Result<SimConfig> {
+    /// Whether the planar core (paper mode, the planar env) runs this robot:
+    /// planar, 4 cables, home at the origin, a constant stiffness `K`; the
+    /// error says which condition fails and what runs the file instead.
+    pub fn planar_core_fit(&self) -> Result<()> {
         // Where such a file does run.
         const ELSEWHERE: &str = "simulate() runs it through the law of any robot; open-loop runs, \
                                  workspaces and the MuJoCo export take it too";
@@ -806,6 +807,14 @@ impl RobotFile {
                 format!("the planar core takes a constant stiffness K, not EA ({ELSEWHERE})"),
             ));
         }
+        Ok(())
+    }
+
+    /// A planar robot as the planar core's run configuration (paper mode for
+    /// everything the file does not describe: gains, friction, stepping),
+    /// with cable stiffness `stiffness` (N/m).
+    pub fn planar_config(&self, stiffness: f64) -> Result<SimConfig> {
+        self.planar_core_fit()?;
         let mut c = SimConfig::paper(stiffness);
         let wrap = |e: CdprError| match e {
             CdprError::InvalidParameter { name, reason } => CdprError::InvalidParameter {

@@ -37,6 +37,9 @@ pub const MAX_CABLES: usize = 16;
 
 /// Relative tolerance on the bounds when a candidate is tested for feasibility.
 const FEAS_TOL: f64 = 1e-9;
+/// How far (N) a held bound's multiplier may have the wrong sign in the
+/// enumeration's KKT test.
+const KKT_TOL: f64 = 1e-9;
 
 /// The distribution found, or the nearest bounded one when none is feasible.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,6 +170,15 @@ impl TensionMethod {
             _ => None,
         }
     }
+
+    /// [`Self::from_name`], or the error that names the choices.
+    pub fn parse(name: &str) -> crate::error::Result<Self> {
+        Self::from_name(name).ok_or_else(|| crate::error::CdprError::UnknownChoice {
+            what: "tension_method".into(),
+            name: name.into(),
+            expected: TENSION_METHOD_NAMES.into(),
+        })
+    }
 }
 
 /// Pott's improved closed-form tension distribution for `W t = f`,
@@ -292,7 +304,8 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     // optimum wherever they give the KKT point, as they do in almost every
     // period of a smooth run.
     if hint.len > 0 {
-        if let Some(t) = try_active_set(w, f, lo, hi, hint, None) {
+        // The multipliers to the enumeration's own KKT tolerance (`kkt` below).
+        if let Some(t) = try_active_set(w, f, lo, hi, hint, None, KKT_TOL) {
             return Ok(solution(w, f, lo, hi, &t));
         }
     }
@@ -344,7 +357,7 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     let mut best: Option<([f64; MAX_REDUNDANCY], f64)> = None;
     // Multipliers of active inequalities must be >= 0, i.e. mu <= 0 here
     // (l = A_S^T mu and l + A_S^T nu = 0).
-    let kkt = |mu: &[f64; MAX_REDUNDANCY], k: usize| mu.iter().take(k).all(|&m| m <= 1e-9);
+    let kkt = |mu: &[f64; MAX_REDUNDANCY], k: usize| mu.iter().take(k).all(|&m| m <= KKT_TOL);
     let mut found: Option<[f64; MAX_REDUNDANCY]> = None;
     if feasible(&[0.0; MAX_REDUNDANCY]) {
         found = Some([0.0; MAX_REDUNDANCY]);
@@ -434,6 +447,7 @@ fn try_active_set<const N: usize, const M: usize>(
     hi: &SVector<f64, M>,
     hint: &ActiveSet,
     tol: Option<f64>,
+    kkt_tol: f64,
 ) -> Option<SVector<f64, M>> {
     if hint.len > M - N || hint.idx[..hint.len].iter().any(|&j| j >= 2 * M) {
         return None;
@@ -462,16 +476,17 @@ fn try_active_set<const N: usize, const M: usize>(
     let lambda = chol.solve(&(f - w * held));
     let t = wf.transpose() * lambda + held;
     let mu = t - w.transpose() * lambda;
-    // Without a tolerance given: one scaled by these tensions, as
-    // [`bound_tolerance`] scales by the particular solution's.
+    // Without a bound tolerance given: one scaled by these tensions, as
+    // [`bound_tolerance`] scales by the particular solution's. The
+    // multipliers' sign is checked to `kkt_tol`.
     let tol = tol.unwrap_or_else(|| bound_tolerance(lo, &t));
     let ok = (0..M).all(|i| {
         if free[i] == 1.0 {
             t[i] >= lo[i] - tol && t[i] <= hi[i] + tol
         } else if ceiling[i] {
-            mu[i] <= tol
+            mu[i] <= kkt_tol
         } else {
-            mu[i] >= -tol
+            mu[i] >= -kkt_tol
         }
     });
     ok.then_some(t)
@@ -515,7 +530,7 @@ pub fn min_norm_dual_warm<const N: usize, const M: usize>(
         }
     };
     let tol = bound_tolerance(lo, &tp);
-    if let Some(t) = try_active_set(w, f, lo, hi, hint, Some(tol)) {
+    if let Some(t) = try_active_set(w, f, lo, hi, hint, Some(tol), tol) {
         return Ok(solution(w, f, lo, hi, &t));
     }
     // The active set (at most M independent normals) and its multipliers.
@@ -908,7 +923,8 @@ mod tests {
                 assert!(
                     (again.tensions - cold.tensions).norm() < 1e-9 * (1.0 + cold.tensions.norm())
                 );
-                if hint.len > 0 && try_active_set(&w, &f, &lo, &hi, &hint, None).is_some() {
+                if hint.len > 0 && try_active_set(&w, &f, &lo, &hi, &hint, None, KKT_TOL).is_some()
+                {
                     kept += 1;
                 }
             }
@@ -943,7 +959,9 @@ mod tests {
             let warm = min_norm_dual_warm(&w, &f, &lo, &hi, &mut hint).unwrap();
             assert_eq!(cold.feasible, warm.feasible);
             assert!((cold.tensions - warm.tensions).norm() < 1e-9 * cold.tensions.norm());
-            if cold.feasible && try_active_set(&w, &f, &lo, &hi, &before, Some(1e-6)).is_some() {
+            if cold.feasible
+                && try_active_set(&w, &f, &lo, &hi, &before, Some(1e-6), 1e-6).is_some()
+            {
                 reused += 1;
             }
         }

@@ -274,3 +274,24 @@ def test_sb3_ppo_runs_on_the_adapter():
     venv = CableRobotSB3VecEnv(2, task="case_b", episode_seconds=0.2)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu")
     model.learn(total_timesteps=32)
+
+
+def test_the_cores_take_one_config_object_and_reset_without_options():
+    """The env configuration crosses into the core as one checked object;
+    its errors name the parameter when it is made, and every core's reset
+    takes its options object or none."""
+    from cdpr_env import _core
+    with pytest.raises(cdpr_env.InvalidParameterError, match="agent_dt"):
+        _core.EnvConfig(agent_dt=0.0105)
+    cfg = _core.EnvConfig(task="case_b", episode_seconds=1.0)
+    a, b = _core.CoreEnv(cfg, 3), _core.CoreEnv(cfg, 3)
+    np.testing.assert_array_equal(a.reset(), b.reset(_core.ResetOptions()))
+    batch = _core.CoreBatch([3, 4], cfg)
+    obs = np.zeros((2, batch.obs_dim), np.float32)
+    batch.reset(obs)
+    np.testing.assert_array_equal(obs[0], a.reset())
+    batch.reset_one(1, obs[1], _core.ResetOptions(stiffness=2e3))
+    with pytest.raises(cdpr_env.InvalidParameterError, match="stiffness"):
+        batch.reset(obs, _core.ResetOptions(stiffness=-1.0))
+    s = _core.CoreSpatialEnv(_core.SpatialEnvConfig("ipanema2", episode_seconds=1.0))
+    assert s.reset().shape == (s.obs_dim,)

@@ -287,7 +287,30 @@ def test_planar_closed_loop_runs_every_law_and_names_its_outputs(six, tmp_path):
         with pytest.raises(cdpr_env.CdprError, match=what):
             simulate_robot(six, "A", duration=0.1, settings=settings)
     with pytest.raises(cdpr_env.UnknownParameterError, match="planar robot.*A, B"):
+        simulate_robot(six, "C")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'S' needs a spatial robot"):
         simulate_robot(six, "S")
+    for settings, what in [({"plant.inertia": 0.0}, r"plant\.inertia.*> 0"),
+                           ({"model.attach": [0.0] * 18}, r"model\.attach.*12 \(2 per cable\)")]:
+        with pytest.raises(cdpr_env.InvalidParameterError, match=what):
+            simulate_robot(six, "A", duration=0.1, settings=settings)
+    # Pott's closed-form distribution on a planar robot: with t_max = 1000 N
+    # every period feasible once the start's jump from the pretensioned rest
+    # (all cables near 10 N) is past, tensions near mid-range rather than at
+    # the floor.
+    cf = simulate_robot(six, "B", duration=2.0, tension_method="closed_form",
+                        settings={"ctrl.t_max": 1000.0})
+    qp = simulate_robot(six, "B", duration=2.0)
+    assert cf.diverged is None and cf.feasible[50:].all() and (~cf.feasible).sum() < 20
+    assert cf.tension.mean() > qp.tension.mean() + 100.0
+    # At the file's 5000 N its mid-range start needs moments the short
+    # attachment arms cannot balance within the limits: it says so, period
+    # by period, and the tensions stay finite and in bounds.
+    wide = simulate_robot(six, "B", duration=2.0, tension_method="closed_form")
+    assert (~wide.feasible).sum() > 100 and np.isfinite(wide.u).all()
+    assert wide.tension.max() < 5000.0
+    assert cdpr_env.robot_description(six)["planar_core"] is False
+    assert cdpr_env.robot_description("kntu_planar")["planar_core"] is True
     with pytest.raises(cdpr_env.InvalidParameterError, match="trajectory.*needs a spatial robot"):
         simulate_robot(six, trajectory={"name": "setpoint", "pose": [0.1, 0, 0, 0, 0, 0]})
     # On the command line: the same run, its CSV and metrics.

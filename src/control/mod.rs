@@ -10,7 +10,7 @@ mod ctc;
 mod internal_force;
 mod pid;
 
-pub use adaptive_robust::{law9_step, law9_update, robust_term, AdaptiveRobust};
+pub use adaptive_robust::{law9_step, law9_update, robust_term, widened_layer, AdaptiveRobust};
 pub use ctc::CompositeCtc;
 pub use internal_force::{internal_force, ModelTerms};
 pub use pid::CompositePid;

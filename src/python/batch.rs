@@ -176,25 +176,27 @@ impl CoreBatch {
         self.b.seed(s).map_err(to_py)
     }
 
+    #[pyo3(signature = (obs, options=None))]
     fn reset(
         &mut self,
         py: Python<'_>,
         mut obs: PyReadwriteArray2<'_, f32>,
-        options: PyRef<'_, PyResetOptions>,
+        options: Option<PyRef<'_, PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = options.planar()?;
+        let opts = PyResetOptions::planar_or_default(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         let b = &mut self.b;
         py.detach(|| b.reset(&opts, o)).map_err(to_py)
     }
 
+    #[pyo3(signature = (index, obs, options=None))]
     fn reset_one(
         &mut self,
         index: usize,
         mut obs: PyReadwriteArray1<'_, f32>,
-        options: PyRef<'_, PyResetOptions>,
+        options: Option<PyRef<'_, PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = options.planar()?;
+        let opts = PyResetOptions::planar_or_default(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         self.b.reset_one(index, &opts, o).map_err(to_py)
     }

@@ -92,6 +92,21 @@ impl PyResetOptions {
 }
 
 impl PyResetOptions {
+    /// `options` as a planar env's reset options (none given: the defaults).
+    pub(super) fn planar_or_default(options: Option<&Self>) -> PyResult<ResetOptions> {
+        options.map_or_else(|| Ok(ResetOptions::default()), Self::planar)
+    }
+
+    /// `options` as a spatial env's (none given: the defaults).
+    pub(super) fn spatial_or_default(
+        options: Option<&Self>,
+    ) -> PyResult<crate::spatial_env::SpatialResetOptions> {
+        options.map_or_else(
+            || Ok(crate::spatial_env::SpatialResetOptions::default()),
+            Self::spatial,
+        )
+    }
+
     /// As a planar env's reset options.
     pub(super) fn planar(&self) -> PyResult<ResetOptions> {
         reset_options(
@@ -199,12 +214,13 @@ impl CoreEnv {
         self.env.seed(seed);
     }
 
+    #[pyo3(signature = (options=None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        options: PyRef<'_, PyResetOptions>,
+        options: Option<PyRef<'_, PyResetOptions>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let opts = options.planar()?;
+        let opts = PyResetOptions::planar_or_default(options.as_deref())?;
         // A failed reset leaves the env as it was.
         let mut next = self.env.clone();
         next.reset(&opts).map_err(to_py)?;

@@ -83,6 +83,7 @@ pub(crate) fn robot_description<'py>(py: Python<'py>, robot: &str) -> PyResult<B
     }
     d.set_item("randomize", r)?;
     d.set_item("certified", f.certificate.is_some())?;
+    d.set_item("planar_core", f.planar_core_fit().is_ok())?;
     Ok(d)
 }
 

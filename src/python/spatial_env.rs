@@ -56,13 +56,7 @@ impl PySpatialEnvConfig {
         let task = SpatialTask::from_name(task).map_err(to_py)?;
         let mut cfg = SpatialEnvConfig::v1(file, mode, task).map_err(to_py)?;
         cfg.controller = SpatialLaw::from_name(controller).map_err(to_py)?;
-        cfg.tension_method = TensionMethod::from_name(tension_method).ok_or_else(|| {
-            to_py(CoreError::UnknownChoice {
-                what: "tension_method".into(),
-                name: tension_method.into(),
-                expected: crate::tension::TENSION_METHOD_NAMES.into(),
-            })
-        })?;
+        cfg.tension_method = TensionMethod::parse(tension_method).map_err(to_py)?;
         for (name, v) in &settings {
             cfg.set_robot(name, v).map_err(to_py)?;
         }
@@ -226,12 +220,13 @@ impl CoreSpatialEnv {
         crate::batch::AgentEnv::seed(&mut self.env, seed);
     }
 
+    #[pyo3(signature = (options=None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        options: PyRef<'_, super::env::PyResetOptions>,
+        options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let opts = options.spatial()?;
+        let opts = super::env::PyResetOptions::spatial_or_default(options.as_deref())?;
         crate::batch::AgentEnv::reset(&mut self.env, &opts).map_err(to_py)?;
         let mut obs = vec![0f32; self.obs_dim()];
         crate::batch::AgentEnv::observe(&mut self.env, &mut obs);
@@ -424,25 +419,27 @@ impl CoreSpatialBatch {
         self.b.seed(s).map_err(to_py)
     }
 
+    #[pyo3(signature = (obs, options=None))]
     fn reset(
         &mut self,
         py: Python<'_>,
         mut obs: PyReadwriteArray2<'_, f32>,
-        options: PyRef<'_, super::env::PyResetOptions>,
+        options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = options.spatial()?;
+        let opts = super::env::PyResetOptions::spatial_or_default(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         let b = &mut self.b;
         py.detach(|| b.reset(&opts, o)).map_err(to_py)
     }
 
+    #[pyo3(signature = (index, obs, options=None))]
     fn reset_one(
         &mut self,
         index: usize,
         mut obs: PyReadwriteArray1<'_, f32>,
-        options: PyRef<'_, super::env::PyResetOptions>,
+        options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = options.spatial()?;
+        let opts = super::env::PyResetOptions::spatial_or_default(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         self.b.reset_one(index, &opts, o).map_err(to_py)
     }
