@@ -161,15 +161,12 @@ class RobotResult:
     diverged: str | None
     wall_s: float
     pose_names: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
+    #: The error axes (the columns of ``rho``), as the core names them.
+    axes: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
 
     @property
     def planar(self) -> bool:
-        return self.pose_names[2] == "phi"
-
-    @property
-    def axes(self) -> tuple[str, ...]:
-        """The error axes (the columns of ``rho``)."""
-        return ("x", "y", "phi") if self.planar else ("x", "y", "z", "rx", "ry", "rz")
+        return len(self.axes) == 3
 
     @property
     def position_error(self) -> np.ndarray:
@@ -316,7 +313,7 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = Non
                              _as_pairs(settings), str(tension_method), trajectory,
                              _trajectory_params(trajectory_params), six)
     wall = time.perf_counter() - t0
-    r["pose_names"] = tuple(r["pose_names"])
+    r["pose_names"], r["axes"] = tuple(r["pose_names"]), tuple(r["axes"])
     return RobotResult(robot=spec, case=case, controller=controller,
                        tension_method=str(tension_method),
                        stiffness=None if stiffness is None else float(stiffness),

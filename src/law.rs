@@ -706,8 +706,9 @@ impl Follow<6> for Spatial {
 #[derive(Debug, Clone, Default)]
 pub struct LawRun {
     pub cables: usize,
-    /// Degrees of freedom: the width of `rho` (one per error axis).
-    pub dof: usize,
+    /// The error axes: the columns of `rho` (planar `x, y, phi`, spatial
+    /// `x, y, z, rx, ry, rz`).
+    pub axes: &'static [&'static str],
     /// The pose's coordinates (the width of `pose` and `pose_ref`): planar
     /// `x, y, phi`, spatial `x, y, z, qw, qx, qy, qz`.
     pub pose_names: &'static [&'static str],
@@ -847,7 +848,7 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     let periods = (spec.duration / control_dt).round() as usize;
     let mut out = LawRun {
         cables: M,
-        dof: N,
+        axes: &P::AXIS_NAMES,
         pose_names: P::POSE_NAMES,
         substeps: n,
         ..Default::default()

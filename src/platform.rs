@@ -46,6 +46,9 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
     const POINT_DIM: usize;
     /// Names of the pose's coordinates, as in CSV columns.
     const POSE_NAMES: &'static [&'static str];
+    /// Names of the error axes (the twist's coordinates), as in `rho_*`
+    /// CSV columns.
+    const AXIS_NAMES: [&'static str; N];
 
     /// A point from its coordinates (at least [`Self::POINT_DIM`]).
     fn point(c: &[f64]) -> Self::Point;
@@ -169,6 +172,7 @@ impl Platform<3> for Planar {
 
     const POINT_DIM: usize = 2;
     const POSE_NAMES: &'static [&'static str] = &["x", "y", "phi"];
+    const AXIS_NAMES: [&'static str; 3] = ["x", "y", "phi"];
 
     fn point(c: &[f64]) -> Vector2<f64> {
         Vector2::new(c[0], c[1])
@@ -335,6 +339,7 @@ impl Platform<6> for Spatial {
 
     const POINT_DIM: usize = 3;
     const POSE_NAMES: &'static [&'static str] = &["x", "y", "z", "qw", "qx", "qy", "qz"];
+    const AXIS_NAMES: [&'static str; 6] = ["x", "y", "z", "rx", "ry", "rz"];
 
     fn point(c: &[f64]) -> Vector3<f64> {
         Vector3::new(c[0], c[1], c[2])

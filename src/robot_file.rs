@@ -644,7 +644,8 @@ impl RobotFile {
                         check(false)?;
                         body.drum_radius = crate::params::scalar(name, v)?;
                     }
-                    "inertia" if planar => {
+                    // `Iz`: paper mode's name for it.
+                    "inertia" | "Iz" if planar => {
                         check(false)?;
                         body.inertia = vec![crate::params::scalar(name, v)?];
                     }

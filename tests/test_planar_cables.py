@@ -279,6 +279,12 @@ def test_planar_closed_loop_runs_every_law_and_names_its_outputs(six, tmp_path):
     moved = simulate_robot(six, "A", duration=0.2, settings={
         "model.anchors": np.asarray(cdpr_env.robot_description(six)["true"]["anchors"]).ravel(),
         "model.inertia": 0.04, "ctrl.Kv": 300.0})
+    # Paper mode's name for the inertia works too.
+    iz = simulate_robot(six, "A", duration=0.2, settings={
+        "model.anchors": np.asarray(cdpr_env.robot_description(six)["true"]["anchors"]).ravel(),
+        "model.Iz": 0.04, "ctrl.Kv": 300.0})
+    np.testing.assert_array_equal(iz.u, moved.u)
+    assert r.axes == ("x", "y", "phi")
     assert not np.array_equal(moved.u, simulate_robot(six, "A", duration=0.2).u)
     for settings, what in [({"plant.anchors": [0.0] * 18}, r"plant\.anchors.*12 \(2 per cable\)"),
                            ({"plant.EA": [1e5, 2e5]}, r"plant\.EA.*1 or 6"),

@@ -196,7 +196,8 @@ pub(crate) fn robot_simulate<'py>(
     d.set_item("q", mat(run.q, m)?)?;
     d.set_item("tension", mat(run.tension, m)?)?;
     d.set_item("u", mat(run.u, m)?)?;
-    d.set_item("rho", mat(run.rho, run.dof)?)?;
+    d.set_item("axes", run.axes.to_vec())?;
+    d.set_item("rho", mat(run.rho, run.axes.len())?)?;
     d.set_item("feasible", PyArray1::from_vec(py, run.feasible))?;
     d.set_item("substeps", run.substeps)?;
     d.set_item("diverged", run.diverged)?;
