@@ -154,7 +154,7 @@ def batched_core(quick: bool) -> list[dict]:
         for n in sizes:
             b = _core.CoreBatch(list(range(n)), _core.EnvConfig(task="case_b"), num_threads=threads)
             obs = np.zeros((n, b.obs_dim), np.float32)
-            b.reset(obs, _core.ResetOptions())
+            b.reset(obs)
             steps = max(3, 4000 // n)
             t = min(b._bench(steps) for _ in range(3)) / steps
             rate = 20 * n / t

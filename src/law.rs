@@ -68,8 +68,6 @@ pub trait Tracking<const N: usize>: Platform<N> {
     /// A reference pose with its rate and acceleration.
     type Reference: Copy + Debug + PartialEq + Send + Sync + Serialize + DeserializeOwned;
 
-    /// The reference holding the home pose at centre of mass `home`.
-    fn hold(home: &Self::Point) -> Self::Reference;
     /// The tracking errors at a measured pose and twist, under slopes `lambda`.
     fn errors(
         pose: &Self::Pose,
@@ -105,14 +103,6 @@ pub trait Tracking<const N: usize>: Platform<N> {
 impl Tracking<3> for Planar {
     /// Pose `[x, y, phi]`, its rate and acceleration.
     type Reference = Reference;
-
-    fn hold(home: &nalgebra::Vector2<f64>) -> Reference {
-        Reference {
-            pos: Planar::pose_at(home),
-            vel: Vector3::zeros(),
-            acc: Vector3::zeros(),
-        }
-    }
 
     #[inline]
     fn errors(
@@ -182,17 +172,6 @@ fn join(a: &Vector3<f64>, b: &Vector3<f64>) -> SVector<f64, 6> {
 
 impl Tracking<6> for Spatial {
     type Reference = SpatialReference;
-
-    fn hold(home: &Vector3<f64>) -> SpatialReference {
-        SpatialReference {
-            pos: *home,
-            vel: Vector3::zeros(),
-            acc: Vector3::zeros(),
-            quat: crate::platform::Quat::from(crate::spatial::IDENTITY),
-            omega: Vector3::zeros(),
-            alpha: Vector3::zeros(),
-        }
-    }
 
     #[inline]
     fn errors(
@@ -667,8 +646,12 @@ impl Follow<3> for Planar {
                     ..r
                 }
             }
-            // Refused before a run starts ([`Follow::refuse`]).
-            _ => Planar::hold(home),
+            // Refused before a run starts ([`Follow::refuse`]): hold home.
+            _ => Reference {
+                pos: Planar::pose_at(home),
+                vel: Vector3::zeros(),
+                acc: Vector3::zeros(),
+            },
         }
     }
 

@@ -311,7 +311,9 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     }
     let (chol, tp) = particular(w, f)?;
     let tol = bound_tolerance(lo, &tp);
-    if hint.len == 0 && (0..M).all(|i| tp[i] >= lo[i] - tol && tp[i] <= hi[i] + tol) {
+    if (0..M).all(|i| tp[i] >= lo[i] - tol && tp[i] <= hi[i] + tol) {
+        // No bound binds: the particular solution itself.
+        *hint = ActiveSet::default();
         return Ok(solution(w, f, lo, hi, &tp));
     }
     // Null-space basis: pivoted Gram-Schmidt on the columns of the projector
@@ -359,10 +361,6 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     // (l = A_S^T mu and l + A_S^T nu = 0).
     let kkt = |mu: &[f64; MAX_REDUNDANCY], k: usize| mu.iter().take(k).all(|&m| m <= KKT_TOL);
     let mut found: Option<[f64; MAX_REDUNDANCY]> = None;
-    if feasible(&[0.0; MAX_REDUNDANCY]) {
-        found = Some([0.0; MAX_REDUNDANCY]);
-        *hint = ActiveSet::default();
-    }
     let mut set = [0usize; MAX_REDUNDANCY];
     'search: for k in 1..=d {
         if found.is_some() {

@@ -183,7 +183,7 @@ impl CoreBatch {
         mut obs: PyReadwriteArray2<'_, f32>,
         options: Option<PyRef<'_, PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = PyResetOptions::planar_or_default(options.as_deref())?;
+        let opts = PyResetOptions::planar(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         let b = &mut self.b;
         py.detach(|| b.reset(&opts, o)).map_err(to_py)
@@ -196,7 +196,7 @@ impl CoreBatch {
         mut obs: PyReadwriteArray1<'_, f32>,
         options: Option<PyRef<'_, PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = PyResetOptions::planar_or_default(options.as_deref())?;
+        let opts = PyResetOptions::planar(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         self.b.reset_one(index, &opts, o).map_err(to_py)
     }

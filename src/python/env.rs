@@ -93,42 +93,87 @@ impl PyResetOptions {
 
 impl PyResetOptions {
     /// `options` as a planar env's reset options (none given: the defaults).
-    pub(super) fn planar_or_default(options: Option<&Self>) -> PyResult<ResetOptions> {
-        options.map_or_else(|| Ok(ResetOptions::default()), Self::planar)
+    pub(super) fn planar(options: Option<&Self>) -> PyResult<ResetOptions> {
+        let Some(o) = options else {
+            return Ok(ResetOptions::default());
+        };
+        reset_options(
+            o.task.as_deref(),
+            o.trajectory.as_deref(),
+            &o.trajectory_params,
+            o.stiffness,
+            o.settings.clone(),
+        )
     }
 
-    /// `options` as a spatial env's (none given: the defaults).
-    pub(super) fn spatial_or_default(
+    /// `options` as a spatial env's, whose trajectory is one of the
+    /// six-coordinate families (none given: the defaults).
+    pub(super) fn spatial(
         options: Option<&Self>,
     ) -> PyResult<crate::spatial_env::SpatialResetOptions> {
-        options.map_or_else(
-            || Ok(crate::spatial_env::SpatialResetOptions::default()),
-            Self::spatial,
-        )
-    }
-
-    /// As a planar env's reset options.
-    pub(super) fn planar(&self) -> PyResult<ResetOptions> {
-        reset_options(
-            self.task.as_deref(),
-            self.trajectory.as_deref(),
-            &self.trajectory_params,
-            self.stiffness,
-            self.settings.clone(),
-        )
-    }
-
-    /// As a spatial env's: the trajectory is one of the six-coordinate
-    /// families.
-    pub(super) fn spatial(&self) -> PyResult<crate::spatial_env::SpatialResetOptions> {
+        let Some(o) = options else {
+            return Ok(crate::spatial_env::SpatialResetOptions::default());
+        };
         super::spatial_env::reset_options(
-            self.task.as_deref(),
-            self.trajectory.as_deref(),
-            &self.trajectory_params,
-            self.stiffness,
-            self.settings.clone(),
+            o.task.as_deref(),
+            o.trajectory.as_deref(),
+            &o.trajectory_params,
+            o.stiffness,
+            o.settings.clone(),
         )
     }
+}
+
+/// What a single env's `step` returns: `(obs, reward, terminated, truncated,
+/// info)`.
+pub(super) type StepTuple<'py> = (
+    Bound<'py, PyArray1<f32>>,
+    f64,
+    bool,
+    bool,
+    Bound<'py, PyDict>,
+);
+
+/// A single env's step result from its step-info `row` under `columns`: the
+/// info dict (interned keys, since it is most of the per-step cost from
+/// Python) holds every column flat, as the vector envs report them, the
+/// termination's reason by name, and the `gain_*` columns also as a `gains`
+/// dict.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn step_tuple<'py>(
+    py: Python<'py>,
+    obs: &[f32],
+    columns: &[&str],
+    row: &[f64],
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+    termination: crate::env::Termination,
+) -> PyResult<StepTuple<'py>> {
+    let info = PyDict::new(py);
+    let gains = PyDict::new(py);
+    for (name, &v) in columns.iter().zip(row) {
+        if *name == "termination" {
+            info.set_item(PyString::intern(py, name), termination as u8)?;
+            continue;
+        }
+        info.set_item(PyString::intern(py, name), v)?;
+        if let Some(g) = name.strip_prefix("gain_") {
+            gains.set_item(PyString::intern(py, g), v)?;
+        }
+    }
+    info.set_item(
+        pyo3::intern!(py, "termination_reason"),
+        PyString::intern(py, termination.name()),
+    )?;
+    info.set_item(pyo3::intern!(py, "gains"), gains)?;
+    Ok((
+        PyArray1::from_slice(py, obs),
+        reward,
+        terminated,
+        truncated,
+        info,
+    ))
 }
 
 fn reset_options(
@@ -220,7 +265,7 @@ impl CoreEnv {
         py: Python<'py>,
         options: Option<PyRef<'_, PyResetOptions>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let opts = PyResetOptions::planar_or_default(options.as_deref())?;
+        let opts = PyResetOptions::planar(options.as_deref())?;
         // A failed reset leaves the env as it was.
         let mut next = self.env.clone();
         next.reset(&opts).map_err(to_py)?;
@@ -232,18 +277,11 @@ impl CoreEnv {
 
     /// Returns `(obs, reward, terminated, truncated, info)`, the info dict built
     /// here (interned keys) since it is most of the per-step cost from Python.
-    #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         action: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f32>>,
-        f64,
-        bool,
-        bool,
-        Bound<'py, PyDict>,
-    )> {
+    ) -> PyResult<StepTuple<'py>> {
         let a = action.as_slice().map_err(|_| not_contiguous("action"))?;
         self.env.check_action(a).map_err(to_py)?;
         let s = self.env.step(a);
@@ -254,32 +292,16 @@ impl CoreEnv {
         // same names the batched env reports.
         let mut row = [0.0; INFO_COLUMNS.len()];
         crate::batch::info_row(&s, &mut row);
-        let info = PyDict::new(py);
-        let gains = PyDict::new(py);
-        // Every column flat (as the vector envs report them), the gains also
-        // as a dict.
-        for (name, v) in INFO_COLUMNS.iter().zip(row) {
-            if *name == "termination" {
-                info.set_item(PyString::intern(py, name), s.termination as u8)?;
-                continue;
-            }
-            info.set_item(PyString::intern(py, name), v)?;
-            if let Some(g) = name.strip_prefix("gain_") {
-                gains.set_item(PyString::intern(py, g), v)?;
-            }
-        }
-        info.set_item(
-            pyo3::intern!(py, "termination_reason"),
-            PyString::intern(py, s.termination.name()),
-        )?;
-        info.set_item(pyo3::intern!(py, "gains"), gains)?;
-        Ok((
-            PyArray1::from_slice(py, &obs[..n]),
+        step_tuple(
+            py,
+            &obs[..n],
+            &INFO_COLUMNS,
+            &row,
             s.reward,
             s.terminated,
             s.truncated,
-            info,
-        ))
+            s.termination,
+        )
     }
 
     /// `[x, y, phi, xd, yd, phid, q1..q4, qd1..qd4]` now.

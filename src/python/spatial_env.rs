@@ -19,7 +19,7 @@ use numpy::{
     PyReadwriteArray2,
 };
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict, PyString};
+use pyo3::types::{PyBytes, PyDict};
 use std::collections::HashMap;
 
 /// A spatial env's configuration, checked once when it is made: what
@@ -226,25 +226,18 @@ impl CoreSpatialEnv {
         py: Python<'py>,
         options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let opts = super::env::PyResetOptions::spatial_or_default(options.as_deref())?;
+        let opts = super::env::PyResetOptions::spatial(options.as_deref())?;
         crate::batch::AgentEnv::reset(&mut self.env, &opts).map_err(to_py)?;
         let mut obs = vec![0f32; self.obs_dim()];
         crate::batch::AgentEnv::observe(&mut self.env, &mut obs);
         Ok(PyArray1::from_vec(py, obs))
     }
 
-    #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         action: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f32>>,
-        f64,
-        bool,
-        bool,
-        Bound<'py, PyDict>,
-    )> {
+    ) -> PyResult<super::env::StepTuple<'py>> {
         let a = action.as_slice().map_err(|_| not_contiguous("action"))?;
         crate::batch::AgentEnv::check_action(&self.env, a).map_err(to_py)?;
         let s = self.env.step(a);
@@ -253,30 +246,16 @@ impl CoreSpatialEnv {
         crate::batch::AgentEnv::observe(&mut self.env, &mut obs[..n]);
         let mut row = [0.0; SPATIAL_INFO_COLUMNS.len()];
         crate::spatial_env::spatial_info_row(&s, &mut row);
-        let info = PyDict::new(py);
-        let gains = PyDict::new(py);
-        for (name, v) in SPATIAL_INFO_COLUMNS.iter().zip(row) {
-            if *name == "termination" {
-                info.set_item(PyString::intern(py, name), s.termination as u8)?;
-                continue;
-            }
-            info.set_item(PyString::intern(py, name), v)?;
-            if let Some(g) = name.strip_prefix("gain_") {
-                gains.set_item(PyString::intern(py, g), v)?;
-            }
-        }
-        info.set_item(
-            pyo3::intern!(py, "termination_reason"),
-            PyString::intern(py, s.termination.name()),
-        )?;
-        info.set_item(pyo3::intern!(py, "gains"), gains)?;
-        Ok((
-            PyArray1::from_slice(py, &obs[..n]),
+        super::env::step_tuple(
+            py,
+            &obs[..n],
+            &SPATIAL_INFO_COLUMNS,
+            &row,
             s.reward,
             s.terminated,
             s.truncated,
-            info,
-        ))
+            s.termination,
+        )
     }
 
     /// `[p (3), quat (4), v (3), omega_body (3), q (m), qd (m)]` now.
@@ -426,7 +405,7 @@ impl CoreSpatialBatch {
         mut obs: PyReadwriteArray2<'_, f32>,
         options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = super::env::PyResetOptions::spatial_or_default(options.as_deref())?;
+        let opts = super::env::PyResetOptions::spatial(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         let b = &mut self.b;
         py.detach(|| b.reset(&opts, o)).map_err(to_py)
@@ -439,7 +418,7 @@ impl CoreSpatialBatch {
         mut obs: PyReadwriteArray1<'_, f32>,
         options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = super::env::PyResetOptions::spatial_or_default(options.as_deref())?;
+        let opts = super::env::PyResetOptions::spatial(options.as_deref())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         self.b.reset_one(index, &opts, o).map_err(to_py)
     }
