@@ -126,7 +126,7 @@ impl OwnedBuffers {
 }
 
 /// What a batch needs of one environment (planar [`CableEnv`] or spatial
-/// [`crate::spatial_env::AnySpatialEnv`]).
+/// [`crate::robot_env::AnyRobotEnv`]).
 pub trait AgentEnv: Clone + Send {
     /// Per-reset options.
     type Options: Default + Sync;

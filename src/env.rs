@@ -609,7 +609,7 @@ pub const ENV_SETTING_NAMES: [&str; 19] = [
 /// rotational differences between the model's and such a plant's Jacobian
 /// rows over the random references' reach (`|x|, |y| <= 0.5` m, `|phi| <=
 /// 0.15` rad), at the box's corners, over the drum radius. The planar version
-/// of [`crate::spatial_env::fast_term_floor_rate`] (docs/spatial_env.md).
+/// of [`crate::robot_env::fast_term_floor_rate`] (docs/spatial_env.md).
 pub fn planar_floor_rate(base: &SimConfig, boxes: [(f64, f64); 2]) -> Result<[f64; 2]> {
     let (mut bv, mut bw) = (0.0f64, 0.0f64);
     for xa in [boxes[0].0, boxes[0].1] {

@@ -615,10 +615,20 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
 /// six-coordinate families.
 ///
 /// [`lift`]: crate::spatial_control::lift
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum Path {
     Lifted(crate::trajectory::Trajectory),
     Six(crate::spatial_trajectory::SpatialTrajectory),
+}
+
+impl Path {
+    /// The reference's own checks (finite, in range).
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            Path::Lifted(t) => t.validate(),
+            Path::Six(t) => t.validate(),
+        }
+    }
 }
 
 /// The reference a platform follows at time `t` along a [`Path`] (`None`:

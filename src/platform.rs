@@ -34,7 +34,8 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
         + Sync
         + Serialize
         + DeserializeOwned
-        + std::ops::Index<usize, Output = f64>;
+        + std::ops::Index<usize, Output = f64>
+        + std::ops::IndexMut<usize>;
     /// A pose (and, in a state derivative, the pose's rate).
     type Pose: Copy + Debug + PartialEq + Send + Sync + Serialize + DeserializeOwned;
     /// Platform inertia about the centre of mass, platform frame (kg m^2).

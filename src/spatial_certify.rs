@@ -21,10 +21,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{CdprError, Result};
 use crate::platform::Platform;
+use crate::robot_env::CONTROL_DT;
 use crate::robot_file::RobotFile;
 use crate::spatial::{self, Quat, Spatial, SpatialPlant, SpatialRobot, SpatialState};
 use crate::spatial_control::{SpatialComposite, SpatialGains, SpatialLaw};
-use crate::spatial_env::CONTROL_DT;
 use crate::spatial_trajectory::SpatialTrajectory;
 
 /// The closed loop holding home with the gains given and `rho` frozen.

@@ -54,24 +54,43 @@ fn batched_steps_do_not_allocate() {
     assert_eq!(allocations_per_step(16, 1, Autoreset::SameStep), 0);
     assert_eq!(allocations_per_step(16, 2, Autoreset::NextStep), 0);
     // In the same test: the counter is global and tests run in parallel.
-    assert_eq!(spatial_allocations_per_step(3, 1, Autoreset::NextStep), 0);
-    assert_eq!(spatial_allocations_per_step(16, 2, Autoreset::NextStep), 0);
-    assert_eq!(spatial_allocations_per_step(16, 1, Autoreset::SameStep), 0);
+    let spatial = _core::robot_file::RobotFile::shipped("ipanema2").unwrap();
+    assert_eq!(
+        robot_allocations_per_step(&spatial, 3, 1, Autoreset::NextStep),
+        0
+    );
+    assert_eq!(
+        robot_allocations_per_step(&spatial, 16, 2, Autoreset::NextStep),
+        0
+    );
+    assert_eq!(
+        robot_allocations_per_step(&spatial, 16, 1, Autoreset::SameStep),
+        0
+    );
+    let text = include_str!("robots/planar_six.toml");
+    let planar = _core::robot_file::RobotFile::parse(text, "planar_six.toml").unwrap();
+    assert_eq!(
+        robot_allocations_per_step(&planar, 16, 2, Autoreset::NextStep),
+        0
+    );
 }
 
-fn spatial_allocations_per_step(n: usize, threads: usize, mode: Autoreset) -> usize {
-    use _core::robot_file::RobotFile;
-    use _core::spatial_env::{AnySpatialEnv, SpatialEnvConfig, SpatialResetOptions, SpatialTask};
-    let file = RobotFile::shipped("ipanema2").unwrap();
-    let mut cfg = SpatialEnvConfig::v1(file, ActionMode::Gains, SpatialTask::Random).unwrap();
+fn robot_allocations_per_step(
+    file: &_core::robot_file::RobotFile,
+    n: usize,
+    threads: usize,
+    mode: Autoreset,
+) -> usize {
+    use _core::robot_env::{AnyRobotEnv, RobotEnvConfig, RobotResetOptions, RobotTask};
+    let mut cfg = RobotEnvConfig::v1(file.clone(), ActionMode::Gains, RobotTask::Random).unwrap();
     cfg.max_steps = 5; // several autoresets inside the measured steps
     let envs = (0..n as u64)
-        .map(|s| AnySpatialEnv::new(cfg.clone(), s).unwrap())
+        .map(|s| AnyRobotEnv::new(cfg.clone(), s).unwrap())
         .collect();
     let mut b = BatchEnv::from_envs(envs, mode, threads).unwrap();
     let (d, a) = b.dims();
-    let mut out = OwnedBuffers::with_info(n, d, _core::spatial_env::SPATIAL_INFO_COLUMNS.len());
-    b.reset(&SpatialResetOptions::default(), &mut out.obs)
+    let mut out = OwnedBuffers::with_info(n, d, _core::robot_env::ROBOT_INFO_COLUMNS.len());
+    b.reset(&RobotResetOptions::default(), &mut out.obs)
         .unwrap();
     let act = vec![0.25; n * a];
     for _ in 0..3 {

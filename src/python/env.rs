@@ -106,15 +106,18 @@ impl PyResetOptions {
         )
     }
 
-    /// `options` as a spatial env's, whose trajectory is one of the
-    /// six-coordinate families (none given: the defaults).
-    pub(super) fn spatial(
+    /// `options` as the reset options of an env on a robot file of `kind`,
+    /// whose trajectory is one of its platform's families (none given: the
+    /// defaults).
+    pub(super) fn robot(
         options: Option<&Self>,
-    ) -> PyResult<crate::spatial_env::SpatialResetOptions> {
+        kind: crate::robot_file::Kind,
+    ) -> PyResult<crate::robot_env::RobotResetOptions> {
         let Some(o) = options else {
-            return Ok(crate::spatial_env::SpatialResetOptions::default());
+            return Ok(crate::robot_env::RobotResetOptions::default());
         };
         super::spatial_env::reset_options(
+            kind,
             o.task.as_deref(),
             o.trajectory.as_deref(),
             &o.trajectory_params,

@@ -1,4 +1,5 @@
-//! Bindings of the spatial RL env (`cdpr_env.spatial_env`): one env and a batch.
+//! Bindings of the env on robot files (`cdpr_env.spatial_env`: spatial robots
+//! and planar files the planar core does not take): one env and a batch.
 
 use super::{
     batch_bench, batch_step, not_contiguous, to_py, whole, CdprError, InvalidParameterError,
@@ -6,11 +7,12 @@ use super::{
 use crate::batch::{Autoreset, BatchEnv};
 use crate::env::ActionMode;
 use crate::error::CdprError as CoreError;
-use crate::spatial_control::SpatialLaw;
-use crate::spatial_env::{
-    AnySpatialEnv, SpatialEnvConfig, SpatialResetOptions, SpatialTask, CONTROL_DT,
-    SPATIAL_INFO_COLUMNS, SPATIAL_PLANT_NAMES,
+use crate::law::{Law, Path};
+use crate::robot_env::{
+    AnyRobotEnv, RobotEnvConfig, RobotResetOptions, RobotTask, CONTROL_DT, PLANAR_PLANT_NAMES,
+    ROBOT_INFO_COLUMNS, SPATIAL_PLANT_NAMES,
 };
+use crate::robot_file::Kind;
 use crate::spatial_trajectory::SpatialTrajectory;
 use crate::tension::TensionMethod;
 use numpy::ndarray::Array2;
@@ -22,11 +24,12 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 use std::collections::HashMap;
 
-/// A spatial env's configuration, checked once when it is made: what
-/// `CoreSpatialEnv` and `CoreSpatialBatch` are built from.
+/// The configuration of an env on a robot file (spatial, or planar beyond
+/// the planar core), checked once when it is made: what `CoreSpatialEnv`
+/// and `CoreSpatialBatch` are built from.
 #[pyclass(name = "SpatialEnvConfig", module = "cdpr_env._core", frozen)]
 pub(crate) struct PySpatialEnvConfig {
-    cfg: SpatialEnvConfig,
+    cfg: RobotEnvConfig,
 }
 
 #[pymethods]
@@ -53,9 +56,9 @@ impl PySpatialEnvConfig {
     ) -> PyResult<Self> {
         let file = super::robot::load(robot)?;
         let mode = ActionMode::from_name(action_mode).map_err(to_py)?;
-        let task = SpatialTask::from_name(task).map_err(to_py)?;
-        let mut cfg = SpatialEnvConfig::v1(file, mode, task).map_err(to_py)?;
-        cfg.controller = SpatialLaw::from_name(controller).map_err(to_py)?;
+        let task = RobotTask::from_name(task).map_err(to_py)?;
+        let mut cfg = RobotEnvConfig::v1(file, mode, task).map_err(to_py)?;
+        cfg.controller = Law::from_name(controller).map_err(to_py)?;
         cfg.tension_method = TensionMethod::parse(tension_method).map_err(to_py)?;
         for (name, v) in &settings {
             cfg.set_robot(name, v).map_err(to_py)?;
@@ -150,29 +153,34 @@ pub(crate) fn spatial_trajectory(
     Ok(t)
 }
 
+/// Reset options for a robot of `kind`, whose trajectory is one of its
+/// platform's families (planar: about the file's home).
 pub(super) fn reset_options(
+    kind: Kind,
     task: Option<&str>,
     traj: Option<&str>,
     params: &HashMap<String, Vec<f64>>,
     stiffness: Option<f64>,
     settings: Vec<(String, Vec<f64>)>,
-) -> PyResult<SpatialResetOptions> {
-    Ok(SpatialResetOptions {
-        task: task
-            .map(SpatialTask::from_name)
-            .transpose()
-            .map_err(to_py)?,
-        trajectory: traj.map(|t| spatial_trajectory(t, params)).transpose()?,
+) -> PyResult<RobotResetOptions> {
+    let trajectory = match (traj, kind) {
+        (None, _) => None,
+        (Some(t), Kind::Spatial) => Some(Path::Six(spatial_trajectory(t, params)?)),
+        (Some(t), Kind::Planar) => Some(Path::Lifted(super::sim::build_trajectory(t, params)?)),
+    };
+    Ok(RobotResetOptions {
+        task: task.map(RobotTask::from_name).transpose().map_err(to_py)?,
+        trajectory,
         stiffness,
         settings,
     })
 }
 
-/// One spatial RL environment; see `cdpr_env.spatial_env`.
+/// One RL environment on a robot file; see `cdpr_env.spatial_env`.
 #[pyclass(module = "cdpr_env._core")]
 #[derive(Clone)]
 pub(crate) struct CoreSpatialEnv {
-    env: AnySpatialEnv,
+    env: AnyRobotEnv,
 }
 
 #[pymethods]
@@ -181,7 +189,7 @@ impl CoreSpatialEnv {
     #[pyo3(signature = (config, seed=0))]
     fn new(config: PyRef<'_, PySpatialEnvConfig>, seed: u64) -> PyResult<Self> {
         Ok(CoreSpatialEnv {
-            env: AnySpatialEnv::new(config.cfg.clone(), seed).map_err(to_py)?,
+            env: AnyRobotEnv::new(config.cfg.clone(), seed).map_err(to_py)?,
         })
     }
 
@@ -226,7 +234,8 @@ impl CoreSpatialEnv {
         py: Python<'py>,
         options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let opts = super::env::PyResetOptions::spatial(options.as_deref())?;
+        let kind = self.env.cfg().file.kind;
+        let opts = super::env::PyResetOptions::robot(options.as_deref(), kind)?;
         crate::batch::AgentEnv::reset(&mut self.env, &opts).map_err(to_py)?;
         let mut obs = vec![0f32; self.obs_dim()];
         crate::batch::AgentEnv::observe(&mut self.env, &mut obs);
@@ -244,12 +253,12 @@ impl CoreSpatialEnv {
         let mut obs = [0f32; 128];
         let n = self.obs_dim();
         crate::batch::AgentEnv::observe(&mut self.env, &mut obs[..n]);
-        let mut row = [0.0; SPATIAL_INFO_COLUMNS.len()];
-        crate::spatial_env::spatial_info_row(&s, &mut row);
+        let mut row = [0.0; ROBOT_INFO_COLUMNS.len()];
+        crate::robot_env::robot_info_row(&s, &mut row);
         super::env::step_tuple(
             py,
             &obs[..n],
-            &SPATIAL_INFO_COLUMNS,
+            &ROBOT_INFO_COLUMNS,
             &row,
             s.reward,
             s.terminated,
@@ -258,7 +267,8 @@ impl CoreSpatialEnv {
         )
     }
 
-    /// `[p (3), quat (4), v (3), omega_body (3), q (m), qd (m)]` now.
+    /// `[pose, twist, q (m), qd (m)]` now: spatial `[p (3), quat (4), v (3),
+    /// omega_body (3), ...]`, planar `[x, y, phi, xd, yd, phid, ...]`.
     fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_vec(py, self.env.state_vec())
     }
@@ -272,13 +282,34 @@ impl CoreSpatialEnv {
     }
 
     fn episode_plant(&self) -> Vec<(&'static str, f64)> {
-        SPATIAL_PLANT_NAMES
-            .into_iter()
+        self.env
+            .plant_names()
+            .iter()
+            .copied()
             .zip(self.env.episode_plant())
             .collect()
     }
 
-    /// Anchors (m, 3), attachment points in the world (m, 3), tensions (m,).
+    /// Names of `episode_plant`'s entries.
+    #[getter]
+    fn plant_names(&self) -> Vec<&'static str> {
+        self.env.plant_names().to_vec()
+    }
+
+    /// The error axes (planar `x, y, phi`; spatial `x, y, z, rx, ry, rz`).
+    #[getter]
+    fn axes(&self) -> Vec<&'static str> {
+        self.env.axis_names().to_vec()
+    }
+
+    /// `True` on a planar robot.
+    #[getter]
+    fn planar(&self) -> bool {
+        self.env.cfg().file.kind == Kind::Planar
+    }
+
+    /// Anchors (m, 3), attachment points in the world (m, 3), tensions (m,);
+    /// planar robots have `z = 0`.
     #[allow(clippy::type_complexity)]
     fn frame<'py>(
         &self,
@@ -301,7 +332,7 @@ impl CoreSpatialEnv {
         )
     }
 
-    /// Reference positions (world) at `times`, `(n, 3)`.
+    /// Reference positions (world; planar `z = 0`) at `times`, `(n, 3)`.
     fn reference<'py>(
         &self,
         py: Python<'py>,
@@ -338,17 +369,23 @@ impl CoreSpatialEnv {
 
 #[pyfunction]
 fn _spatial_env_from_bytes(data: &[u8]) -> PyResult<CoreSpatialEnv> {
-    let mut env: AnySpatialEnv = bincode::deserialize(data)
+    let mut env: AnyRobotEnv = bincode::deserialize(data)
         .map_err(|e| CdprError::new_err(format!("cannot unpickle the env: {e}")))?;
     env.check_restored().map_err(to_py)?;
     Ok(CoreSpatialEnv { env })
 }
 
-/// N spatial environments stepped by one call on a thread pool.
+/// N environments on one robot file stepped by one call on a thread pool.
 #[pyclass(module = "cdpr_env._core")]
 pub(crate) struct CoreSpatialBatch {
-    b: BatchEnv<AnySpatialEnv>,
+    b: BatchEnv<AnyRobotEnv>,
     actions: Vec<f64>,
+}
+
+impl CoreSpatialBatch {
+    fn kind(&self) -> Kind {
+        self.b.envs[0].cfg().file.kind
+    }
 }
 
 #[pymethods]
@@ -364,7 +401,7 @@ impl CoreSpatialBatch {
         let cfg = &config.cfg;
         let envs = seeds
             .iter()
-            .map(|&s| AnySpatialEnv::new(cfg.clone(), s))
+            .map(|&s| AnyRobotEnv::new(cfg.clone(), s))
             .collect::<crate::error::Result<Vec<_>>>()
             .map_err(to_py)?;
         let mode = if same_step {
@@ -405,7 +442,7 @@ impl CoreSpatialBatch {
         mut obs: PyReadwriteArray2<'_, f32>,
         options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = super::env::PyResetOptions::spatial(options.as_deref())?;
+        let opts = super::env::PyResetOptions::robot(options.as_deref(), self.kind())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         let b = &mut self.b;
         py.detach(|| b.reset(&opts, o)).map_err(to_py)
@@ -418,7 +455,7 @@ impl CoreSpatialBatch {
         mut obs: PyReadwriteArray1<'_, f32>,
         options: Option<PyRef<'_, super::env::PyResetOptions>>,
     ) -> PyResult<()> {
-        let opts = super::env::PyResetOptions::spatial(options.as_deref())?;
+        let opts = super::env::PyResetOptions::robot(options.as_deref(), self.kind())?;
         let o = obs.as_slice_mut().map_err(|_| not_contiguous("obs"))?;
         self.b.reset_one(index, &opts, o).map_err(to_py)
     }
@@ -451,10 +488,17 @@ impl CoreSpatialBatch {
         batch_bench(py, &mut self.b, steps)
     }
 
-    /// Every sub-env's episode plant, `(n, 7)` in the order of `SPATIAL_PLANT_NAMES`.
+    /// Names of `episode_plants`' columns.
+    #[getter]
+    fn plant_names(&self) -> Vec<&'static str> {
+        self.b.envs[0].plant_names().to_vec()
+    }
+
+    /// Every sub-env's episode plant, `(n, w)` in the order of `plant_names`
+    /// (spatial: `SPATIAL_PLANT_NAMES`, 7; planar: `PLANAR_PLANT_NAMES`, 5).
     fn episode_plants(&self, mut out: PyReadwriteArray2<'_, f64>) -> PyResult<()> {
         let o = out.as_slice_mut().map_err(|_| not_contiguous("out"))?;
-        let w = SPATIAL_PLANT_NAMES.len();
+        let w = self.b.envs[0].plant_names().len();
         if o.len() != self.b.len() * w {
             return Err(InvalidParameterError::new_err(format!(
                 "invalid value for parameter 'out': expected {} x {w} entries",
@@ -592,8 +636,9 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<CoreSpatialEnv>()?;
     m.add_class::<CoreSpatialBatch>()?;
     m.add_function(wrap_pyfunction!(_spatial_env_from_bytes, m)?)?;
-    m.add("SPATIAL_INFO_COLUMNS", SPATIAL_INFO_COLUMNS.to_vec())?;
+    m.add("SPATIAL_INFO_COLUMNS", ROBOT_INFO_COLUMNS.to_vec())?;
     m.add("SPATIAL_PLANT_NAMES", SPATIAL_PLANT_NAMES.to_vec())?;
+    m.add("PLANAR_PLANT_NAMES", PLANAR_PLANT_NAMES.to_vec())?;
     m.add(
         "RANDOMIZE_NAMES",
         crate::robot_file::RANDOMIZE_NAMES.to_vec(),

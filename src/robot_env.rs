@@ -1,11 +1,17 @@
-//! `CableRobot-v1` on a spatial robot: the same task as [`crate::env`] (one
+//! `CableRobot-v1` on a robot file: the same task as [`crate::env`] (one
 //! agent step runs several 1 kHz periods of the composite law, whose gains
 //! the agent schedules or to whose generalised force it adds a bounded
-//! residual), with the pose, rates and cables of a 6-DOF, `M`-cable robot
-//! from a robot file. The stability-backed law, its fast term and its
-//! tension distribution stay in the loop whatever the action.
+//! residual), with the pose, rates and cables of any robot file's platform:
+//! a spatial 6-DOF robot, or a planar 3-DOF one that the planar core of
+//! [`crate::env`] does not take (more than 4 cables, a home off the origin,
+//! EA cables). The stability-backed law ([`crate::law`]), its fast term and
+//! its tension distribution stay in the loop whatever the action.
+//!
+//! The env is written once over the platform ([`EnvPlatform`]): what differs
+//! between a planar and a spatial platform is the pose error, the random
+//! references and the plant's randomised inertia, each a method there.
 
-use nalgebra::{SVector, Vector3, Vector6};
+use nalgebra::{SVector, Vector2, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -15,34 +21,64 @@ use crate::env::{
     OBS_NOISE_LIMIT,
 };
 use crate::error::{CdprError, Result};
-use crate::platform::Platform;
+use crate::geometry::Pose as PlanarPose;
+use crate::law::{Composite, Follow, Law, LawGains, Path};
+use crate::plant::{Plant, Robot, State};
+use crate::platform::{Planar, Platform, Spatial};
 use crate::rng::Rng;
 use crate::robot_file::{Kind, Randomize, RobotFile};
-use crate::spatial::{self, Quat, Spatial, SpatialPlant, SpatialPose, SpatialState};
-use crate::spatial_control::{SpatialComposite, SpatialGains, SpatialLaw, SpatialReference};
+use crate::spatial::{self, Quat, SpatialPose};
+use crate::spatial_control::SpatialReference;
 use crate::spatial_trajectory::SpatialTrajectory;
 use crate::tension::{self, TensionMethod};
+use crate::trajectory::{Reference as PlanarReference, Trajectory};
 
 /// Which references an episode tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum SpatialTask {
-    /// Case S (docs/spatial_mode.md).
+pub enum RobotTask {
+    /// Case S (docs/spatial_mode.md), spatial robots.
     CaseS,
-    /// Circles, Lissajous curves and minimum-jerk moves (in position and
-    /// orientation) drawn inside the wrench-feasible workspace.
+    /// Random references drawn inside the wrench-feasible workspace:
+    /// circles, Lissajous curves and minimum-jerk moves (in position and
+    /// orientation).
     Random,
+    /// The paper's Case A about the file's home, planar robots.
+    CaseA,
+    /// The paper's Case B about the file's home, planar robots.
+    CaseB,
 }
 
-impl SpatialTask {
+impl RobotTask {
     pub fn from_name(name: &str) -> Result<Self> {
         match name {
-            "case_s" => Ok(SpatialTask::CaseS),
-            "random" => Ok(SpatialTask::Random),
+            "case_s" => Ok(RobotTask::CaseS),
+            "random" => Ok(RobotTask::Random),
+            "case_a" => Ok(RobotTask::CaseA),
+            "case_b" => Ok(RobotTask::CaseB),
             _ => Err(CdprError::UnknownChoice {
                 what: "task".into(),
                 name: name.into(),
-                expected: "case_s, random (spatial robots)".into(),
+                expected: "random, case_s (spatial robots), case_a, case_b (planar robots)".into(),
             }),
+        }
+    }
+
+    /// The task's reference on a robot of `kind` (`None`: random ones);
+    /// an error names `what` where the task is the other platform's.
+    fn path(self, kind: Kind, what: &str) -> Result<Option<Path>> {
+        match (self, kind) {
+            (RobotTask::Random, _) => Ok(None),
+            (RobotTask::CaseS, Kind::Spatial) => Ok(Some(Path::Six(SpatialTrajectory::CaseS))),
+            (RobotTask::CaseA, Kind::Planar) => Ok(Some(Path::Lifted(Trajectory::CaseA))),
+            (RobotTask::CaseB, Kind::Planar) => Ok(Some(Path::Lifted(Trajectory::CaseB))),
+            (RobotTask::CaseS, Kind::Planar) => Err(CdprError::invalid(
+                what,
+                "case_s is a spatial reference; a planar robot takes case_a, case_b or random",
+            )),
+            (_, Kind::Spatial) => Err(CdprError::invalid(
+                what,
+                "case_a and case_b are planar references; a spatial robot takes case_s or random",
+            )),
         }
     }
 }
@@ -54,46 +90,178 @@ const TENSION_SCALE: f64 = 300.0;
 const STRETCH_SCALE: f64 = 0.1;
 /// A reference is kept only if the tensions that hold its pose against
 /// gravity plus its inertial force fit in `[t_min, REF_TENSION_SHARE t_max]`
-/// and its centre of mass stays `REF_BOX_MARGIN` inside the anchors' box.
+/// and its centre of mass stays [`EnvPlatform::REF_BOX_MARGIN`] inside the
+/// anchors' box.
 const REF_TENSION_SHARE: f64 = 0.5;
-const REF_BOX_MARGIN: f64 = 0.5;
 /// Control periods between looks at a step's stop flag.
 const STOP_CHECK_PERIODS: usize = 1024;
 
-/// Reach of the random references about home: position offsets (m) and ZYX
-/// angles (yaw, pitch, roll, rad); the circles reach 1 m (twice their
-/// largest radius), the others less.
+/// Reach of the spatial random references about home: position offsets (m)
+/// and ZYX angles (yaw, pitch, roll, rad); the circles reach 1 m (twice
+/// their largest radius), the others less.
 pub const REF_REACH: [f64; 3] = [1.0, 1.0, 0.4];
 pub const REF_TILT: [f64; 3] = [0.15, 0.08, 0.08];
+/// Reach of the planar random references about home (the planar env's
+/// families, drawn for the paper's robot): `x, y` offsets (m) and `phi` (rad).
+pub const PLANAR_REF_REACH: [f64; 2] = [0.5, 0.5];
+pub const PLANAR_REF_TILT: f64 = 0.15;
 
-/// Rates `[c_v, c_w]` (1/s, m/s) of the speed-dependent internal-force floor
-/// ([`crate::spatial_control::speed_floor`]) that covers the fast term's error
-/// on a plant whose anchors are the nominal ones with `x, y` scaled by a
-/// factor in `frames`.
-///
-/// The fast term estimates the stretch rate with the controller's Jacobian,
-/// `J_nom V - r qd`; on the plant it is `J V - r qd`, so the term adds
-/// `Kv (J - J_nom)_i V / r` (N) of either sign to cable `i`'s commanded
-/// tension, however well the cables are damped. That is at most
-/// `Kv (b_v |v| + b_w |w|) / r`, with `b_v`, `b_w` the largest translational
-/// and rotational row differences over the references' reach (a grid of
-/// poses) at both ends of `frames`: `c_v = b_v / r`, `c_w = b_w / r`. Raising
-/// the floor by that keeps every commanded tension, fast term included, at
-/// `t_min` or above; without it a frame 10 % off slackens cables during fast
-/// moves under the default gains (docs/spatial_env.md).
-pub fn fast_term_floor_rate<const M: usize>(
-    nominal: &spatial::SpatialRobot<M>,
-    frames: (f64, f64),
-) -> [f64; 2] {
-    let (mut bv, mut bw) = (0.0f64, 0.0f64);
-    let axis =
-        |n: usize, half: f64| (0..n).map(move |i| half * (2.0 * i as f64 / (n - 1) as f64 - 1.0));
-    for s in [frames.0, frames.1] {
-        let mut truth = *nominal;
-        for a in truth.anchors.iter_mut() {
-            a.x *= s;
-            a.y *= s;
+/// The law's gains of an env, for the robot file's platform.
+// Made once per env, never in a loop: the planar variant's unused bytes cost nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum EnvGains {
+    Planar(LawGains<3>),
+    Spatial(LawGains<6>),
+}
+
+impl EnvGains {
+    /// The default gains of `kind`'s reference robot (planar: the paper's
+    /// Table 1; spatial: the IPAnema 2's).
+    fn defaults(kind: Kind) -> Self {
+        match kind {
+            Kind::Planar => EnvGains::Planar(Planar::default_gains()),
+            Kind::Spatial => EnvGains::Spatial(Spatial::default_gains()),
         }
+    }
+
+    pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        match self {
+            EnvGains::Planar(g) => g.set(name, v),
+            EnvGains::Spatial(g) => g.set(name, v),
+        }
+    }
+}
+
+/// What the env needs of a platform beyond the law's [`Follow`]: its pose
+/// errors, random references and randomised plant.
+pub trait EnvPlatform<const N: usize>: Follow<N> {
+    /// Leading twist coordinates that are translational (the rest rotate).
+    const TRANSLATION: usize;
+    /// Names of [`RobotEnv::episode_plant`]'s entries.
+    const PLANT_NAMES: &'static [&'static str];
+    /// How far inside the anchors' box a random reference's centre of mass
+    /// stays (m).
+    const REF_BOX_MARGIN: f64;
+    /// The residual at action +-1 per generalised axis, by default.
+    const RESIDUAL_SCALE: [f64; N];
+
+    /// The env's gains, where they are this platform's.
+    fn gains(g: &EnvGains) -> Option<LawGains<N>>;
+    /// A random reference of `family` (0 circle, 1 Lissajous, 2 minimum
+    /// jerk) from 14 uniform draws in `[0, 1)`, starting at home.
+    fn draw_path(family: usize, d: &[f64; 14]) -> Path;
+    /// Holding home.
+    fn hold() -> Path;
+    /// Calls `visit` at a grid of poses over the random references' reach
+    /// about `home` (where [`fast_term_floor_rate`] looks).
+    fn reach_grid(home: &Self::Point, visit: impl FnMut(&Self::Pose));
+    /// The inertia scaled by `s`.
+    fn scale_inertia(i: &Self::Inertia, s: f64) -> Self::Inertia;
+    /// The robot file's values of an inertia (as [`Platform::inertia`] reads them).
+    fn inertia_values(i: &Self::Inertia) -> Vec<f64>;
+    /// The inertia's entries in [`Self::PLANT_NAMES`] (the diagonal).
+    fn inertia_entries(i: &Self::Inertia, out: &mut Vec<f64>);
+    /// A reset pose: home moved by `noise[0..3] s` in position and
+    /// `noise[3..6] s` (a rotation vector) in orientation, as far as the
+    /// platform has those coordinates (planar: `x, y` and the rotation about `z`).
+    fn perturbed_home(home: &Self::Point, noise: &[f64; 6], s: f64) -> Self::Pose;
+    /// A constant world wrench of force `d` (N) in a direction from the
+    /// draws `z` (in `[-1, 1]`) and azimuth `az` (rad), with moments `mo`
+    /// (N m; planar: about `z` only).
+    fn disturbance(d: f64, z: f64, az: f64, mo: &[f64; 3]) -> SVector<f64, N>;
+    /// The reference's pose.
+    fn ref_pose(r: &Self::Reference) -> Self::Pose;
+    /// `f` plus the reference's translational inertial force `m a_d`.
+    fn add_inertial(f: &mut SVector<f64, N>, m: f64, r: &Self::Reference);
+    /// The reference's linear and angular speed.
+    fn ref_speeds(r: &Self::Reference) -> (f64, f64);
+    /// The position error `p - p_d` as `(x, y, z)` (planar: `z = 0`), its
+    /// norm and the orientation error angle (rad).
+    fn tracking_error(pose: &Self::Pose, r: &Self::Reference) -> ([f64; 3], f64, f64);
+    /// The observed pose error (position, then orientation) and its rate
+    /// (world), with Gaussian noise of `sd` (m, rad; ten times that on the
+    /// rates) from `rng` where `sd > 0`.
+    fn observed_errors(
+        pose: &Self::Pose,
+        twist: &SVector<f64, N>,
+        r: &Self::Reference,
+        sd: f64,
+        rng: &mut Rng,
+    ) -> (SVector<f64, N>, SVector<f64, N>);
+    /// The reference's features in the observation: its pose offset from
+    /// home (position, rotation vector), then its velocity.
+    fn push_reference(r: &Self::Reference, home: &Self::Point, push: &mut impl FnMut(f64));
+}
+
+impl EnvPlatform<6> for Spatial {
+    const TRANSLATION: usize = 3;
+    const PLANT_NAMES: &'static [&'static str] = &[
+        "plant.m",
+        "plant.Ixx",
+        "plant.Iyy",
+        "plant.Izz",
+        "plant.Im",
+        "frame_scale",
+        "plant.K",
+    ];
+    const REF_BOX_MARGIN: f64 = 0.5;
+    const RESIDUAL_SCALE: [f64; 6] = [1.0, 1.0, 1.0, 0.1, 0.1, 0.1];
+
+    fn gains(g: &EnvGains) -> Option<LawGains<6>> {
+        match g {
+            EnvGains::Spatial(g) => Some(*g),
+            EnvGains::Planar(_) => None,
+        }
+    }
+
+    fn draw_path(family: usize, d: &[f64; 14]) -> Path {
+        let at = |i: usize, a: f64, b: f64| a + (b - a) * d[i];
+        Path::Six(match family {
+            0 => {
+                let radius = at(0, 0.1, 0.5);
+                let theta = at(1, 0.0, 2.0 * std::f64::consts::PI);
+                SpatialTrajectory::Circle {
+                    centre: [-radius * theta.cos(), -radius * theta.sin(), 0.0],
+                    radius,
+                    period: at(2, 8.0, 20.0),
+                    phase: theta,
+                }
+            }
+            1 => SpatialTrajectory::Lissajous {
+                centre: [0.0; 6],
+                amp: [
+                    at(0, 0.1, 0.6),
+                    at(1, 0.1, 0.6),
+                    at(2, 0.0, 0.3),
+                    at(3, 0.0, 0.15),
+                    at(4, 0.0, 0.08),
+                    at(5, 0.0, 0.08),
+                ],
+                freq: std::array::from_fn(|i| at(6 + i, 0.05, 0.2)),
+                phase: [0.0; 6],
+            },
+            _ => SpatialTrajectory::MinJerk {
+                start: [0.0; 6],
+                goal: [
+                    at(0, -0.8, 0.8),
+                    at(1, -0.8, 0.8),
+                    at(2, -0.4, 0.4),
+                    at(3, -0.15, 0.15),
+                    at(4, -0.08, 0.08),
+                    at(5, -0.08, 0.08),
+                ],
+                t0: at(6, 0.0, 1.0),
+                duration: at(7, 2.0, 5.0),
+            },
+        })
+    }
+
+    fn hold() -> Path {
+        Path::Six(SpatialTrajectory::Setpoint { pose: [0.0; 6] })
+    }
+
+    fn reach_grid(home: &Vector3<f64>, mut visit: impl FnMut(&SpatialPose)) {
         for x in axis(5, REF_REACH[0]) {
             for y in axis(5, REF_REACH[1]) {
                 for z in axis(3, REF_REACH[2]) {
@@ -106,34 +274,290 @@ pub fn fast_term_floor_rate<const M: usize>(
                         (0.0, 0.0, REF_TILT[2]),
                         (0.0, 0.0, -REF_TILT[2]),
                     ] {
-                        let p = nominal.home + Vector3::new(x, y, z);
+                        let p = home + Vector3::new(x, y, z);
                         let u = nalgebra::UnitQuaternion::from_euler_angles(roll, pitch, yaw);
                         let q = Quat::new(u.w, u.i, u.j, u.k);
-                        let pose = SpatialPose::new(p, q);
-                        let d = nominal.kinematics(&pose).jac - truth.kinematics(&pose).jac;
-                        for i in 0..M {
-                            let r = d.row(i);
-                            bv = bv.max(r.columns(0, 3).norm());
-                            bw = bw.max(r.columns(3, 3).norm());
-                        }
+                        visit(&SpatialPose::new(p, q));
                     }
                 }
             }
         }
     }
+
+    fn scale_inertia(i: &nalgebra::Matrix3<f64>, s: f64) -> nalgebra::Matrix3<f64> {
+        i * s
+    }
+
+    fn inertia_values(i: &nalgebra::Matrix3<f64>) -> Vec<f64> {
+        i.transpose().as_slice().to_vec()
+    }
+
+    fn inertia_entries(i: &nalgebra::Matrix3<f64>, out: &mut Vec<f64>) {
+        out.extend([i[(0, 0)], i[(1, 1)], i[(2, 2)]]);
+    }
+
+    fn perturbed_home(home: &Vector3<f64>, noise: &[f64; 6], s: f64) -> SpatialPose {
+        let p0 = home + Vector3::new(noise[0], noise[1], noise[2]) * s;
+        let rv = Vector3::new(noise[3], noise[4], noise[5]) * s;
+        let q0 = nalgebra::UnitQuaternion::from_scaled_axis(rv);
+        SpatialPose::new(p0, Quat::new(q0.w, q0.i, q0.j, q0.k))
+    }
+
+    fn disturbance(d: f64, z: f64, az: f64, mo: &[f64; 3]) -> Vector6<f64> {
+        let xy = (1.0 - z * z).max(0.0).sqrt() * d;
+        Vector6::new(xy * az.cos(), xy * az.sin(), z * d, mo[0], mo[1], mo[2])
+    }
+
+    fn ref_pose(r: &SpatialReference) -> SpatialPose {
+        SpatialPose::new(r.pos, r.quat)
+    }
+
+    fn add_inertial(f: &mut Vector6<f64>, m: f64, r: &SpatialReference) {
+        for j in 0..3 {
+            f[j] += m * r.acc[j];
+        }
+    }
+
+    fn ref_speeds(r: &SpatialReference) -> (f64, f64) {
+        (r.vel.norm(), r.omega.norm())
+    }
+
+    fn tracking_error(pose: &SpatialPose, r: &SpatialReference) -> ([f64; 3], f64, f64) {
+        let ep = pose.p - r.pos;
+        let er = spatial::orientation_error(&pose.quat, &r.quat);
+        ([ep[0], ep[1], ep[2]], ep.norm(), er.norm())
+    }
+
+    fn observed_errors(
+        pose: &SpatialPose,
+        twist: &Vector6<f64>,
+        r: &SpatialReference,
+        sd: f64,
+        rng: &mut Rng,
+    ) -> (Vector6<f64>, Vector6<f64>) {
+        let rot = spatial::rotation(&pose.quat);
+        let v: Vector3<f64> = twist.fixed_rows::<3>(0).into();
+        let w: Vector3<f64> = twist.fixed_rows::<3>(3).into();
+        let mut ep = pose.p - r.pos;
+        let mut er = spatial::orientation_error(&pose.quat, &r.quat);
+        let mut ev = v - r.vel;
+        let mut ew = rot * w - r.omega;
+        if sd > 0.0 {
+            for i in 0..3 {
+                ep[i] += sd * rng.normal();
+                er[i] += sd * rng.normal();
+                ev[i] += 10.0 * sd * rng.normal();
+                ew[i] += 10.0 * sd * rng.normal();
+            }
+        }
+        (
+            Vector6::new(ep[0], ep[1], ep[2], er[0], er[1], er[2]),
+            Vector6::new(ev[0], ev[1], ev[2], ew[0], ew[1], ew[2]),
+        )
+    }
+
+    fn push_reference(r: &SpatialReference, home: &Vector3<f64>, push: &mut impl FnMut(f64)) {
+        let rot = spatial::orientation_error(&r.quat, &Quat::new(1.0, 0.0, 0.0, 0.0));
+        for j in 0..3 {
+            push(r.pos[j] - home[j]);
+        }
+        for j in 0..3 {
+            push(rot[j]);
+        }
+        for j in 0..3 {
+            push(r.vel[j]);
+        }
+        for j in 0..3 {
+            push(r.omega[j]);
+        }
+    }
+}
+
+impl EnvPlatform<3> for Planar {
+    const TRANSLATION: usize = 2;
+    const PLANT_NAMES: &'static [&'static str] =
+        &["plant.m", "plant.Iz", "plant.Im", "frame_scale", "plant.K"];
+    /// Less than the spatial robot's 0.5 m: the planar frames are smaller
+    /// (2.4 m by 2 m for the six-cable test robot).
+    const REF_BOX_MARGIN: f64 = 0.25;
+    /// The planar env's.
+    const RESIDUAL_SCALE: [f64; 3] = [1.0, 1.0, 0.1];
+
+    fn gains(g: &EnvGains) -> Option<LawGains<3>> {
+        match g {
+            EnvGains::Planar(g) => Some(*g),
+            EnvGains::Spatial(_) => None,
+        }
+    }
+
+    /// The planar env's families and ranges ([`crate::env`]).
+    fn draw_path(family: usize, d: &[f64; 14]) -> Path {
+        let at = |i: usize, a: f64, b: f64| a + (b - a) * d[i];
+        Path::Lifted(match family {
+            0 => {
+                let radius = at(0, 0.05, 0.25);
+                let theta = at(1, 0.0, 2.0 * std::f64::consts::PI);
+                Trajectory::Circle {
+                    centre: PlanarPose::new(-radius * theta.cos(), -radius * theta.sin(), 0.0),
+                    radius,
+                    period: at(2, 5.0, 15.0),
+                    phase: theta,
+                }
+            }
+            1 => Trajectory::Lissajous {
+                centre: PlanarPose::zeros(),
+                amp: PlanarPose::new(at(0, 0.05, 0.25), at(1, 0.05, 0.25), at(2, 0.0, 0.15)),
+                freq: PlanarPose::from_fn(|i, _| at(6 + i, 0.05, 0.25)),
+                phase: PlanarPose::zeros(),
+            },
+            _ => Trajectory::MinJerk {
+                start: PlanarPose::zeros(),
+                goal: PlanarPose::new(at(0, -0.35, 0.35), at(1, -0.35, 0.35), at(2, -0.15, 0.15)),
+                t0: at(6, 0.0, 1.0),
+                duration: at(7, 1.5, 4.0),
+            },
+        })
+    }
+
+    fn hold() -> Path {
+        Path::Lifted(Trajectory::Setpoint {
+            pose: PlanarPose::zeros(),
+        })
+    }
+
+    fn reach_grid(home: &Vector2<f64>, mut visit: impl FnMut(&PlanarPose)) {
+        for x in axis(5, PLANAR_REF_REACH[0]) {
+            for y in axis(5, PLANAR_REF_REACH[1]) {
+                for phi in [0.0, PLANAR_REF_TILT, -PLANAR_REF_TILT] {
+                    visit(&PlanarPose::new(home.x + x, home.y + y, phi));
+                }
+            }
+        }
+    }
+
+    fn scale_inertia(i: &f64, s: f64) -> f64 {
+        i * s
+    }
+
+    fn inertia_values(i: &f64) -> Vec<f64> {
+        vec![*i]
+    }
+
+    fn inertia_entries(i: &f64, out: &mut Vec<f64>) {
+        out.push(*i);
+    }
+
+    fn perturbed_home(home: &Vector2<f64>, noise: &[f64; 6], s: f64) -> PlanarPose {
+        PlanarPose::new(home.x + noise[0] * s, home.y + noise[1] * s, noise[5] * s)
+    }
+
+    fn disturbance(d: f64, _z: f64, az: f64, mo: &[f64; 3]) -> nalgebra::Vector3<f64> {
+        nalgebra::Vector3::new(d * az.cos(), d * az.sin(), mo[2])
+    }
+
+    fn ref_pose(r: &PlanarReference) -> PlanarPose {
+        r.pos
+    }
+
+    fn add_inertial(f: &mut nalgebra::Vector3<f64>, m: f64, r: &PlanarReference) {
+        for j in 0..2 {
+            f[j] += m * r.acc[j];
+        }
+    }
+
+    fn ref_speeds(r: &PlanarReference) -> (f64, f64) {
+        (r.vel.fixed_rows::<2>(0).norm(), r.vel[2].abs())
+    }
+
+    fn tracking_error(pose: &PlanarPose, r: &PlanarReference) -> ([f64; 3], f64, f64) {
+        let ep: Vector2<f64> = pose.fixed_rows::<2>(0) - r.pos.fixed_rows::<2>(0);
+        ([ep[0], ep[1], 0.0], ep.norm(), (pose[2] - r.pos[2]).abs())
+    }
+
+    fn observed_errors(
+        pose: &PlanarPose,
+        twist: &nalgebra::Vector3<f64>,
+        r: &PlanarReference,
+        sd: f64,
+        rng: &mut Rng,
+    ) -> (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>) {
+        let mut e = pose - r.pos;
+        let mut ed = twist - r.vel;
+        if sd > 0.0 {
+            for i in 0..3 {
+                e[i] += sd * rng.normal();
+                ed[i] += 10.0 * sd * rng.normal();
+            }
+        }
+        (e, ed)
+    }
+
+    fn push_reference(r: &PlanarReference, home: &Vector2<f64>, push: &mut impl FnMut(f64)) {
+        push(r.pos[0] - home.x);
+        push(r.pos[1] - home.y);
+        push(r.pos[2]);
+        for j in 0..3 {
+            push(r.vel[j]);
+        }
+    }
+}
+
+/// `n` points evenly over `[-half, half]`.
+fn axis(n: usize, half: f64) -> impl Iterator<Item = f64> {
+    (0..n).map(move |i| half * (2.0 * i as f64 / (n - 1) as f64 - 1.0))
+}
+
+/// Rates `[c_v, c_w]` (1/s, m/s) of the speed-dependent internal-force floor
+/// ([`crate::law::speed_floor`]) that covers the fast term's error on a plant
+/// whose anchors are the nominal ones with `x, y` scaled by a factor in
+/// `frames`.
+///
+/// The fast term estimates the stretch rate with the controller's Jacobian,
+/// `J_nom V - r qd`; on the plant it is `J V - r qd`, so the term adds
+/// `Kv (J - J_nom)_i V / r` (N) of either sign to cable `i`'s commanded
+/// tension, however well the cables are damped. That is at most
+/// `Kv (b_v |v| + b_w |w|) / r`, with `b_v`, `b_w` the largest translational
+/// and rotational row differences over the references' reach (a grid of
+/// poses, [`EnvPlatform::reach_grid`]) at both ends of `frames`: `c_v = b_v /
+/// r`, `c_w = b_w / r`. Raising the floor by that keeps every commanded
+/// tension, fast term included, at `t_min` or above; without it a frame 10 %
+/// off slackens cables during fast moves under the default gains
+/// (docs/spatial_env.md).
+pub fn fast_term_floor_rate<P: EnvPlatform<N>, const N: usize, const M: usize>(
+    nominal: &Robot<P, N, M>,
+    frames: (f64, f64),
+) -> [f64; 2] {
+    let (mut bv, mut bw) = (0.0f64, 0.0f64);
+    let t = P::TRANSLATION;
+    for s in [frames.0, frames.1] {
+        let mut truth = *nominal;
+        for a in truth.anchors.iter_mut() {
+            a[0] *= s;
+            a[1] *= s;
+        }
+        P::reach_grid(&nominal.home, |pose| {
+            let d = nominal.kinematics(pose).jac - truth.kinematics(pose).jac;
+            for i in 0..M {
+                let r = d.row(i);
+                bv = bv.max(r.columns(0, t).norm());
+                bw = bw.max(r.columns(t, N - t).norm());
+            }
+        });
+    }
     [bv / nominal.r, bw / nominal.r]
 }
 
-/// Every setting of the spatial task.
+/// Every setting of the task on a robot file.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SpatialEnvConfig {
+pub struct RobotEnvConfig {
     /// The robot, with the constructor's `plant.*`/`model.*` settings applied.
     pub file: RobotFile,
-    pub gains: SpatialGains,
-    pub controller: SpatialLaw,
+    /// The law's gains, for the file's platform.
+    pub gains: EnvGains,
+    pub controller: Law,
     pub tension_method: TensionMethod,
     pub action_mode: ActionMode,
-    pub task: SpatialTask,
+    pub task: RobotTask,
     pub randomize_plant: bool,
     /// A stiffness (N/m) that fixes K, randomised plant or not.
     pub stiffness: Option<f64>,
@@ -145,13 +569,15 @@ pub struct SpatialEnvConfig {
     pub dt: f64,
     pub obs_noise: f64,
     /// Magnitude (N) of a constant external force of random direction per
-    /// episode (uniform on the sphere), with a world moment of up to `0.05`
-    /// m times it per axis; 0: none (and no draws for it).
+    /// episode (uniform on the sphere; planar: on the circle), with a world
+    /// moment of up to `0.05` m times it per axis (planar: about `z`); 0:
+    /// none (and no draws for it).
     pub disturbance: f64,
     pub gain_range: [f64; 5],
     pub gain_rate: f64,
-    /// Residual at action +-1 per generalised axis (drum-side units of `F`).
-    pub residual_scale: [f64; 6],
+    /// Residual at action +-1 per generalised axis (drum-side units of `F`),
+    /// one per axis of the platform.
+    pub residual_scale: Vec<f64>,
     pub w_tension: f64,
     pub w_chatter: f64,
     pub w_overload: f64,
@@ -176,32 +602,23 @@ pub struct SpatialEnvConfig {
 pub const CONTROL_DT: f64 = 1e-3;
 
 /// The true anchors' `x` scale over the nominal ones (1 when undefined).
-fn frame_ratio<const M: usize>(
-    truth: &spatial::SpatialRobot<M>,
-    nominal: &spatial::SpatialRobot<M>,
+fn frame_ratio<P: Platform<N>, const N: usize, const M: usize>(
+    truth: &Robot<P, N, M>,
+    nominal: &Robot<P, N, M>,
 ) -> f64 {
-    if nominal.anchors[0].x != 0.0 {
-        truth.anchors[0].x / nominal.anchors[0].x
+    if nominal.anchors[0][0] != 0.0 {
+        truth.anchors[0][0] / nominal.anchors[0][0]
     } else {
         1.0
     }
 }
 
-impl SpatialEnvConfig {
+impl RobotEnvConfig {
     /// `CableRobot-v1`'s defaults on `file`.
-    pub fn v1(file: RobotFile, action_mode: ActionMode, task: SpatialTask) -> Result<Self> {
-        if file.kind != Kind::Spatial {
-            return Err(CdprError::invalid(
-                "robot",
-                format!(
-                    "'{}' is planar; the spatial env takes a spatial robot",
-                    file.source
-                ),
-            ));
-        }
-        Ok(SpatialEnvConfig {
-            gains: SpatialGains::ipanema2(),
-            controller: SpatialLaw::Adaptive { fast_term: true },
+    pub fn v1(file: RobotFile, action_mode: ActionMode, task: RobotTask) -> Result<Self> {
+        Ok(RobotEnvConfig {
+            gains: EnvGains::defaults(file.kind),
+            controller: Law::Adaptive { fast_term: true },
             tension_method: TensionMethod::MinNorm,
             action_mode,
             task,
@@ -215,7 +632,10 @@ impl SpatialEnvConfig {
             disturbance: 0.0,
             gain_range: [3.0, 4.0, 4.0, 10.0, 3.0],
             gain_rate: 0.2,
-            residual_scale: [1.0, 1.0, 1.0, 0.1, 0.1, 0.1],
+            residual_scale: match file.kind {
+                Kind::Planar => Planar::RESIDUAL_SCALE.to_vec(),
+                Kind::Spatial => Spatial::RESIDUAL_SCALE.to_vec(),
+            },
             w_tension: 1.0,
             w_chatter: 0.1,
             w_overload: 1.0,
@@ -246,19 +666,30 @@ impl SpatialEnvConfig {
         }
     }
 
+    /// The platform's generalised axes: 3 planar, 6 spatial.
+    pub fn axes(&self) -> usize {
+        match self.file.kind {
+            Kind::Planar => 3,
+            Kind::Spatial => 6,
+        }
+    }
+
     /// Residual actions have one entry per generalised axis.
     pub fn act_dim(&self) -> usize {
         match self.action_mode {
             ActionMode::Gains => 5,
-            ActionMode::Residual => 6,
+            ActionMode::Residual => self.axes(),
         }
     }
 
-    /// `6 (error) + 6 (rate) + 6 (surface) + 6 (ln rho) + m (tensions) + m
-    /// (stretch rates) + 12 (next reference) + 2 (stiffness, phase)`, plus 5
-    /// applied gain actions in gains mode.
+    /// `n (error) + n (rate) + n (surface) + n (ln rho) + m (tensions) + m
+    /// (stretch rates) + 2 n (next reference) + 2 (stiffness, phase)` for
+    /// `n` axes, plus 5 applied gain actions in gains mode: `38 + 2 m (+ 5)`
+    /// spatial, `20 + 2 m (+ 5)` planar.
     pub fn obs_dim(&self) -> usize {
-        38 + 2 * self.file.cables()
+        6 * self.axes()
+            + 2
+            + 2 * self.file.cables()
             + if self.action_mode == ActionMode::Gains {
                 5
             } else {
@@ -309,12 +740,12 @@ impl SpatialEnvConfig {
         match name {
             "env.certified" => self.certified = flag(one()?)?,
             "env.fast_term_floor" => self.fast_term_floor = flag(one()?)?,
-            // v1's layout and penalty are the only ones on spatial robots.
+            // v1's layout and penalty are the only ones on robot files.
             "env.obs_version" => {
                 if one()? != 1.0 {
                     return Err(CdprError::invalid(
                         name,
-                        "spatial robots have v1's observation only",
+                        "this robot has v1's observation only (later versions are the planar core's)",
                     ));
                 }
             }
@@ -322,7 +753,7 @@ impl SpatialEnvConfig {
                 if flag(one()?)? {
                     return Err(CdprError::invalid(
                         name,
-                        "spatial robots have v1's fixed penalty only",
+                        "this robot has v1's fixed penalty only (later versions are the planar core's)",
                     ));
                 }
             }
@@ -376,10 +807,12 @@ impl SpatialEnvConfig {
                     *f = flag(x)?;
                 }
             }
-            "env.residual_scale" => match v.len() {
-                6 => self.residual_scale.copy_from_slice(v),
-                _ => return Err(wrong("6")),
-            },
+            "env.residual_scale" => {
+                if v.len() != self.axes() {
+                    return Err(wrong(&self.axes().to_string()));
+                }
+                self.residual_scale = v.to_vec();
+            }
             _ => {
                 return Err(CdprError::UnknownParameter {
                     name: name.into(),
@@ -394,6 +827,15 @@ impl SpatialEnvConfig {
     /// stiffnesses, and the robot and the gains are the ones it was computed for.
     fn check_certified(&self) -> Result<()> {
         let f = &self.file;
+        if f.kind == Kind::Planar {
+            return Err(CdprError::invalid(
+                "certified",
+                format!(
+                    "certified gain tables are computed for spatial robots; '{}' is planar: pass certified=False",
+                    f.source
+                ),
+            ));
+        }
         let cert = f.certificate.as_ref().ok_or_else(|| {
             CdprError::invalid(
                 "certified",
@@ -516,7 +958,14 @@ impl SpatialEnvConfig {
             }
         }
         pos("gain_rate", self.gain_rate)?;
-        for v in self.residual_scale {
+        if self.residual_scale.len() != self.axes() {
+            return Err(CdprError::WrongLength {
+                name: "residual_scale".into(),
+                expected: self.axes().to_string(),
+                got: self.residual_scale.len(),
+            });
+        }
+        for &v in &self.residual_scale {
             nonneg("residual_scale", v)?;
         }
         for (name, v) in [
@@ -579,11 +1028,22 @@ impl SpatialEnvConfig {
             ));
         }
         if self.action_mode == ActionMode::Gains
-            && self.controller != (SpatialLaw::Adaptive { fast_term: true })
+            && self.controller != (Law::Adaptive { fast_term: true })
         {
             return Err(CdprError::invalid(
                 "controller",
                 "gain actions scale the composite law; the baselines run with action_mode='residual'",
+            ));
+        }
+        self.task.path(self.file.kind, "task")?;
+        let kind_of = |g: &EnvGains| match g {
+            EnvGains::Planar(_) => Kind::Planar,
+            EnvGains::Spatial(_) => Kind::Spatial,
+        };
+        if kind_of(&self.gains) != self.file.kind {
+            return Err(CdprError::invalid(
+                "gains",
+                "the gains are for the other platform than the robot's",
             ));
         }
         if self.certified {
@@ -601,9 +1061,11 @@ impl SpatialEnvConfig {
 
 /// Per-reset choices (`reset(options=...)`).
 #[derive(Debug, Clone, Default)]
-pub struct SpatialResetOptions {
-    pub task: Option<SpatialTask>,
-    pub trajectory: Option<SpatialTrajectory>,
+pub struct RobotResetOptions {
+    pub task: Option<RobotTask>,
+    /// A reference for the robot's platform: [`Path::Six`] on a spatial
+    /// robot, [`Path::Lifted`] (a planar reference about home) on either.
+    pub trajectory: Option<Path>,
     pub stiffness: Option<f64>,
     /// `plant.*` settings applied after randomisation.
     pub settings: Vec<(String, Vec<f64>)>,
@@ -612,7 +1074,7 @@ pub struct SpatialResetOptions {
 /// What one agent step reports besides the observation (terms as the
 /// planar env's; the tracking term is `-mean(|e_p| / 1 cm + |e_R| / 0.1 rad)`).
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
-pub struct SpatialStepInfo {
+pub struct RobotStepInfo {
     pub reward: f64,
     pub terminated: bool,
     pub truncated: bool,
@@ -625,15 +1087,15 @@ pub struct SpatialStepInfo {
     pub time: f64,
     pub min_tension: f64,
     pub max_tension: f64,
-    /// Mean squared error over the step's periods: `x, y, z` (m^2) and the
-    /// orientation error angle (rad^2).
+    /// Mean squared error over the step's periods: `x, y, z` (m^2; `z` is 0
+    /// on a planar robot) and the orientation error angle (rad^2).
     pub mse: [f64; 4],
     /// `Lambda_x, k_x, eps_x, Gamma_x, Kv` in force.
     pub gains: [f64; 5],
 }
 
-/// Columns of a spatial info row, in order.
-pub const SPATIAL_INFO_COLUMNS: [&str; 18] = [
+/// Columns of an info row, in order.
+pub const ROBOT_INFO_COLUMNS: [&str; 18] = [
     "reward_tracking",
     "reward_tension",
     "reward_chatter",
@@ -654,30 +1116,34 @@ pub const SPATIAL_INFO_COLUMNS: [&str; 18] = [
     "gain_Kv",
 ];
 
-/// Names of [`SpatialEnv::episode_plant`]'s entries.
-pub const SPATIAL_PLANT_NAMES: [&str; 7] = [
-    "plant.m",
-    "plant.Ixx",
-    "plant.Iyy",
-    "plant.Izz",
-    "plant.Im",
-    "frame_scale",
-    "plant.K",
-];
+/// Names of a spatial [`RobotEnv::episode_plant`]'s entries.
+pub const SPATIAL_PLANT_NAMES: &[&str] = <Spatial as EnvPlatform<6>>::PLANT_NAMES;
+/// Names of a planar [`RobotEnv::episode_plant`]'s entries.
+pub const PLANAR_PLANT_NAMES: &[&str] = <Planar as EnvPlatform<3>>::PLANT_NAMES;
 
-/// One spatial environment with `M` cables.
+/// The point's coordinates as `(x, y, z)` (planar: `z = 0`).
+fn point3<P: Platform<N>, const N: usize>(p: &P::Point) -> [f64; 3] {
+    std::array::from_fn(|j| if j < P::POINT_DIM { p[j] } else { 0.0 })
+}
+
+/// One environment on a robot with platform `P` (`N` axes) and `M` cables.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SpatialEnv<const M: usize> {
-    pub cfg: SpatialEnvConfig,
-    pub plant: SpatialPlant<M>,
-    pub ctrl: SpatialComposite<M>,
-    pub state: SpatialState<M>,
-    pub trajectory: SpatialTrajectory,
+#[serde(bound = "")]
+pub struct RobotEnv<P: EnvPlatform<N>, const N: usize, const M: usize> {
+    pub cfg: RobotEnvConfig,
+    /// The configuration's gains with the env's speed floor: what a zero
+    /// gain action applies.
+    gains: LawGains<N>,
+    pub plant: Plant<P, N, M>,
+    pub ctrl: Composite<P, N, M>,
+    pub state: State<P, N, M>,
+    pub trajectory: Path,
     /// The reference at the current time.
-    reference: SpatialReference,
-    home: Vector3<f64>,
-    /// The anchors' box shrunk by `workspace_margin`: where the centre of mass must stay.
-    bounds: (Vector3<f64>, Vector3<f64>),
+    reference: P::Reference,
+    home: P::Point,
+    /// The anchors' box shrunk by `workspace_margin`, `(x, y, z)`: where the
+    /// centre of mass must stay.
+    bounds: ([f64; 3], [f64; 3]),
     frame_scale: f64,
     substeps: usize,
     /// Control periods since the reset.
@@ -686,39 +1152,48 @@ pub struct SpatialEnv<const M: usize> {
     steps: u32,
     slack_time: f64,
     gain_action: [f64; 5],
-    /// The last action (5 or 6 entries used), for the chatter cost.
+    /// The last action (5 or `N` entries used), for the chatter cost.
     prev_action: [f64; 6],
     applied_action: [f64; 5],
-    last: SpatialStepInfo,
+    last: RobotStepInfo,
 }
 
-impl<const M: usize> SpatialEnv<M> {
-    pub fn new(mut cfg: SpatialEnvConfig, seed: u64) -> Result<Self> {
+/// A spatial env with `M` cables.
+pub type SpatialEnv<const M: usize> = RobotEnv<Spatial, 6, M>;
+/// A planar env on a robot file with `M` cables.
+pub type PlanarFileEnv<const M: usize> = RobotEnv<Planar, 3, M>;
+
+impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
+    pub fn new(cfg: RobotEnvConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let (truth, nominal) = cfg.file.spatial::<M>()?;
+        let mut gains = P::gains(&cfg.gains)
+            .ok_or_else(|| CdprError::invalid("gains", "not the robot's platform's"))?;
+        let (truth, nominal) = cfg.file.robots::<P, N, M>()?;
         if cfg.fast_term_floor && cfg.controller.fast_term() {
             let frames = cfg.floor_frames(frame_ratio(&truth, &nominal));
-            cfg.gains.floor_rate = fast_term_floor_rate(&nominal, frames);
+            gains.floor_rate = fast_term_floor_rate(&nominal, frames);
         }
-        let plant = SpatialPlant::new(truth)?;
-        let (state, _) = plant.equilibrium(&Spatial::pose_at(&truth.home), cfg.file.t_min)?;
-        let ctrl = SpatialComposite::new(
+        let plant = Plant::new(truth)?;
+        let (state, _) = plant.equilibrium(&P::pose_at(&truth.home), cfg.file.t_min)?;
+        let ctrl = Composite::new(
             nominal,
-            cfg.gains,
+            gains,
             cfg.controller,
             cfg.file.t_min,
             cfg.file.t_max,
         );
-        let mut env = SpatialEnv {
-            reference: SpatialTrajectory::CaseS.eval(0.0, &truth.home),
+        let trajectory = P::hold();
+        let mut env = RobotEnv {
+            reference: P::reference(Some(&trajectory), 0.0, &truth.home),
             home: truth.home,
-            bounds: (Vector3::zeros(), Vector3::zeros()),
+            bounds: ([0.0; 3], [0.0; 3]),
             frame_scale: 1.0,
             cfg,
+            gains,
             plant,
             ctrl,
             state,
-            trajectory: SpatialTrajectory::CaseS,
+            trajectory,
             substeps: 1,
             periods: 0,
             rng: Rng::new(seed),
@@ -727,18 +1202,21 @@ impl<const M: usize> SpatialEnv<M> {
             gain_action: [0.0; 5],
             prev_action: [0.0; 6],
             applied_action: [0.0; 5],
-            last: SpatialStepInfo::default(),
+            last: RobotStepInfo::default(),
         };
-        env.reset(&SpatialResetOptions::default())?;
+        env.reset(&RobotResetOptions::default())?;
         Ok(env)
     }
 
     /// Checks a deserialised env (`pickle`) as construction checks a new one.
     pub fn check_restored(&mut self) -> Result<()> {
         self.cfg.validate()?;
-        self.cfg.file.spatial::<M>()?;
+        self.cfg.file.robots::<P, N, M>()?;
         self.trajectory.validate()?;
         let bad = |what: &str| CdprError::invalid("pickle", format!("restored {what} is invalid"));
+        if P::refuse(Some(&self.trajectory)).is_some() {
+            return Err(bad("reference"));
+        }
         let in_box = |a: &[f64]| a.iter().all(|v| v.is_finite() && v.abs() <= 1.0);
         if !(in_box(&self.gain_action) && in_box(&self.prev_action) && in_box(&self.applied_action))
         {
@@ -751,7 +1229,7 @@ impl<const M: usize> SpatialEnv<M> {
             return Err(bad("episode state"));
         }
         // The cached reference follows from the trajectory and the time.
-        self.reference = self.trajectory.eval(self.time(), &self.home);
+        self.reference = P::reference(Some(&self.trajectory), self.time(), &self.home);
         Ok(())
     }
 
@@ -767,7 +1245,7 @@ impl<const M: usize> SpatialEnv<M> {
         self.periods as f64 * CONTROL_DT
     }
 
-    pub fn home(&self) -> Vector3<f64> {
+    pub fn home(&self) -> P::Point {
         self.home
     }
 
@@ -775,8 +1253,13 @@ impl<const M: usize> SpatialEnv<M> {
         self.substeps
     }
 
-    pub fn last_info(&self) -> &SpatialStepInfo {
+    pub fn last_info(&self) -> &RobotStepInfo {
         &self.last
+    }
+
+    /// The reference at `t` (s) along the episode's trajectory.
+    pub fn reference_at(&self, t: f64) -> P::Reference {
+        P::reference(Some(&self.trajectory), t, &self.home)
     }
 
     /// Start an episode; a refused reset leaves the env as it was.
@@ -784,7 +1267,7 @@ impl<const M: usize> SpatialEnv<M> {
     /// [`Self::try_reset`] changes nothing but the random stream before its
     /// last check, so restoring the stream restores the env; without
     /// `plant.*` options a reset allocates nothing.
-    pub fn reset(&mut self, opts: &SpatialResetOptions) -> Result<()> {
+    pub fn reset(&mut self, opts: &RobotResetOptions) -> Result<()> {
         let saved = self.rng.clone();
         let result = self.try_reset(opts);
         if result.is_err() {
@@ -793,7 +1276,7 @@ impl<const M: usize> SpatialEnv<M> {
         result
     }
 
-    fn try_reset(&mut self, opts: &SpatialResetOptions) -> Result<()> {
+    fn try_reset(&mut self, opts: &RobotResetOptions) -> Result<()> {
         if let Some((name, _)) = opts.settings.iter().find(|(n, _)| !n.starts_with("plant.")) {
             return Err(CdprError::invalid(
                 "options.plant",
@@ -817,6 +1300,11 @@ impl<const M: usize> SpatialEnv<M> {
                 }
             }
         }
+        let task = opts.task.unwrap_or(self.cfg.task);
+        let case = task.path(self.cfg.file.kind, "options.task")?;
+        if let Some(why) = opts.trajectory.as_ref().and_then(|t| P::refuse(Some(t))) {
+            return Err(CdprError::invalid("options.trajectory", why));
+        }
         // Every draw in a fixed order whatever the options.
         let r = self.cfg.plant_ranges;
         let draws = [
@@ -829,16 +1317,16 @@ impl<const M: usize> SpatialEnv<M> {
                 .clamp(r.stiffness.0, r.stiffness.1),
         ];
         let noise: [f64; 6] = std::array::from_fn(|_| self.rng.range(-1.0, 1.0));
-        let (mut truth, nominal) = self.cfg.file.spatial::<M>()?;
+        let (mut truth, nominal) = self.cfg.file.robots::<P, N, M>()?;
         let mut frame_scale = frame_ratio(&truth, &nominal);
         let mut k = self.cfg.stiffness;
         if self.cfg.randomize_plant {
             truth.m = draws[0];
-            truth.inertia = nominal.inertia * draws[1];
+            truth.inertia = P::scale_inertia(&nominal.inertia, draws[1]);
             truth.im = SVector::repeat(draws[2]);
             for (t, n) in truth.anchors.iter_mut().zip(&nominal.anchors) {
-                t.x = n.x * draws[3];
-                t.y = n.y * draws[3];
+                t[0] = n[0] * draws[3];
+                t[1] = n[1] * draws[3];
             }
             frame_scale = draws[3];
             k = k.or(Some(draws[4]));
@@ -855,47 +1343,40 @@ impl<const M: usize> SpatialEnv<M> {
             let mut file = self.cfg.file.clone();
             let b = &mut file.truth;
             b.mass = truth.m;
-            b.inertia = truth.inertia.transpose().as_slice().to_vec();
+            b.inertia = P::inertia_values(&truth.inertia);
             b.drum_inertia = truth.im.as_slice().to_vec();
             for (d, a) in b.anchors.iter_mut().zip(&truth.anchors) {
-                d.copy_from_slice(a.as_slice());
+                for (j, dj) in d.iter_mut().enumerate().take(P::POINT_DIM) {
+                    *dj = a[j];
+                }
             }
             b.stiffness = truth.stiffness.as_slice().to_vec();
             b.axial = truth.axial.as_slice().to_vec();
             for (name, v) in &opts.settings {
                 file.set_field(name, v)?;
             }
-            truth = file.spatial::<M>()?.0;
+            truth = file.robots::<P, N, M>()?.0;
         }
         let (t_min, t_max) = (self.cfg.file.t_min, self.cfg.file.t_max);
-        let mut plant = SpatialPlant::new(truth)?;
+        let mut plant = Plant::new(truth)?;
         let s = self.cfg.reset_noise_scale;
-        let p0 = truth.home + Vector3::new(noise[0], noise[1], noise[2]) * s;
-        let rv = Vector3::new(noise[3], noise[4], noise[5]) * s;
-        let q0 = nalgebra::UnitQuaternion::from_scaled_axis(rv);
-        let q0 = Quat::new(q0.w, q0.i, q0.j, q0.k);
-        let (state, _) = plant.equilibrium(&SpatialPose::new(p0, q0), t_min)?;
+        let pose0 = P::perturbed_home(&truth.home, &noise, s);
+        let (state, _) = plant.equilibrium(&pose0, t_min)?;
         let fixed =
             (self.cfg.dt > 0.0).then(|| ((CONTROL_DT / self.cfg.dt).round() as usize).max(1));
         let substeps = crate::open_loop::substeps(fixed, plant.stiffest_mode(&state), CONTROL_DT)?;
-        let lo = truth
-            .anchors
-            .iter()
-            .fold(Vector3::repeat(f64::INFINITY), |b, a| b.inf(a));
-        let hi = truth
-            .anchors
-            .iter()
-            .fold(Vector3::repeat(f64::NEG_INFINITY), |b, a| b.sup(a));
-        let task = opts.task.unwrap_or(self.cfg.task);
+        let (lo, hi) = P::bounds(&truth.anchors);
+        let (lo, hi) = (point3::<P, N>(&lo), point3::<P, N>(&hi));
         let m = self.cfg.workspace_margin;
         let horizon = self.cfg.max_steps as f64 * self.cfg.periods_per_step as f64 * CONTROL_DT;
-        let trajectory = match (opts.trajectory, task) {
+        let trajectory = match (opts.trajectory, case) {
             (Some(t), _) => {
                 t.validate()?;
                 // A reference the platform may not follow is refused, not run.
                 if let Some(i) = (0..=100).find(|&i| {
-                    let p = t.eval(horizon * i as f64 / 100.0, &truth.home).pos;
-                    (0..3).any(|j| p[j] < lo[j] + m || p[j] > hi[j] - m)
+                    let r = P::reference(Some(&t), horizon * i as f64 / 100.0, &truth.home);
+                    let p = P::position(&P::ref_pose(&r));
+                    (0..P::POINT_DIM).any(|j| p[j] < lo[j] + m || p[j] > hi[j] - m)
                 }) {
                     return Err(CdprError::invalid(
                         "options.trajectory",
@@ -907,12 +1388,12 @@ impl<const M: usize> SpatialEnv<M> {
                 }
                 t
             }
-            (None, SpatialTask::CaseS) => {
+            (None, Some(path)) => {
                 // Keep the stream aligned with the random task's draws.
-                self.draw_trajectory(&plant, t_min, t_max, (lo, hi));
-                SpatialTrajectory::CaseS
+                self.draw_trajectory(&plant, t_min, t_max, (&lo, &hi));
+                path
             }
-            (None, SpatialTask::Random) => self.draw_trajectory(&plant, t_min, t_max, (lo, hi)),
+            (None, None) => self.draw_trajectory(&plant, t_min, t_max, (&lo, &hi)),
         };
         if self.cfg.disturbance > 0.0 {
             // Drawn last, and only with a disturbance: the undisturbed env's
@@ -923,26 +1404,17 @@ impl<const M: usize> SpatialEnv<M> {
                 self.rng.range(0.0, 2.0 * std::f64::consts::PI),
             );
             let mo: [f64; 3] = std::array::from_fn(|_| self.rng.range(-1.0, 1.0) * 0.05 * d);
-            let xy = (1.0 - z * z).max(0.0).sqrt() * d;
-            plant.set_external(Vector6::new(
-                xy * az.cos(),
-                xy * az.sin(),
-                z * d,
-                mo[0],
-                mo[1],
-                mo[2],
-            ));
+            plant.set_external(P::disturbance(d, z, az, &mo));
         }
         self.home = truth.home;
-        self.bounds = (lo + Vector3::repeat(m), hi - Vector3::repeat(m));
-        let mut ctrl =
-            SpatialComposite::new(nominal, self.cfg.gains, self.cfg.controller, t_min, t_max);
+        self.bounds = (lo.map(|v| v + m), hi.map(|v| v - m));
+        let mut ctrl = Composite::new(nominal, self.gains, self.cfg.controller, t_min, t_max);
         ctrl.tension_method = self.cfg.tension_method;
         self.plant = plant;
         self.ctrl = ctrl;
         self.state = state;
         self.trajectory = trajectory;
-        self.reference = trajectory.eval(0.0, &self.home);
+        self.reference = P::reference(Some(&trajectory), 0.0, &self.home);
         self.frame_scale = frame_scale;
         self.substeps = substeps;
         self.periods = 0;
@@ -951,7 +1423,7 @@ impl<const M: usize> SpatialEnv<M> {
         self.gain_action = [0.0; 5];
         self.prev_action = [0.0; 6];
         self.applied_action = [0.0; 5];
-        self.last = SpatialStepInfo {
+        self.last = RobotStepInfo {
             gains: self.applied_gains(),
             ..Default::default()
         };
@@ -960,21 +1432,22 @@ impl<const M: usize> SpatialEnv<M> {
 
     /// Up to 20 tries of a random reference whose poses, sampled along the
     /// episode, are held by tensions in `[t_min, t_max / 2]` against gravity
-    /// plus the reference's inertial force, with the centre of mass 0.5 m
-    /// inside the anchors' box; a setpoint at home if none is found. Every
-    /// try draws the same count of numbers.
+    /// plus the reference's inertial force, with the centre of mass
+    /// [`EnvPlatform::REF_BOX_MARGIN`] inside the anchors' box; a setpoint
+    /// at home if none is found. Every try draws the same count of numbers.
     fn draw_trajectory(
         &mut self,
-        plant: &SpatialPlant<M>,
+        plant: &Plant<P, N, M>,
         t_min: f64,
         t_max: f64,
-        (lo, hi): (Vector3<f64>, Vector3<f64>),
-    ) -> SpatialTrajectory {
+        (lo, hi): (&[f64; 3], &[f64; 3]),
+    ) -> Path {
         let fams = self.cfg.reference_families;
         let allowed = fams.iter().filter(|&&f| f).count();
         let horizon = self.cfg.max_steps as f64 * self.cfg.periods_per_step as f64 * CONTROL_DT;
         let robot = plant.robot();
         let home = robot.home;
+        let margin = P::REF_BOX_MARGIN;
         for _ in 0..20 {
             let u = self.rng.uniform();
             let slot = (0..allowed)
@@ -982,67 +1455,23 @@ impl<const M: usize> SpatialEnv<M> {
                 .unwrap_or(allowed - 1);
             let family = (0..3).filter(|&j| fams[j]).nth(slot).unwrap_or(2);
             let d: [f64; 14] = std::array::from_fn(|_| self.rng.uniform());
-            let at = |i: usize, a: f64, b: f64| a + (b - a) * d[i];
-            let tr = match family {
-                0 => {
-                    let radius = at(0, 0.1, 0.5);
-                    let theta = at(1, 0.0, 2.0 * std::f64::consts::PI);
-                    SpatialTrajectory::Circle {
-                        centre: [-radius * theta.cos(), -radius * theta.sin(), 0.0],
-                        radius,
-                        period: at(2, 8.0, 20.0),
-                        phase: theta,
-                    }
-                }
-                1 => SpatialTrajectory::Lissajous {
-                    centre: [0.0; 6],
-                    amp: [
-                        at(0, 0.1, 0.6),
-                        at(1, 0.1, 0.6),
-                        at(2, 0.0, 0.3),
-                        at(3, 0.0, 0.15),
-                        at(4, 0.0, 0.08),
-                        at(5, 0.0, 0.08),
-                    ],
-                    freq: std::array::from_fn(|i| at(6 + i, 0.05, 0.2)),
-                    phase: [0.0; 6],
-                },
-                _ => SpatialTrajectory::MinJerk {
-                    start: [0.0; 6],
-                    goal: [
-                        at(0, -0.8, 0.8),
-                        at(1, -0.8, 0.8),
-                        at(2, -0.4, 0.4),
-                        at(3, -0.15, 0.15),
-                        at(4, -0.08, 0.08),
-                        at(5, -0.08, 0.08),
-                    ],
-                    t0: at(6, 0.0, 1.0),
-                    duration: at(7, 2.0, 5.0),
-                },
-            };
+            let tr = P::draw_path(family, &d);
             let inside = (0..=100).all(|i| {
-                let r = tr.eval(horizon * i as f64 / 100.0, &home);
-                let in_box = (0..3).all(|j| {
-                    r.pos[j] > lo[j] + REF_BOX_MARGIN && r.pos[j] < hi[j] - REF_BOX_MARGIN
-                });
+                let r = P::reference(Some(&tr), horizon * i as f64 / 100.0, &home);
+                let pose = P::ref_pose(&r);
+                let p = P::position(&pose);
+                let in_box =
+                    (0..P::POINT_DIM).all(|j| p[j] > lo[j] + margin && p[j] < hi[j] - margin);
                 if !in_box {
                     return false;
                 }
-                let k = robot.kinematics(&SpatialPose::new(r.pos, r.quat));
+                let k = robot.kinematics(&pose);
                 let mut f = robot.gravity_wrench();
-                for j in 0..3 {
-                    f[j] += robot.m * r.acc[j];
-                }
+                P::add_inertial(&mut f, robot.m, &r);
                 // The law's floor at the reference's speed and the default gains.
-                let g = &self.cfg.gains;
-                let floor = t_min
-                    + crate::spatial_control::speed_floor(
-                        &g.floor_rate,
-                        g.kv,
-                        r.vel.norm(),
-                        r.omega.norm(),
-                    );
+                let g = &self.gains;
+                let (v, w) = P::ref_speeds(&r);
+                let floor = t_min + crate::law::speed_floor(&g.floor_rate, g.kv, v, w);
                 let bounds = (
                     SVector::<f64, M>::repeat(floor),
                     SVector::<f64, M>::repeat(REF_TENSION_SHARE * t_max.min(1e9)),
@@ -1054,21 +1483,16 @@ impl<const M: usize> SpatialEnv<M> {
                 return tr;
             }
         }
-        SpatialTrajectory::Setpoint { pose: [0.0; 6] }
+        P::hold()
     }
 
-    /// The episode's simulated plant in the order of [`SPATIAL_PLANT_NAMES`].
-    pub fn episode_plant(&self) -> [f64; 7] {
+    /// The episode's simulated plant in the order of [`EnvPlatform::PLANT_NAMES`].
+    pub fn episode_plant(&self) -> Vec<f64> {
         let r = self.plant.robot();
-        [
-            r.m,
-            r.inertia[(0, 0)],
-            r.inertia[(1, 1)],
-            r.inertia[(2, 2)],
-            r.im[0],
-            self.frame_scale,
-            r.stiffness[0],
-        ]
+        let mut out = vec![r.m];
+        P::inertia_entries(&r.inertia, &mut out);
+        out.extend([r.im[0], self.frame_scale, r.stiffness[0]]);
+        out
     }
 
     /// `Lambda_x, k_x, eps_x, Gamma_x, Kv` in force.
@@ -1116,7 +1540,7 @@ impl<const M: usize> SpatialEnv<M> {
                 let m: [f64; 5] = std::array::from_fn(|i| {
                     (self.applied_action[i] * self.cfg.gain_range[i].ln()).exp()
                 });
-                let mut g = self.cfg.gains;
+                let mut g = self.gains;
                 g.lambda *= m[0];
                 g.k *= m[1];
                 g.eps *= m[2];
@@ -1124,21 +1548,21 @@ impl<const M: usize> SpatialEnv<M> {
                 // The paper's condition Kv > Im (W of eq. 33 positive definite).
                 g.kv = (g.kv * m[4]).max(1.05 * self.ctrl_model_im());
                 if let Some(iv) = interval {
-                    bound_to_certified(&mut g, &self.cfg.gains, iv);
+                    bound_to_certified(&mut g, &self.gains, iv);
                 }
                 self.ctrl.gains = g;
             }
             ActionMode::Residual => {
                 let s = &self.cfg.residual_scale;
-                self.ctrl.residual = Vector6::from_fn(|i, _| a[i] * s[i]);
+                self.ctrl.residual = SVector::from_fn(|i, _| a[i] * s[i]);
                 // Certified: the default gains' adaptation bounded as the zero
                 // gain action bounds it.
                 let cert = self.cfg.file.certificate.as_ref();
                 if let (true, Some(iv)) =
                     (self.cfg.certified, cert.and_then(|c| c.interval(0.0, 0.0)))
                 {
-                    let mut g = self.cfg.gains;
-                    bound_to_certified(&mut g, &self.cfg.gains, iv);
+                    let mut g = self.gains;
+                    bound_to_certified(&mut g, &self.gains, iv);
                     self.ctrl.gains = g;
                 }
             }
@@ -1186,13 +1610,13 @@ impl<const M: usize> SpatialEnv<M> {
         k.jac * s.twist - s.qd * self.ctrl.model().r
     }
 
-    pub fn step(&mut self, a: &[f64]) -> SpatialStepInfo {
+    pub fn step(&mut self, a: &[f64]) -> RobotStepInfo {
         static NEVER: AtomicBool = AtomicBool::new(false);
         self.step_until(a, &NEVER).0
     }
 
     /// One agent step; the action must already be valid ([`Self::check_action`]).
-    pub fn step_until(&mut self, a: &[f64], stop: &AtomicBool) -> (SpatialStepInfo, bool) {
+    pub fn step_until(&mut self, a: &[f64], stop: &AtomicBool) -> (RobotStepInfo, bool) {
         let chatter = self.apply_action(a);
         let t_min = self.cfg.file.t_min.max(1e-9);
         let t_max = self.cfg.t_max;
@@ -1215,15 +1639,13 @@ impl<const M: usize> SpatialEnv<M> {
             let t0 = self.time();
             for j in 0..self.substeps {
                 self.state =
-                    spatial::rk4_step(&self.plant, t0 + j as f64 * h, &self.state, &o.u, h);
+                    crate::plant::rk4_step(&self.plant, t0 + j as f64 * h, &self.state, &o.u, h);
             }
             self.periods += 1;
             n += 1;
-            self.reference = self.trajectory.eval(self.time(), &self.home);
+            self.reference = P::reference(Some(&self.trajectory), self.time(), &self.home);
             let s = &self.state;
-            let ep = s.pose.p - self.reference.pos;
-            let er = spatial::orientation_error(&s.pose.quat, &self.reference.quat);
-            let (np, nr) = (ep.norm(), er.norm());
+            let (ep, np, nr) = P::tracking_error(&s.pose, &self.reference);
             tracking += np / 0.01 + nr / 0.1;
             sq[0] += ep[0] * ep[0];
             sq[1] += ep[1] * ep[1];
@@ -1252,11 +1674,12 @@ impl<const M: usize> SpatialEnv<M> {
             }
             let s = &self.state;
             let (lo, hi) = &self.bounds;
+            let p = P::position(&s.pose);
             if self.plant.divergence(s).is_some() {
                 reason = Termination::Diverged;
             } else if self.slack_time > self.cfg.slack_limit_s {
                 reason = Termination::Slack;
-            } else if (0..3).any(|j| s.pose.p[j] < lo[j] || s.pose.p[j] > hi[j]) {
+            } else if (0..P::POINT_DIM).any(|j| p[j] < lo[j] || p[j] > hi[j]) {
                 reason = Termination::LeftWorkspace;
             }
             if reason != Termination::None {
@@ -1277,7 +1700,7 @@ impl<const M: usize> SpatialEnv<M> {
             },
             -(w_vib * vibration / nf),
         ];
-        self.last = SpatialStepInfo {
+        self.last = RobotStepInfo {
             reward: terms.iter().sum(),
             terminated,
             truncated: !terminated && self.steps >= self.cfg.max_steps,
@@ -1300,26 +1723,12 @@ impl<const M: usize> SpatialEnv<M> {
     pub fn observe(&mut self, out: &mut [f32]) {
         let s = self.state;
         let r = self.reference;
-        let rot = spatial::rotation(&s.pose.quat);
-        let mut ep = s.pose.p - r.pos;
-        let mut er = spatial::orientation_error(&s.pose.quat, &r.quat);
-        let mut ev = s.v() - r.vel;
-        let mut ew = rot * s.w() - r.omega;
-        if self.cfg.obs_noise > 0.0 {
-            let sd = self.cfg.obs_noise;
-            for i in 0..3 {
-                ep[i] += sd * self.rng.normal();
-                er[i] += sd * self.rng.normal();
-                ev[i] += 10.0 * sd * self.rng.normal();
-                ew[i] += 10.0 * sd * self.rng.normal();
-            }
-        }
+        let (e, ed) = P::observed_errors(&s.pose, &s.twist, &r, self.cfg.obs_noise, &mut self.rng);
         let g = &self.ctrl.gains;
         let tension = self.plant.tensions(&s);
         let stretch = self.stretch_rate();
         let agent_dt = self.cfg.periods_per_step as f64 * CONTROL_DT;
-        let next = self.trajectory.eval(self.time() + agent_dt, &self.home);
-        let next_rot = spatial::orientation_error(&next.quat, &Quat::new(1.0, 0.0, 0.0, 0.0));
+        let next = self.reference_at(self.time() + agent_dt);
         let k_file = {
             let k = &self.cfg.file.truth.stiffness;
             k.iter().sum::<f64>() / k.len() as f64
@@ -1334,25 +1743,16 @@ impl<const M: usize> SpatialEnv<M> {
             }
             i += 1;
         };
-        for j in 0..3 {
-            push(ep[j] / POSE_SCALE);
+        for j in 0..N {
+            push(e[j] / POSE_SCALE);
         }
-        for j in 0..3 {
-            push(er[j] / POSE_SCALE);
+        for j in 0..N {
+            push(ed[j] / RATE_SCALE);
         }
-        for j in 0..3 {
-            push(ev[j] / RATE_SCALE);
+        for j in 0..N {
+            push((ed[j] + g.lambda[j] * e[j]) / RATE_SCALE);
         }
-        for j in 0..3 {
-            push(ew[j] / RATE_SCALE);
-        }
-        for j in 0..3 {
-            push((ev[j] + g.lambda[j] * ep[j]) / RATE_SCALE);
-        }
-        for j in 0..3 {
-            push((ew[j] + g.lambda[3 + j] * er[j]) / RATE_SCALE);
-        }
-        for j in 0..6 {
+        for j in 0..N {
             push(self.ctrl.rho[j].max(1e-30).ln() / 5.0);
         }
         for j in 0..M {
@@ -1361,18 +1761,7 @@ impl<const M: usize> SpatialEnv<M> {
         for j in 0..M {
             push(stretch[j] / STRETCH_SCALE);
         }
-        for j in 0..3 {
-            push(next.pos[j] - self.home[j]);
-        }
-        for j in 0..3 {
-            push(next_rot[j]);
-        }
-        for j in 0..3 {
-            push(next.vel[j]);
-        }
-        for j in 0..3 {
-            push(next.omega[j]);
-        }
+        P::push_reference(&next, &self.home, &mut push);
         push((k_now / k_file).log10());
         push(self.time() / horizon);
         if self.cfg.action_mode == ActionMode::Gains {
@@ -1382,15 +1771,17 @@ impl<const M: usize> SpatialEnv<M> {
         }
     }
 
-    /// Anchors, attachment points in the world (both `M x 3`, flat) and tensions.
+    /// Anchors, attachment points in the world (both `M x 3`, flat; planar
+    /// `z = 0`) and tensions.
     pub fn frame(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let r = self.plant.robot();
         let k = r.kinematics(&self.state.pose);
-        let anchors = r.anchors.iter().flat_map(|a| [a.x, a.y, a.z]).collect();
+        let anchors = r.anchors.iter().flat_map(point3::<P, N>).collect();
+        let p = point3::<P, N>(&P::position(&self.state.pose));
         let pts = (0..M)
             .flat_map(|i| {
-                let b = self.state.pose.p + k.arms[i];
-                [b.x, b.y, b.z]
+                let arm = point3::<P, N>(&k.arms[i]);
+                [p[0] + arm[0], p[1] + arm[1], p[2] + arm[2]]
             })
             .collect();
         (
@@ -1400,14 +1791,13 @@ impl<const M: usize> SpatialEnv<M> {
         )
     }
 
-    /// `[p (3), quat (4), v (3), omega_body (3), q (M), qd (M)]`.
+    /// `[pose, twist, q (M), qd (M)]`: spatial `[p (3), quat (4), v (3),
+    /// omega_body (3), ...]`, planar `[x, y, phi, xd, yd, phid, ...]`.
     pub fn state_vec(&self) -> Vec<f64> {
         let s = &self.state;
         let mut v = Vec::with_capacity(13 + 2 * M);
-        v.extend_from_slice(s.pose.p.as_slice());
-        v.extend_from_slice(s.pose.quat.as_slice());
-        v.extend_from_slice(s.v().as_slice());
-        v.extend_from_slice(s.w().as_slice());
+        P::extend_coords(&s.pose, &mut v);
+        v.extend_from_slice(s.twist.as_slice());
         v.extend_from_slice(s.q.as_slice());
         v.extend_from_slice(s.qd.as_slice());
         v
@@ -1416,9 +1806,9 @@ impl<const M: usize> SpatialEnv<M> {
 
 /// Keep each axis's boundary-layer gain `(k + rho) / eps` of `g` inside
 /// `[lo, hi]` times the defaults' (`d`): cap `k`, bound law (9) from below,
-/// and cap the gain from above by widening the layer ([`SpatialGains::gain_cap`]).
-fn bound_to_certified(g: &mut SpatialGains, d: &SpatialGains, range: (f64, f64)) {
-    for i in 0..6 {
+/// and cap the gain from above by widening the layer ([`LawGains::gain_cap`]).
+fn bound_to_certified<const N: usize>(g: &mut LawGains<N>, d: &LawGains<N>, range: (f64, f64)) {
+    for i in 0..N {
         let g0 = (d.k[i] + d.rho0[i]) / d.eps[i];
         // The planar mapping's k and lower edge; the upper edge as a cap on
         // the linear gain (the layer widens) rather than on rho, so that the
@@ -1432,83 +1822,116 @@ fn bound_to_certified(g: &mut SpatialGains, d: &SpatialGains, range: (f64, f64))
     }
 }
 
-/// A spatial env with any supported cable count, dispatched once per call.
+/// An env on any supported robot file (platform and cable count),
+/// dispatched once per call.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub enum AnySpatialEnv {
-    M7(SpatialEnv<7>),
-    M8(SpatialEnv<8>),
-    M9(SpatialEnv<9>),
-    M10(SpatialEnv<10>),
-    M11(SpatialEnv<11>),
-    M12(SpatialEnv<12>),
+pub enum AnyRobotEnv {
+    S7(SpatialEnv<7>),
+    S8(SpatialEnv<8>),
+    S9(SpatialEnv<9>),
+    S10(SpatialEnv<10>),
+    S11(SpatialEnv<11>),
+    S12(SpatialEnv<12>),
+    P4(PlanarFileEnv<4>),
+    P5(PlanarFileEnv<5>),
+    P6(PlanarFileEnv<6>),
+    P7(PlanarFileEnv<7>),
+    P8(PlanarFileEnv<8>),
 }
 
 /// `$body` with `$e` bound to the concrete env.
 #[macro_export]
-macro_rules! on_spatial_env {
+macro_rules! on_robot_env {
     ($env:expr, $e:ident => $body:expr) => {
         match $env {
-            $crate::spatial_env::AnySpatialEnv::M7($e) => $body,
-            $crate::spatial_env::AnySpatialEnv::M8($e) => $body,
-            $crate::spatial_env::AnySpatialEnv::M9($e) => $body,
-            $crate::spatial_env::AnySpatialEnv::M10($e) => $body,
-            $crate::spatial_env::AnySpatialEnv::M11($e) => $body,
-            $crate::spatial_env::AnySpatialEnv::M12($e) => $body,
+            $crate::robot_env::AnyRobotEnv::S7($e) => $body,
+            $crate::robot_env::AnyRobotEnv::S8($e) => $body,
+            $crate::robot_env::AnyRobotEnv::S9($e) => $body,
+            $crate::robot_env::AnyRobotEnv::S10($e) => $body,
+            $crate::robot_env::AnyRobotEnv::S11($e) => $body,
+            $crate::robot_env::AnyRobotEnv::S12($e) => $body,
+            $crate::robot_env::AnyRobotEnv::P4($e) => $body,
+            $crate::robot_env::AnyRobotEnv::P5($e) => $body,
+            $crate::robot_env::AnyRobotEnv::P6($e) => $body,
+            $crate::robot_env::AnyRobotEnv::P7($e) => $body,
+            $crate::robot_env::AnyRobotEnv::P8($e) => $body,
         }
     };
 }
 
-impl AnySpatialEnv {
-    pub fn new(cfg: SpatialEnvConfig, seed: u64) -> Result<Self> {
-        Ok(match cfg.file.cables() {
-            7 => AnySpatialEnv::M7(SpatialEnv::new(cfg, seed)?),
-            8 => AnySpatialEnv::M8(SpatialEnv::new(cfg, seed)?),
-            9 => AnySpatialEnv::M9(SpatialEnv::new(cfg, seed)?),
-            10 => AnySpatialEnv::M10(SpatialEnv::new(cfg, seed)?),
-            11 => AnySpatialEnv::M11(SpatialEnv::new(cfg, seed)?),
-            12 => AnySpatialEnv::M12(SpatialEnv::new(cfg, seed)?),
+impl AnyRobotEnv {
+    pub fn new(cfg: RobotEnvConfig, seed: u64) -> Result<Self> {
+        use AnyRobotEnv::*;
+        Ok(match (cfg.file.kind, cfg.file.cables()) {
+            (Kind::Spatial, 7) => S7(RobotEnv::new(cfg, seed)?),
+            (Kind::Spatial, 8) => S8(RobotEnv::new(cfg, seed)?),
+            (Kind::Spatial, 9) => S9(RobotEnv::new(cfg, seed)?),
+            (Kind::Spatial, 10) => S10(RobotEnv::new(cfg, seed)?),
+            (Kind::Spatial, 11) => S11(RobotEnv::new(cfg, seed)?),
+            (Kind::Spatial, 12) => S12(RobotEnv::new(cfg, seed)?),
+            (Kind::Planar, 4) => P4(RobotEnv::new(cfg, seed)?),
+            (Kind::Planar, 5) => P5(RobotEnv::new(cfg, seed)?),
+            (Kind::Planar, 6) => P6(RobotEnv::new(cfg, seed)?),
+            (Kind::Planar, 7) => P7(RobotEnv::new(cfg, seed)?),
+            (Kind::Planar, 8) => P8(RobotEnv::new(cfg, seed)?),
             _ => return Err(crate::robot_file::unsupported_cables(&cfg.file)),
         })
     }
 
-    pub fn cfg(&self) -> &SpatialEnvConfig {
-        on_spatial_env!(self, e => &e.cfg)
+    pub fn cfg(&self) -> &RobotEnvConfig {
+        on_robot_env!(self, e => &e.cfg)
     }
 
     pub fn check_restored(&mut self) -> Result<()> {
-        on_spatial_env!(self, e => e.check_restored())
+        on_robot_env!(self, e => e.check_restored())
     }
 
-    pub fn last_info(&self) -> &SpatialStepInfo {
-        on_spatial_env!(self, e => e.last_info())
+    pub fn last_info(&self) -> &RobotStepInfo {
+        on_robot_env!(self, e => e.last_info())
     }
 
-    pub fn step(&mut self, a: &[f64]) -> SpatialStepInfo {
-        on_spatial_env!(self, e => e.step(a))
+    pub fn step(&mut self, a: &[f64]) -> RobotStepInfo {
+        on_robot_env!(self, e => e.step(a))
     }
 
-    pub fn episode_plant(&self) -> [f64; 7] {
-        on_spatial_env!(self, e => e.episode_plant())
+    pub fn episode_plant(&self) -> Vec<f64> {
+        on_robot_env!(self, e => e.episode_plant())
+    }
+
+    /// Names of [`Self::episode_plant`]'s entries.
+    pub fn plant_names(&self) -> &'static [&'static str] {
+        match self.cfg().file.kind {
+            Kind::Planar => PLANAR_PLANT_NAMES,
+            Kind::Spatial => SPATIAL_PLANT_NAMES,
+        }
+    }
+
+    /// The error axes (the twist's coordinates).
+    pub fn axis_names(&self) -> &'static [&'static str] {
+        match self.cfg().file.kind {
+            Kind::Planar => &<Planar as Platform<3>>::AXIS_NAMES,
+            Kind::Spatial => &<Spatial as Platform<6>>::AXIS_NAMES,
+        }
     }
 
     pub fn applied_gains(&self) -> [f64; 5] {
-        on_spatial_env!(self, e => e.applied_gains())
+        on_robot_env!(self, e => e.applied_gains())
     }
 
     pub fn steps(&self) -> u32 {
-        on_spatial_env!(self, e => e.steps())
+        on_robot_env!(self, e => e.steps())
     }
 
     pub fn time(&self) -> f64 {
-        on_spatial_env!(self, e => e.time())
+        on_robot_env!(self, e => e.time())
     }
 
     pub fn frame(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-        on_spatial_env!(self, e => e.frame())
+        on_robot_env!(self, e => e.frame())
     }
 
     pub fn state_vec(&self) -> Vec<f64> {
-        on_spatial_env!(self, e => e.state_vec())
+        on_robot_env!(self, e => e.state_vec())
     }
 
     pub fn cables(&self) -> usize {
@@ -1518,29 +1941,32 @@ impl AnySpatialEnv {
     /// `[c_v, c_w]` of the law's speed-dependent internal-force floor
     /// (zero without it).
     pub fn floor_rate(&self) -> [f64; 2] {
-        on_spatial_env!(self, e => e.ctrl.gains.floor_rate)
+        on_robot_env!(self, e => e.ctrl.gains.floor_rate)
     }
 
-    /// Reference positions (world) at `times`, flat `n x 3`.
+    /// Reference positions (world; planar `z = 0`) at `times`, flat `n x 3`.
     pub fn reference_positions(&self, times: &[f64]) -> Vec<f64> {
-        on_spatial_env!(self, e => times
-            .iter()
-            .flat_map(|&t| {
-                let p = e.trajectory.eval(t, &e.home()).pos;
-                [p.x, p.y, p.z]
-            })
-            .collect())
+        fn of<P: EnvPlatform<N>, const N: usize, const M: usize>(
+            e: &RobotEnv<P, N, M>,
+            times: &[f64],
+        ) -> Vec<f64> {
+            times
+                .iter()
+                .flat_map(|&t| point3::<P, N>(&P::position(&P::ref_pose(&e.reference_at(t)))))
+                .collect()
+        }
+        on_robot_env!(self, e => of(e, times))
     }
 }
 
-/// Write one spatial step info into a row of [`SPATIAL_INFO_COLUMNS`].
-pub fn spatial_info_row(info: &SpatialStepInfo, row: &mut [f64]) {
+/// Write one step info into a row of [`ROBOT_INFO_COLUMNS`].
+pub fn robot_info_row(info: &RobotStepInfo, row: &mut [f64]) {
     crate::write_info_row!(info, row);
 }
 
-impl AgentEnv for AnySpatialEnv {
-    type Options = SpatialResetOptions;
-    const INFO_WIDTH: usize = SPATIAL_INFO_COLUMNS.len();
+impl AgentEnv for AnyRobotEnv {
+    type Options = RobotResetOptions;
+    const INFO_WIDTH: usize = ROBOT_INFO_COLUMNS.len();
     fn obs_dim(&self) -> usize {
         self.cfg().obs_dim()
     }
@@ -1551,23 +1977,23 @@ impl AgentEnv for AnySpatialEnv {
         self.cfg().periods_per_step
     }
     fn seed(&mut self, seed: u64) {
-        on_spatial_env!(self, e => e.seed(seed))
+        on_robot_env!(self, e => e.seed(seed))
     }
-    fn reset(&mut self, opts: &SpatialResetOptions) -> Result<()> {
-        on_spatial_env!(self, e => e.reset(opts))
+    fn reset(&mut self, opts: &RobotResetOptions) -> Result<()> {
+        on_robot_env!(self, e => e.reset(opts))
     }
     fn check_action(&self, a: &[f64]) -> Result<()> {
-        on_spatial_env!(self, e => e.check_action(a))
+        on_robot_env!(self, e => e.check_action(a))
     }
     fn step_until(&mut self, a: &[f64], stop: &AtomicBool) -> ((f64, bool, bool), bool) {
-        let (s, finished) = on_spatial_env!(self, e => e.step_until(a, stop));
+        let (s, finished) = on_robot_env!(self, e => e.step_until(a, stop));
         ((s.reward, s.terminated, s.truncated), finished)
     }
     fn observe(&mut self, out: &mut [f32]) {
-        on_spatial_env!(self, e => e.observe(out))
+        on_robot_env!(self, e => e.observe(out))
     }
     fn info_row(&self, row: &mut [f64]) {
-        spatial_info_row(self.last_info(), row)
+        robot_info_row(self.last_info(), row)
     }
 }
 
@@ -1575,14 +2001,14 @@ impl AgentEnv for AnySpatialEnv {
 mod tests {
     use super::*;
 
-    fn cfg(mode: ActionMode, task: SpatialTask) -> SpatialEnvConfig {
-        SpatialEnvConfig::v1(RobotFile::shipped("ipanema2").unwrap(), mode, task).unwrap()
+    fn cfg(mode: ActionMode, task: RobotTask) -> RobotEnvConfig {
+        RobotEnvConfig::v1(RobotFile::shipped("ipanema2").unwrap(), mode, task).unwrap()
     }
 
     #[test]
     fn zero_gain_action_is_the_core_composite_run() {
         // The env's speed floor passed to the core run as its setting.
-        let mut c = cfg(ActionMode::Gains, SpatialTask::CaseS);
+        let mut c = cfg(ActionMode::Gains, RobotTask::CaseS);
         c.randomize_plant = false;
         let mut env = SpatialEnv::<8>::new(c, 3).unwrap();
         let f = RobotFile::shipped("ipanema2").unwrap();
@@ -1610,20 +2036,20 @@ mod tests {
 
     #[test]
     fn random_references_start_at_home_and_episodes_are_seeded() {
-        let c = cfg(ActionMode::Gains, SpatialTask::Random);
+        let c = cfg(ActionMode::Gains, RobotTask::Random);
         let mut a = SpatialEnv::<8>::new(c.clone(), 7).unwrap();
         let mut b = SpatialEnv::<8>::new(c, 7).unwrap();
         let mut kinds = [0; 4];
         for _ in 0..12 {
-            a.reset(&SpatialResetOptions::default()).unwrap();
-            b.reset(&SpatialResetOptions::default()).unwrap();
-            let r0 = a.trajectory.eval(0.0, &a.home());
+            a.reset(&RobotResetOptions::default()).unwrap();
+            b.reset(&RobotResetOptions::default()).unwrap();
+            let r0 = a.reference_at(0.0);
             assert!((r0.pos - a.home()).norm() < 1e-12);
             assert_eq!(a.trajectory, b.trajectory);
             kinds[match a.trajectory {
-                SpatialTrajectory::Circle { .. } => 0,
-                SpatialTrajectory::Lissajous { .. } => 1,
-                SpatialTrajectory::MinJerk { .. } => 2,
+                Path::Six(SpatialTrajectory::Circle { .. }) => 0,
+                Path::Six(SpatialTrajectory::Lissajous { .. }) => 1,
+                Path::Six(SpatialTrajectory::MinJerk { .. }) => 2,
                 _ => 3,
             }] += 1;
             let sa = a.step(&[0.3, -0.2, 0.1, 0.5, -0.4]);
@@ -1635,12 +2061,15 @@ mod tests {
 
     #[test]
     fn random_references_stay_in_the_reach_the_floor_covers() {
-        let mut env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, SpatialTask::Random), 3).unwrap();
+        let mut env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, RobotTask::Random), 3).unwrap();
         for _ in 0..60 {
-            env.reset(&SpatialResetOptions::default()).unwrap();
+            env.reset(&RobotResetOptions::default()).unwrap();
             for i in 0..=400 {
                 let t = 20.0 * i as f64 / 400.0;
-                let (c, _, _) = env.trajectory.coords(t).unwrap();
+                let Path::Six(tr) = env.trajectory else {
+                    panic!("{:?}", env.trajectory)
+                };
+                let (c, _, _) = tr.coords(t).unwrap();
                 for j in 0..3 {
                     assert!(c[j].abs() <= REF_REACH[j] + 1e-12, "{:?}", env.trajectory);
                     assert!(
@@ -1667,9 +2096,9 @@ mod tests {
         // A scale below 1 counts as well as one above.
         assert!(fast_term_floor_rate(&nominal, (0.95, 1.0))[0] > 0.0);
         // The env puts it on the law's gains, or leaves the law alone.
-        let env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, SpatialTask::Random), 1).unwrap();
+        let env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, RobotTask::Random), 1).unwrap();
         assert_eq!(env.ctrl.gains.floor_rate, b);
-        let mut c = cfg(ActionMode::Gains, SpatialTask::Random);
+        let mut c = cfg(ActionMode::Gains, RobotTask::Random);
         c.set("env.fast_term_floor", &[0.0]).unwrap();
         assert_eq!(
             SpatialEnv::<8>::new(c, 1).unwrap().ctrl.gains.floor_rate,
@@ -1679,7 +2108,7 @@ mod tests {
 
     #[test]
     fn actions_outside_the_space_are_refused_and_sizes_follow_m() {
-        let env = SpatialEnv::<8>::new(cfg(ActionMode::Residual, SpatialTask::CaseS), 1).unwrap();
+        let env = SpatialEnv::<8>::new(cfg(ActionMode::Residual, RobotTask::CaseS), 1).unwrap();
         assert_eq!(env.cfg.obs_dim(), 54);
         assert!(env.check_action(&[0.0; 6]).is_ok());
         assert!(env.check_action(&[0.0; 5]).is_err());
@@ -1687,7 +2116,7 @@ mod tests {
         assert!(env
             .check_action(&[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0])
             .is_err());
-        let e = cfg(ActionMode::Gains, SpatialTask::CaseS);
+        let e = cfg(ActionMode::Gains, RobotTask::CaseS);
         assert_eq!(e.obs_dim(), 59);
         let mut c = e.clone();
         c.set("env.certified", &[1.0]).unwrap();
@@ -1699,7 +2128,160 @@ mod tests {
             .to_string()
             .contains("plant_ranges.mass"));
         c.set("env.certified", &[0.0]).unwrap();
-        c.controller = SpatialLaw::Ctc;
+        c.controller = Law::Ctc;
         assert!(c.validate().unwrap_err().to_string().contains("controller"));
+    }
+
+    fn planar_six() -> RobotFile {
+        RobotFile::parse(
+            include_str!("../tests/robots/planar_six.toml"),
+            "planar_six.toml",
+        )
+        .unwrap()
+    }
+
+    fn planar_cfg(mode: ActionMode, task: RobotTask) -> RobotEnvConfig {
+        RobotEnvConfig::v1(planar_six(), mode, task).unwrap()
+    }
+
+    #[test]
+    fn planar_zero_gain_action_is_the_core_law_run() {
+        // Case B about the file's home on its own true plant, the env's speed
+        // floor passed to the run as its setting.
+        let mut c = planar_cfg(ActionMode::Gains, RobotTask::CaseB);
+        c.randomize_plant = false;
+        let mut env = PlanarFileEnv::<6>::new(c, 3).unwrap();
+        let rate = env.ctrl.gains.floor_rate;
+        // The true frame is about 4 % wider than the nominal one.
+        assert!(rate[0] > 0.0 && rate[1] > 0.0, "{rate:?}");
+        let set = [("ctrl.floor_rate".to_string(), rate.to_vec())];
+        let path = Some(Path::Lifted(Trajectory::CaseB));
+        let run = crate::law::run(
+            &planar_six(),
+            "composite",
+            2.0,
+            None,
+            0.0,
+            &set,
+            "min_norm",
+            path,
+        )
+        .unwrap();
+        assert_eq!(run.substeps, env.substeps());
+        for k in 0..99 {
+            let info = env.step(&[0.0; 5]);
+            assert!(!info.terminated, "step {k}: {:?}", info.termination);
+            let row = 20 * (k + 1);
+            assert_eq!(
+                env.state.pose.as_slice(),
+                &run.pose[3 * row..3 * row + 3],
+                "step {k}"
+            );
+            assert_eq!(env.state.q.as_slice(), &run.q[6 * row..6 * row + 6]);
+        }
+    }
+
+    #[test]
+    fn planar_sizes_follow_the_robot_and_its_axes() {
+        let g = planar_cfg(ActionMode::Gains, RobotTask::Random);
+        assert_eq!((g.obs_dim(), g.act_dim()), (20 + 12 + 5, 5));
+        let r = planar_cfg(ActionMode::Residual, RobotTask::Random);
+        assert_eq!((r.obs_dim(), r.act_dim()), (32, 3));
+        let mut env = PlanarFileEnv::<6>::new(r, 1).unwrap();
+        let mut obs = vec![f32::NAN; 32];
+        env.observe(&mut obs);
+        assert!(obs.iter().all(|v| v.is_finite()));
+        assert_eq!(env.episode_plant().len(), PLANAR_PLANT_NAMES.len());
+        assert_eq!(env.state_vec().len(), 6 + 12);
+        let (a, b, t) = env.frame();
+        assert_eq!((a.len(), b.len(), t.len()), (18, 18, 6));
+        assert!(a.iter().skip(2).step_by(3).all(|&z| z == 0.0));
+        assert!(env.check_action(&[0.0; 3]).is_ok());
+        assert!(env.check_action(&[0.0; 6]).is_err());
+        // A residual along +x or -x moves the platform that way against the
+        // same episode without one.
+        let xs = [1.0, 0.0, -1.0].map(|ax| {
+            let mut c = planar_cfg(ActionMode::Residual, RobotTask::Random);
+            c.set("env.residual_scale", &[20.0, 20.0, 1.0]).unwrap();
+            let mut e = PlanarFileEnv::<6>::new(c, 1).unwrap();
+            for _ in 0..10 {
+                assert!(!e.step(&[ax, 0.0, 0.0]).terminated);
+            }
+            e.state.pose[0]
+        });
+        assert!(xs[0] > xs[1] && xs[1] > xs[2], "{xs:?}");
+    }
+
+    #[test]
+    fn planar_random_references_start_at_home_inside_the_box_and_are_seeded() {
+        let c = planar_cfg(ActionMode::Gains, RobotTask::Random);
+        let mut a = PlanarFileEnv::<6>::new(c.clone(), 5).unwrap();
+        let mut b = PlanarFileEnv::<6>::new(c, 5).unwrap();
+        let mut kinds = [0; 4];
+        for _ in 0..24 {
+            a.reset(&RobotResetOptions::default()).unwrap();
+            b.reset(&RobotResetOptions::default()).unwrap();
+            assert_eq!(a.trajectory, b.trajectory);
+            let h = a.home();
+            let r0 = a.reference_at(0.0);
+            assert!((r0.pos - PlanarPose::new(h.x, h.y, 0.0)).norm() < 1e-12);
+            let Path::Lifted(tr) = a.trajectory else {
+                panic!("{:?}", a.trajectory)
+            };
+            kinds[match tr {
+                Trajectory::Circle { .. } => 0,
+                Trajectory::Lissajous { .. } => 1,
+                Trajectory::MinJerk { .. } => 2,
+                _ => 3,
+            }] += 1;
+            // Inside the reach the floor covers, and inside the box.
+            let (lo, hi) = Planar::bounds(&a.plant.robot().anchors);
+            for i in 0..=200 {
+                let r = a.reference_at(20.0 * i as f64 / 200.0);
+                assert!((r.pos[0] - h.x).abs() <= PLANAR_REF_REACH[0] + 1e-12);
+                assert!((r.pos[1] - h.y).abs() <= PLANAR_REF_REACH[1] + 1e-12);
+                assert!(r.pos[2].abs() <= PLANAR_REF_TILT + 1e-12);
+                for j in 0..2 {
+                    assert!(r.pos[j] > lo[j] && r.pos[j] < hi[j]);
+                }
+            }
+            let sa = a.step(&[0.3, -0.2, 0.1, 0.5, -0.4]);
+            let sb = b.step(&[0.3, -0.2, 0.1, 0.5, -0.4]);
+            assert_eq!(sa.reward.to_bits(), sb.reward.to_bits());
+            assert_eq!(sa.mse[2], 0.0);
+        }
+        assert!(kinds[0] > 0 && kinds[1] > 0 && kinds[2] > 0, "{kinds:?}");
+    }
+
+    #[test]
+    fn planar_settings_that_do_not_apply_are_refused_by_name() {
+        let msg = |c: RobotEnvConfig| c.validate().unwrap_err().to_string();
+        assert!(msg(planar_cfg(ActionMode::Gains, RobotTask::CaseS)).contains("'task'"));
+        assert!(msg(cfg(ActionMode::Gains, RobotTask::CaseA)).contains("'task'"));
+        let mut c = planar_cfg(ActionMode::Gains, RobotTask::Random);
+        c.set("env.certified", &[1.0]).unwrap();
+        assert!(msg(c).contains("certified"));
+        let mut c = planar_cfg(ActionMode::Residual, RobotTask::Random);
+        assert!(c.set("env.residual_scale", &[1.0; 6]).is_err());
+        c.set("env.residual_scale", &[2.0, 2.0, 0.5]).unwrap();
+        assert!(c.validate().is_ok());
+        // A six-coordinate reference or Case S in the options is refused,
+        // and the refused reset leaves the env as it was.
+        let mut env = PlanarFileEnv::<6>::new(c, 2).unwrap();
+        let before = env.trajectory;
+        for opts in [
+            RobotResetOptions {
+                trajectory: Some(Path::Six(SpatialTrajectory::CaseS)),
+                ..Default::default()
+            },
+            RobotResetOptions {
+                task: Some(RobotTask::CaseS),
+                ..Default::default()
+            },
+        ] {
+            let e = env.reset(&opts).unwrap_err().to_string();
+            assert!(e.contains("options."), "{e}");
+            assert_eq!(env.trajectory, before);
+        }
     }
 }
