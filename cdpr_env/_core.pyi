@@ -24,6 +24,7 @@ CERTIFIED_LO: list[list[float]]
 CERTIFIED_HI: list[list[float]]
 SPATIAL_INFO_COLUMNS: list[str]
 SPATIAL_PLANT_NAMES: list[str]
+PLANAR_PLANT_NAMES: list[str]
 RANDOMIZE_NAMES: list[str]
 
 def simulate(
@@ -83,7 +84,8 @@ class ResetOptions:
     ) -> None: ...
 
 class SpatialEnvConfig:
-    """A spatial env's configuration, checked when made (``CoreSpatialEnv``,
+    """The configuration of an env on a robot file (spatial, or planar beyond
+    the planar core), checked when made (``CoreSpatialEnv``,
     ``CoreSpatialBatch``)."""
 
     def __init__(
@@ -165,7 +167,7 @@ class CoreBatch:
     def env(self, index: int) -> CoreEnv: ...
 
 class CoreSpatialEnv:
-    """One spatial RL env (``cdpr_env.spatial_env``)."""
+    """One RL env on a robot file, spatial or planar (``cdpr_env.spatial_env``)."""
 
     obs_dim: int
     act_dim: int
@@ -173,6 +175,9 @@ class CoreSpatialEnv:
     steps: int
     cables: int
     floor_rate: list[float]
+    plant_names: list[str]
+    axes: list[str]
+    planar: bool
     def __init__(self, config: SpatialEnvConfig, seed: int = 0) -> None: ...
     def seed(self, seed: int) -> None: ...
     def reset(
@@ -199,11 +204,12 @@ def spatial_hold_radius(
 def spatial_certify(robot: str, grid_points: int = 9, stiffnesses: int = 5) -> dict[str, Any]: ...
 
 class CoreSpatialBatch:
-    """N spatial RL envs stepped by one call (``cdpr_env.vector``)."""
+    """N RL envs on one robot file stepped by one call (``cdpr_env.vector``)."""
 
     num_envs: int
     obs_dim: int
     act_dim: int
+    plant_names: list[str]
     def __init__(
         self, seeds: list[int], config: SpatialEnvConfig, same_step: bool = False,
         num_threads: int = 0,

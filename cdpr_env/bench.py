@@ -262,6 +262,42 @@ def spatial_env(quick: bool) -> list[dict]:
     return rows
 
 
+#: The six-cable planar test robot (in a source checkout).
+PLANAR_SIX = Path(__file__).resolve().parents[1] / "tests" / "robots" / "planar_six.toml"
+
+
+def planar_file_env(quick: bool) -> list[dict]:
+    """``CableRobot-v1`` on a planar robot file beyond the planar core (six
+    cables, Case B, fixed plant): the batched core on the env written once
+    for every robot, against the planar core's batched env (the paper's
+    robot, Case B) at the same ``N`` in the same run."""
+    from cdpr_env.vector import CableRobotVectorEnvV1
+
+    if not PLANAR_SIX.exists():
+        return []
+    kw = dict(robot=str(PLANAR_SIX), task="case_b", randomize_plant=False, episode_seconds=20.0)
+    rows = []
+    for n in (1, 64, 1024):
+        steps = max(5, (2000 if quick else 20000) // n)
+        venv = CableRobotVectorEnvV1(n, copy=False, **kw)
+        venv.reset(seed=0)
+        t = min(venv._core._bench(steps) for _ in range(3)) / steps
+        venv.close()
+        ref = CableRobotVectorEnvV1(n, copy=False, task="case_b", randomize_plant=False,
+                                    episode_seconds=20.0)
+        ref.reset(seed=0)
+        t_ref = min(ref._core._bench(steps) for _ in range(3)) / steps
+        ref.close()
+        rate, rate_ref = 20 * n / t, 20 * n / t_ref
+        rows.append({
+            "workload": f"batched planar-file core (six cables, Case B), N = {n}, all cores",
+            "figure": f"{rate:,.0f} control periods/s",
+            "reference": f"planar core (paper's robot) {rate_ref:,.0f} control periods/s",
+            "ratio": rate / rate_ref, "value": rate,
+        })
+    return rows
+
+
 def mujoco_side_by_side(quick: bool) -> list[dict]:
     """The MuJoCo export and the core under the same 2 s open-loop torque
     schedule (+-20% sinusoids on every drum, the same RK4 step): wall time
@@ -306,7 +342,8 @@ def mujoco_side_by_side(quick: bool) -> list[dict]:
 SECTIONS = {
     "accuracy": accuracy_table, "single": single_simulation, "batched": batched_core,
     "env": single_env_step, "vector": vector_vs_sync, "spatial": spatial_simulation,
-    "spatial_env": spatial_env, "mujoco": mujoco_side_by_side,
+    "spatial_env": spatial_env, "planar_file_env": planar_file_env,
+    "mujoco": mujoco_side_by_side,
 }
 
 

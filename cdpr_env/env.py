@@ -66,6 +66,23 @@ def robot_kind(robot) -> str:
     return robot_description(_spec(robot))["kind"]
 
 
+def file_env_class(robot):
+    """The env class that ``CableRobot-v1`` is on ``robot`` when the planar
+    core does not run it: :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1`
+    for a spatial robot, :class:`cdpr_env.spatial_env.PlanarFileCableRobotEnvV1`
+    for a planar file beyond the planar core (more than 4 cables, a home off
+    the origin, EA cables); ``None`` where the planar core runs it."""
+    from cdpr_env.robot import _spec, robot_description
+
+    d = robot_description(_spec(robot))
+    if d["kind"] == "planar" and d["planar_core"]:
+        return None
+    from cdpr_env import spatial_env
+
+    return (spatial_env.SpatialCableRobotEnvV1 if d["kind"] == "spatial"
+            else spatial_env.PlanarFileCableRobotEnvV1)
+
+
 def v1_core_settings(settings, robot=None) -> list:
     """The planar v1 core settings: a planar robot file's (if given), then
     ``V1_SETTINGS``, then the user's."""
@@ -539,7 +556,7 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``release_limit`` | ``False`` (``True`` in v2 and v3) | keyword only: where the smallest ``Kv`` the agent can reach leaves the cables' common mode underdamped (``Kv < 2 sqrt(Im_max K)``), the internal force may fall at most at ``release_rate`` N/s instead of within one period (docs/certified_gains.md, "Releasing the internal force"). ``True`` or ``"energy"``: v2's rate ``t_min r sqrt(K / Im_min) / 4``; the falsification suite then terminates 4 episodes instead of 199, with the same held-out tracking. ``"peak"``: the exact peak bound ``(t_min / 2) w / f(zeta)``, 2.7 times faster at 1e5 N/m and more below; 15 terminations (docs/certified_gains.md) |
     | ``widen_layer`` | ``False`` (``True`` in v4) | keyword only: with ``certified``, keep each axis' boundary-layer gain ``(k + rho) / eps`` at most ``hi g0`` by widening the layer, ``eps = max(eps, (k + rho) / (hi g0))`` every control period, instead of capping ``k`` and ``rho`` (step 2 above); ``k`` and ``rho_max`` stay as asked. The certificate bounds only that gain; the cap left a small ``eps`` with a weak robust force that a held internal force on a mis-modelled plant could overcome (docs/certified_gains.md, "Widening the boundary layer") |
     | ``symlog_obs`` | ``False`` (``True`` in v3 and v4) | keyword only: entries 0-25 of the observation through ``symlog`` before the squash (above), so that no entry reaches the squash's knee under any family of the falsification suite |
-    | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file, this env with the file's settings under ``settings`` |
+    | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file that the planar core runs (4 cables, home at the origin, constant stiffness), this env with the file's settings under ``settings``; any other planar file, :class:`cdpr_env.spatial_env.PlanarFileCableRobotEnvV1` |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
     ``{setting: value}``) and ``info["stiffness"]`` (N/m). ``step()``'s info
@@ -577,16 +594,18 @@ class CableRobotEnvV1(CableRobotEnv):
       of clipping, ``dt``/``render_fps`` from ``agent_dt``, plant in the reset
       info, optional reset noise, a baseline ``controller`` in the loop;
       ``cdpr_env/CableRobotResidual-v1`` registers the residual action mode;
-      ``robot=`` (spatial robots and planar robot files).
+      ``robot=`` (spatial robots and planar robot files; planar files beyond
+      the planar core get the env on robot files, with no change to this one).
     * v0: initial version.
     """
 
     def __new__(cls, *args, robot=None, **kwargs):
-        # A spatial robot gets the spatial env (same task, its own sizes).
-        if cls is CableRobotEnvV1 and robot is not None and robot_kind(robot) == "spatial":
-            from cdpr_env.spatial_env import SpatialCableRobotEnvV1
-
-            return super().__new__(SpatialCableRobotEnvV1)
+        # A robot the planar core does not run gets the env on robot files
+        # (same task, its own sizes).
+        if cls is CableRobotEnvV1 and robot is not None:
+            other = file_env_class(robot)
+            if other is not None:
+                return super().__new__(other)
         return super().__new__(cls)
 
     def __init__(

@@ -39,7 +39,13 @@ def draw(fig: Figure, core, horizon: np.ndarray) -> np.ndarray:
         ax.plot([anchors[i, 0], points[i, 0]], [anchors[i, 1], points[i, 1]],
                 ":" if slack else "-", lw=2.0,
                 color="0.7" if slack else cmap(min(tension[i] / TENSION_SCALE, 1.0)))
-    ax.plot(points[[0, 1], 0], points[[0, 1], 1], "-", color="k", lw=5, solid_capstyle="round")
+    if len(tension) == 4:  # the paper's robot: its platform is a bar
+        ax.plot(points[[0, 1], 0], points[[0, 1], 1], "-", color="k", lw=5, solid_capstyle="round")
+    else:  # the attachment points' outline, by angle about their centre
+        c = points[:, :2].mean(axis=0)
+        order = np.argsort(np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0]))
+        ring = points[np.append(order, order[0]), :2]
+        ax.fill(ring[:, 0], ring[:, 1], color="0.2", lw=0)
     ax.plot(anchors[:, 0], anchors[:, 1], "s", color="k", ms=6)
     ax.text(0.5, 0.01, f"t = {core.time():.2f} s", transform=ax.transAxes, ha="center", va="bottom",
             fontsize=9)

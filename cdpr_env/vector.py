@@ -13,7 +13,7 @@ from cdpr_env import _core
 from cdpr_env._core import InvalidParameterError
 from cdpr_env.env import (
     OBS_CLIP, TERMINATION_REASONS, V1_DEFAULTS, check_seed, core_kwargs, derive_core_seed,
-    guard_concurrent, parse_reset_options, robot_kind, v1_core_settings,
+    guard_concurrent, parse_reset_options, file_env_class, v1_core_settings,
     v1_env_settings,
 )
 
@@ -210,11 +210,19 @@ class CableRobotVectorEnv(VectorEnv):
 class CableRobotVectorEnvV1(CableRobotVectorEnv):
     """``num_envs`` copies of :class:`cdpr_env.env.CableRobotEnvV1` stepped
     together in Rust (same arguments and defaults; see that docstring). With a
-    spatial ``robot`` this is a :class:`SpatialCableRobotVectorEnvV1`."""
+    spatial ``robot`` this is a :class:`SpatialCableRobotVectorEnvV1`; with a
+    planar robot file that the planar core does not run, a
+    :class:`PlanarFileCableRobotVectorEnvV1`."""
 
     def __new__(cls, *args, robot=None, **kwargs):
-        if cls is CableRobotVectorEnvV1 and robot is not None and robot_kind(robot) == "spatial":
-            return super().__new__(SpatialCableRobotVectorEnvV1)
+        if cls is CableRobotVectorEnvV1 and robot is not None:
+            from cdpr_env.spatial_env import SpatialCableRobotEnvV1
+
+            single = file_env_class(robot)
+            if single is not None:
+                return super().__new__(SpatialCableRobotVectorEnvV1
+                                       if single is SpatialCableRobotEnvV1
+                                       else PlanarFileCableRobotVectorEnvV1)
         return super().__new__(cls)
 
     def __init__(
@@ -272,15 +280,17 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
         )
 
 
-class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
-    """``num_envs`` copies of :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1`
-    (``CableRobot-v1`` on a spatial robot; same arguments and defaults)
-    stepped together in Rust. Infos as the planar vector env's, with the
-    columns of ``_core.SPATIAL_INFO_COLUMNS`` and the plant entries of
-    ``_core.SPATIAL_PLANT_NAMES``."""
+class RobotFileCableRobotVectorEnvV1(CableRobotVectorEnvV1):
+    """``num_envs`` copies of :class:`cdpr_env.spatial_env.RobotFileCableRobotEnvV1`
+    (``CableRobot-v1`` on a robot file that the planar core does not run;
+    same arguments and defaults) stepped together in Rust: the
+    implementation of :class:`SpatialCableRobotVectorEnvV1` and
+    :class:`PlanarFileCableRobotVectorEnvV1`. Infos as the planar vector
+    env's, with the columns of ``_core.SPATIAL_INFO_COLUMNS``."""
 
     info_columns = tuple(_core.SPATIAL_INFO_COLUMNS)
     plant_names = tuple(_core.SPATIAL_PLANT_NAMES)
+    _kind, _default_robot = None, "ipanema2"
 
     def __init__(
         self,
@@ -312,7 +322,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
         reset_noise_scale: float = V1_DEFAULTS["reset_noise_scale"],
         plant_ranges: dict[str, tuple[float, float]] | None = None,
         reference_families: Sequence[str] = V1_DEFAULTS["reference_families"],
-        robot: str = "ipanema2",
+        robot: str | None = None,
         tension_method: str = "min_norm",
         fast_term_floor: bool = True,
         release_limit: bool | str = False,
@@ -320,8 +330,9 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
         widen_layer: bool = False,
     ):
         from cdpr_env.robot import _spec, robot_description
-        from cdpr_env.spatial_env import spatial_env_settings
+        from cdpr_env.spatial_env import check_robot_kind, spatial_env_settings
 
+        robot = check_robot_kind(self._default_robot if robot is None else robot, self._kind)
         self.robot, self._tension_method = _spec(robot), tension_method
         if certified is None:  # certified wherever the robot file has a table
             certified = bool(robot_description(self.robot)["certified"])
@@ -336,6 +347,7 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
                 reference_families, fast_term_floor, release_limit, symlog_obs, widen_layer),
             controller=controller,
         )
+        self.plant_names = tuple(self._core.plant_names)
 
     def _make_core(self, *, num_threads, same_step, action_mode, task, randomize_plant,
                    stiffness, agent_dt, episode_seconds, obs_noise, disturbance, settings,
@@ -346,3 +358,25 @@ class SpatialCableRobotVectorEnvV1(CableRobotVectorEnvV1):
                                    action_mode, task, randomize_plant, stiffness, agent_dt,
                                    episode_seconds, obs_noise, disturbance, settings,
                                    env_settings, controller, self._tension_method)
+
+
+class SpatialCableRobotVectorEnvV1(RobotFileCableRobotVectorEnvV1):
+    """``num_envs`` copies of :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1`
+    (``CableRobot-v1`` on a spatial robot; same arguments and defaults)
+    stepped together in Rust. Infos as the planar vector env's, with the
+    columns of ``_core.SPATIAL_INFO_COLUMNS`` and the plant entries of
+    ``_core.SPATIAL_PLANT_NAMES``."""
+
+    plant_names = tuple(_core.SPATIAL_PLANT_NAMES)
+    _kind, _default_robot = "spatial", "ipanema2"
+
+
+class PlanarFileCableRobotVectorEnvV1(RobotFileCableRobotVectorEnvV1):
+    """``num_envs`` copies of :class:`cdpr_env.spatial_env.PlanarFileCableRobotEnvV1`
+    (``CableRobot-v1`` on a planar robot file that the planar core does not
+    run; same arguments and defaults) stepped together in Rust. Infos as the
+    spatial vector env's (``mse_z`` is 0), with the plant entries of
+    ``_core.PLANAR_PLANT_NAMES``."""
+
+    plant_names = tuple(_core.PLANAR_PLANT_NAMES)
+    _kind, _default_robot = "planar", None

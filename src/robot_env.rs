@@ -116,11 +116,20 @@ pub enum EnvGains {
 }
 
 impl EnvGains {
-    /// The default gains of `kind`'s reference robot (planar: the paper's
-    /// Table 1; spatial: the IPAnema 2's).
-    fn defaults(kind: Kind) -> Self {
+    /// `CableRobot-v1`'s gains on a robot of `kind`: its reference robot's
+    /// (planar: the paper's Table 1; spatial: the IPAnema 2's), with law
+    /// (9)'s `rho` kept in `[1e-3, 5]` as in the planar v1 (the IPAnema 2's
+    /// gains have those bounds already). Without them, on the six-cable test
+    /// robot `rho_phi` grows without bound on a setpoint in 5 of 20 random
+    /// episodes and throws the platform 0.1 to 0.3 m off its reference.
+    fn v1(kind: Kind) -> Self {
         match kind {
-            Kind::Planar => EnvGains::Planar(Planar::default_gains()),
+            Kind::Planar => {
+                let mut g = Planar::default_gains();
+                g.rho_min = SVector::repeat(1e-3);
+                g.rho_max = SVector::repeat(5.0);
+                EnvGains::Planar(g)
+            }
             Kind::Spatial => EnvGains::Spatial(Spatial::default_gains()),
         }
     }
@@ -617,7 +626,7 @@ impl RobotEnvConfig {
     /// `CableRobot-v1`'s defaults on `file`.
     pub fn v1(file: RobotFile, action_mode: ActionMode, task: RobotTask) -> Result<Self> {
         Ok(RobotEnvConfig {
-            gains: EnvGains::defaults(file.kind),
+            gains: EnvGains::v1(file.kind),
             controller: Law::Adaptive { fast_term: true },
             tension_method: TensionMethod::MinNorm,
             action_mode,
@@ -2154,7 +2163,11 @@ mod tests {
         let rate = env.ctrl.gains.floor_rate;
         // The true frame is about 4 % wider than the nominal one.
         assert!(rate[0] > 0.0 && rate[1] > 0.0, "{rate:?}");
-        let set = [("ctrl.floor_rate".to_string(), rate.to_vec())];
+        let set = [
+            ("ctrl.floor_rate".to_string(), rate.to_vec()),
+            ("ctrl.rho_min".to_string(), vec![1e-3]),
+            ("ctrl.rho_max".to_string(), vec![5.0]),
+        ];
         let path = Some(Path::Lifted(Trajectory::CaseB));
         let run = crate::law::run(
             &planar_six(),

@@ -777,7 +777,8 @@ impl RobotFile {
     /// error says which condition fails and what runs the file instead.
     pub fn planar_core_fit(&self) -> Result<()> {
         // Where such a file does run.
-        const ELSEWHERE: &str = "simulate() runs it through the law of any robot; open-loop runs, \
+        const ELSEWHERE: &str = "simulate() runs it through the law of any robot and \
+                                 CableRobot-v1 through the env on robot files; open-loop runs, \
                                  workspaces and the MuJoCo export take it too";
         if self.kind != Kind::Planar || self.cables() != 4 {
             return Err(CdprError::invalid(

@@ -153,10 +153,16 @@ def test_eight_cable_planar_robot_and_the_limits_by_name(six, tmp_path):
                           "--duration", "0.1", "--csv", str(out)], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "9 cables" in bad.stderr
     assert not out.exists()
-    # The planar core (the planar env) runs the paper's 4-cable robot only.
+    # v2 to v4 are the planar core's (4 cables, home at the origin); v1 takes
+    # any planar file through the env on robot files.
     import gymnasium as gym
-    with pytest.raises(cdpr_env.InvalidParameterError, match="4 cables"):
-        gym.make("cdpr_env/CableRobot-v1", robot=str(six))
+    with pytest.raises(cdpr_env.InvalidParameterError, match="release_limit.*planar core"):
+        gym.make("cdpr_env/CableRobot-v4", robot=str(six))
+    env = gym.make("cdpr_env/CableRobot-v1", robot=str(eight), episode_seconds=0.2)
+    assert env.observation_space.shape == (20 + 16 + 5,)
+    env.reset(seed=0)
+    for _ in range(10):
+        assert not env.step(np.zeros(5, np.float32))[2]
     # Closed loop, through the law of any robot: eight cables track Case A.
     r = cdpr_env.simulate("A", robot=eight, duration=6.0)
     assert r.diverged is None and r.tension.shape == (6000, 8) and r.feasible.all()
@@ -183,10 +189,14 @@ def test_a_four_cable_planar_file_off_the_origin_runs_open_loop_but_not_the_plan
     hold = cdpr_env.holding_torques(moved)
     run = cdpr_env.open_loop(moved, np.tile(hold, (100, 1)))
     assert np.abs(run.pose - [0.1, -0.05, 0.0]).max() < 1e-12
-    # The planar core starts at the origin of the anchor frame: refused by name.
+    # The planar core starts at the origin of the anchor frame: refused by
+    # name; CableRobot-v1 takes the file through the env on robot files.
     import gymnasium as gym
     with pytest.raises(cdpr_env.InvalidParameterError, match=r"moved\.toml: home\.position"):
-        gym.make("cdpr_env/CableRobot-v1", robot=str(moved))
+        cdpr_env._core.planar_settings(str(moved))
+    env = gym.make("cdpr_env/CableRobot-v1", robot=str(moved), episode_seconds=0.2)
+    assert type(env.unwrapped).__name__ == "PlanarFileCableRobotEnvV1"
+    assert env.reset(seed=0)[0].shape == (20 + 8 + 5,)
     # simulate() runs it through the law of any robot, Case A about its home.
     r = cdpr_env.simulate("A", robot=moved, duration=3.0)
     assert isinstance(r, cdpr_env.RobotResult) and r.diverged is None
@@ -359,7 +369,11 @@ def test_an_axial_stiffness_planar_file_runs_open_and_closed_loop_but_not_the_pl
         "stiffness = 1.0e3", "axial_stiffness = 2.0e3"))
     with pytest.raises(cdpr_env.InvalidParameterError,
                        match=r"four_ea\.toml: axial_stiffness.*not EA.*simulate\(\)"):
-        gym.make("cdpr_env/CableRobot-v1", robot=str(four))
+        cdpr_env._core.planar_settings(str(four))
+    env = gym.make("cdpr_env/CableRobot-v1", robot=str(four), episode_seconds=0.2)
+    env.reset(seed=0)
+    for _ in range(10):
+        assert not env.step(np.zeros(5, np.float32))[2]
     r4 = cdpr_env.simulate("A", robot=four, duration=1.0)
     assert isinstance(r4, cdpr_env.RobotResult) and r4.diverged is None
     # By name, as a setting, on the file that gives K.
