@@ -15,10 +15,11 @@ with a small ``Lambda`` and a large ``Kv``). The table is generated into
     python -m cdpr_env.certify --write     # regenerate
     python -m cdpr_env.certify --check     # recompute and compare (exit 1 if different)
 
-On a spatial robot the same analysis runs on the spatial composite loop
-holding home (``src/spatial_certify.rs``, docs/spatial_env.md), over the
-vertices of the robot file's ``[randomize]`` box at 5 stiffnesses of its
-range, and the table goes into the file's ``[certified]`` section:
+On a spatial robot, or a planar robot file beyond the planar core, the same
+analysis runs on the composite loop written once for every robot, holding
+home (``src/spatial_certify.rs``, docs/spatial_env.md), over the vertices of
+the robot file's ``[randomize]`` box at 5 stiffnesses of its range, and the
+table goes into the file's ``[certified]`` section:
 
     python -m cdpr_env.certify --robot ipanema2 --write   # or a robot file's path
     python -m cdpr_env.certify --robot ipanema2 --check
@@ -155,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--write", action="store_true", help="regenerate src/certified_table.rs")
     g.add_argument("--check", action="store_true", help="recompute and compare with the shipped table")
-    p.add_argument("--robot", help="a spatial robot's name or file: its [certified] section")
+    p.add_argument("--robot", help="a spatial robot's name or file, or a planar file beyond the "
+                                   "planar core: its [certified] section")
     args = p.parse_args(argv)
     if args.robot is not None:
         try:
@@ -181,7 +183,8 @@ SPATIAL_GRID_POINTS, SPATIAL_STIFFNESSES = 9, 5
 
 
 def spatial_section(robot: str) -> str:
-    """The ``[certified]`` section of a spatial robot file, computed now."""
+    """The ``[certified]`` section of a robot file (spatial, or planar beyond
+    the planar core), computed now."""
     from cdpr_env.robot import robot_description
 
     box = robot_description(robot)["randomize"]
@@ -206,10 +209,9 @@ def spatial_main(args) -> int:
 
     from cdpr_env.robot import ROBOTS_DIR, SHIPPED_ROBOTS, robot_description
 
-    kind = robot_description(args.robot)["kind"]
-    if kind != "spatial":
-        print(f"cdpr-certify: error: --robot {args.robot!r} is planar; its table is the core's "
-              "(run without --robot)", file=sys.stderr)
+    if robot_description(args.robot)["planar_core"]:
+        print(f"cdpr-certify: error: --robot {args.robot!r} runs on the planar core, whose table "
+              "is the core's (run without --robot)", file=sys.stderr)
         return 2
     path = ROBOTS_DIR / f"{args.robot}.toml" if args.robot in SHIPPED_ROBOTS else Path(args.robot)
     text = path.read_text()

@@ -382,8 +382,12 @@ class PlanarFileCableRobotEnvV1(RobotFileCableRobotEnvV1):
     force ``a * (1, 1, 0.1)`` (drum-side units of ``F``) added to ``F``
     before the tension distribution.
 
-    No certified set: certified gain tables are computed for spatial robots
-    (``certified=True`` is refused).
+    **Certified set** (``certified``, default: wherever the robot file has a
+    ``[certified]`` table): the spatial robot's analysis and mapping on the
+    planar loop (``python -m cdpr_env.certify --robot FILE --write``,
+    docs/spatial_env.md). On the six-cable test robot no table contains the
+    paper's gains (the linearised hold is unstable at them), and
+    ``certified=True`` is refused.
 
     ## Observation Space
 

@@ -108,8 +108,51 @@ pub fn hold_spectral_radius(config: &SimConfig, gains: &Gains, rho: Pose) -> Res
     if !converged && (lp.map(&x) - x).norm() > 1e-9 {
         return Ok(f64::NAN);
     }
-    let ev = lp.jacobian(&x).complex_eigenvalues();
-    Ok(ev.iter().map(|z| z.norm()).fold(0.0, f64::max))
+    let j = lp.jacobian(&x);
+    let n = j.nrows();
+    Ok(spectral_radius(nalgebra::DMatrix::from_column_slice(
+        n,
+        n,
+        j.as_slice(),
+    )))
+}
+
+/// Schur sweeps per try of [`spectral_radius`]: far more than the few per
+/// eigenvalue a converging iteration takes.
+const SCHUR_SWEEPS: usize = 10_000;
+
+/// Largest eigenvalue modulus of a one-period map's Jacobian; `NaN` where
+/// the Jacobian is not finite or no try of the Schur iteration converges.
+///
+/// nalgebra's `complex_eigenvalues` iterates without a bound. On the
+/// six-cable planar robot's scan it never returned: its six drum modes
+/// cluster near 1, where the shifted QR iteration crawls (one such Jacobian
+/// takes about 10^5 sweeps, against tens for the IPAnema 2's). So each try
+/// is bounded, and a failed one is retried on `J - sigma I` (the same
+/// eigenvalues moved by `sigma`, which separates the cluster from the
+/// shift's target); the first try is the plain matrix, so every table
+/// computed before stays as it was.
+pub(crate) fn spectral_radius(j: nalgebra::DMatrix<f64>) -> f64 {
+    use nalgebra::linalg::Schur;
+    if !j.iter().all(|v| v.is_finite()) {
+        return f64::NAN;
+    }
+    let n = j.nrows();
+    for sigma in [0.0, 0.5, -0.5, 0.25] {
+        let m = if sigma == 0.0 {
+            j.clone()
+        } else {
+            &j - nalgebra::DMatrix::identity(n, n) * sigma
+        };
+        if let Some(s) = Schur::try_new(m, f64::EPSILON, SCHUR_SWEEPS) {
+            return s
+                .complex_eigenvalues()
+                .iter()
+                .map(|z| (z + sigma).norm())
+                .fold(0.0, f64::max);
+        }
+    }
+    f64::NAN
 }
 
 /// Gains scaled by the multipliers of a `gains` action: `Lambda * m_lambda`,

@@ -201,6 +201,11 @@ pub trait EnvPlatform<const N: usize>: Follow<N> {
     /// The reference's features in the observation: its pose offset from
     /// home (position, rotation vector), then its velocity.
     fn push_reference(r: &Self::Reference, home: &Self::Point, push: &mut impl FnMut(f64));
+    /// Tangent coordinates of a pose: the position and the orientation's
+    /// rotation vector about the home orientation (planar: `x, y, phi`).
+    fn to_tangent(pose: &Self::Pose) -> SVector<f64, N>;
+    /// The pose at tangent coordinates ([`Self::to_tangent`]'s inverse).
+    fn from_tangent(v: &SVector<f64, N>) -> Self::Pose;
 }
 
 impl EnvPlatform<6> for Spatial {
@@ -365,6 +370,23 @@ impl EnvPlatform<6> for Spatial {
         )
     }
 
+    fn to_tangent(pose: &SpatialPose) -> Vector6<f64> {
+        let q = &pose.quat;
+        let u = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q[0], q[1], q[2], q[3],
+        ));
+        let d = u.scaled_axis();
+        Vector6::new(pose.p[0], pose.p[1], pose.p[2], d[0], d[1], d[2])
+    }
+
+    fn from_tangent(v: &Vector6<f64>) -> SpatialPose {
+        let q = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(v[3], v[4], v[5]));
+        SpatialPose::new(
+            Vector3::new(v[0], v[1], v[2]),
+            Quat::new(q.w, q.i, q.j, q.k),
+        )
+    }
+
     fn push_reference(r: &SpatialReference, home: &Vector3<f64>, push: &mut impl FnMut(f64)) {
         let rot = spatial::orientation_error(&r.quat, &Quat::new(1.0, 0.0, 0.0, 0.0));
         for j in 0..3 {
@@ -499,6 +521,14 @@ impl EnvPlatform<3> for Planar {
             }
         }
         (e, ed)
+    }
+
+    fn to_tangent(pose: &PlanarPose) -> PlanarPose {
+        *pose
+    }
+
+    fn from_tangent(v: &PlanarPose) -> PlanarPose {
+        *v
     }
 
     fn push_reference(r: &PlanarReference, home: &Vector2<f64>, push: &mut impl FnMut(f64)) {
@@ -836,15 +866,6 @@ impl RobotEnvConfig {
     /// stiffnesses, and the robot and the gains are the ones it was computed for.
     fn check_certified(&self) -> Result<()> {
         let f = &self.file;
-        if f.kind == Kind::Planar {
-            return Err(CdprError::invalid(
-                "certified",
-                format!(
-                    "certified gain tables are computed for spatial robots; '{}' is planar: pass certified=False",
-                    f.source
-                ),
-            ));
-        }
         let cert = f.certificate.as_ref().ok_or_else(|| {
             CdprError::invalid(
                 "certified",

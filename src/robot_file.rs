@@ -484,12 +484,6 @@ impl RobotFile {
         let certificate = match &raw.certified {
             None => None,
             Some(c) => {
-                if kind != Kind::Spatial {
-                    return Err(CdprError::invalid(
-                        &field("certified"),
-                        "a certified table in a robot file is for spatial robots (the planar one ships in the core)",
-                    ));
-                }
                 let n = c.grid.len();
                 let sorted = c.grid.windows(2).all(|w| w[0] < w[1]);
                 if n < 2 || !sorted || c.grid.iter().any(|v| !v.is_finite()) {
@@ -533,6 +527,7 @@ impl RobotFile {
                 Some(cert)
             }
         };
+        let has_table = certificate.is_some();
         let file = RobotFile {
             certificate,
             randomize,
@@ -548,6 +543,12 @@ impl RobotFile {
             truth,
         };
         file.check_home()?;
+        if has_table && file.kind == Kind::Planar && file.planar_core_fit().is_ok() {
+            return Err(CdprError::invalid(
+                &field("certified"),
+                "this robot runs on the planar core, whose certified table ships in the core; a table in a planar robot file is for robots beyond it (more than 4 cables, a home off the origin, EA cables)",
+            ));
+        }
         Ok(file)
     }
 
@@ -906,24 +907,6 @@ pub fn unsupported_cables(file: &RobotFile) -> CdprError {
             file.cables()
         ),
     )
-}
-
-/// Call `$f::<M>($args)` for the spatial instance with `$m` cables, or an
-/// error naming the file for a count that has none. The concrete robot is
-/// chosen here, once, and everything below runs on fixed sizes.
-#[macro_export]
-macro_rules! with_spatial_cables {
-    ($file:expr, $f:ident ( $($arg:expr),* $(,)? )) => {
-        match $file.cables() {
-            7 => $f::<7>($($arg),*),
-            8 => $f::<8>($($arg),*),
-            9 => $f::<9>($($arg),*),
-            10 => $f::<10>($($arg),*),
-            11 => $f::<11>($($arg),*),
-            12 => $f::<12>($($arg),*),
-            _ => Err($crate::robot_file::unsupported_cables(&$file)),
-        }
-    };
 }
 
 /// Call `$f::<P, N, M>($args)` for the robot's platform `P` (planar or

@@ -1,6 +1,7 @@
-//! The certified gain set of `CableRobot-v1` on a spatial robot: the planar
-//! analysis of [`crate::certify`] (docs/certified_gains.md) on the spatial
-//! composite loop. Inside the boundary layer the robust term is, to first
+//! The certified gain set of `CableRobot-v1` on a robot file (spatial, or
+//! planar beyond the planar core): the planar core's analysis of
+//! [`crate::certify`] (docs/certified_gains.md) on the composite loop written
+//! once over the platform ([`crate::law`], [`crate::robot_env`]). Inside the boundary layer the robust term is, to first
 //! order, the linear feedback `-(K_D / eps) S`, so the 1 kHz sampled-data
 //! loop holding the home pose is a linear map over one period (platform,
 //! drums and cables integrated under the held torques); its spectral radius,
@@ -15,54 +16,42 @@
 //! plant is built as the env builds it (the true anchors the nominal ones
 //! scaled), so the kinematic error is part of every config.
 
-use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, DVector, SVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CdprError, Result};
-use crate::platform::Platform;
-use crate::robot_env::CONTROL_DT;
+use crate::law::{Composite, Law, LawGains};
+use crate::plant::{Plant, Robot, State};
+use crate::robot_env::{EnvPlatform, CONTROL_DT};
 use crate::robot_file::RobotFile;
-use crate::spatial::{self, Quat, Spatial, SpatialPlant, SpatialRobot, SpatialState};
-use crate::spatial_control::{SpatialComposite, SpatialGains, SpatialLaw};
-use crate::spatial_trajectory::SpatialTrajectory;
 
 /// The closed loop holding home with the gains given and `rho` frozen.
-struct Hold<const M: usize> {
-    plant: SpatialPlant<M>,
-    ctrl: SpatialComposite<M>,
-    home: Vector3<f64>,
+struct Hold<P: EnvPlatform<N>, const N: usize, const M: usize> {
+    plant: Plant<P, N, M>,
+    ctrl: Composite<P, N, M>,
+    home: P::Point,
     substeps: usize,
 }
 
-fn unit(q: &Quat) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
-}
-
-impl<const M: usize> Hold<M> {
+impl<P: EnvPlatform<N>, const N: usize, const M: usize> Hold<P, N, M> {
     fn new(
-        truth: SpatialRobot<M>,
-        nominal: SpatialRobot<M>,
-        gains: &SpatialGains,
-        rho: &nalgebra::Vector6<f64>,
+        truth: Robot<P, N, M>,
+        nominal: Robot<P, N, M>,
+        gains: &LawGains<N>,
+        rho: &SVector<f64, N>,
         t_min: f64,
         t_max: f64,
-    ) -> Result<(Self, SpatialState<M>)> {
-        let plant = SpatialPlant::new(truth)?;
+    ) -> Result<(Self, State<P, N, M>)> {
+        let plant = Plant::new(truth)?;
         let mut g = *gains;
         g.rho0 = *rho;
-        g.rho_min = nalgebra::Vector6::zeros();
-        g.rho_max = nalgebra::Vector6::repeat(f64::INFINITY);
+        g.rho_min = SVector::zeros();
+        g.rho_max = SVector::repeat(f64::INFINITY);
         // An infinite Gamma freezes law (9).
-        g.gamma = nalgebra::Vector6::repeat(f64::INFINITY);
-        let ctrl = SpatialComposite::new(
-            nominal,
-            g,
-            SpatialLaw::Adaptive { fast_term: true },
-            t_min,
-            t_max,
-        );
-        let (s, _) = plant.equilibrium(&Spatial::pose_at(&truth.home), t_min)?;
+        g.gamma = SVector::repeat(f64::INFINITY);
+        let ctrl = Composite::new(nominal, g, Law::Adaptive { fast_term: true }, t_min, t_max);
+        let (s, _) = plant.equilibrium(&P::pose_at(&truth.home), t_min)?;
         let substeps = crate::open_loop::substeps(None, plant.stiffest_mode(&s), CONTROL_DT)?;
         Ok((
             Hold {
@@ -75,45 +64,41 @@ impl<const M: usize> Hold<M> {
         ))
     }
 
-    fn to_vec(&self, s: &SpatialState<M>) -> DVector<f64> {
-        // Tangent coordinates about the home orientation (the identity).
-        let d = unit(&s.pose.quat).scaled_axis();
-        let mut v = DVector::zeros(12 + 2 * M);
-        for i in 0..3 {
-            v[i] = s.pose.p[i];
-            v[3 + i] = d[i];
-            v[6 + i] = s.v()[i];
-            v[9 + i] = s.w()[i];
+    /// Tangent coordinates `[pose (N), twist (N), q (M), qd (M)]`, the
+    /// orientation as a rotation vector about the home orientation.
+    fn to_vec(&self, s: &State<P, N, M>) -> DVector<f64> {
+        let d = P::to_tangent(&s.pose);
+        let mut v = DVector::zeros(2 * N + 2 * M);
+        for i in 0..N {
+            v[i] = d[i];
+            v[N + i] = s.twist[i];
         }
         for i in 0..M {
-            v[12 + i] = s.q[i];
-            v[12 + M + i] = s.qd[i];
+            v[2 * N + i] = s.q[i];
+            v[2 * N + M + i] = s.qd[i];
         }
         v
     }
 
-    fn state_of(&self, v: &DVector<f64>) -> SpatialState<M> {
-        let q = UnitQuaternion::from_scaled_axis(Vector3::new(v[3], v[4], v[5]));
-        SpatialState::new(
-            Vector3::new(v[0], v[1], v[2]),
-            Quat::new(q.w, q.i, q.j, q.k),
-            Vector3::new(v[6], v[7], v[8]),
-            Vector3::new(v[9], v[10], v[11]),
-            nalgebra::SVector::from_fn(|i, _| v[12 + i]),
-            nalgebra::SVector::from_fn(|i, _| v[12 + M + i]),
-        )
+    fn state_of(&self, v: &DVector<f64>) -> State<P, N, M> {
+        State {
+            pose: P::from_tangent(&SVector::from_fn(|i, _| v[i])),
+            twist: SVector::from_fn(|i, _| v[N + i]),
+            q: SVector::from_fn(|i, _| v[2 * N + i]),
+            qd: SVector::from_fn(|i, _| v[2 * N + M + i]),
+        }
     }
 
     /// One control period from tangent state `x`, the reference held at home.
     fn map(&self, x: &DVector<f64>) -> DVector<f64> {
         let mut s = self.state_of(x);
-        let r = SpatialTrajectory::Setpoint { pose: [0.0; 6] }.eval(0.0, &self.home);
+        let r = P::reference(Some(&P::hold()), 0.0, &self.home);
         let mut c = self.ctrl;
         let o = c.update(&s, &r, CONTROL_DT);
         let h = CONTROL_DT / self.substeps as f64;
         for _ in 0..self.substeps {
             // The plant is time-invariant here (no disturbance).
-            s = spatial::rk4_step(&self.plant, 0.0, &s, &o.u, h);
+            s = crate::plant::rk4_step(&self.plant, 0.0, &s, &o.u, h);
         }
         self.to_vec(&s)
     }
@@ -132,15 +117,15 @@ impl<const M: usize> Hold<M> {
     }
 }
 
-/// Spectral radius of the linearised one-period map of the spatial composite
-/// loop holding home with `gains`, `rho` frozen, around its fixed point
-/// (Newton from the pretensioned rest state). `NaN` when no fixed point is
-/// found (the loop cannot hold home).
-pub fn spatial_hold_radius<const M: usize>(
-    truth: SpatialRobot<M>,
-    nominal: SpatialRobot<M>,
-    gains: &SpatialGains,
-    rho: &nalgebra::Vector6<f64>,
+/// Spectral radius of the linearised one-period map of the composite loop
+/// holding home with `gains`, `rho` frozen, around its fixed point (Newton
+/// from the pretensioned rest state). `NaN` when no fixed point is found
+/// (the loop cannot hold home).
+pub fn spatial_hold_radius<P: EnvPlatform<N>, const N: usize, const M: usize>(
+    truth: Robot<P, N, M>,
+    nominal: Robot<P, N, M>,
+    gains: &LawGains<N>,
+    rho: &SVector<f64, N>,
     t_min: f64,
     t_max: f64,
 ) -> Result<f64> {
@@ -173,33 +158,37 @@ pub fn spatial_hold_radius<const M: usize>(
     // platform sagged until the saturated robust term balances) does not
     // hold home: the linearisation is not the certificate's.
     let s = hold.state_of(&x);
-    let e_p = s.pose.p - hold.home;
-    let e_r = spatial::orientation_error(&s.pose.quat, &Quat::new(1.0, 0.0, 0.0, 0.0));
+    let home = P::reference(Some(&P::hold()), 0.0, &hold.home);
+    // The observed pose error without noise (which draws nothing).
+    let (e, _) = P::observed_errors(
+        &s.pose,
+        &SVector::zeros(),
+        &home,
+        0.0,
+        &mut crate::rng::Rng::new(0),
+    );
     let g = &hold.ctrl.gains;
-    let outside = (0..3).any(|i| {
-        (g.lambda[i] * e_p[i]).abs() > g.eps[i] || (g.lambda[3 + i] * e_r[i]).abs() > g.eps[3 + i]
-    });
+    let outside = (0..N).any(|i| (g.lambda[i] * e[i]).abs() > g.eps[i]);
     if outside {
         return Ok(f64::NAN);
     }
-    let ev = hold.jacobian(&x).complex_eigenvalues();
-    Ok(ev.iter().map(|z| z.norm()).fold(0.0, f64::max))
+    Ok(crate::certify::spectral_radius(hold.jacobian(&x)))
 }
 
 /// Gains scaled as a `gains` action scales them: `Lambda * m_lambda`,
 /// `Kv * m_kv`, and the boundary-layer gain `(k + rho) / eps` times `m_gain`
 /// (carried by the frozen `rho`, `k` set to 0, `eps` kept).
-pub fn scaled(
-    base: &SpatialGains,
+pub fn scaled<const N: usize>(
+    base: &LawGains<N>,
     m_lambda: f64,
     m_kv: f64,
     m_gain: f64,
-) -> (SpatialGains, nalgebra::Vector6<f64>) {
+) -> (LawGains<N>, SVector<f64, N>) {
     let mut g = *base;
     g.lambda *= m_lambda;
     g.kv *= m_kv;
     let total = (base.k + base.rho0) * m_gain;
-    g.k = nalgebra::Vector6::zeros();
+    g.k = SVector::zeros();
     (g, total)
 }
 
@@ -246,10 +235,11 @@ impl Default for ScanSettings {
 }
 
 /// The randomisation box's vertices at each stiffness, as (true, nominal) robots.
-fn configs<const M: usize>(
+#[allow(clippy::type_complexity)]
+fn configs<P: EnvPlatform<N>, const N: usize, const M: usize>(
     file: &RobotFile,
     stiffnesses: usize,
-) -> Result<Vec<(SpatialRobot<M>, SpatialRobot<M>)>> {
+) -> Result<Vec<(Robot<P, N, M>, Robot<P, N, M>)>> {
     let r = file.randomize;
     let (klo, khi) = r.stiffness;
     let mut out = Vec::new();
@@ -273,27 +263,24 @@ fn configs<const M: usize>(
             }
             f.truth.stiffness = vec![k; M];
             f.truth.axial = vec![0.0; M];
-            out.push(f.spatial::<M>()?);
+            out.push(f.robots::<P, N, M>()?);
         }
     }
     Ok(out)
 }
 
-/// The certified table of `file` with the default `gains` (see the module docs).
-pub fn certify(
-    file: &RobotFile,
-    gains: &SpatialGains,
-    scan: &ScanSettings,
-) -> Result<SpatialCertificate> {
-    crate::with_spatial_cables!(file, certify_m(file, gains, scan))
+/// The certified table of `file` about its platform's default gains (the
+/// IPAnema 2's, the paper's Table 1; see the module docs).
+pub fn certify(file: &RobotFile, scan: &ScanSettings) -> Result<SpatialCertificate> {
+    crate::with_robot!(file, certify_m(file, scan))
 }
 
-fn certify_m<const M: usize>(
+fn certify_m<P: EnvPlatform<N>, const N: usize, const M: usize>(
     file: &RobotFile,
-    gains: &SpatialGains,
     scan: &ScanSettings,
 ) -> Result<SpatialCertificate> {
-    let cfgs = configs::<M>(file, scan.stiffnesses)?;
+    let gains = &P::default_gains();
+    let cfgs = configs::<P, N, M>(file, scan.stiffnesses)?;
     let n = scan.grid_points;
     if !(2..=33).contains(&n) {
         return Err(CdprError::invalid(
@@ -375,6 +362,8 @@ impl SpatialCertificate {
 #[cfg(test)]
 mod tests {
 
+    use crate::spatial_control::SpatialGains;
+
     #[test]
     fn the_speed_floor_leaves_the_hold_radius_alone() {
         // Flat at rest, so the linearised hold and the table do not see it.
@@ -400,5 +389,43 @@ mod tests {
         let (g2, rho2) = scaled(&g, 3.0, 1.0 / 3.0, 64.0);
         let r2 = spatial_hold_radius(t, n, &g2, &rho2, f.t_min, f.t_max).unwrap();
         assert!(r2.is_nan() || r2 >= 1.0, "{r2}");
+    }
+
+    #[test]
+    fn a_planar_file_needs_a_larger_kv_than_the_papers_to_hold_home() {
+        // The paper's gains are for its robot: on the six-cable test robot
+        // the linearised hold is unstable at them (radius about 1.0055) and
+        // stable with three times their Kv.
+        use crate::platform::Planar;
+        let f = RobotFile::parse(
+            include_str!("../tests/robots/planar_six.toml"),
+            "planar_six.toml",
+        )
+        .unwrap();
+        let (t, n) = f.robots::<Planar, 3, 6>().unwrap();
+        let g = crate::law::LawGains::<3>::paper();
+        let radius = |ml: f64, mk: f64, mg: f64| {
+            let (g1, rho1) = scaled(&g, ml, mk, mg);
+            spatial_hold_radius(t, n, &g1, &rho1, f.t_min, f.t_max).unwrap()
+        };
+        let r = radius(1.0, 1.0, 1.0);
+        assert!(r > 1.0 && r < 1.02, "{r}");
+        let r3 = radius(1.0, 3.0, 1.0);
+        assert!(r3 < 1.0, "{r3}");
+        let big = radius(3.0, 1.0 / 3.0, 64.0);
+        assert!(big.is_nan() || big >= 1.0, "{big}");
+    }
+
+    #[test]
+    fn a_matrix_the_schur_iteration_cannot_finish_is_nan_not_a_hang() {
+        let mut j = nalgebra::DMatrix::<f64>::identity(4, 4);
+        j[(1, 2)] = f64::NAN;
+        assert!(crate::certify::spectral_radius(j).is_nan());
+        let r = crate::certify::spectral_radius(nalgebra::DMatrix::from_row_slice(
+            2,
+            2,
+            &[0.0, -0.5, 0.5, 0.0],
+        ));
+        assert!((r - 0.5).abs() < 1e-15, "{r}");
     }
 }

@@ -219,3 +219,20 @@ def test_the_sb3_adapter_runs_a_planar_file():
     obs, reward, done, infos = venv.step(np.zeros((2, 5), np.float32))
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
     venv.close()
+
+
+def test_the_certified_analysis_runs_on_a_planar_file_and_finds_the_papers_gains_uncertified():
+    """The analysis of the spatial robot's table on the planar composite loop
+    finishes (a bounded Schur iteration: the unbounded one never returned on
+    this robot's clustered drum modes) and finds the paper's gains unstable at
+    the hold here, so no table contains them."""
+    assert _core.spatial_hold_radius(SIX, 1.0, 1.0, 1.0) > 1.0
+    assert _core.spatial_hold_radius(SIX, 1.0, 3.0, 1.0) < 1.0
+    d = _core.spatial_certify(SIX, 5, 2)
+    hi = np.array(d["hi"])
+    assert hi.shape == (5, 5) and hi[2, 2] == 0.0  # the default gains' cell
+    with pytest.raises(cdpr_env.InvalidParameterError, match="no certified gain table"):
+        CableRobotEnvV1(robot=SIX, certified=True)
+    from cdpr_env.certify import main
+
+    assert main(["--check", "--robot", "kntu_planar"]) == 2

@@ -545,7 +545,7 @@ impl CoreSpatialBatch {
     }
 }
 
-/// Spectral radius of the linearised spatial loop holding home (see
+/// Spectral radius of the linearised loop of a robot file holding home (see
 /// `spatial_certify`), on the robot file's true plant at `stiffness` (N/m;
 /// `None`: the file's), gains scaled by `m_lambda`, `m_kv` and the
 /// boundary-layer multiplier `m_gain`.
@@ -575,28 +575,24 @@ fn spatial_hold_radius(
         file.set_field("plant.K", &[k]).map_err(to_py)?;
     }
     py.detach(|| -> crate::error::Result<f64> {
-        crate::with_spatial_cables!(file, radius_m(&file, m_lambda, m_kv, m_gain))
+        crate::with_robot!(file, radius_m(&file, m_lambda, m_kv, m_gain))
     })
     .map_err(to_py)
 }
 
-fn radius_m<const M: usize>(
+fn radius_m<P: crate::robot_env::EnvPlatform<N>, const N: usize, const M: usize>(
     file: &crate::robot_file::RobotFile,
     ml: f64,
     mk: f64,
     mg: f64,
 ) -> crate::error::Result<f64> {
-    let (t, n) = file.spatial::<M>()?;
-    let (g, rho) = crate::spatial_certify::scaled(
-        &crate::spatial_control::SpatialGains::ipanema2(),
-        ml,
-        mk,
-        mg,
-    );
+    let (t, n) = file.robots::<P, N, M>()?;
+    let (g, rho) = crate::spatial_certify::scaled(&P::default_gains(), ml, mk, mg);
     crate::spatial_certify::spatial_hold_radius(t, n, &g, &rho, file.t_min, file.t_max)
 }
 
-/// The certified table of a spatial robot (`spatial_certify::certify`):
+/// The certified table of a robot file (spatial, or planar beyond the planar
+/// core; `spatial_certify::certify`):
 /// `{grid, lo, hi}` over `grid_points` action values per axis and
 /// `stiffnesses` log-spaced stiffnesses of the file's range.
 #[pyfunction]
@@ -614,13 +610,7 @@ fn spatial_certify<'py>(
         ..Default::default()
     };
     let cert = py
-        .detach(|| {
-            crate::spatial_certify::certify(
-                &file,
-                &crate::spatial_control::SpatialGains::ipanema2(),
-                &scan,
-            )
-        })
+        .detach(|| crate::spatial_certify::certify(&file, &scan))
         .map_err(to_py)?;
     let d = PyDict::new(py);
     d.set_item("grid", cert.grid)?;
