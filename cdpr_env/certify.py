@@ -182,13 +182,14 @@ def main(argv: list[str] | None = None) -> int:
 SPATIAL_GRID_POINTS, SPATIAL_STIFFNESSES = 9, 5
 
 
-def spatial_section(robot: str) -> str:
+def spatial_section(robot: str, grid_points: int = SPATIAL_GRID_POINTS,
+                    stiffnesses: int = SPATIAL_STIFFNESSES) -> str:
     """The ``[certified]`` section of a robot file (spatial, or planar beyond
-    the planar core), computed now."""
+    the planar core), computed now (``--write`` uses the defaults)."""
     from cdpr_env.robot import robot_description
 
     box = robot_description(robot)["randomize"]
-    d = _core.spatial_certify(robot, SPATIAL_GRID_POINTS, SPATIAL_STIFFNESSES)
+    d = _core.spatial_certify(robot, grid_points, stiffnesses)
 
     def rows(a):
         return "[\n" + "".join("  [" + ", ".join(repr(float(x)) for x in r) + "],\n" for r in a) + "]"

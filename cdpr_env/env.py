@@ -59,13 +59,6 @@ def check_seed(seed: Any) -> int | None:
     return int(seed)
 
 
-def robot_kind(robot) -> str:
-    """``"planar"`` or ``"spatial"`` for a robot name or file (checked by the core)."""
-    from cdpr_env.robot import _spec, robot_description
-
-    return robot_description(_spec(robot))["kind"]
-
-
 def file_env_class(robot):
     """The env class that ``CableRobot-v1`` is on ``robot`` when the planar
     core does not run it: :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1`

@@ -106,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot", default=None, help="a robot name or file (default: the planar paper robot)")
     p.add_argument("--json", help="write the counts here")
     p.add_argument("--fast-term-floor", choices=["default", "on", "off"], default="default",
-                   help="the speed-dependent tension floor (default: the env's, on for spatial robots)")
+                   help="the speed-dependent tension floor (default: the env's, on for robot files "
+                        "beyond the planar core)")
     p.add_argument("--env-version", type=int, choices=sorted(VERSION_KWARGS), default=1,
                    help="the planar env's version (2: v2's release limit; 3: v2's and symlog "
                         "observations; 4: v3's and the widened boundary layer)")

@@ -39,7 +39,7 @@ def draw(fig: Figure, core, horizon: np.ndarray) -> np.ndarray:
         ax.plot([anchors[i, 0], points[i, 0]], [anchors[i, 1], points[i, 1]],
                 ":" if slack else "-", lw=2.0,
                 color="0.7" if slack else cmap(min(tension[i] / TENSION_SCALE, 1.0)))
-    if len(tension) == 4:  # the paper's robot: its platform is a bar
+    if not hasattr(core, "axes"):  # the planar core's robot: its platform is a bar
         ax.plot(points[[0, 1], 0], points[[0, 1], 1], "-", color="k", lw=5, solid_capstyle="round")
     else:  # the attachment points' outline, by angle about their centre
         c = points[:, :2].mean(axis=0)

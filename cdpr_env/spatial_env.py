@@ -65,7 +65,7 @@ def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_ma
                          reference_families, fast_term_floor=True,
                          release_limit=False, symlog_obs=False,
                          widen_layer=False) -> list[tuple[str, list[float]]]:
-    """The v1 arguments of a spatial env as the core's ``env.*`` settings."""
+    """The v1 arguments of an env on a robot file as the core's ``env.*`` settings."""
     from cdpr_env.env import v1_env_settings
 
     planar_only = {"release_limit": (release_limit, "the release limit (v2, v3)"),
@@ -89,7 +89,7 @@ def spatial_env_settings(certified, stiffness_range, w_tension, w_overload, t_ma
         if unknown:
             raise InvalidParameterError(
                 f"invalid value for parameter 'plant_ranges': unknown name {unknown[0]!r} "
-                f"(a spatial robot takes some of {list(_core.RANDOMIZE_NAMES)})")
+                f"(a robot file's env takes some of {list(_core.RANDOMIZE_NAMES)})")
         for key, pair in plant_ranges.items():
             vals = list(pair) if isinstance(pair, (list, tuple, np.ndarray)) else [pair]
             if len(vals) != 2:
@@ -385,9 +385,9 @@ class PlanarFileCableRobotEnvV1(RobotFileCableRobotEnvV1):
     **Certified set** (``certified``, default: wherever the robot file has a
     ``[certified]`` table): the spatial robot's analysis and mapping on the
     planar loop (``python -m cdpr_env.certify --robot FILE --write``,
-    docs/spatial_env.md). On the six-cable test robot no table contains the
-    paper's gains (the linearised hold is unstable at them), and
-    ``certified=True`` is refused.
+    docs/spatial_env.md). On the six-cable test robot the linearised hold is
+    unstable at the paper's gains, and the table caps the boundary-layer gain
+    at the default ``Lambda`` and ``Kv`` to half the paper's.
 
     ## Observation Space
 

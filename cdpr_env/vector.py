@@ -160,8 +160,9 @@ class CableRobotVectorEnv(VectorEnv):
 
     def episode_plants(self) -> np.ndarray:
         """``(num_envs, k)``: each sub-env's simulated plant this episode, in
-        the order of ``plant_names`` (planar: ``_core.PLANT_NAMES``, kg, kg m^2,
-        kg m^2, m, m, N/m; spatial: ``_core.SPATIAL_PLANT_NAMES``)."""
+        the order of ``plant_names`` (the planar core: ``_core.PLANT_NAMES``, kg,
+        kg m^2, kg m^2, m, m, N/m; spatial robots: ``_core.SPATIAL_PLANT_NAMES``;
+        other planar files: ``_core.PLANAR_PLANT_NAMES``)."""
         out = np.zeros((self.num_envs, len(self.plant_names)))
         self._core.episode_plants(out)
         return out

@@ -117,42 +117,62 @@ pub fn hold_spectral_radius(config: &SimConfig, gains: &Gains, rho: Pose) -> Res
     )))
 }
 
-/// Schur sweeps per try of [`spectral_radius`]: far more than the few per
-/// eigenvalue a converging iteration takes.
+/// Schur sweeps before [`spectral_radius`] falls back on its bound: far
+/// more than the few per eigenvalue a converging iteration takes.
 const SCHUR_SWEEPS: usize = 10_000;
 
+/// Squarings of the fallback bound: `||J^k||^(1/k)` at `k = 2^30`.
+const GELFAND_SQUARINGS: u32 = 30;
+
 /// Largest eigenvalue modulus of a one-period map's Jacobian; `NaN` where
-/// the Jacobian is not finite or no try of the Schur iteration converges.
-///
-/// nalgebra's `complex_eigenvalues` iterates without a bound. On the
-/// six-cable planar robot's scan it never returned: its six drum modes
-/// cluster near 1, where the shifted QR iteration crawls (one such Jacobian
-/// takes about 10^5 sweeps, against tens for the IPAnema 2's). So each try
-/// is bounded, and a failed one is retried on `J - sigma I` (the same
-/// eigenvalues moved by `sigma`, which separates the cluster from the
-/// shift's target); the first try is the plain matrix, so every table
-/// computed before stays as it was.
+/// the Jacobian is not finite.
 pub(crate) fn spectral_radius(j: nalgebra::DMatrix<f64>) -> f64 {
+    spectral_radius_within(j, SCHUR_SWEEPS)
+}
+
+/// [`spectral_radius`] with `sweeps` of the Schur iteration.
+///
+/// nalgebra's `complex_eigenvalues` iterates without a bound, and on some
+/// matrices its deflation never lets it finish (nalgebra issues 611, 764,
+/// 1528). It did not return on Jacobians of the six-cable planar robot's
+/// scan, whose six drum modes cluster near 1 (one took about 10^5 sweeps).
+/// So the iteration is bounded (the plain matrix first, so every table
+/// computed before stays as it was), and where it does not finish the radius
+/// is Gelfand's bound `||J^k||_F^(1/k)` at `k = 2^30`, by repeated squaring
+/// with the norm carried in logarithms. That bound is never below the
+/// radius, so a point it decides is never certified wrongly. It exceeds the
+/// radius by a factor of about `(k^(s-1) C)^(1/k)`, for Jordan blocks of size
+/// `s` and eigenvector condition `C`: about 1e-8 here, far below the table's
+/// resolution.
+pub(crate) fn spectral_radius_within(j: nalgebra::DMatrix<f64>, sweeps: usize) -> f64 {
     use nalgebra::linalg::Schur;
     if !j.iter().all(|v| v.is_finite()) {
         return f64::NAN;
     }
-    let n = j.nrows();
-    for sigma in [0.0, 0.5, -0.5, 0.25] {
-        let m = if sigma == 0.0 {
-            j.clone()
-        } else {
-            &j - nalgebra::DMatrix::identity(n, n) * sigma
-        };
-        if let Some(s) = Schur::try_new(m, f64::EPSILON, SCHUR_SWEEPS) {
-            return s
-                .complex_eigenvalues()
-                .iter()
-                .map(|z| (z + sigma).norm())
-                .fold(0.0, f64::max);
-        }
+    if let Some(s) = Schur::try_new(j.clone(), f64::EPSILON, sweeps) {
+        return s
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max);
     }
-    f64::NAN
+    // J^(2^i) = e^(c_i) B_i with ||B_i||_F = 1.
+    let norm = j.norm();
+    if norm == 0.0 {
+        return 0.0;
+    }
+    let mut b = j / norm;
+    let mut c = norm.ln();
+    for _ in 0..GELFAND_SQUARINGS {
+        let sq = &b * &b;
+        let n = sq.norm();
+        if n == 0.0 {
+            return 0.0; // nilpotent
+        }
+        c = 2.0 * c + n.ln();
+        b = sq / n;
+    }
+    (c / 2f64.powi(GELFAND_SQUARINGS as i32)).exp()
 }
 
 /// Gains scaled by the multipliers of a `gains` action: `Lambda * m_lambda`,

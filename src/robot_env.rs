@@ -1194,15 +1194,23 @@ pub type SpatialEnv<const M: usize> = RobotEnv<Spatial, 6, M>;
 pub type PlanarFileEnv<const M: usize> = RobotEnv<Planar, 3, M>;
 
 impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
-    pub fn new(cfg: RobotEnvConfig, seed: u64) -> Result<Self> {
-        cfg.validate()?;
+    /// The configuration's gains with the speed floor over the plants the
+    /// env draws (what a zero gain action applies).
+    fn law_gains(cfg: &RobotEnvConfig) -> Result<LawGains<N>> {
         let mut gains = P::gains(&cfg.gains)
             .ok_or_else(|| CdprError::invalid("gains", "not the robot's platform's"))?;
-        let (truth, nominal) = cfg.file.robots::<P, N, M>()?;
         if cfg.fast_term_floor && cfg.controller.fast_term() {
+            let (truth, nominal) = cfg.file.robots::<P, N, M>()?;
             let frames = cfg.floor_frames(frame_ratio(&truth, &nominal));
             gains.floor_rate = fast_term_floor_rate(&nominal, frames);
         }
+        Ok(gains)
+    }
+
+    pub fn new(cfg: RobotEnvConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let gains = Self::law_gains(&cfg)?;
+        let (truth, nominal) = cfg.file.robots::<P, N, M>()?;
         let plant = Plant::new(truth)?;
         let (state, _) = plant.equilibrium(&P::pose_at(&truth.home), cfg.file.t_min)?;
         let ctrl = Composite::new(
@@ -1244,6 +1252,10 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
         self.cfg.file.robots::<P, N, M>()?;
         self.trajectory.validate()?;
         let bad = |what: &str| CdprError::invalid("pickle", format!("restored {what} is invalid"));
+        // The gains follow from the configuration.
+        if Self::law_gains(&self.cfg)? != self.gains {
+            return Err(bad("gains"));
+        }
         if P::refuse(Some(&self.trajectory)).is_some() {
             return Err(bad("reference"));
         }
@@ -2268,15 +2280,16 @@ mod tests {
                 Trajectory::MinJerk { .. } => 2,
                 _ => 3,
             }] += 1;
-            // Inside the reach the floor covers, and inside the box.
+            // Inside the reach the floor covers, and the margin inside the box.
             let (lo, hi) = Planar::bounds(&a.plant.robot().anchors);
+            let margin = <Planar as EnvPlatform<3>>::REF_BOX_MARGIN;
             for i in 0..=200 {
                 let r = a.reference_at(20.0 * i as f64 / 200.0);
                 assert!((r.pos[0] - h.x).abs() <= PLANAR_REF_REACH[0] + 1e-12);
                 assert!((r.pos[1] - h.y).abs() <= PLANAR_REF_REACH[1] + 1e-12);
                 assert!(r.pos[2].abs() <= PLANAR_REF_TILT + 1e-12);
                 for j in 0..2 {
-                    assert!(r.pos[j] > lo[j] && r.pos[j] < hi[j]);
+                    assert!(r.pos[j] > lo[j] + margin && r.pos[j] < hi[j] - margin);
                 }
             }
             let sa = a.step(&[0.3, -0.2, 0.1, 0.5, -0.4]);
@@ -2301,7 +2314,8 @@ mod tests {
         assert!(c.validate().is_ok());
         // A six-coordinate reference or Case S in the options is refused,
         // and the refused reset leaves the env as it was.
-        let mut env = PlanarFileEnv::<6>::new(c, 2).unwrap();
+        let mut env = PlanarFileEnv::<6>::new(c.clone(), 2).unwrap();
+        let mut twin = PlanarFileEnv::<6>::new(c, 2).unwrap();
         let before = env.trajectory;
         for opts in [
             RobotResetOptions {
@@ -2316,6 +2330,13 @@ mod tests {
             let e = env.reset(&opts).unwrap_err().to_string();
             assert!(e.contains("options."), "{e}");
             assert_eq!(env.trajectory, before);
+        }
+        // The random stream too: the next episodes are the twin's.
+        for _ in 0..3 {
+            env.reset(&RobotResetOptions::default()).unwrap();
+            twin.reset(&RobotResetOptions::default()).unwrap();
+            assert_eq!(env.trajectory, twin.trajectory);
+            assert_eq!(env.episode_plant(), twin.episode_plant());
         }
     }
 }

@@ -417,15 +417,64 @@ mod tests {
     }
 
     #[test]
-    fn a_matrix_the_schur_iteration_cannot_finish_is_nan_not_a_hang() {
-        let mut j = nalgebra::DMatrix::<f64>::identity(4, 4);
-        j[(1, 2)] = f64::NAN;
-        assert!(crate::certify::spectral_radius(j).is_nan());
-        let r = crate::certify::spectral_radius(nalgebra::DMatrix::from_row_slice(
-            2,
-            2,
-            &[0.0, -0.5, 0.5, 0.0],
-        ));
-        assert!((r - 0.5).abs() < 1e-15, "{r}");
+    fn a_jacobian_the_schur_iteration_stalls_on_gets_a_bound_on_its_radius_never_a_hang() {
+        use crate::certify::{spectral_radius, spectral_radius_within};
+        use crate::platform::Planar;
+        use nalgebra::linalg::Schur;
+        assert!(spectral_radius(nalgebra::DMatrix::from_element(4, 4, f64::NAN)).is_nan());
+        // A vertex of the six-cable robot's box (light, small drums, a wide
+        // frame, K = 3000 N/m) at three times the paper's Kv and a quarter of
+        // its boundary-layer gain: six drum modes cluster near 1.
+        let mut f = RobotFile::parse(
+            include_str!("../tests/robots/planar_six.toml"),
+            "planar_six.toml",
+        )
+        .unwrap();
+        let r = f.randomize;
+        f.truth.mass = r.mass.0;
+        f.truth.inertia = f
+            .nominal
+            .inertia
+            .iter()
+            .map(|x| x * r.inertia_scale.0)
+            .collect();
+        f.truth.drum_inertia = vec![r.drum_inertia.0; 6];
+        for (t, n) in f.truth.anchors.iter_mut().zip(&f.nominal.anchors) {
+            t[0] = n[0] * r.frame_scale.1;
+            t[1] = n[1] * r.frame_scale.1;
+        }
+        f.truth.stiffness = vec![3000.0; 6];
+        f.truth.axial = vec![0.0; 6];
+        let (t, n) = f.robots::<Planar, 3, 6>().unwrap();
+        let (g, rho) = scaled(&crate::law::LawGains::<3>::paper(), 1.0, 3.0, 0.25);
+        let (hold, s0) = Hold::new(t, n, &g, &rho, f.t_min, f.t_max).unwrap();
+        let j = hold.jacobian(&hold.to_vec(&s0));
+        assert!(
+            Schur::try_new(j.clone(), f64::EPSILON, 10_000).is_none(),
+            "the plain iteration stalls here: the retries are what is tested"
+        );
+        // The plain iteration does finish, given ten times the sweeps.
+        let slow = Schur::try_new(j.clone(), f64::EPSILON, 200_000)
+            .unwrap()
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max);
+        // The fallback bound: at or above the radius, and within 1e-7 of it.
+        let r = spectral_radius(j.clone());
+        assert!(
+            r >= slow - 1e-12 && r - slow < 1e-7 && r < 1.0,
+            "{r} {slow}"
+        );
+        // On a matrix the iteration does finish, the bound (forced with too
+        // few sweeps) agrees with the eigenvalues too.
+        let mut m = nalgebra::DMatrix::<f64>::identity(5, 5) * 0.25;
+        m[(0, 0)] = 0.0;
+        m[(1, 1)] = 0.0;
+        m[(0, 1)] = -0.5;
+        m[(1, 0)] = 0.5;
+        assert!((spectral_radius(m.clone()) - 0.5).abs() < 1e-12);
+        let bound = spectral_radius_within(m, 1);
+        assert!((0.5 - 1e-12..0.5 + 1e-7).contains(&bound), "{bound}");
     }
 }

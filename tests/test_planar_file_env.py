@@ -221,18 +221,50 @@ def test_the_sb3_adapter_runs_a_planar_file():
     venv.close()
 
 
-def test_the_certified_analysis_runs_on_a_planar_file_and_finds_the_papers_gains_uncertified():
+def test_the_certified_set_on_a_planar_file(tmp_path):
     """The analysis of the spatial robot's table on the planar composite loop
-    finishes (a bounded Schur iteration: the unbounded one never returned on
-    this robot's clustered drum modes) and finds the paper's gains unstable at
-    the hold here, so no table contains them."""
+    finishes (the unbounded Schur iteration never returned on this robot's
+    clustered drum modes) and certifies a set that excludes the paper's
+    boundary-layer gain at the default Lambda and Kv (the hold is unstable
+    there); a copy of the file with the table runs certified by default and
+    pulls an uncertified gain action into the set."""
+    from cdpr_env.certify import main, spatial_section
+
     assert _core.spatial_hold_radius(SIX, 1.0, 1.0, 1.0) > 1.0
     assert _core.spatial_hold_radius(SIX, 1.0, 3.0, 1.0) < 1.0
     d = _core.spatial_certify(SIX, 5, 2)
-    hi = np.array(d["hi"])
-    assert hi.shape == (5, 5) and hi[2, 2] == 0.0  # the default gains' cell
+    lo, hi = np.array(d["lo"]), np.array(d["hi"])
+    assert lo.shape == (5, 5) and 0.0 < lo[2, 2] <= hi[2, 2] < 1.0  # the default gains' cell
+    assert hi[4, 0] == 0.0  # Lambda x3, Kv /3: nothing certified
     with pytest.raises(cdpr_env.InvalidParameterError, match="no certified gain table"):
         CableRobotEnvV1(robot=SIX, certified=True)
-    from cdpr_env.certify import main
-
+    copy = tmp_path / "six_certified.toml"
+    copy.write_text(Path(SIX).read_text().rstrip("\n") + "\n\n" + spatial_section(SIX, 5, 2))
+    env = CableRobotEnvV1(robot=str(copy), episode_seconds=1.0)
+    assert env.certified
+    env.reset(seed=0)
+    for _ in range(8):  # the gain action is rate-limited to 0.2 per step
+        obs, _, term, _, _ = env.step(np.array([1.0, 0.0, 0.0, 0.0, -1.0], np.float32))
+        assert not term
+    applied = 10 * np.arctanh(obs[-5:].astype(float) / 10)
+    assert applied[0] < 1.0 - 1e-6 and applied[4] > -1.0 + 1e-6, applied
     assert main(["--check", "--robot", "kntu_planar"]) == 2
+
+
+def test_observation_names_match_the_layout():
+    """A setpoint off home shows in the entries the names give it."""
+    env = CableRobotEnvV1(robot=SIX, randomize_plant=False, episode_seconds=1.0)
+    names = observation_names(6, planar=True)
+    obs, _ = env.reset(seed=0, options={"trajectory": {"name": "setpoint",
+                                                       "pose": [0.004, -0.003, 0.002]}})
+    raw = 10 * np.arctanh(obs.astype(float) / 10)
+    at = {n: raw[i] for i, n in enumerate(names)}
+    # Error = pose - reference (1 cm, 0.01 rad), the reference as an offset from home.
+    np.testing.assert_allclose([at["error_x"], at["error_y"], at["error_phi"]],
+                               [-0.4, 0.3, -0.2], atol=1e-5)
+    np.testing.assert_allclose([at["ref_x"], at["ref_y"], at["ref_phi"]],
+                               [0.004, -0.003, 0.002], atol=1e-6)
+    assert at["ref_vx"] == at["ref_vy"] == at["ref_vphi"] == 0.0
+    assert at["rate_x"] == at["rate_y"] == at["rate_phi"] == 0.0
+    assert all(raw[names.index(f"tension_{i}")] > 0 for i in range(1, 7))
+    assert at["phase"] == 0.0 and at["gain_action_Kv"] == 0.0
