@@ -59,20 +59,29 @@ def check_seed(seed: Any) -> int | None:
     return int(seed)
 
 
-def file_env_class(robot):
-    """The env class that ``CableRobot-v1`` is on ``robot`` when the planar
-    core does not run it: :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1`
-    for a spatial robot, :class:`cdpr_env.spatial_env.PlanarFileCableRobotEnvV1`
-    for a planar file beyond the planar core (more than 4 cables, a home off
-    the origin, EA cables); ``None`` where the planar core runs it."""
+def file_env_kind(robot) -> str | None:
+    """``"spatial"`` or ``"planar"`` for a robot that the env on robot files
+    runs (a spatial robot, or a planar file beyond the planar core: more than
+    4 cables, a home off the origin, EA cables); ``None`` where the planar
+    core runs it."""
     from cdpr_env.robot import _spec, robot_description
 
     d = robot_description(_spec(robot))
-    if d["kind"] == "planar" and d["planar_core"]:
+    return None if d["kind"] == "planar" and d["planar_core"] else d["kind"]
+
+
+def file_env_class(robot):
+    """The env class that ``CableRobot-v1`` is on ``robot`` when the planar
+    core does not run it (:func:`file_env_kind`):
+    :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` or
+    :class:`cdpr_env.spatial_env.PlanarFileCableRobotEnvV1`; ``None`` where
+    the planar core runs it."""
+    kind = file_env_kind(robot)
+    if kind is None:
         return None
     from cdpr_env import spatial_env
 
-    return (spatial_env.SpatialCableRobotEnvV1 if d["kind"] == "spatial"
+    return (spatial_env.SpatialCableRobotEnvV1 if kind == "spatial"
             else spatial_env.PlanarFileCableRobotEnvV1)
 
 

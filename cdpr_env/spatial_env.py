@@ -45,17 +45,17 @@ def check_robot_kind(robot, kind: str | None):
     """``robot``, checked to be one the env on robot files takes: not one the
     planar core runs, and of ``kind`` (``"planar"``, ``"spatial"``, or
     ``None``: either)."""
-    from cdpr_env.robot import _spec, robot_description
+    from cdpr_env.env import file_env_kind
 
-    d = robot_description(_spec(robot))
-    if d["kind"] == "planar" and d["planar_core"]:
+    got = file_env_kind(robot)
+    if got is None:
         raise InvalidParameterError(
             f"invalid value for parameter 'robot': {robot!r} is a planar robot that the planar "
             "core runs; make it with CableRobotEnvV1(robot=...) or gymnasium.make")
-    if kind is not None and d["kind"] != kind:
-        other = "SpatialCableRobotEnvV1" if d["kind"] == "spatial" else "PlanarFileCableRobotEnvV1"
+    if kind is not None and got != kind:
+        other = "SpatialCableRobotEnvV1" if got == "spatial" else "PlanarFileCableRobotEnvV1"
         raise InvalidParameterError(
-            f"invalid value for parameter 'robot': {robot!r} is {d['kind']}; this env takes a "
+            f"invalid value for parameter 'robot': {robot!r} is {got}; this env takes a "
             f"{kind} robot ({other} takes it, or make it with gymnasium.make)")
     return robot
 

@@ -134,6 +134,14 @@ impl EnvGains {
         }
     }
 
+    /// The platform the gains are for.
+    fn kind(&self) -> Kind {
+        match self {
+            EnvGains::Planar(_) => Kind::Planar,
+            EnvGains::Spatial(_) => Kind::Spatial,
+        }
+    }
+
     pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
         match self {
             EnvGains::Planar(g) => g.set(name, v),
@@ -1066,11 +1074,7 @@ impl RobotEnvConfig {
             ));
         }
         self.task.path(self.file.kind, "task")?;
-        let kind_of = |g: &EnvGains| match g {
-            EnvGains::Planar(_) => Kind::Planar,
-            EnvGains::Spatial(_) => Kind::Spatial,
-        };
-        if kind_of(&self.gains) != self.file.kind {
+        if self.gains.kind() != self.file.kind {
             return Err(CdprError::invalid(
                 "gains",
                 "the gains are for the other platform than the robot's",
@@ -1195,22 +1199,25 @@ pub type PlanarFileEnv<const M: usize> = RobotEnv<Planar, 3, M>;
 
 impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
     /// The configuration's gains with the speed floor over the plants the
-    /// env draws (what a zero gain action applies).
-    fn law_gains(cfg: &RobotEnvConfig) -> Result<LawGains<N>> {
+    /// env draws (what a zero gain action applies), for the file's robots.
+    fn law_gains(
+        cfg: &RobotEnvConfig,
+        truth: &Robot<P, N, M>,
+        nominal: &Robot<P, N, M>,
+    ) -> Result<LawGains<N>> {
         let mut gains = P::gains(&cfg.gains)
             .ok_or_else(|| CdprError::invalid("gains", "not the robot's platform's"))?;
         if cfg.fast_term_floor && cfg.controller.fast_term() {
-            let (truth, nominal) = cfg.file.robots::<P, N, M>()?;
-            let frames = cfg.floor_frames(frame_ratio(&truth, &nominal));
-            gains.floor_rate = fast_term_floor_rate(&nominal, frames);
+            let frames = cfg.floor_frames(frame_ratio(truth, nominal));
+            gains.floor_rate = fast_term_floor_rate(nominal, frames);
         }
         Ok(gains)
     }
 
     pub fn new(cfg: RobotEnvConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
-        let gains = Self::law_gains(&cfg)?;
         let (truth, nominal) = cfg.file.robots::<P, N, M>()?;
+        let gains = Self::law_gains(&cfg, &truth, &nominal)?;
         let plant = Plant::new(truth)?;
         let (state, _) = plant.equilibrium(&P::pose_at(&truth.home), cfg.file.t_min)?;
         let ctrl = Composite::new(
@@ -1249,11 +1256,11 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
     /// Checks a deserialised env (`pickle`) as construction checks a new one.
     pub fn check_restored(&mut self) -> Result<()> {
         self.cfg.validate()?;
-        self.cfg.file.robots::<P, N, M>()?;
+        let (truth, nominal) = self.cfg.file.robots::<P, N, M>()?;
         self.trajectory.validate()?;
         let bad = |what: &str| CdprError::invalid("pickle", format!("restored {what} is invalid"));
         // The gains follow from the configuration.
-        if Self::law_gains(&self.cfg)? != self.gains {
+        if Self::law_gains(&self.cfg, &truth, &nominal)? != self.gains {
             return Err(bad("gains"));
         }
         if P::refuse(Some(&self.trajectory)).is_some() {

@@ -39,13 +39,8 @@ impl PyEnvConfig {
             cfg.base.set(name, v).map_err(to_py)?;
         }
         cfg.base.validate().map_err(to_py)?;
-        let cdt = cfg.base.control_dt;
-        cfg.periods_per_step = whole("agent_dt", agent_dt, cdt)?;
-        cfg.max_steps = whole(
-            "episode_seconds",
-            episode_seconds,
-            cfg.periods_per_step as f64 * cdt,
-        )?;
+        (cfg.periods_per_step, cfg.max_steps) =
+            super::episode_steps(agent_dt, episode_seconds, cfg.base.control_dt)?;
         cfg.randomize_plant = randomize_plant;
         cfg.stiffness = stiffness;
         cfg.obs_noise = obs_noise;

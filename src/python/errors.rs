@@ -61,3 +61,19 @@ pub(crate) fn whole(name: &str, x: f64, unit: f64) -> PyResult<u32> {
     }
     Ok(ratio.round() as u32)
 }
+
+/// An env's `agent_dt` and `episode_seconds` as control periods per agent
+/// step and agent steps per episode, each checked by [`whole`].
+pub(crate) fn episode_steps(
+    agent_dt: f64,
+    episode_seconds: f64,
+    control_dt: f64,
+) -> PyResult<(u32, u32)> {
+    let per_step = whole("agent_dt", agent_dt, control_dt)?;
+    let steps = whole(
+        "episode_seconds",
+        episode_seconds,
+        per_step as f64 * control_dt,
+    )?;
+    Ok((per_step, steps))
+}

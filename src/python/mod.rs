@@ -18,7 +18,7 @@ use batch::CoreBatch;
 pub(crate) use batch::{batch_bench, batch_step};
 use env::{_env_from_bytes, env_size_bytes, CoreEnv, PyEnvConfig, PyResetOptions};
 pub(crate) use errors::{
-    not_contiguous, to_py, whole, CdprError, InvalidParameterError, SingularGeometryError,
+    episode_steps, not_contiguous, to_py, CdprError, InvalidParameterError, SingularGeometryError,
     UnknownParameterError,
 };
 pub(crate) use sim::build_trajectory;

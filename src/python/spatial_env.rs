@@ -1,9 +1,7 @@
 //! Bindings of the env on robot files (`cdpr_env.spatial_env`: spatial robots
 //! and planar files the planar core does not take): one env and a batch.
 
-use super::{
-    batch_bench, batch_step, not_contiguous, to_py, whole, CdprError, InvalidParameterError,
-};
+use super::{batch_bench, batch_step, not_contiguous, to_py, CdprError, InvalidParameterError};
 use crate::batch::{Autoreset, BatchEnv};
 use crate::env::ActionMode;
 use crate::error::CdprError as CoreError;
@@ -63,12 +61,8 @@ impl PySpatialEnvConfig {
         for (name, v) in &settings {
             cfg.set_robot(name, v).map_err(to_py)?;
         }
-        cfg.periods_per_step = whole("agent_dt", agent_dt, CONTROL_DT)?;
-        cfg.max_steps = whole(
-            "episode_seconds",
-            episode_seconds,
-            cfg.periods_per_step as f64 * CONTROL_DT,
-        )?;
+        (cfg.periods_per_step, cfg.max_steps) =
+            super::episode_steps(agent_dt, episode_seconds, CONTROL_DT)?;
         cfg.randomize_plant = randomize_plant;
         cfg.stiffness = stiffness;
         cfg.obs_noise = obs_noise;
