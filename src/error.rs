@@ -46,7 +46,7 @@ pub type Result<T> = std::result::Result<T, CdprError>;
 
 /// `" (did you mean 'X'?)"` for the known name closest to `name` (the same
 /// ignoring case, or within two edits), or the whole list when none is close.
-fn suggestion(name: &str, known: &str) -> String {
+pub(crate) fn suggestion(name: &str, known: &str) -> String {
     let names: Vec<&str> = known.split(", ").filter(|n| !n.is_empty()).collect();
     let lower = name.to_lowercase();
     let best = names

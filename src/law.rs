@@ -724,9 +724,9 @@ pub struct LawRun {
 /// at `stiffness` (N/m; `None`: the file's), its tensions distributed by
 /// `tension_method` (one of [`tension::TENSION_METHOD_NAMES`]). `settings`
 /// apply in order: robot fields ([`RobotFile::set_field`]) on a copy of the
-/// file, gains ([`LawGains::set`]) on the platform's defaults (planar: the
-/// paper's Table 1, [`LawGains::paper`]; spatial: [`LawGains::ipanema2`]),
-/// and `sim.dt` as `dt` (s; 0 picks the step from the stiffest mode).
+/// file, gains ([`LawGains::set`]) on the file's gains (its `[gains]` over
+/// the platform's defaults: planar the paper's Table 1, [`LawGains::paper`];
+/// spatial [`LawGains::ipanema2`]), and `sim.dt` as `dt` (s; 0 picks the step from the stiffest mode).
 ///
 /// [`RobotFile::set_field`]: crate::robot_file::RobotFile::set_field
 #[allow(clippy::too_many_arguments)]
@@ -821,7 +821,7 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     if let Some(why) = P::refuse(spec.trajectory) {
         return Err(CdprError::invalid("trajectory", why));
     }
-    let mut gains = P::default_gains();
+    let mut gains = file.law_gains(P::default_gains())?;
     for (name, v) in spec.gain_settings {
         gains.set(name, v)?;
     }

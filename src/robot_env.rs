@@ -116,22 +116,23 @@ pub enum EnvGains {
 }
 
 impl EnvGains {
-    /// `CableRobot-v1`'s gains on a robot of `kind`: its reference robot's
+    /// `CableRobot-v1`'s gains on `file`: its platform's reference robot's
     /// (planar: the paper's Table 1; spatial: the IPAnema 2's), with law
     /// (9)'s `rho` kept in `[1e-3, 5]` as in the planar v1 (the IPAnema 2's
-    /// gains have those bounds already). Without them, on the six-cable test
-    /// robot `rho_phi` grows without bound on a setpoint in 5 of 20 random
-    /// episodes and throws the platform 0.1 to 0.3 m off its reference.
-    fn v1(kind: Kind) -> Self {
-        match kind {
+    /// gains have those bounds already), and the file's `[gains]` over them.
+    /// Without the bounds, on the six-cable test robot `rho_phi` grows
+    /// without bound on a setpoint in 5 of 20 random episodes and throws the
+    /// platform 0.1 to 0.3 m off its reference.
+    fn v1(file: &RobotFile) -> Result<Self> {
+        Ok(match file.kind {
             Kind::Planar => {
                 let mut g = Planar::default_gains();
                 g.rho_min = SVector::repeat(1e-3);
                 g.rho_max = SVector::repeat(5.0);
-                EnvGains::Planar(g)
+                EnvGains::Planar(file.law_gains(g)?)
             }
-            Kind::Spatial => EnvGains::Spatial(Spatial::default_gains()),
-        }
+            Kind::Spatial => EnvGains::Spatial(file.law_gains(Spatial::default_gains())?),
+        })
     }
 
     /// The platform the gains are for.
@@ -664,7 +665,7 @@ impl RobotEnvConfig {
     /// `CableRobot-v1`'s defaults on `file`.
     pub fn v1(file: RobotFile, action_mode: ActionMode, task: RobotTask) -> Result<Self> {
         Ok(RobotEnvConfig {
-            gains: EnvGains::v1(file.kind),
+            gains: EnvGains::v1(&file)?,
             controller: Law::Adaptive { fast_term: true },
             tension_method: TensionMethod::MinNorm,
             action_mode,

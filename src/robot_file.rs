@@ -126,6 +126,8 @@ struct RawFile {
     randomize: Option<RawRandomize>,
     #[serde(default)]
     certified: Option<RawCertified>,
+    #[serde(default)]
+    gains: Option<toml::Table>,
     nominal: RawBody,
     #[serde(rename = "true")]
     truth: RawBody,
@@ -256,6 +258,10 @@ pub struct RobotFile {
     pub randomize: Randomize,
     /// The certified gain table of `CableRobot-v1` on this robot, if computed.
     pub certificate: Option<crate::spatial_certify::SpatialCertificate>,
+    /// The `[gains]` section: law gains by their setting names (`ctrl.Kv`,
+    /// ...), in name order, over the platform's defaults.
+    #[serde(default)]
+    pub gains: Vec<(String, Vec<f64>)>,
 }
 
 impl RobotFile {
@@ -528,8 +534,13 @@ impl RobotFile {
             }
         };
         let has_table = certificate.is_some();
+        let gains = match &raw.gains {
+            Some(t) => flat_gains(t, source)?,
+            None => Vec::new(),
+        };
         let file = RobotFile {
             certificate,
+            gains,
             randomize,
             source: source.into(),
             name: raw.name,
@@ -543,13 +554,43 @@ impl RobotFile {
             truth,
         };
         file.check_home()?;
-        if has_table && file.kind == Kind::Planar && file.planar_core_fit().is_ok() {
+        let core = file.kind == Kind::Planar && file.planar_core_fit().is_ok();
+        if has_table && core {
             return Err(CdprError::invalid(
                 &field("certified"),
                 "this robot runs on the planar core, whose certified table ships in the core; a table in a planar robot file is for robots beyond it (more than 4 cables, a home off the origin, EA cables)",
             ));
         }
+        if !file.gains.is_empty() && core {
+            return Err(CdprError::invalid(
+                &field("gains"),
+                "this robot runs on the planar core, whose gains are paper mode's settings (`cdpr-sim params ctrl`); a [gains] section is for robots beyond it (more than 4 cables, a home off the origin, EA cables)",
+            ));
+        }
+        // Check the values once, on the platform's defaults.
+        match file.kind {
+            Kind::Planar => drop(file.law_gains(crate::law::LawGains::<3>::paper())?),
+            Kind::Spatial => drop(file.law_gains(crate::law::LawGains::<6>::ipanema2())?),
+        }
         Ok(file)
+    }
+
+    /// `base` with the file's `[gains]` over it, in name order. An
+    /// error names the file and the gain (`FILE: gains.ctrl.Kv`).
+    pub fn law_gains<const N: usize>(
+        &self,
+        mut base: crate::law::LawGains<N>,
+    ) -> Result<crate::law::LawGains<N>> {
+        for (name, v) in &self.gains {
+            base.set(name, v).map_err(|e| {
+                let reason = match e {
+                    CdprError::InvalidParameter { reason, .. } => reason,
+                    e => e.to_string(),
+                };
+                CdprError::invalid(&format!("{}: gains.{name}", self.source), reason)
+            })?;
+        }
+        Ok(base)
     }
 
     /// The home pose must be held, on both models, by tensions in
@@ -886,6 +927,66 @@ pub(crate) fn unknown_spatial(name: &str) -> CdprError {
     }
 }
 
+/// The law gains [`crate::law::LawGains::set`] takes (a robot file's
+/// `[gains]` names).
+pub const GAIN_NAMES: &[&str] = SPATIAL_SETTING_NAMES.split_at(20).1.split_at(15).0;
+
+/// A `[gains]` table flattened to `(setting name, values)`: `ctrl.Kv = 70`
+/// under `[gains]` (a dotted key) is the setting `ctrl.Kv`; a value is a
+/// number or an array of numbers.
+fn flat_gains(t: &toml::Table, source: &str) -> Result<Vec<(String, Vec<f64>)>> {
+    fn walk(
+        t: &toml::Table,
+        prefix: &str,
+        source: &str,
+        out: &mut Vec<(String, Vec<f64>)>,
+    ) -> Result<()> {
+        for (k, v) in t {
+            let name = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            let field = format!("{source}: gains.{name}");
+            let number = |v: &toml::Value| match v {
+                toml::Value::Float(x) => Some(*x),
+                toml::Value::Integer(i) => Some(*i as f64),
+                _ => None,
+            };
+            let values = match v {
+                toml::Value::Table(sub) => {
+                    walk(sub, &name, source, out)?;
+                    continue;
+                }
+                toml::Value::Array(a) => a.iter().map(number).collect::<Option<Vec<f64>>>(),
+                v => number(v).map(|x| vec![x]),
+            };
+            if !GAIN_NAMES.contains(&name.as_str()) {
+                return Err(CdprError::invalid(
+                    &field,
+                    format!(
+                        "not a gain of the laws{}",
+                        crate::error::suggestion(&name, &GAIN_NAMES.join(", "))
+                    ),
+                ));
+            }
+            match values {
+                Some(vals) if !vals.is_empty() => out.push((name, vals)),
+                _ => {
+                    return Err(CdprError::invalid(
+                        &field,
+                        "expected a number or an array of numbers",
+                    ))
+                }
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    walk(t, "", source, &mut out)?;
+    Ok(out)
+}
+
 /// Cable counts of the spatial instances compiled in (each count is one
 /// monomorphised robot, env and controller: compile time and binary size
 /// grow with the list; the tension distribution takes up to
@@ -1116,5 +1217,90 @@ mod tests {
     fn unknown_names_list_the_shipped_robots() {
         let e = RobotFile::shipped("ipanema3").unwrap_err().to_string();
         assert!(e.contains("kntu_planar") && e.contains("ipanema2"), "{e}");
+    }
+
+    fn with_gains(section: &str) -> Result<RobotFile> {
+        RobotFile::parse(&format!("{}\n[gains]\n{section}\n", SHIPPED[1].1), "g.toml")
+    }
+
+    #[test]
+    fn a_gains_section_sets_the_laws_gains_over_the_platforms() {
+        use crate::law::LawGains;
+        let f =
+            with_gains("ctrl.Kv = 140\nctrl.Lambda = [1, 2, 3, 4, 5, 6]\n[gains.pid]\nKp = 50.0")
+                .unwrap();
+        assert_eq!(f.gains.len(), 3);
+        let g = f.law_gains(LawGains::<6>::ipanema2()).unwrap();
+        let mut want = LawGains::<6>::ipanema2();
+        want.kv = 140.0;
+        want.lambda = SVector::from_column_slice(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        want.pid_kp = SVector::repeat(50.0);
+        assert_eq!(g, want);
+        // Without the section the defaults are untouched.
+        let plain = RobotFile::shipped("ipanema2").unwrap();
+        assert!(plain.gains.is_empty());
+        assert_eq!(
+            plain.law_gains(LawGains::<6>::ipanema2()).unwrap(),
+            LawGains::<6>::ipanema2()
+        );
+    }
+
+    #[test]
+    fn bad_gains_name_the_file_and_the_gain() {
+        let cases = [
+            ("ctrl.Kvv = 1.0", "gains.ctrl.Kvv", "did you mean 'ctrl.Kv'"),
+            ("ctrl.t_min = 1.0", "gains.ctrl.t_min", "not a gain"),
+            ("ctrl.Kv = -1.0", "gains.ctrl.Kv", ">= 0"),
+            ("ctrl.Kv = [1.0, 2.0]", "gains.ctrl.Kv", "value"),
+            ("ctrl.Lambda = [1.0, 2.0]", "gains.ctrl.Lambda", "1 or 6"),
+            ("ctrl.eps = 0.0", "gains.ctrl.eps", "> 0"),
+            ("ctrl.Kv = \"big\"", "gains.ctrl.Kv", "a number or an array"),
+            ("ctrl.Kv = []", "gains.ctrl.Kv", "a number or an array"),
+            (
+                "ctrl.rho_min = 9.0",
+                "gains.ctrl.rho_min",
+                "rho_min must not exceed rho_max",
+            ),
+        ];
+        for (section, field, why) in cases {
+            let e = with_gains(section).unwrap_err();
+            let msg = e.to_string();
+            assert!(matches!(e, CdprError::InvalidParameter { .. }), "{msg}");
+            assert!(
+                msg.contains("g.toml") && msg.contains(field) && msg.contains(why),
+                "{section}: {msg}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_planar_core_robot_takes_no_gains_section() {
+        let text = format!("{}\n[gains]\nctrl.Kv = 100\n", SHIPPED[0].1);
+        let e = RobotFile::parse(&text, "p.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("p.toml: gains") && e.contains("planar core"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn gain_names_are_the_laws() {
+        let mut g = crate::law::LawGains::<6>::ipanema2();
+        for name in GAIN_NAMES {
+            assert!(
+                ["ctrl.", "ctc.", "pid."]
+                    .iter()
+                    .any(|p| name.starts_with(p)),
+                "{name}"
+            );
+            let v: &[f64] = if *name == "ctrl.floor_rate" {
+                &[1.0, 1.0]
+            } else {
+                &[1.0]
+            };
+            g.set(name, v).unwrap();
+        }
+        assert_eq!(GAIN_NAMES.first(), Some(&"ctrl.Kv"));
+        assert_eq!(GAIN_NAMES.last(), Some(&"pid.Kd"));
     }
 }

@@ -269,8 +269,9 @@ fn configs<P: EnvPlatform<N>, const N: usize, const M: usize>(
     Ok(out)
 }
 
-/// The certified table of `file` about its platform's default gains (the
-/// IPAnema 2's, the paper's Table 1; see the module docs).
+/// The certified table of `file` about its law gains: the platform's
+/// defaults (the IPAnema 2's, the paper's Table 1; see the module docs) with
+/// the file's `[gains]` over them.
 pub fn certify(file: &RobotFile, scan: &ScanSettings) -> Result<SpatialCertificate> {
     crate::with_robot!(file, certify_m(file, scan))
 }
@@ -279,7 +280,7 @@ fn certify_m<P: EnvPlatform<N>, const N: usize, const M: usize>(
     file: &RobotFile,
     scan: &ScanSettings,
 ) -> Result<SpatialCertificate> {
-    let gains = &P::default_gains();
+    let gains = &file.law_gains(P::default_gains())?;
     let cfgs = configs::<P, N, M>(file, scan.stiffnesses)?;
     let n = scan.grid_points;
     if !(2..=33).contains(&n) {

@@ -268,3 +268,69 @@ def test_observation_names_match_the_layout():
     assert at["rate_x"] == at["rate_y"] == at["rate_phi"] == 0.0
     assert all(raw[names.index(f"tension_{i}")] > 0 for i in range(1, 7))
     assert at["phase"] == 0.0 and at["gain_action_Kv"] == 0.0
+
+
+def _with_gains(tmp_path, section: str, name: str = "six_gains.toml") -> str:
+    path = tmp_path / name
+    path.write_text(Path(SIX).read_text() + "\n[gains]\n" + section + "\n")
+    return str(path)
+
+
+def test_a_gains_section_is_the_robots_default_gains(tmp_path):
+    """A robot file's ``[gains]`` replace its platform's defaults wherever the
+    file's gains are read: the closed-loop run equals the plain file's run
+    with the same gains as settings, the hold the certifier analyses moves
+    with them (three times the paper's ``Kv`` makes this robot's hold
+    stable), and the env runs them."""
+    kv = 3 * 600.0
+    g = _with_gains(tmp_path, f"ctrl.Kv = {kv}\nctrl.Lambda = [12.0, 12.0, 8.0]")
+    gains = cdpr_env.robot_description(g)["gains"]
+    assert sorted(gains) == ["ctrl.Kv", "ctrl.Lambda"]
+    assert list(gains["ctrl.Lambda"]) == [12.0, 12.0, 8.0]
+    assert cdpr_env.robot_description(SIX)["gains"] == {}
+    settings = {"ctrl.Kv": kv, "ctrl.Lambda": [12.0, 12.0, 8.0]}
+    a = cdpr_env.simulate_robot(g, "B", duration=1.0)
+    b = cdpr_env.simulate_robot(SIX, "B", duration=1.0, settings=settings)
+    for name in ("pose", "q", "tension", "u", "rho"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert not np.array_equal(a.pose, cdpr_env.simulate_robot(SIX, "B", duration=1.0).pose)
+    # Settings still apply over the file's gains.
+    c = cdpr_env.simulate_robot(g, "B", duration=1.0, settings={"ctrl.Kv": 600.0})
+    d = cdpr_env.simulate_robot(SIX, "B", duration=1.0, settings={"ctrl.Lambda": [12.0, 12.0, 8.0]})
+    assert np.array_equal(c.pose, d.pose)
+
+    kv_only = _with_gains(tmp_path, f"ctrl.Kv = {kv}", "six_kv.toml")
+    r = _core.spatial_hold_radius(kv_only)
+    assert r == _core.spatial_hold_radius(SIX, 1.0, 3.0, 1.0) and r < 1.0
+    assert _core.spatial_hold_radius(SIX) > 1.0
+
+    env = CableRobotEnvV1(robot=g, episode_seconds=1.0)
+    ref = CableRobotEnvV1(robot=SIX, episode_seconds=1.0, settings=settings)
+    for e in (env, ref):
+        e.reset(seed=3)
+    for _ in range(5):
+        o1, r1, *_ = env.step(np.zeros(5, np.float32))
+        o2, r2, *_ = ref.step(np.zeros(5, np.float32))
+        assert np.array_equal(o1, o2) and r1 == r2
+
+
+def test_bad_gains_get_one_error_naming_the_file_and_the_gain(tmp_path):
+    import subprocess
+    import sys
+
+    for section, words in [("ctrl.Kvv = 1.0", ("gains.ctrl.Kvv", "did you mean 'ctrl.Kv'")),
+                           ("ctrl.Lambda = [1.0, 2.0]", ("gains.ctrl.Lambda", "1 or 3")),
+                           ("ctrl.eps = -0.1", ("gains.ctrl.eps",))]:
+        g = _with_gains(tmp_path, section)
+        with pytest.raises(cdpr_env.InvalidParameterError) as e:
+            cdpr_env.robot_description(g)
+        assert all(w in str(e.value) for w in ("six_gains.toml", *words)), str(e.value)
+        bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", "simulate", "--robot", g,
+                              "--csv", str(tmp_path / "never.csv")], capture_output=True, text=True)
+        assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and words[0] in bad.stderr
+        assert not (tmp_path / "never.csv").exists()
+    planar_core = tmp_path / "kntu.toml"
+    planar_core.write_text(Path(cdpr_env.__file__).parent.joinpath("robots", "kntu_planar.toml")
+                           .read_text() + "\n[gains]\nctrl.Kv = 100.0\n")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="planar core"):
+        cdpr_env.robot_description(str(planar_core))

@@ -83,6 +83,11 @@ pub(crate) fn robot_description<'py>(py: Python<'py>, robot: &str) -> PyResult<B
     }
     d.set_item("randomize", r)?;
     d.set_item("certified", f.certificate.is_some())?;
+    let gains = PyDict::new(py);
+    for (name, v) in &f.gains {
+        gains.set_item(name, PyArray1::from_slice(py, v))?;
+    }
+    d.set_item("gains", gains)?;
     d.set_item("planar_core", f.planar_core_fit().is_ok())?;
     Ok(d)
 }

@@ -581,7 +581,7 @@ fn radius_m<P: crate::robot_env::EnvPlatform<N>, const N: usize, const M: usize>
     mg: f64,
 ) -> crate::error::Result<f64> {
     let (t, n) = file.robots::<P, N, M>()?;
-    let (g, rho) = crate::spatial_certify::scaled(&P::default_gains(), ml, mk, mg);
+    let (g, rho) = crate::spatial_certify::scaled(&file.law_gains(P::default_gains())?, ml, mk, mg);
     crate::spatial_certify::spatial_hold_radius(t, n, &g, &rho, file.t_min, file.t_max)
 }
 
