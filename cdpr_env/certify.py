@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import re
 import sys
 from pathlib import Path
 
@@ -178,6 +179,17 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if same else 1
 
 
+def hold_radius(robot: str, m_lambda: float = 1.0, m_kv: float = 1.0, m_gain: float = 1.0,
+                stiffness: float | None = None) -> float:
+    """Spectral radius of the linearised 1 kHz loop holding home on a robot
+    file (spatial, or planar beyond the planar core), at its law gains (the
+    file's ``[gains]`` over the platform's defaults) with ``Lambda``, ``Kv``
+    and the boundary-layer gain scaled by the multipliers, on the file's true
+    plant (``stiffness``: every cable at that ``K``, N/m). Below 1: the hold
+    is stable at these gains; the table (``--write``) checks the whole box."""
+    return _core.spatial_hold_radius(robot, m_lambda, m_kv, m_gain, stiffness)
+
+
 #: Grid points per action axis and stiffnesses of a spatial robot's scan.
 SPATIAL_GRID_POINTS, SPATIAL_STIFFNESSES = 9, 5
 
@@ -205,6 +217,24 @@ def spatial_section(robot: str, grid_points: int = SPATIAL_GRID_POINTS,
     return "\n".join(out) + "\n"
 
 
+#: A TOML table header at the start of a line (``[name]``, ``[[name]]``);
+#: the rows of a robot file's arrays start with a number, a sign or a space.
+_HEADER = re.compile(r"^\[\[?\s*[A-Za-z_\"'][^\]]*\]\]?\s*(#.*)?$")
+
+
+def with_section(text: str, section: str, name: str = "certified") -> str:
+    """``text`` with its ``[name]`` table (header to the next table header)
+    replaced by ``section``, appended at the end; every other table, before
+    or after it (a ``[gains]`` section written after the table), is kept."""
+    kept, inside = [], False
+    for line in text.splitlines(keepends=True):
+        if _HEADER.match(line.rstrip("\n")):
+            inside = line.split("#")[0].strip() == f"[{name}]"
+        if not inside:
+            kept.append(line)
+    return "".join(kept).rstrip("\n") + "\n\n" + section
+
+
 def spatial_main(args) -> int:
     import tomllib
 
@@ -216,16 +246,15 @@ def spatial_main(args) -> int:
         return 2
     path = ROBOTS_DIR / f"{args.robot}.toml" if args.robot in SHIPPED_ROBOTS else Path(args.robot)
     text = path.read_text()
-    head = text.split("\n[certified]\n")[0].rstrip("\n") + "\n"
-    section = spatial_section(args.robot)
+    new = with_section(text, spatial_section(args.robot))
     if args.write:
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(head + "\n" + section)
+        tmp.write_text(new)
         tmp.replace(path)
         print(f"wrote the [certified] section of {path}")
         return 0
     shipped = tomllib.loads(text).get("certified")
-    fresh = tomllib.loads(head + "\n" + section)["certified"]
+    fresh = tomllib.loads(new)["certified"]
     same = shipped == fresh
     print("certified table matches" if same else "certified table differs from the recomputation")
     return 0 if same else 1

@@ -36,7 +36,8 @@ def robot_description(robot: str | os.PathLike) -> dict[str, Any]:
     ``spatial``), ``dof``, ``cables``, ``gravity``, ``home``, ``t_min``,
     ``t_max`` and the ``nominal`` and ``true`` sections (mass, inertia, drum
     radius and inertia, stiffness, damping, anchors and attachment points as
-    arrays, one row per cable); ``planar_core``: whether the planar core
+    arrays, one row per cable), ``gains`` (the ``[gains]`` section, ``{name:
+    values}``); ``planar_core``: whether the planar core
     (paper mode, the planar env) runs it (4 cables, home at the origin, a
     constant stiffness), where :func:`cdpr_env.simulate` sends it."""
     return _core.robot_description(_spec(robot))
@@ -243,9 +244,9 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = Non
 
     ``case``: a spatial robot's ``"S"`` (the default), a planar robot's
     ``"A"`` (the default) or ``"B"``, the paper's trajectories about the
-    robot's home at the file's stiffness; gains default to
-    docs/spatial_mode.md's on a spatial robot and to the paper's Table 1 on a
-    planar one. ``phi`` errors of a planar robot are ``phi - phi_d``.
+    robot's home at the file's stiffness; gains are the file's ``[gains]``
+    over docs/spatial_mode.md's on a spatial robot and over the paper's Table
+    1 on a planar one (docs/robot_files.md). ``phi`` errors of a planar robot are ``phi - phi_d``.
     ``stiffness`` (N/m) replaces the true plant's cable stiffness;
     ``tension_method`` is ``"min_norm"`` (exact minimum 2-norm tensions in
     ``[t_min, t_max]``) or ``"closed_form"`` (Pott's improved closed-form

@@ -245,9 +245,9 @@ class SpatialCableRobotEnvV1(RobotFileCableRobotEnvV1):
 
     ``action_mode="gains"``: ``Box(-1, 1, (5,), float32)``, log-scale
     multipliers of ``Lambda, k, eps, Gamma, Kv`` (every axis alike) at
-    ``x/ 3, 4, 4, 10, 3`` around the robot's default gains (``ipanema2``:
-    ``Lambda = 10``, ``k = (2, 2, 2, 1, 1, 1)``, ``eps = (0.05 x3, 0.1 x3)``,
-    ``Gamma = (0.25 x3, 0.05 x3)``, ``Kv = 70``), rate-limited to 0.2 per
+    ``x/ 3, 4, 4, 10, 3`` around the robot's gains (the file's ``[gains]``
+    over the IPAnema 2's: ``Lambda = 10``, ``k = (2, 2, 2, 1, 1, 1)``, ``eps =
+    (0.05 x3, 0.1 x3)``, ``Gamma = (0.25 x3, 0.05 x3)``, ``Kv = 70``), rate-limited to 0.2 per
     step, with ``Kv >= 1.05 Im``; ``rho`` bounded in ``[1e-3, 5]``. The zero
     action is the core's composite run bit for bit.
 
@@ -360,8 +360,9 @@ class PlanarFileCableRobotEnvV1(RobotFileCableRobotEnvV1):
     ``(x, y, phi)``, the tension distribution as its internal-force step
     (every commanded tension in ``[t_min, t_max]`` of the robot file, the
     floor raised with the platform's speed: ``fast_term_floor``), and the fast
-    term ``Kv (L1dot - L2dot)``. The default gains are the paper's Table 1
-    (they are not tuned for the file's robot). One env step is ``agent_dt``
+    term ``Kv (L1dot - L2dot)``. The gains are the file's ``[gains]`` over the
+    paper's Table 1, which is not tuned for the file's robot
+    (docs/robot_files.md). One env step is ``agent_dt``
     (20 ms) of the 1 kHz loop; the agent schedules the law's gains or adds a
     bounded generalised-force residual; no action removes the fast term or
     the tension distribution.
@@ -370,13 +371,14 @@ class PlanarFileCableRobotEnvV1(RobotFileCableRobotEnvV1):
 
     ``action_mode="gains"``: ``Box(-1, 1, (5,), float32)``, log-scale
     multipliers of ``Lambda, k, eps, Gamma, Kv`` (every axis alike) at
-    ``x/ 3, 4, 4, 10, 3`` around the default gains, rate-limited to 0.2 per
-    step, with ``Kv >= 1.05 Im``; ``rho`` bounded in ``[1e-3, 5]`` as in the
-    planar v1 (without the bound ``rho_phi`` grows without limit on a
+    ``x/ 3, 4, 4, 10, 3`` around those gains, rate-limited to 0.2 per
+    step, with ``Kv >= 1.05 Im``; ``rho`` bounded in ``[1e-3, 5]`` (unless the
+    file sets the bounds) as in the planar v1 (without the bound ``rho_phi`` grows without limit on a
     setpoint in 5 of 20 random episodes on the six-cable test robot). The
     zero action is the core's closed-loop run of the file
     (``cdpr_env.robot.simulate_robot`` with ``ctrl.rho_min = 1e-3``,
-    ``ctrl.rho_max = 5`` and the env's ``ctrl.floor_rate``) bit for bit.
+    ``ctrl.rho_max = 5`` where the file leaves them, and the env's
+    ``ctrl.floor_rate``) bit for bit.
 
     ``action_mode="residual"``: ``Box(-1, 1, (3,), float32)``, a generalised
     force ``a * (1, 1, 0.1)`` (drum-side units of ``F``) added to ``F``

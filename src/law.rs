@@ -362,6 +362,21 @@ impl<const N: usize> LawGains<N> {
     /// `ctrl.floor_rate`, `ctrl.gain_cap`, `ctc.Kp`, `ctc.Kd`, `pid.Kp`,
     /// `pid.Ki`, `pid.Kd`); `N`-vectors take 1 or `N` values.
     pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
+        self.set_value(name, v)?;
+        self.check_rho_bounds(name)
+    }
+
+    /// `rho_min <= rho_max` on every axis (`name` the setting to blame).
+    pub fn check_rho_bounds(&self, name: &str) -> Result<()> {
+        if (0..N).any(|i| self.rho_min[i] > self.rho_max[i]) {
+            return Err(CdprError::invalid(name, "rho_min must not exceed rho_max"));
+        }
+        Ok(())
+    }
+
+    /// [`Self::set`] without the check across the two `rho` bounds, for a
+    /// set of gains given at once.
+    pub fn set_value(&mut self, name: &str, v: &[f64]) -> Result<()> {
         // +inf (no bound, no cap) is allowed for rho_max and gain_cap.
         let open = name == "ctrl.rho_max" || name == "ctrl.gain_cap";
         if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
@@ -407,9 +422,6 @@ impl<const N: usize> LawGains<N> {
             "ctrl.floor_rate" => self.floor_rate = crate::params::floor_rate(name, v)?,
             "ctrl.gain_cap" => self.gain_cap = positive(axes()?, "must be > 0 (inf: no cap)")?,
             _ => return Err(crate::robot_file::unknown_spatial(name)),
-        }
-        if (0..N).any(|i| self.rho_min[i] > self.rho_max[i]) {
-            return Err(CdprError::invalid(name, "rho_min must not exceed rho_max"));
         }
         Ok(())
     }

@@ -933,7 +933,7 @@ impl RobotEnvConfig {
             return Err(CdprError::invalid(
                 "certified",
                 format!(
-                    "the certified table of '{}' does not contain the default gains",
+                    "the certified table of '{}' does not contain the file's gains (its [gains] over the platform's defaults)",
                     f.source
                 ),
             ));

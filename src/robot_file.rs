@@ -259,8 +259,7 @@ pub struct RobotFile {
     /// The certified gain table of `CableRobot-v1` on this robot, if computed.
     pub certificate: Option<crate::spatial_certify::SpatialCertificate>,
     /// The `[gains]` section: law gains by their setting names (`ctrl.Kv`,
-    /// ...), in name order, over the platform's defaults.
-    #[serde(default)]
+    /// ...), over the platform's defaults.
     pub gains: Vec<(String, Vec<f64>)>,
 }
 
@@ -567,29 +566,48 @@ impl RobotFile {
                 "this robot runs on the planar core, whose gains are paper mode's settings (`cdpr-sim params ctrl`); a [gains] section is for robots beyond it (more than 4 cables, a home off the origin, EA cables)",
             ));
         }
-        // Check the values once, on the platform's defaults.
+        // Check the values once, on each base they go over: the platform's
+        // defaults and, planar, the env's (v1's bounds on rho).
         match file.kind {
-            Kind::Planar => drop(file.law_gains(crate::law::LawGains::<3>::paper())?),
+            Kind::Planar => {
+                let paper = crate::law::LawGains::<3>::paper();
+                let mut env = paper;
+                env.rho_min = SVector::repeat(1e-3);
+                env.rho_max = SVector::repeat(5.0);
+                file.law_gains(paper)?;
+                file.law_gains(env)?;
+            }
             Kind::Spatial => drop(file.law_gains(crate::law::LawGains::<6>::ipanema2())?),
         }
         Ok(file)
     }
 
-    /// `base` with the file's `[gains]` over it, in name order. An
-    /// error names the file and the gain (`FILE: gains.ctrl.Kv`).
+    /// `base` with the file's `[gains]` over it, all at once (so a pair of
+    /// `rho` bounds below the base's lower one is taken whatever its order).
+    /// An error names the file and the gain (`FILE: gains.ctrl.Kv`).
     pub fn law_gains<const N: usize>(
         &self,
         mut base: crate::law::LawGains<N>,
     ) -> Result<crate::law::LawGains<N>> {
+        let field = |name: &str| format!("{}: gains.{name}", self.source);
         for (name, v) in &self.gains {
-            base.set(name, v).map_err(|e| {
+            base.set_value(name, v).map_err(|e| {
                 let reason = match e {
                     CdprError::InvalidParameter { reason, .. } => reason,
+                    CdprError::WrongLength { expected, got, .. } => {
+                        format!("takes {expected} value(s), got {got}")
+                    }
                     e => e.to_string(),
                 };
-                CdprError::invalid(&format!("{}: gains.{name}", self.source), reason)
+                CdprError::invalid(&field(name), reason)
             })?;
         }
+        let rho = self
+            .gains
+            .iter()
+            .find(|(n, _)| n.starts_with("ctrl.rho_m"))
+            .map_or("ctrl.rho_min", |(n, _)| n.as_str());
+        base.check_rho_bounds(&field(rho))?;
         Ok(base)
     }
 
@@ -961,6 +979,12 @@ fn flat_gains(t: &toml::Table, source: &str) -> Result<Vec<(String, Vec<f64>)>> 
                 toml::Value::Array(a) => a.iter().map(number).collect::<Option<Vec<f64>>>(),
                 v => number(v).map(|x| vec![x]),
             };
+            if name == "ctrl.t_min" || name == "ctrl.t_max" {
+                return Err(CdprError::invalid(
+                    &field,
+                    "not a gain of the laws: the tension limits go in [limits] (t_min, t_max)",
+                ));
+            }
             if !GAIN_NAMES.contains(&name.as_str()) {
                 return Err(CdprError::invalid(
                     &field,
@@ -1243,16 +1267,40 @@ mod tests {
             plain.law_gains(LawGains::<6>::ipanema2()).unwrap(),
             LawGains::<6>::ipanema2()
         );
+        // Both rho bounds below the defaults' lower one, in either order
+        // (the table's keys come sorted: rho_max first).
+        let frozen = with_gains("ctrl.rho_min = 0.0\nctrl.rho_max = 0.0").unwrap();
+        let g = frozen.law_gains(LawGains::<6>::ipanema2()).unwrap();
+        assert_eq!((g.rho_min, g.rho_max), (SVector::zeros(), SVector::zeros()));
+        // A planar file's gains are checked on the env's base too (rho in
+        // [1e-3, 5]), not only on the paper's (rho_min 0).
+        let planar = format!(
+            "{}\n[gains]\nctrl.rho_max = 5e-4\n",
+            include_str!("../tests/robots/planar_six.toml")
+        );
+        let e = RobotFile::parse(&planar, "p.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("p.toml: gains.ctrl.rho_max") && e.contains("rho_min must not exceed"),
+            "{e}"
+        );
     }
 
     #[test]
     fn bad_gains_name_the_file_and_the_gain() {
         let cases = [
             ("ctrl.Kvv = 1.0", "gains.ctrl.Kvv", "did you mean 'ctrl.Kv'"),
-            ("ctrl.t_min = 1.0", "gains.ctrl.t_min", "not a gain"),
+            ("ctrl.t_min = 1.0", "gains.ctrl.t_min", "go in [limits]"),
             ("ctrl.Kv = -1.0", "gains.ctrl.Kv", ">= 0"),
-            ("ctrl.Kv = [1.0, 2.0]", "gains.ctrl.Kv", "value"),
-            ("ctrl.Lambda = [1.0, 2.0]", "gains.ctrl.Lambda", "1 or 6"),
+            (
+                "ctrl.Kv = [1.0, 2.0]",
+                "gains.ctrl.Kv",
+                "takes 1 value(s), got 2",
+            ),
+            (
+                "ctrl.Lambda = [1.0, 2.0]",
+                "gains.ctrl.Lambda",
+                "takes 1 or 6 value(s)",
+            ),
             ("ctrl.eps = 0.0", "gains.ctrl.eps", "> 0"),
             ("ctrl.Kv = \"big\"", "gains.ctrl.Kv", "a number or an array"),
             ("ctrl.Kv = []", "gains.ctrl.Kv", "a number or an array"),

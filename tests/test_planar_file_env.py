@@ -300,9 +300,11 @@ def test_a_gains_section_is_the_robots_default_gains(tmp_path):
     assert np.array_equal(c.pose, d.pose)
 
     kv_only = _with_gains(tmp_path, f"ctrl.Kv = {kv}", "six_kv.toml")
-    r = _core.spatial_hold_radius(kv_only)
-    assert r == _core.spatial_hold_radius(SIX, 1.0, 3.0, 1.0) and r < 1.0
-    assert _core.spatial_hold_radius(SIX) > 1.0
+    from cdpr_env.certify import hold_radius
+
+    r = hold_radius(kv_only)
+    assert r == hold_radius(SIX, m_kv=3.0) and r < 1.0
+    assert hold_radius(SIX) > 1.0 and hold_radius(SIX, stiffness=2e4) > 1.0
 
     env = CableRobotEnvV1(robot=g, episode_seconds=1.0)
     ref = CableRobotEnvV1(robot=SIX, episode_seconds=1.0, settings=settings)
@@ -334,3 +336,22 @@ def test_bad_gains_get_one_error_naming_the_file_and_the_gain(tmp_path):
                            .read_text() + "\n[gains]\nctrl.Kv = 100.0\n")
     with pytest.raises(cdpr_env.InvalidParameterError, match="planar core"):
         cdpr_env.robot_description(str(planar_core))
+
+
+def test_writing_a_table_keeps_the_sections_after_it():
+    """``certify --robot FILE --write`` replaces the ``[certified]`` table only:
+    a ``[gains]`` section written after an earlier table is kept (the first
+    version cut the file at the table), and a file without a table gets one."""
+    import tomllib
+
+    from cdpr_env.certify import with_section
+
+    base = Path(SIX).read_text()
+    fresh = "[certified]\n# new\nstiffness = [1.0, 2.0]\nlo = [\n  [0.5],\n]\n"
+    old = "[certified] # old\nstiffness = [3.0, 4.0]\nlo = [\n  [0.1],\n]\n"
+    text = base + "\n" + old + "\n[gains]\nctrl.Kv = 1800.0\nctrl.Lambda = [\n12.0, 12.0, 8.0]\n"
+    d = tomllib.loads(with_section(text, fresh))
+    assert d["gains"] == {"ctrl": {"Kv": 1800.0, "Lambda": [12.0, 12.0, 8.0]}}
+    assert d["certified"] == {"stiffness": [1.0, 2.0], "lo": [[0.5]]}
+    assert {k: v for k, v in d.items() if k not in ("gains", "certified")} == tomllib.loads(base)
+    assert tomllib.loads(with_section(base, fresh))["certified"]["stiffness"] == [1.0, 2.0]
