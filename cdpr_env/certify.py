@@ -23,6 +23,10 @@ table goes into the file's ``[certified]`` section:
 
     python -m cdpr_env.certify --robot ipanema2 --write   # or a robot file's path
     python -m cdpr_env.certify --robot ipanema2 --check
+
+The section records a digest of the file's sections it depends on beyond
+its box (platform, gravity, home, limits, both bodies, ``[gains]``); an env
+refuses a table whose digest is not the file's.
 """
 from __future__ import annotations
 
@@ -212,6 +216,7 @@ def spatial_section(robot: str, grid_points: int = SPATIAL_GRID_POINTS,
            "# (a_Lambda, a_Kv) (rows: a_Lambda), over the box and stiffnesses below.",
            *(f"{name} = [{float(box[name][0])!r}, {float(box[name][1])!r}]"
              for name in ("stiffness", "mass", "inertia_scale", "drum_inertia", "frame_scale")),
+           f"digest = \"{d['digest']}\"  # of the sections it was computed from",
            f"grid = [{', '.join(repr(float(x)) for x in d['grid'])}]",
            f"lo = {rows(d['lo'])}", f"hi = {rows(d['hi'])}"]
     return "\n".join(out) + "\n"

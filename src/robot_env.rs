@@ -890,6 +890,15 @@ impl RobotEnvConfig {
                 format!("'{name}' changes the robot or the gains that the certified table covers (pass certified=False to change them)"),
             ));
         }
+        if cert.digest.as_ref().is_some_and(|d| *d != f.model_digest()) {
+            return Err(CdprError::invalid(
+                "certified",
+                format!(
+                    "the certified table of '{}' was computed for other gains, bodies or limits than the file has now: write it again with `python -m cdpr_env.certify --robot FILE --write`, or pass certified=False",
+                    f.source
+                ),
+            ));
+        }
         if self.action_mode == ActionMode::Gains
             && (self.gain_range[0] > 3.0 || self.gain_range[4] > 3.0)
         {

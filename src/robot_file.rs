@@ -112,6 +112,8 @@ struct RawCertified {
     grid: Vec<f64>,
     lo: Vec<Vec<f64>>,
     hi: Vec<Vec<f64>>,
+    #[serde(default)]
+    digest: Option<String>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -520,6 +522,7 @@ impl RobotFile {
                         pair(c.drum_inertia),
                         pair(c.frame_scale),
                     ],
+                    digest: c.digest.clone(),
                 };
                 Randomize::from_array([
                     cert.box_[0],
@@ -580,6 +583,33 @@ impl RobotFile {
             Kind::Spatial => drop(file.law_gains(crate::law::LawGains::<6>::ipanema2())?),
         }
         Ok(file)
+    }
+
+    /// A digest (16 hex digits, FNV-1a over the encoded fields) of what a
+    /// certified table depends on beyond the box it records: the platform,
+    /// gravity, home, tension limits, both bodies and the `[gains]`. The
+    /// certifier writes it into the table; an env refuses a table whose
+    /// digest is not the file's (edited since). It changes with the encoding
+    /// of these fields too: a table then needs writing again (`--check`).
+    pub fn model_digest(&self) -> String {
+        let fields = (
+            self.kind,
+            self.gravity,
+            &self.home,
+            self.t_min,
+            self.t_max,
+            self.pretension,
+            &self.nominal,
+            &self.truth,
+            &self.gains,
+        );
+        let bytes = bincode::serialize(&fields).unwrap_or_default();
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in bytes {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("{h:016x}")
     }
 
     /// `base` with the file's `[gains]` over it, all at once (so a pair of
@@ -1350,5 +1380,33 @@ mod tests {
         }
         assert_eq!(GAIN_NAMES.first(), Some(&"ctrl.Kv"));
         assert_eq!(GAIN_NAMES.last(), Some(&"pid.Kd"));
+    }
+
+    #[test]
+    fn the_digest_follows_the_sections_a_table_depends_on() {
+        let a = RobotFile::shipped("ipanema2").unwrap();
+        let b = RobotFile::parse(SHIPPED[1].1, "elsewhere.toml").unwrap();
+        assert_eq!(a.model_digest(), b.model_digest());
+        assert_eq!(a.model_digest().len(), 16);
+        // The shipped table was written for the shipped file.
+        assert_eq!(
+            a.certificate.as_ref().unwrap().digest,
+            Some(a.model_digest())
+        );
+        let g = with_gains("ctrl.Kv = 80.0").unwrap();
+        let mut m = a.clone();
+        m.set_field("model.m", &[10.5]).unwrap();
+        let mut l = a.clone();
+        l.set_field("ctrl.t_min", &[25.0]).unwrap();
+        for other in [g, m, l] {
+            assert_ne!(other.model_digest(), a.model_digest());
+        }
+        // The box a table records is not in it (the table checks that itself).
+        let r = RobotFile::parse(
+            &broken("mass = [10.0, 13.0]", "mass = [10.0, 12.0]"),
+            "r.toml",
+        )
+        .unwrap();
+        assert_eq!(r.model_digest(), a.model_digest());
     }
 }

@@ -204,6 +204,9 @@ pub struct SpatialCertificate {
     /// Stiffness range (N/m) and plant box the table covers.
     pub stiffness: (f64, f64),
     pub box_: [(f64, f64); 4],
+    /// [`RobotFile::model_digest`] of the file it was computed on (`None`
+    /// in a table written without one).
+    pub digest: Option<String>,
 }
 
 /// The scan's settings.
@@ -349,6 +352,7 @@ fn certify_m<P: EnvPlatform<N>, const N: usize, const M: usize>(
         hi,
         stiffness: r.stiffness,
         box_: [r.mass, r.inertia_scale, r.drum_inertia, r.frame_scale],
+        digest: Some(file.model_digest()),
     })
 }
 

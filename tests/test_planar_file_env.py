@@ -355,3 +355,23 @@ def test_writing_a_table_keeps_the_sections_after_it():
     assert d["certified"] == {"stiffness": [1.0, 2.0], "lo": [[0.5]]}
     assert {k: v for k, v in d.items() if k not in ("gains", "certified")} == tomllib.loads(base)
     assert tomllib.loads(with_section(base, fresh))["certified"]["stiffness"] == [1.0, 2.0]
+
+
+def test_a_table_edited_under_is_refused(tmp_path):
+    """A table records the digest of the sections it was computed from; after
+    the file's ``[gains]`` (or bodies, or limits) change, the env refuses it by
+    name instead of mapping actions onto a set computed for other gains."""
+    from cdpr_env.certify import spatial_section
+
+    g = _with_gains(tmp_path, "ctrl.Kv = 1800.0")
+    text = Path(g).read_text() + "\n" + spatial_section(g, 3, 1)
+    Path(g).write_text(text)
+    env = CableRobotEnvV1(robot=g, episode_seconds=0.2)
+    assert env.certified
+    Path(g).write_text(text.replace("ctrl.Kv = 1800.0", "ctrl.Kv = 1500.0"))
+    with pytest.raises(cdpr_env.InvalidParameterError, match="computed for other gains"):
+        CableRobotEnvV1(robot=g, episode_seconds=0.2)
+    assert not CableRobotEnvV1(robot=g, episode_seconds=0.2, certified=False).certified
+    moved = tmp_path / "elsewhere.toml"  # the digest is of the contents, not the path
+    moved.write_text(text)
+    assert CableRobotEnvV1(robot=str(moved), episode_seconds=0.2).certified

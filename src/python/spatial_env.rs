@@ -610,6 +610,7 @@ fn spatial_certify<'py>(
     d.set_item("grid", cert.grid)?;
     d.set_item("lo", cert.lo)?;
     d.set_item("hi", cert.hi)?;
+    d.set_item("digest", cert.digest)?;
     Ok(d)
 }
 
