@@ -738,7 +738,8 @@ pub struct LawRun {
 /// apply in order: robot fields ([`RobotFile::set_field`]) on a copy of the
 /// file, gains ([`LawGains::set`]) on the file's gains (its `[gains]` over
 /// the platform's defaults: planar the paper's Table 1, [`LawGains::paper`];
-/// spatial [`LawGains::ipanema2`]), and `sim.dt` as `dt` (s; 0 picks the step from the stiffest mode).
+/// spatial [`LawGains::ipanema2`]), and `sim.dt` as `dt` (s; 0 picks the
+/// step from the stiffest mode).
 ///
 /// [`RobotFile::set_field`]: crate::robot_file::RobotFile::set_field
 #[allow(clippy::too_many_arguments)]
