@@ -354,6 +354,16 @@ impl LawGains<3> {
     pub fn paper() -> Self {
         Self::from_planar(&Gains::default())
     }
+
+    /// `CableRobot-v1`'s base on a planar robot file: [`Self::paper`] with
+    /// law (9)'s `rho` kept in `[1e-3, 5]`, as in the planar v1.
+    pub fn planar_v1() -> Self {
+        LawGains {
+            rho_min: SVector::repeat(1e-3),
+            rho_max: SVector::repeat(5.0),
+            ..Self::paper()
+        }
+    }
 }
 
 impl<const N: usize> LawGains<N> {

@@ -125,12 +125,7 @@ impl EnvGains {
     /// platform 0.1 to 0.3 m off its reference.
     fn v1(file: &RobotFile) -> Result<Self> {
         Ok(match file.kind {
-            Kind::Planar => {
-                let mut g = Planar::default_gains();
-                g.rho_min = SVector::repeat(1e-3);
-                g.rho_max = SVector::repeat(5.0);
-                EnvGains::Planar(file.law_gains(g)?)
-            }
+            Kind::Planar => EnvGains::Planar(file.law_gains(LawGains::planar_v1())?),
             Kind::Spatial => EnvGains::Spatial(file.law_gains(Spatial::default_gains())?),
         })
     }

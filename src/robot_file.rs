@@ -573,12 +573,8 @@ impl RobotFile {
         // defaults and, planar, the env's (v1's bounds on rho).
         match file.kind {
             Kind::Planar => {
-                let paper = crate::law::LawGains::<3>::paper();
-                let mut env = paper;
-                env.rho_min = SVector::repeat(1e-3);
-                env.rho_max = SVector::repeat(5.0);
-                file.law_gains(paper)?;
-                file.law_gains(env)?;
+                file.law_gains(crate::law::LawGains::<3>::paper())?;
+                file.law_gains(crate::law::LawGains::<3>::planar_v1())?;
             }
             Kind::Spatial => drop(file.law_gains(crate::law::LawGains::<6>::ipanema2())?),
         }
