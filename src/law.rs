@@ -883,11 +883,14 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
         P::extend_coords(&s.pose, &mut out.pose);
         P::extend_reference(&r, &mut out.pose_ref);
         out.q.extend_from_slice(s.q.as_slice());
-        out.tension.extend_from_slice(plant.tensions(&s).as_slice());
         out.u.extend_from_slice(o.u.as_slice());
         out.rho.extend_from_slice(rho_now.as_slice());
         out.feasible.push(o.feasible);
-        for j in 0..n {
+        // The row's tensions are the first stage's, `plant.tensions(&s)`.
+        let (next, tension) = crate::plant::rk4_step_and_tensions(&plant, t, &s, &o.u, h);
+        out.tension.extend_from_slice(tension.as_slice());
+        s = next;
+        for j in 1..n {
             s = crate::plant::rk4_step(&plant, t + j as f64 * h, &s, &o.u, h);
         }
         let reason = plant.divergence(&s);

@@ -406,6 +406,18 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     /// (N m).
     #[inline]
     pub fn derivative(&self, t: f64, s: &State<P, N, M>, u: &SVector<f64, M>) -> State<P, N, M> {
+        self.derivative_and_tensions(t, s, u).0
+    }
+
+    /// [`Self::derivative`] and the tensions at `s` it computes on the way,
+    /// the same as [`Self::tensions`]`(s)` to the bit.
+    #[inline]
+    pub fn derivative_and_tensions(
+        &self,
+        t: f64,
+        s: &State<P, N, M>,
+        u: &SVector<f64, M>,
+    ) -> (State<P, N, M>, SVector<f64, M>) {
         let p = &self.robot;
         let k = p.kinematics(&s.pose);
         let r = p.r;
@@ -433,12 +445,13 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         if let Some(w) = &self.external {
             wrench += P::external_wrench(&k.rot, w);
         }
-        State {
+        let rate = State {
             pose: P::pose_rate(&s.pose, &s.twist),
             twist: P::acceleration(self.inv_m, &p.inertia, &self.inv_inertia, &s.twist, &wrench),
             q: s.qd,
             qd: (u + tension * r).component_mul(&self.inv_im),
-        }
+        };
+        (rate, tension)
     }
 
     /// Largest natural frequency (rad/s) of the plant linearised at `s` with
@@ -533,17 +546,31 @@ pub fn rk4_step<P: Platform<N>, const N: usize, const M: usize>(
     u: &SVector<f64, M>,
     h: f64,
 ) -> State<P, N, M> {
-    let k1 = plant.derivative(t, s, u);
+    rk4_step_and_tensions(plant, t, s, u, h).0
+}
+
+/// [`rk4_step`] and the tensions at `s` (N), from its first stage: a
+/// recorder's sample of the step's start without a second evaluation.
+#[inline]
+pub fn rk4_step_and_tensions<P: Platform<N>, const N: usize, const M: usize>(
+    plant: &Plant<P, N, M>,
+    t: f64,
+    s: &State<P, N, M>,
+    u: &SVector<f64, M>,
+    h: f64,
+) -> (State<P, N, M>, SVector<f64, M>) {
+    let (k1, tension) = plant.derivative_and_tensions(t, s, u);
     let k2 = plant.derivative(t + 0.5 * h, &s.add_scaled(&k1, 0.5 * h), u);
     let k3 = plant.derivative(t + 0.5 * h, &s.add_scaled(&k2, 0.5 * h), u);
     let k4 = plant.derivative(t + h, &s.add_scaled(&k3, h), u);
     let c = h / 6.0;
-    State {
+    let next = State {
         pose: P::rk4_combine(&s.pose, [&k1.pose, &k2.pose, &k3.pose, &k4.pose], c),
         twist: s.twist + (k1.twist + (k2.twist + k3.twist) * 2.0 + k4.twist) * c,
         q: s.q + (k1.q + (k2.q + k3.q) * 2.0 + k4.q) * c,
         qd: s.qd + (k1.qd + (k2.qd + k3.qd) * 2.0 + k4.qd) * c,
-    }
+    };
+    (next, tension)
 }
 
 #[cfg(test)]

@@ -5,7 +5,7 @@ use crate::control::{AnyController, Controller, ControllerKind, Measurement};
 use crate::dynamics::{Plant, State};
 use crate::error::{CdprError, Result};
 use crate::geometry::{min_norm_tensions, null_vector, Cables, Pose};
-use crate::integrate::rk4_step;
+use crate::integrate::{rk4_step, rk4_step_and_tensions};
 use crate::params::SimConfig;
 use crate::trajectory::{Reference, Trajectory};
 
@@ -266,8 +266,9 @@ impl Simulation {
         let reference = self.reference;
         let rho = self.controller.rho().unwrap_or(Pose::repeat(f64::NAN));
         let state = self.state;
-        let tension = self.plant.tensions(&state);
-        let u = self.control_and_integrate(t);
+        let (u, first) = self.control_and_integrate(t);
+        // The step's first stage had the tensions at `state`, unless frozen.
+        let tension = first.unwrap_or_else(|| self.plant.tensions(&state));
         Sample {
             t,
             state,
@@ -284,29 +285,38 @@ impl Simulation {
         self.control_and_integrate(self.time());
     }
 
+    /// The torques applied, and the tensions at the period's start state
+    /// when it was integrated (not once diverged).
     #[inline]
-    fn control_and_integrate(&mut self, t: f64) -> Cables {
+    fn control_and_integrate(&mut self, t: f64) -> (Cables, Option<Cables>) {
         let out =
             self.controller
                 .update(&self.measurement(), &self.reference, self.config.control_dt);
         if self.diverged.is_some() {
-            return out.u;
+            return (out.u, None);
         }
         let h = self.config.control_dt / self.substeps as f64;
         let mut s = self.state;
+        let mut first = None;
         for j in 0..self.substeps {
-            let next = rk4_step(&self.plant, t + j as f64 * h, &s, &out.u, h);
+            let next = if j == 0 {
+                let (next, tension) = rk4_step_and_tensions(&self.plant, t, &s, &out.u, h);
+                first = Some(tension);
+                next
+            } else {
+                rk4_step(&self.plant, t + j as f64 * h, &s, &out.u, h)
+            };
             if let Some(why) = self.check(&next) {
                 self.diverged = Some((why, t + (j + 1) as f64 * h));
                 self.state = s;
-                return out.u;
+                return (out.u, first);
             }
             s = next;
         }
         self.state = s;
         self.period += 1;
         self.reference = self.trajectory.eval(self.time());
-        out.u
+        (out.u, first)
     }
 
     /// Run for `duration` seconds (a whole number of control periods) and record
