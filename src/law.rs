@@ -282,6 +282,11 @@ pub struct LawGains<const N: usize> {
     /// w0))`, `s(x, x0) = sqrt(x^2 + x0^2) - x0`; zero (the default) leaves
     /// the law as the paper's. See [`speed_floor`].
     pub floor_rate: [f64; 2],
+    /// Fastest fall of the tension distribution's lower bound (N/s): after a
+    /// fast move the speed floor comes down at this rate instead of with the
+    /// speed (or a lower `Kv`) within one period. Infinite (the default):
+    /// the floor follows at once, as in the plain law.
+    pub floor_release: f64,
     /// Cap on the boundary-layer gain `(k + rho) / eps` per axis: the layer
     /// widens to `max(eps, (k + rho) / cap)` as `rho` grows past it, so the
     /// saturated force `k + rho` may rise while the linear gain near the
@@ -319,6 +324,7 @@ impl LawGains<6> {
             pid_ki: tr(43.0, 16.0),
             pid_kd: tr(21.0, 8.0),
             floor_rate: [0.0; 2],
+            floor_release: f64::INFINITY,
             gain_cap: SVector::repeat(f64::INFINITY),
         }
     }
@@ -345,6 +351,7 @@ impl LawGains<3> {
             pid_ki: g.pid_ki,
             pid_kd: g.pid_kd,
             floor_rate: g.floor_rate,
+            floor_release: f64::INFINITY,
             gain_cap: g.slope_cap,
         }
     }
@@ -369,7 +376,7 @@ impl LawGains<3> {
 impl<const N: usize> LawGains<N> {
     /// Set one gain by name (`ctrl.Kv`, `ctrl.Lambda`, `ctrl.k`, `ctrl.Gamma`,
     /// `ctrl.eps`, `ctrl.rho0`, `ctrl.rho_min`, `ctrl.rho_max`,
-    /// `ctrl.floor_rate`, `ctrl.gain_cap`, `ctc.Kp`, `ctc.Kd`, `pid.Kp`,
+    /// `ctrl.floor_rate`, `ctrl.floor_release`, `ctrl.gain_cap`, `ctc.Kp`, `ctc.Kd`, `pid.Kp`,
     /// `pid.Ki`, `pid.Kd`); `N`-vectors take 1 or `N` values.
     pub fn set(&mut self, name: &str, v: &[f64]) -> Result<()> {
         self.set_value(name, v)?;
@@ -387,8 +394,12 @@ impl<const N: usize> LawGains<N> {
     /// [`Self::set`] without the check across the two `rho` bounds, for a
     /// set of gains given at once.
     pub fn set_value(&mut self, name: &str, v: &[f64]) -> Result<()> {
-        // +inf (no bound, no cap) is allowed for rho_max and gain_cap.
-        let open = name == "ctrl.rho_max" || name == "ctrl.gain_cap";
+        // +inf (no bound, no cap, no limit) is allowed for rho_max, gain_cap
+        // and floor_release.
+        let open = matches!(
+            name,
+            "ctrl.rho_max" | "ctrl.gain_cap" | "ctrl.floor_release"
+        );
         if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
             if !(open && *x == f64::INFINITY) {
                 return Err(CdprError::invalid(
@@ -430,6 +441,13 @@ impl<const N: usize> LawGains<N> {
             "pid.Ki" => self.pid_ki = axes()?,
             "pid.Kd" => self.pid_kd = axes()?,
             "ctrl.floor_rate" => self.floor_rate = crate::params::floor_rate(name, v)?,
+            "ctrl.floor_release" => {
+                let r = crate::params::scalar(name, v)?;
+                if r <= 0.0 {
+                    return Err(CdprError::invalid(name, "must be > 0 (inf: no limit)"));
+                }
+                self.floor_release = r;
+            }
             "ctrl.gain_cap" => self.gain_cap = positive(axes()?, "must be > 0 (inf: no cap)")?,
             _ => return Err(crate::robot_file::unknown_spatial(name)),
         }
@@ -502,6 +520,9 @@ pub struct Composite<P: Tracking<N>, const N: usize, const M: usize> {
     /// A generalised force added to `F` before the tension distribution
     /// (drum-side units, as `F`): the env's residual action.
     pub residual: SVector<f64, N>,
+    /// The distribution's lower bound last period (N), where
+    /// `floor_release` keeps it from falling faster.
+    floor_prev: f64,
 }
 
 impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
@@ -530,6 +551,7 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
             active: tension::ActiveSet::default(),
             tension_method: tension::TensionMethod::MinNorm,
             residual: SVector::zeros(),
+            floor_prev: f64::NEG_INFINITY,
         }
     }
 
@@ -595,6 +617,13 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         } else {
             let (v, om) = P::speeds(&m.twist);
             self.t_min + speed_floor(&g.floor_rate, g.kv, v, om)
+        };
+        let floor = if g.floor_release.is_finite() {
+            let held = floor.max(self.floor_prev - g.floor_release * dt);
+            self.floor_prev = held;
+            held
+        } else {
+            floor
         };
         let lo = SVector::<f64, M>::repeat(floor);
         let hi = SVector::<f64, M>::repeat(self.t_max.max(floor));
@@ -993,6 +1022,48 @@ mod tests {
                 "{e}"
             );
         }
+    }
+
+    #[test]
+    fn the_floor_release_slows_the_floors_fall_and_nothing_else() {
+        // One period at 1 m/s, then one at rest: without a limit the lower
+        // bound falls from the speed floor to t_min at once; with one it
+        // falls by `floor_release * dt`, and the first period is the same.
+        use crate::platform::{Platform, Spatial};
+        let f = RobotFile::shipped("ipanema2").unwrap();
+        let (truth, nominal) = f.robots::<Spatial, 6, 8>().unwrap();
+        let plant = crate::plant::Plant::new(truth).unwrap();
+        let (rest, _) = plant
+            .equilibrium(&Spatial::pose_at(&truth.home), f.pretension())
+            .unwrap();
+        let mut fast = rest;
+        fast.twist[0] = 1.0;
+        let r = Spatial::reference(None, 0.0, &truth.home);
+        let mut g = LawGains::ipanema2();
+        g.floor_rate = [1.59, 0.83];
+        let floor = f.t_min + speed_floor(&g.floor_rate, g.kv, 1.0, 0.0);
+        assert!(floor > f.t_min + 50.0, "{floor}");
+        let lowest = |release: f64| {
+            let mut g = g;
+            g.floor_release = release;
+            let law = Law::Adaptive { fast_term: true };
+            let mut c = Composite::new(nominal, g, law, f.t_min, f.t_max);
+            let a = c.update(&fast, &r, 1e-3).commanded_tension;
+            let b = c.update(&rest, &r, 1e-3).commanded_tension;
+            (a, b.min())
+        };
+        let (a, at_once) = lowest(f64::INFINITY);
+        assert!(a.min() >= floor - 1e-9 && a.min() < floor + 1e-6, "{a}");
+        assert!(at_once < f.t_min + 1.0, "{at_once}");
+        let (a2, held) = lowest(1000.0);
+        assert_eq!(a, a2);
+        assert!(held >= floor - 1.0 - 1e-9 && held < floor, "{held} {floor}");
+        let mut g = LawGains::<6>::ipanema2();
+        for bad in [&[0.0][..], &[-1.0], &[f64::NAN], &[1.0, 2.0]] {
+            let e = g.set("ctrl.floor_release", bad).unwrap_err().to_string();
+            assert!(e.contains("'ctrl.floor_release'"), "{e}");
+        }
+        g.set("ctrl.floor_release", &[f64::INFINITY]).unwrap();
     }
 
     #[test]

@@ -925,7 +925,7 @@ impl RobotFile {
 
 /// Names [`RobotFile::set_field`] takes, and the gains of
 /// [`crate::law::LawGains::set`].
-pub const SPATIAL_SETTING_NAMES: [&str; 36] = [
+pub const SPATIAL_SETTING_NAMES: [&str; 37] = [
     "plant.m",
     "plant.inertia",
     "plant.r",
@@ -955,6 +955,7 @@ pub const SPATIAL_SETTING_NAMES: [&str; 36] = [
     "ctrl.rho_min",
     "ctrl.rho_max",
     "ctrl.floor_rate",
+    "ctrl.floor_release",
     "ctrl.gain_cap",
     "ctc.Kp",
     "ctc.Kd",
@@ -973,7 +974,7 @@ pub(crate) fn unknown_spatial(name: &str) -> CdprError {
 
 /// The law gains [`crate::law::LawGains::set`] takes (a robot file's
 /// `[gains]` names).
-pub const GAIN_NAMES: &[&str] = SPATIAL_SETTING_NAMES.split_at(20).1.split_at(15).0;
+pub const GAIN_NAMES: &[&str] = SPATIAL_SETTING_NAMES.split_at(20).1.split_at(16).0;
 
 /// A `[gains]` table flattened to `(setting name, values)`: `ctrl.Kv = 70`
 /// under `[gains]` (a dotted key) is the setting `ctrl.Kv`; a value is a

@@ -316,6 +316,30 @@ def test_a_gains_section_is_the_robots_default_gains(tmp_path):
         assert np.array_equal(o1, o2) and r1 == r2
 
 
+def test_a_floor_release_in_the_file_is_the_envs_and_the_cores(tmp_path):
+    """``ctrl.floor_release`` in ``[gains]``: the env's zero action is the
+    core's run with the same setting (and the env's speed floor), bit for
+    bit; the limit changes the run (the floor is held after Case B's moves);
+    ``inf`` is no limit; bad values are refused by name."""
+    g = _with_gains(tmp_path, "ctrl.floor_release = 30.0")
+    env = CableRobotEnvV1(robot=g, task="case_b", randomize_plant=False, episode_seconds=2.0)
+    env.reset(seed=0)
+    floor = {"ctrl.floor_rate": list(env.floor_rate), "ctrl.rho_min": 1e-3, "ctrl.rho_max": 5.0}
+    run = cdpr_env.simulate_robot(SIX, "B", "composite", duration=2.0,
+                                  settings={**floor, "ctrl.floor_release": 30.0})
+    plain = cdpr_env.simulate_robot(SIX, "B", "composite", duration=2.0, settings=floor)
+    assert not np.array_equal(run.tension, plain.tension)
+    for k in range(1, 100):
+        env.step(np.zeros(5, np.float32))
+        assert np.array_equal(env.state()[:3], run.pose[20 * k]), k
+    unlimited = _with_gains(tmp_path, "ctrl.floor_release = inf", "six_inf.toml")
+    a = cdpr_env.simulate_robot(unlimited, "B", duration=1.0)
+    assert np.array_equal(a.pose, cdpr_env.simulate_robot(SIX, "B", duration=1.0).pose)
+    for bad in (0.0, -1.0, float("nan"), [1.0, 2.0]):
+        with pytest.raises(cdpr_env.InvalidParameterError, match="'ctrl.floor_release'"):
+            cdpr_env.simulate_robot(SIX, "B", duration=0.1, settings={"ctrl.floor_release": bad})
+
+
 def test_bad_gains_get_one_error_naming_the_file_and_the_gain(tmp_path):
     import subprocess
     import sys
