@@ -371,7 +371,8 @@ mod tests {
 
     #[test]
     fn the_speed_floor_leaves_the_hold_radius_alone() {
-        // Flat at rest, so the linearised hold and the table do not see it.
+        // Flat at rest, so the linearised hold and the table do not see it,
+        // nor its release limit.
         let file = RobotFile::shipped("ipanema2").unwrap();
         let (t, n) = file.spatial::<8>().unwrap();
         let (mut g, rho) = scaled(&SpatialGains::ipanema2(), 1.0, 1.0, 1.0);
@@ -379,6 +380,9 @@ mod tests {
         g.floor_rate = [1.6, 0.8];
         let r1 = spatial_hold_radius(t, n, &g, &rho, file.t_min, file.t_max).unwrap();
         assert!((r0 - r1).abs() < 1e-6 && r0 < 1.0, "{r0} {r1}");
+        g.floor_release = 30.0;
+        let r2 = spatial_hold_radius(t, n, &g, &rho, file.t_min, file.t_max).unwrap();
+        assert!((r2 - r1).abs() < 1e-9, "{r1} {r2}");
     }
 
     use super::*;
