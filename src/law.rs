@@ -394,12 +394,19 @@ impl<const N: usize> LawGains<N> {
     /// [`Self::set`] without the check across the two `rho` bounds, for a
     /// set of gains given at once.
     pub fn set_value(&mut self, name: &str, v: &[f64]) -> Result<()> {
-        // +inf (no bound, no cap, no limit) is allowed for rho_max, gain_cap
-        // and floor_release.
-        let open = matches!(
-            name,
-            "ctrl.rho_max" | "ctrl.gain_cap" | "ctrl.floor_release"
-        );
+        if name == "ctrl.floor_release" {
+            let r = crate::params::scalar(name, v)?;
+            if !(r > 0.0) {
+                return Err(CdprError::invalid(
+                    name,
+                    format!("must be > 0 (inf: no limit), got {r:?}"),
+                ));
+            }
+            self.floor_release = r;
+            return Ok(());
+        }
+        // +inf (no bound, no cap) is allowed for rho_max and gain_cap.
+        let open = matches!(name, "ctrl.rho_max" | "ctrl.gain_cap");
         if let Some(x) = v.iter().find(|x| !x.is_finite() || **x < 0.0) {
             if !(open && *x == f64::INFINITY) {
                 return Err(CdprError::invalid(
@@ -441,13 +448,6 @@ impl<const N: usize> LawGains<N> {
             "pid.Ki" => self.pid_ki = axes()?,
             "pid.Kd" => self.pid_kd = axes()?,
             "ctrl.floor_rate" => self.floor_rate = crate::params::floor_rate(name, v)?,
-            "ctrl.floor_release" => {
-                let r = crate::params::scalar(name, v)?;
-                if r <= 0.0 {
-                    return Err(CdprError::invalid(name, "must be > 0 (inf: no limit)"));
-                }
-                self.floor_release = r;
-            }
             "ctrl.gain_cap" => self.gain_cap = positive(axes()?, "must be > 0 (inf: no cap)")?,
             _ => return Err(crate::robot_file::unknown_spatial(name)),
         }
@@ -1062,6 +1062,9 @@ mod tests {
         for bad in [&[0.0][..], &[-1.0], &[f64::NAN], &[1.0, 2.0]] {
             let e = g.set("ctrl.floor_release", bad).unwrap_err().to_string();
             assert!(e.contains("'ctrl.floor_release'"), "{e}");
+            if bad.len() == 1 {
+                assert!(e.contains("must be > 0 (inf: no limit)"), "{e}");
+            }
         }
         g.set("ctrl.floor_release", &[f64::INFINITY]).unwrap();
     }
