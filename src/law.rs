@@ -396,7 +396,7 @@ impl<const N: usize> LawGains<N> {
     pub fn set_value(&mut self, name: &str, v: &[f64]) -> Result<()> {
         if name == "ctrl.floor_release" {
             let r = crate::params::scalar(name, v)?;
-            if !(r > 0.0) {
+            if r.is_nan() || r <= 0.0 {
                 return Err(CdprError::invalid(
                     name,
                     format!("must be > 0 (inf: no limit), got {r:?}"),
