@@ -211,58 +211,19 @@ impl SimConfig {
     }
 }
 
-/// Every name `SimConfig::set` accepts.
-pub const PARAMETER_NAMES: &[&str] = &[
-    "plant.m",
-    "plant.Iz",
-    "plant.Im",
-    "plant.r",
-    "plant.xA",
-    "plant.yA",
-    "plant.R_B",
-    "plant.anchors",
-    "plant.attach",
-    "plant.Fd",
-    "plant.g",
-    "plant.K",
-    "plant.damping",
-    "plant.bilateral",
-    "plant.Fs",
-    "plant.Fs_vel",
-    "plant.Td",
-    "plant.Td_amp",
-    "plant.Td_freq",
-    "model.m",
-    "model.Iz",
-    "model.Im",
-    "model.r",
-    "model.xA",
-    "model.yA",
-    "model.R_B",
-    "model.anchors",
-    "model.attach",
-    "model.Fd",
-    "model.g",
-    "ctrl.Kv",
-    "ctrl.Lambda",
-    "ctrl.k",
-    "ctrl.Gamma",
-    "ctrl.eps",
-    "ctrl.rho0",
-    "ctrl.rho_min",
-    "ctrl.rho_max",
-    "ctrl.t_min",
-    "ctrl.floor_rate",
-    "ctrl.release_rate",
-    "pid.Kp",
-    "pid.Ki",
-    "pid.Kd",
-    "ctc.Kp",
-    "ctc.Kd",
-    "sim.dt",
-    "sim.control_dt",
-    "init.min_tension",
-];
+/// Every name `SimConfig::set` accepts, in [`PARAMETER_INFO`]'s order (the
+/// table is the one list kept by hand).
+pub const PARAMETER_NAMES: &[&str] = &table_names::<{ PARAMETER_INFO.len() }>();
+
+const fn table_names<const L: usize>() -> [&'static str; L] {
+    let mut out = [""; L];
+    let mut i = 0;
+    while i < L {
+        out[i] = PARAMETER_INFO[i].name;
+        i += 1;
+    }
+    out
+}
 
 fn infinite() -> f64 {
     f64::INFINITY
@@ -1075,9 +1036,14 @@ mod table_tests {
     use super::*;
 
     #[test]
-    fn the_table_covers_every_name_in_order() {
-        let names: Vec<&str> = PARAMETER_INFO.iter().map(|p| p.name).collect();
-        assert_eq!(names, PARAMETER_NAMES);
+    fn the_table_names_each_parameter_once_and_the_refusal_lists_them() {
+        let mut names: Vec<&str> = PARAMETER_NAMES.to_vec();
+        assert_eq!(names.len(), PARAMETER_INFO.len());
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), PARAMETER_INFO.len(), "a name listed twice");
+        let e = SimConfig::paper(1e3).set("plant.nope", &[1.0]).unwrap_err();
+        assert!(e.to_string().contains(&PARAMETER_NAMES.join(", ")), "{e}");
     }
 
     #[test]
