@@ -565,6 +565,18 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         self.law
     }
 
+    /// The distribution's lower bound last period (N; `-inf` before the
+    /// first, and while `floor_release` is infinite).
+    pub fn floor_prev(&self) -> f64 {
+        self.floor_prev
+    }
+
+    /// A tampered state, for the restore check's tests.
+    #[cfg(test)]
+    pub(crate) fn set_floor_prev(&mut self, v: f64) {
+        self.floor_prev = v;
+    }
+
     /// Torques for the measured state `m` (exact pose and rates, drum
     /// encoders) against `r`; then law (9) over one period `dt`.
     pub fn update(

@@ -1276,7 +1276,10 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
         {
             return Err(bad("gain action"));
         }
+        // A held floor of +inf (or NaN) would make every bound infinite.
         if !(self.state.is_finite() && self.slack_time.is_finite() && self.slack_time >= 0.0)
+            || self.ctrl.floor_prev().is_nan()
+            || self.ctrl.floor_prev() == f64::INFINITY
             || self.steps > self.cfg.max_steps
             || !(1..=crate::sim::MAX_SUBSTEPS).contains(&self.substeps)
         {
@@ -2184,6 +2187,23 @@ mod tests {
         c.set("env.certified", &[0.0]).unwrap();
         c.controller = Law::Ctc;
         assert!(c.validate().unwrap_err().to_string().contains("controller"));
+    }
+
+    #[test]
+    fn a_restored_env_with_an_infinite_held_floor_is_refused() {
+        let mut env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, RobotTask::CaseS), 1).unwrap();
+        env.check_restored().unwrap();
+        for bad in [f64::INFINITY, f64::NAN] {
+            let mut e = env.clone();
+            e.ctrl.set_floor_prev(bad);
+            let msg = e.check_restored().unwrap_err().to_string();
+            assert!(
+                msg.contains("'pickle'") && msg.contains("episode state"),
+                "{msg}"
+            );
+        }
+        env.ctrl.set_floor_prev(f64::NEG_INFINITY);
+        env.check_restored().unwrap();
     }
 
     fn planar_six() -> RobotFile {

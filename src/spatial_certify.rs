@@ -371,8 +371,11 @@ mod tests {
 
     #[test]
     fn the_speed_floor_leaves_the_hold_radius_alone() {
-        // Flat at rest, so the linearised hold and the table do not see it,
-        // nor its release limit.
+        // Flat at rest, so the linearised hold and the table do not see it.
+        // Nor its release limit: each evaluation of the hold's map starts
+        // from a fresh law, and in a run at the hold the floor is constant,
+        // so the held value (last period's less `floor_release * dt`) is
+        // below it and the plain floor is the bound.
         let file = RobotFile::shipped("ipanema2").unwrap();
         let (t, n) = file.spatial::<8>().unwrap();
         let (mut g, rho) = scaled(&SpatialGains::ipanema2(), 1.0, 1.0, 1.0);

@@ -333,8 +333,9 @@ def test_a_floor_release_in_the_file_is_the_envs_and_the_cores(tmp_path):
         env.step(np.zeros(5, np.float32))
         assert np.array_equal(env.state()[:3], run.pose[20 * k]), k
     unlimited = _with_gains(tmp_path, "ctrl.floor_release = inf", "six_inf.toml")
-    a = cdpr_env.simulate_robot(unlimited, "B", duration=1.0)
-    assert np.array_equal(a.pose, cdpr_env.simulate_robot(SIX, "B", duration=1.0).pose)
+    a = cdpr_env.simulate_robot(unlimited, "B", "composite", duration=2.0, settings=floor)
+    for name in ("pose", "tension", "u"):
+        assert np.array_equal(getattr(a, name), getattr(plain, name)), name
     for bad in (0.0, -1.0, float("nan"), [1.0, 2.0]):
         with pytest.raises(cdpr_env.InvalidParameterError, match="'ctrl.floor_release'"):
             cdpr_env.simulate_robot(SIX, "B", duration=0.1, settings={"ctrl.floor_release": bad})
