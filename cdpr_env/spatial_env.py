@@ -389,7 +389,12 @@ class PlanarFileCableRobotEnvV1(RobotFileCableRobotEnvV1):
     planar loop (``python -m cdpr_env.certify --robot FILE --write``,
     docs/spatial_env.md). On the six-cable test robot the linearised hold is
     unstable at the paper's gains, and the table caps the boundary-layer gain
-    at the default ``Lambda`` and ``Kv`` to half the paper's.
+    at the default ``Lambda`` and ``Kv`` to half the paper's. There, at the
+    paper's gains, 234 of the falsification suite's 12,800 episodes end with
+    a slack cable; a file's ``[gains]`` can take that to none
+    (``ctrl.Kv = 900`` and ``ctrl.floor_release = 30.0``, the speed floor
+    released at 30 N/s, at 1.9 times the zero action's tracking error;
+    docs/spatial_env.md).
 
     ## Observation Space
 
