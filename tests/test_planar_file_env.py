@@ -347,7 +347,9 @@ def test_bad_gains_get_one_error_naming_the_file_and_the_gain(tmp_path):
 
     for section, words in [("ctrl.Kvv = 1.0", ("gains.ctrl.Kvv", "did you mean 'ctrl.Kv'")),
                            ("ctrl.Lambda = [1.0, 2.0]", ("gains.ctrl.Lambda", "1 or 3")),
-                           ("ctrl.eps = -0.1", ("gains.ctrl.eps",))]:
+                           ("ctrl.eps = -0.1", ("gains.ctrl.eps",)),
+                           ("ctrl.floor_release = 0.0",
+                            ("gains.ctrl.floor_release", "must be > 0 (inf: no limit)"))]:
         g = _with_gains(tmp_path, section)
         with pytest.raises(cdpr_env.InvalidParameterError) as e:
             cdpr_env.robot_description(g)
