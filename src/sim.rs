@@ -5,7 +5,7 @@ use crate::control::{AnyController, Controller, ControllerKind, Measurement};
 use crate::dynamics::{Plant, State};
 use crate::error::{CdprError, Result};
 use crate::geometry::{min_norm_tensions, null_vector, Cables, Pose};
-use crate::integrate::{rk4_step, rk4_step_and_tensions};
+use crate::integrate::rk4_step_and_tensions;
 use crate::params::SimConfig;
 use crate::trajectory::{Reference, Trajectory};
 
@@ -299,13 +299,10 @@ impl Simulation {
         let mut s = self.state;
         let mut first = None;
         for j in 0..self.substeps {
-            let next = if j == 0 {
-                let (next, tension) = rk4_step_and_tensions(&self.plant, t, &s, &out.u, h);
-                first = Some(tension);
-                next
-            } else {
-                rk4_step(&self.plant, t + j as f64 * h, &s, &out.u, h)
-            };
+            // Every stage computes its tensions; the first step's are kept.
+            let (next, tension) =
+                rk4_step_and_tensions(&self.plant, t + j as f64 * h, &s, &out.u, h);
+            first.get_or_insert(tension);
             if let Some(why) = self.check(&next) {
                 self.diverged = Some((why, t + (j + 1) as f64 * h));
                 self.state = s;
@@ -403,6 +400,7 @@ pub fn periods_in(duration: f64, control_dt: f64) -> Result<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::integrate::rk4_step;
 
     fn frictionless_plant(k: f64) -> Plant {
         let c = SimConfig::paper(k);
