@@ -4,7 +4,7 @@
 //! `cargo bench --bench micro`
 
 use _core::batch::{Autoreset, BatchEnv, StepBuffers, INFO_COLUMNS};
-use _core::control::{Controller, ControllerKind, Measurement};
+use _core::control::{ControllerKind, PlanarController};
 use _core::dynamics::Plant;
 use _core::env::{ActionMode, EnvConfig, ResetOptions, Task};
 use _core::geometry::Pose;
@@ -44,13 +44,8 @@ fn main() {
     time("plant derivative", "call", 2_000_000, || {
         black_box(plant.derivative(0.0, black_box(&s), black_box(&u)));
     });
-    let mut ctrl = _core::control::AnyController::new(ControllerKind::Composite, c.model, c.gains);
-    let m = Measurement {
-        x: s.pose,
-        xd: s.twist,
-        q: s.q,
-        qd: s.qd,
-    };
+    let mut ctrl = PlanarController::new(ControllerKind::Composite, &c.model, c.gains);
+    let m = s;
     let r = Trajectory::CaseB.eval(3.0);
     time("composite controller update", "call", 1_000_000, || {
         black_box(ctrl.update(black_box(&m), black_box(&r), 1e-3));

@@ -60,9 +60,12 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="a spatial robot's six-coordinate --trajectory (setpoint, circle, "
                         "lissajous, minjerk): offsets x, y, z (m) and ZYX angles yaw, pitch, roll "
                         "(rad) about home, e.g. --param goal=0.1,0,0.05,0.1,0,0 --param duration=2")
-    s.add_argument("--tension-method", choices=["min_norm", "closed_form"], default=None,
-                   help="a robot file's tension distribution (not paper mode's; default min_norm: "
-                        "exact minimum 2-norm; closed_form: Pott's improved closed-form method)")
+    s.add_argument("--tension-method", choices=["min_norm", "closed_form", "null_shift"],
+                   default=None,
+                   help="a robot file's tension distribution (paper mode takes only its own, "
+                        "null_shift; default min_norm: "
+                        "exact minimum 2-norm; closed_form: Pott's improved closed-form method; "
+                        "null_shift: the paper's shift along the null vector, m = n + 1 only)")
     s.add_argument("--csv", type=Path, help="write one row per control period")
     s.add_argument("--json", type=Path, help="write the run's metrics")
     s.add_argument("--gif", type=Path, help="a spatial robot: the run as an animated GIF (the whole run in about 5 s)")

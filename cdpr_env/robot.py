@@ -249,8 +249,9 @@ def simulate_robot(robot: str | os.PathLike = "ipanema2", case: str | None = Non
     1 on a planar one (docs/robot_files.md). ``phi`` errors of a planar robot are ``phi - phi_d``.
     ``stiffness`` (N/m) replaces the true plant's cable stiffness;
     ``tension_method`` is ``"min_norm"`` (exact minimum 2-norm tensions in
-    ``[t_min, t_max]``) or ``"closed_form"`` (Pott's improved closed-form
-    method, docs/spatial_mode.md). ``trajectory`` (any planar reference:
+    ``[t_min, t_max]``), ``"closed_form"`` (Pott's improved closed-form
+    method, docs/spatial_mode.md) or ``"null_shift"`` (the paper's shift
+    along the null vector, for ``m = n + 1`` cables only). ``trajectory`` (any planar reference:
     ``setpoint``, ``circle``, ``lissajous``, ``minjerk``, ``case_a``,
     ``case_b``, with ``trajectory_params`` as for the planar robot) replaces
     the case: about the home pose on a planar robot; on a spatial one its

@@ -230,9 +230,11 @@ def simulate(
             ``{"name": ..., params}`` for the six-coordinate families.
         tension_method: the tension distribution of a robot file run through
             the law of any robot, ``"min_norm"`` (the default: the exact
-            minimum 2-norm tensions within the limits) or ``"closed_form"``
-            (Pott's improved closed-form method). Paper mode's
-            internal-force step is the paper's and takes none.
+            minimum 2-norm tensions within the limits), ``"closed_form"``
+            (Pott's improved closed-form method) or ``"null_shift"`` (the
+            paper's shift along the null vector, one degree of redundancy
+            only). Paper mode's internal-force step is the paper's
+            ``null_shift`` and takes no other.
 
     Raises:
         CdprError: a subclass of ``ValueError`` naming the bad parameter.
@@ -254,10 +256,11 @@ def simulate(
             raise InvalidParameterError(
                 f"invalid value for parameter 'case': 'S' needs a spatial robot, {robot!r} is planar")
         settings = [*_core.planar_settings(spec), *_as_pairs(settings)]
-    if tension_method is not None:
+    if tension_method not in (None, "null_shift"):
         raise InvalidParameterError(
-            "invalid value for parameter 'tension_method': a planar robot's internal-force step is "
-            "the paper's (give a spatial robot, or leave tension_method out)")
+            f"invalid value for parameter 'tension_method': paper mode's internal-force step is "
+            f"the paper's, 'null_shift', got {tension_method!r} (leave it out, or run the robot "
+            f"file through cdpr_env.simulate_robot for another)")
     if case is not None:
         if case not in CASES:
             raise UnknownParameterError(

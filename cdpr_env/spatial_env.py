@@ -327,8 +327,8 @@ class SpatialCableRobotEnvV1(RobotFileCableRobotEnvV1):
     constant force of that magnitude (N) per episode, its direction uniform
     on the sphere, with a world moment of up to 0.05 m times it per axis;
     drawn after the rest, so the plant and reference are the undisturbed
-    env's), plus ``robot``, ``tension_method`` (``"min_norm"`` or
-    ``"closed_form"``) and ``fast_term_floor`` (default ``True``: the
+    env's), plus ``robot``, ``tension_method`` (``"min_norm"``,
+    ``"closed_form"`` or, with ``m = n + 1`` cables, ``"null_shift"``) and ``fast_term_floor`` (default ``True``: the
     distribution's floor is ``t_min + Kv (c_v s(|v|) + c_w s(|w|))``, ``s(x) =
     sqrt(x^2 + 0.05^2) - 0.05``, with ``(c_v, c_w) = env.floor_rate`` the
     largest Jacobian-row error over the plant box's frame scales and the

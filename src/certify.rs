@@ -11,7 +11,7 @@
 //! singular-perturbation requirement that the paper's continuous-time argument
 //! takes for granted.
 
-use crate::control::{Controller, ControllerKind};
+use crate::control::ControllerKind;
 use crate::dynamics::State;
 use crate::error::Result;
 use crate::geometry::{Cables, Pose};

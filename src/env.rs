@@ -4,7 +4,7 @@
 //! The stability-backed controller, its fast term and its internal-force step
 //! stay in the loop whatever the action.
 
-use crate::control::{Controller, ControllerKind};
+use crate::control::ControllerKind;
 use crate::error::{CdprError, Result};
 use crate::geometry::{wrench_closure, Pose};
 use crate::params::{Gains, SimConfig};

@@ -43,6 +43,66 @@ use crate::trajectory::Reference;
 
 pub use crate::control::{speed_floor, FLOOR_SMOOTHING};
 
+/// The robust term `(k + rho) tanh(S / eps)`, per axis of any robot.
+#[inline]
+pub fn robust_term<const N: usize>(
+    k: &SVector<f64, N>,
+    rho: &SVector<f64, N>,
+    s: &SVector<f64, N>,
+    eps: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| (k[i] + rho[i]) * (s[i] / eps[i]).tanh())
+}
+
+/// The boundary layer in force: `eps`, widened on each axis where the gain
+/// `(k + rho) / eps` would exceed `slope_cap`, to `(k + rho) / slope_cap`.
+/// The certificate bounds only that gain (the robust term's slope inside the
+/// layer), so widening keeps it while the force `k + rho` outside the layer
+/// may still grow to meet a disturbance; capping `k + rho` instead (v1-v3)
+/// leaves a narrow layer with a weak force. An infinite cap gives `eps`.
+#[inline]
+pub fn widened_layer<const N: usize>(
+    eps: &SVector<f64, N>,
+    k: &SVector<f64, N>,
+    rho: &SVector<f64, N>,
+    slope_cap: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| eps[i].max((k[i] + rho[i]) / slope_cap[i]))
+}
+
+/// [`law9_step`] on every axis of `rho`.
+#[inline]
+pub fn law9_update<const N: usize>(
+    rho: &mut SVector<f64, N>,
+    s: &SVector<f64, N>,
+    eps: &SVector<f64, N>,
+    gamma: &SVector<f64, N>,
+    rho_min: &SVector<f64, N>,
+    rho_max: &SVector<f64, N>,
+    dt: f64,
+) {
+    for i in 0..N {
+        rho[i] = law9_step(rho[i], s[i], eps[i], gamma[i], (rho_min[i], rho_max[i]), dt);
+    }
+}
+
+/// Law (9) for one axis, forward Euler over one period `dt` and projected
+/// onto `bounds = (rho_min, rho_max)`: `rho` grows at `|S| rho / Gamma` while
+/// `|S|` is outside the boundary layer `eps` and decays at that rate inside.
+#[inline]
+pub fn law9_step(rho: f64, s: f64, eps: f64, gamma: f64, bounds: (f64, f64), dt: f64) -> f64 {
+    let a = s.abs();
+    let sgn = if a > eps {
+        1.0
+    } else if a < eps {
+        -1.0
+    } else {
+        0.0
+    };
+    let rate = a * sgn * rho / gamma;
+    (rho + dt * rate).clamp(bounds.0, bounds.1)
+}
+
 /// The tracking errors of one period, in the generalised coordinates unless
 /// named world.
 #[derive(Debug, Clone, Copy)]
@@ -87,6 +147,9 @@ pub trait Tracking<const N: usize>: Platform<N> {
     ) -> SVector<f64, N>;
     /// `Mp v`: the rigid body's mass matrix times `v`.
     fn mass_times(m: f64, inertia: &Self::Inertia, v: &SVector<f64, N>) -> SVector<f64, N>;
+    /// Whether [`Self::gyroscopic`] can be nonzero (a planar platform's is
+    /// zero, and its law skips it).
+    const GYROSCOPIC: bool;
     /// `C(omega) v`, the gyroscopic term at the measured `twist`.
     fn gyroscopic(
         inertia: &Self::Inertia,
@@ -103,6 +166,7 @@ pub trait Tracking<const N: usize>: Platform<N> {
 impl Tracking<3> for Planar {
     /// Pose `[x, y, phi]`, its rate and acceleration.
     type Reference = Reference;
+    const GYROSCOPIC: bool = false;
 
     #[inline]
     fn errors(
@@ -172,6 +236,7 @@ fn join(a: &Vector3<f64>, b: &Vector3<f64>) -> SVector<f64, 6> {
 
 impl Tracking<6> for Spatial {
     type Reference = SpatialReference;
+    const GYROSCOPIC: bool = true;
 
     #[inline]
     fn errors(
@@ -523,6 +588,28 @@ pub struct Composite<P: Tracking<N>, const N: usize, const M: usize> {
     /// The distribution's lower bound last period (N), where
     /// `floor_release` keeps it from falling faster.
     floor_prev: f64,
+    /// The planar core's settings that robot files do not have (see
+    /// [`PlanarCore`]); `None`: the law of a robot file.
+    planar: Option<PlanarCore<N, M>>,
+}
+
+/// What the planar core's gains add to the law: one `Kv` per drum, the
+/// nominal viscous friction in `Neq`, and a limit on how fast
+/// [`tension::null_shift`]'s internal force may fall, with that internal
+/// force's last value.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct PlanarCore<const N: usize, const M: usize> {
+    /// Fast-term gains per drum (N m s/m), in place of `LawGains::kv`; the
+    /// speed floor takes the largest.
+    pub kv: SVector<f64, M>,
+    /// Nominal viscous friction `Fd` on each generalised coordinate: `Neq =
+    /// r (-W + Fd xi)`.
+    pub fd: SVector<f64, N>,
+    /// Fastest fall of the internal force (N/s); `inf`: none.
+    pub release_rate: f64,
+    /// The internal force of the last period (N, along the unit null vector).
+    pub alpha: f64,
 }
 
 impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
@@ -530,7 +617,7 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
     /// where that is wider (exactly `eps` without a cap).
     pub(crate) fn layer(&self) -> SVector<f64, N> {
         let g = &self.gains;
-        crate::control::widened_layer(&g.eps, &g.k, &self.rho, &g.gain_cap)
+        widened_layer(&g.eps, &g.k, &self.rho, &g.gain_cap)
     }
 
     pub fn new(
@@ -552,7 +639,35 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
             tension_method: tension::TensionMethod::MinNorm,
             residual: SVector::zeros(),
             floor_prev: f64::NEG_INFINITY,
+            planar: None,
         }
+    }
+
+    /// The planar core's additions ([`PlanarCore`]); its internal force is
+    /// kept across calls.
+    pub(crate) fn set_planar_core(
+        &mut self,
+        kv: SVector<f64, M>,
+        fd: SVector<f64, N>,
+        release_rate: f64,
+    ) {
+        let alpha = self.planar.map_or(0.0, |p| p.alpha);
+        self.planar = Some(PlanarCore {
+            kv,
+            fd,
+            release_rate,
+            alpha,
+        });
+    }
+
+    /// The planar core's additions, if set.
+    pub fn planar_core(&self) -> Option<&PlanarCore<N, M>> {
+        self.planar.as_ref()
+    }
+
+    /// The lower bound of the tension distribution (N).
+    pub(crate) fn set_t_min(&mut self, t_min: f64) {
+        self.t_min = t_min;
     }
 
     /// The controller's model of the robot.
@@ -598,15 +713,25 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
                 + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr
         };
         let ceq_times = |v: &SVector<f64, N>| {
-            P::gyroscopic(&md.inertia, &m.twist, v) * rr
-                + k.jac.tr_mul(&md.im.component_mul(&(jd * v))) / rr
+            let drums = k.jac.tr_mul(&md.im.component_mul(&(jd * v))) / rr;
+            if P::GYROSCOPIC {
+                P::gyroscopic(&md.inertia, &m.twist, v) * rr + drums
+            } else {
+                drums
+            }
         };
-        let neq = -P::weight(md.m, md.g) * rr;
+        let neq = match &self.planar {
+            Some(p) if p.fd != SVector::<f64, N>::zeros() => {
+                (-P::weight(md.m, md.g) + p.fd.component_mul(&m.twist)) * rr
+            }
+            _ => -P::weight(md.m, md.g) * rr,
+        };
+        let kv = self.planar.map_or(SVector::repeat(g.kv), |p| p.kv);
         // The layer in force this period, for the robust term and law (9) alike.
         let layer = self.layer();
         let mut f = match self.law {
             Law::Adaptive { .. } => {
-                let robust = crate::control::robust_term(&g.k, &self.rho, &e.s, &layer);
+                let robust = robust_term(&g.k, &self.rho, &e.s, &layer);
                 meq_times(&e.xrd) + ceq_times(&e.xr) + neq - robust
             }
             Law::Ctc => {
@@ -622,13 +747,11 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         if self.residual != SVector::<f64, N>::zeros() {
             f += self.residual;
         }
-        // J^T u = F with u = -r t: tensions with J^T t = -F / r, in bounds.
-        let w = k.jac.transpose();
         let floor = if g.floor_rate == [0.0; 2] {
             self.t_min
         } else {
             let (v, om) = P::speeds(&m.twist);
-            self.t_min + speed_floor(&g.floor_rate, g.kv, v, om)
+            self.t_min + speed_floor(&g.floor_rate, kv.max(), v, om)
         };
         let floor = if g.floor_release.is_finite() {
             let held = floor.max(self.floor_prev - g.floor_release * dt);
@@ -639,12 +762,31 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         };
         let lo = SVector::<f64, M>::repeat(floor);
         let hi = SVector::<f64, M>::repeat(self.t_max.max(floor));
-        let wrench = -f / rr;
+        // J^T u = F with u = -r t: tensions with J^T t = -F / r, in bounds.
         let dist = match self.tension_method {
             tension::TensionMethod::MinNorm => {
+                let (w, wrench) = (k.jac.transpose(), -f / rr);
                 tension::min_norm_warm(&w, &wrench, &lo, &hi, &mut self.active)
             }
-            tension::TensionMethod::ClosedForm => tension::closed_form(&w, &wrench, &lo, &hi),
+            tension::TensionMethod::ClosedForm => {
+                tension::closed_form(&k.jac.transpose(), &(-f / rr), &lo, &hi)
+            }
+            // From F itself, not the wrench: the paper's order of operations.
+            tension::TensionMethod::NullShift => {
+                let alpha_min = match &self.planar {
+                    Some(p) => p.alpha - p.release_rate * dt,
+                    None => f64::NEG_INFINITY,
+                };
+                match tension::null_shift(&k.jac, &f, rr, lo[0], hi[0], alpha_min) {
+                    Some((d, alpha)) => {
+                        if let Some(p) = &mut self.planar {
+                            p.alpha = alpha;
+                        }
+                        Ok(d)
+                    }
+                    None => Err(tension::TensionError::Redundancy),
+                }
+            }
         };
         let (t, feasible) = match dist {
             Ok(d) => (d.tensions, d.feasible),
@@ -655,14 +797,14 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         let mut u = -t * rr;
         if self.law.fast_term() {
             let stretch_rate = k.jac * m.twist - m.qd * rr;
-            u += stretch_rate * g.kv;
+            u += kv.component_mul(&stretch_rate);
         }
         if self.law == Law::Pid {
             self.integral += e.err * dt;
         }
         if matches!(self.law, Law::Adaptive { .. }) {
             let (g, rho) = (&self.gains, &mut self.rho);
-            crate::control::law9_update(rho, &e.s, &layer, &g.gamma, &g.rho_min, &g.rho_max, dt);
+            law9_update(rho, &e.s, &layer, &g.gamma, &g.rho_min, &g.rho_max, dt);
         }
         LawOutput {
             u,
@@ -826,6 +968,9 @@ pub fn run(
         }
     }
     let file = &file;
+    if let Some(why) = method.refuse(file.kind.dof(), file.cables()) {
+        return Err(CdprError::invalid("tension_method", why));
+    }
     if method == tension::TensionMethod::ClosedForm && !file.t_max.is_finite() {
         return Err(CdprError::invalid(
             "tension_method",
@@ -976,6 +1121,44 @@ mod tests {
     }
 
     #[test]
+    fn an_infinite_slope_cap_leaves_the_layer_as_it_is() {
+        let eps = nalgebra::Vector3::new(0.05, 0.05, 0.1);
+        let k = nalgebra::Vector3::new(2.0, 8.0, 1.0);
+        let rho = nalgebra::Vector3::new(0.3, 5.0, 1e-3);
+        let inf = nalgebra::Vector3::repeat(f64::INFINITY);
+        // Bit for bit: v1-v3 and paper mode run through this path too.
+        assert_eq!(widened_layer(&eps, &k, &rho, &inf), eps);
+    }
+
+    #[test]
+    fn a_widened_layer_keeps_the_slope_under_the_cap_and_the_force() {
+        let eps = nalgebra::Vector3::new(0.0125, 0.05, 0.025);
+        let k = nalgebra::Vector3::new(8.0, 0.5, 0.25);
+        let rho = nalgebra::Vector3::new(0.1, 0.1, 5.0);
+        let cap = nalgebra::Vector3::new(100.0, 100.0, 20.0);
+        let w = widened_layer(&eps, &k, &rho, &cap);
+        for i in 0..3 {
+            assert!(w[i] >= eps[i]);
+            // The robust term's slope at S = 0, by central differences.
+            let h = 1e-7 * w[i];
+            let f = |s: f64| {
+                let mut v = nalgebra::Vector3::zeros();
+                v[i] = s;
+                robust_term(&k, &rho, &v, &w)[i]
+            };
+            let slope = (f(h) - f(-h)) / (2.0 * h);
+            assert!(slope <= cap[i] * (1.0 + 1e-6), "axis {i}: {slope}");
+            // Far outside the layer the force is k + rho, as without a cap.
+            assert!((f(1e3) - (k[i] + rho[i])).abs() < 1e-9);
+        }
+        // Axis 1 was under its cap: untouched.
+        assert_eq!(w[1], eps[1]);
+        // Axes 0 and 2 were over: the slope is exactly the cap.
+        assert!(((k[0] + rho[0]) / w[0] - cap[0]).abs() < 1e-9);
+        assert!(((k[2] + rho[2]) / w[2] - cap[2]).abs() < 1e-9);
+    }
+
+    #[test]
     fn every_listed_setting_is_known_to_the_run_of_either_platform() {
         // The names list is kept by hand beside the setters it names: each
         // listed name is known (a wrong value count is refused for its
@@ -1079,6 +1262,79 @@ mod tests {
             }
         }
         g.set("ctrl.floor_release", &[f64::INFINITY]).unwrap();
+    }
+
+    #[test]
+    fn the_paper_robot_file_under_null_shift_is_paper_mode_to_the_bit() {
+        // Two paths to the same runs: paper mode (`Simulation` over
+        // `SimConfig`) and the robot file through the law of any robot. With
+        // the paper's internal-force step and no ceiling they agree in every
+        // recorded number, diverging runs included, up to where paper mode
+        // stops.
+        let f = RobotFile::shipped("kntu_planar").unwrap();
+        let no_ceiling = [("ctrl.t_max".to_string(), vec![f64::INFINITY])];
+        for k in [1e3, 1e4] {
+            for traj in [Trajectory::CaseA, Trajectory::CaseB] {
+                for law in [
+                    "composite",
+                    "adaptive_robust",
+                    "composite_pid",
+                    "composite_ctc",
+                ] {
+                    let kind = ControllerKind::from_name(law).unwrap();
+                    let rec = Simulation::new(f.planar_config(k).unwrap(), kind, traj)
+                        .unwrap()
+                        .run(20.0)
+                        .unwrap();
+                    let run = run(
+                        &f,
+                        law,
+                        20.0,
+                        Some(k),
+                        0.0,
+                        &no_ceiling,
+                        "null_shift",
+                        Some(Path::Lifted(traj)),
+                    )
+                    .unwrap();
+                    let what = format!("{law} {traj:?} K = {k}");
+                    assert_eq!(run.diverged.is_some(), rec.diverged.is_some(), "{what}");
+                    // Paper mode records the end state of a whole run as a last row.
+                    let last = usize::from(rec.diverged.is_none());
+                    assert_eq!(run.t.len() + last, rec.samples.len(), "{what}");
+                    for (i, smp) in rec.samples[..run.t.len()].iter().enumerate() {
+                        assert_eq!(run.t[i], smp.t, "{what}");
+                        assert_eq!(
+                            &run.pose[3 * i..3 * i + 3],
+                            smp.state.pose.as_slice(),
+                            "{what}: {i}"
+                        );
+                        assert_eq!(
+                            &run.q[4 * i..4 * i + 4],
+                            smp.state.q.as_slice(),
+                            "{what}: {i}"
+                        );
+                        assert_eq!(
+                            &run.tension[4 * i..4 * i + 4],
+                            smp.tension.as_slice(),
+                            "{what}: {i}"
+                        );
+                        assert_eq!(&run.u[4 * i..4 * i + 4], smp.u.as_slice(), "{what}: {i}");
+                        if kind.is_adaptive() {
+                            assert_eq!(
+                                &run.rho[3 * i..3 * i + 3],
+                                smp.rho.as_slice(),
+                                "{what}: {i}"
+                            );
+                        }
+                        assert!(run.feasible[i], "{what}: {i}");
+                    }
+                    if kind == ControllerKind::AdaptiveRobust {
+                        assert!(run.t.len() < 2000, "{what}: the paper's instability");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

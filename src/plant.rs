@@ -515,16 +515,21 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         let pose = P::normalized(pose);
         let t = rb.static_tensions(&pose, t_min, f64::INFINITY)?;
         let k = rb.kinematics(&pose);
-        // t = K (L1 - L2), L2 = r q + L0  =>  L2 = L1 - t / K; with an axial
-        // stiffness t = EA (L1 - L2) / L2  =>  L2 = L1 EA / (EA + t).
-        let l2 = SVector::<f64, M>::from_fn(|i, _| {
-            if rb.axial[i] > 0.0 {
-                k.lengths[i] * rb.axial[i] / (rb.axial[i] + t[i])
-            } else {
-                k.lengths[i] - t[i] / rb.stiffness[i]
-            }
+        // One degree of redundancy and linear cables: paper mode's state in
+        // its order of operations, so that a planar file's run starts where
+        // paper mode's does to the bit.
+        let (t, q) = self.paper_balance(&k, t_min).unwrap_or_else(|| {
+            // t = K (L1 - L2), L2 = r q + L0  =>  L2 = L1 - t / K; with an
+            // axial stiffness t = EA (L1 - L2) / L2  =>  L2 = L1 EA / (EA + t).
+            let l2 = SVector::<f64, M>::from_fn(|i, _| {
+                if rb.axial[i] > 0.0 {
+                    k.lengths[i] * rb.axial[i] / (rb.axial[i] + t[i])
+                } else {
+                    k.lengths[i] - t[i] / rb.stiffness[i]
+                }
+            });
+            (t, (l2 - self.l0) / rb.r)
         });
-        let q = (l2 - self.l0) / rb.r;
         let s = State {
             pose,
             twist: SVector::zeros(),
@@ -532,6 +537,32 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
             qd: SVector::zeros(),
         };
         Ok((s, -t * rb.r))
+    }
+
+    /// The rest tensions and drum angles of paper mode's initial state for
+    /// one degree of redundancy, where every cable is linear: `t = t_p +
+    /// alpha n` with `t_p = J (J^T J)^-1 W`, `n` the unit null vector and
+    /// `alpha` the smallest shift that takes every tension to `t_min`, and
+    /// `q = (L1 - L0) / r - t / (K r)`. `None` elsewhere (more redundancy,
+    /// an axial stiffness, a null vector of mixed signs).
+    fn paper_balance(
+        &self,
+        k: &Kinematics<P, N, M>,
+        t_min: f64,
+    ) -> Option<(SVector<f64, M>, SVector<f64, M>)> {
+        let rb = &self.robot;
+        if rb.axial.iter().any(|&a| a > 0.0) {
+            return None;
+        }
+        let n = crate::tension::null_vector(&k.jac).filter(|n| n.iter().all(|&v| v > 0.0))?;
+        let inv = (k.jac.transpose() * k.jac).try_inverse()?;
+        let tp = k.jac * (inv * rb.gravity_wrench());
+        let alpha = (0..M)
+            .map(|i| (t_min - tp[i]) / n[i])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let t = tp + n * alpha;
+        let q = (k.lengths - self.l0) / rb.r - t.component_div(&(rb.stiffness * rb.r));
+        Some((t, q))
     }
 }
 

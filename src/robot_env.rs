@@ -1088,6 +1088,12 @@ impl RobotEnvConfig {
         if self.certified {
             self.check_certified()?;
         }
+        if let Some(why) = self
+            .tension_method
+            .refuse(self.file.kind.dof(), self.file.cables())
+        {
+            return Err(CdprError::invalid("tension_method", why));
+        }
         if self.tension_method == TensionMethod::ClosedForm && !self.file.t_max.is_finite() {
             return Err(CdprError::invalid(
                 "tension_method",

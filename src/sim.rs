@@ -1,7 +1,7 @@
 //! Closed-loop simulation: zero-order-hold control every `control_dt`, RK4
 //! substeps of `dt`, divergence detection, and a per-period recording.
 
-use crate::control::{AnyController, Controller, ControllerKind, Measurement};
+use crate::control::{ControllerKind, PlanarController};
 use crate::dynamics::{Plant, State};
 use crate::error::{CdprError, Result};
 use crate::geometry::{min_norm_tensions, null_vector, Cables, Pose};
@@ -110,7 +110,7 @@ pub struct Recording {
 pub struct Simulation {
     pub config: SimConfig,
     pub plant: Plant,
-    pub controller: AnyController,
+    pub controller: PlanarController,
     pub kind: ControllerKind,
     pub trajectory: Trajectory,
     pub state: State,
@@ -153,7 +153,7 @@ impl Simulation {
             ));
         }
         Ok(Simulation {
-            controller: AnyController::new(kind, config.model, config.gains),
+            controller: PlanarController::new(kind, &config.model, config.gains),
             kind,
             reference: trajectory.eval(0.0),
             trajectory,
@@ -200,6 +200,9 @@ impl Simulation {
                 return Err(bad("adaptive gain rho"));
             }
         }
+        if !self.controller.internal_force().is_finite() {
+            return Err(bad("internal force"));
+        }
         self.trajectory.validate()?;
         let r = self.trajectory.eval(self.time());
         // The cached reference is derived data too: recomputed, not read.
@@ -234,15 +237,6 @@ impl Simulation {
 
     pub fn diverged(&self) -> Option<(Divergence, f64)> {
         self.diverged
-    }
-
-    fn measurement(&self) -> Measurement {
-        Measurement {
-            x: self.state.pose,
-            xd: self.state.twist,
-            q: self.state.q,
-            qd: self.state.qd,
-        }
     }
 
     fn check(&self, s: &State) -> Option<Divergence> {
@@ -289,9 +283,9 @@ impl Simulation {
     /// when it was integrated (not once diverged).
     #[inline]
     fn control_and_integrate(&mut self, t: f64) -> (Cables, Option<Cables>) {
-        let out =
-            self.controller
-                .update(&self.measurement(), &self.reference, self.config.control_dt);
+        let out = self
+            .controller
+            .update(&self.state, &self.reference, self.config.control_dt);
         if self.diverged.is_some() {
             return (out.u, None);
         }

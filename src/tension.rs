@@ -157,18 +157,41 @@ pub enum TensionMethod {
     MinNorm,
     /// [`closed_form`]: Pott's improved closed-form method.
     ClosedForm,
+    /// [`null_shift`]: the paper's internal-force step (one degree of
+    /// redundancy only).
+    NullShift,
 }
 
 /// Names accepted by [`TensionMethod::from_name`].
-pub const TENSION_METHOD_NAMES: &str = "min_norm, closed_form";
+pub const TENSION_METHOD_NAMES: &str = "min_norm, closed_form, null_shift";
 
 impl TensionMethod {
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "min_norm" => Some(TensionMethod::MinNorm),
             "closed_form" => Some(TensionMethod::ClosedForm),
+            "null_shift" => Some(TensionMethod::NullShift),
             _ => None,
         }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            TensionMethod::MinNorm => "min_norm",
+            TensionMethod::ClosedForm => "closed_form",
+            TensionMethod::NullShift => "null_shift",
+        }
+    }
+
+    /// Why this method cannot distribute over `m` cables on an `n`-DOF
+    /// platform, if it cannot.
+    pub fn refuse(self, n: usize, m: usize) -> Option<String> {
+        (self == TensionMethod::NullShift && m != n + 1).then(|| {
+            format!(
+                "null_shift is the paper's step along the one null vector and needs one \
+                 degree of redundancy (m = n + 1), got {m} cables on {n} DOF"
+            )
+        })
     }
 
     /// [`Self::from_name`], or the error that names the choices.
@@ -179,6 +202,132 @@ impl TensionMethod {
             expected: TENSION_METHOD_NAMES.into(),
         })
     }
+}
+
+/// `det A`: nalgebra's closed form for 2 x 2 and 3 x 3 (the planar robot's
+/// numbers are those to the bit), Gaussian elimination with partial pivoting
+/// above.
+fn determinant<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
+    match N {
+        2 => nalgebra::Matrix2::from_fn(|i, j| a[(i, j)]).determinant(),
+        3 => nalgebra::Matrix3::from_fn(|i, j| a[(i, j)]).determinant(),
+        _ => {
+            let mut m = *a;
+            let mut det = 1.0;
+            for c in 0..N {
+                let p = (c..N)
+                    .max_by(|&i, &j| m[(i, c)].abs().total_cmp(&m[(j, c)].abs()))
+                    .unwrap_or(c);
+                if m[(p, c)] == 0.0 {
+                    return 0.0;
+                }
+                if p != c {
+                    m.swap_rows(p, c);
+                    det = -det;
+                }
+                det *= m[(c, c)];
+                for i in c + 1..N {
+                    let f = m[(i, c)] / m[(c, c)];
+                    for j in c..N {
+                        m[(i, j)] -= f * m[(c, j)];
+                    }
+                }
+            }
+            det
+        }
+    }
+}
+
+/// The unit null vector `n` of `J^T` for `m = n + 1` cables, by cofactors
+/// (`n_i = (-1)^i det J_i`, `J_i` the Jacobian without row `i`), oriented so
+/// that its entries sum to a positive number; `None` where `J` is rank
+/// deficient (the cofactors vanish).
+#[inline]
+pub fn null_vector<const N: usize, const M: usize>(
+    jac: &SMatrix<f64, M, N>,
+) -> Option<SVector<f64, M>> {
+    if M != N + 1 {
+        return None;
+    }
+    let mut n = SVector::<f64, M>::zeros();
+    for i in 0..M {
+        let mut minor = SMatrix::<f64, N, N>::zeros();
+        for (r, k) in (0..M).filter(|&k| k != i).enumerate() {
+            minor.set_row(r, &jac.row(k));
+        }
+        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+        n[i] = sign * determinant(&minor);
+    }
+    let norm = n.norm();
+    if norm.is_nan() || norm <= 1e-12 {
+        return None;
+    }
+    n /= norm;
+    if n.sum() < 0.0 {
+        n = -n;
+    }
+    Some(n)
+}
+
+/// The paper's internal-force step for one degree of redundancy, in the
+/// paper's own terms: the drum-side force `F` (N m, as `u = J^T`-side
+/// torques) maps to torques `u_F = J^+ F` with `J^+ = J (J^T J)^-1`, the
+/// commanded tensions `t_c = -u_F / r` are shifted along the unit null
+/// vector `n` by the smallest `alpha >= max(alpha_min, 0)` that lifts every
+/// cable with `n_i > 0` to `lo` (N), and the result is `t = t_c + alpha n`.
+/// Returns the distribution and `alpha`.
+///
+/// Wherever `hi` is not reached this is the minimum-norm solution of
+/// [`min_norm`] (with one null direction, the smallest shift that meets the
+/// floor); it is computed in this order because the planar reproduction's
+/// numbers are this computation's to the last bit. It never lowers a
+/// tension: above `hi` the tensions are clamped to it and reported
+/// infeasible, and cables with `n_i <= 0` (the pose is outside wrench
+/// closure) cannot be raised and stay below `lo`, reported infeasible. A
+/// singular `J` gives `J^+ = 0` and `n = 0`: zero tensions, infeasible.
+/// `None` unless `m = n + 1`.
+#[inline]
+pub fn null_shift<const N: usize, const M: usize>(
+    jac: &SMatrix<f64, M, N>,
+    f: &SVector<f64, N>,
+    r: f64,
+    lo: f64,
+    hi: f64,
+    alpha_min: f64,
+) -> Option<(Distribution<M>, f64)> {
+    if M != N + 1 {
+        return None;
+    }
+    let jdag = (jac.transpose() * jac)
+        .try_inverse()
+        .map(|inv| jac * inv)
+        .unwrap_or_else(SMatrix::<f64, M, N>::zeros);
+    let null = null_vector(jac);
+    let tc = -(jdag * f) / r;
+    let mut alpha: f64 = alpha_min.max(0.0);
+    let n = null.unwrap_or_else(SVector::<f64, M>::zeros);
+    for i in 0..M {
+        if n[i] > 1e-12 {
+            alpha = alpha.max((lo - tc[i]) / n[i]);
+        }
+    }
+    let mut t = tc + n * alpha;
+    // Every cable with n_i > 0 is at lo or above by construction; only the
+    // others need the test.
+    let mut feasible = null.is_some()
+        && (0..M).all(|i| n[i] > 1e-12 || t[i] >= lo - FEAS_TOL * lo.abs().max(1.0 + t.amax()))
+        && t.iter().all(|v| v.is_finite());
+    if t.iter().any(|&v| v > hi) {
+        t = t.map(|v| v.min(hi.max(lo)));
+        feasible = false;
+    }
+    Some((
+        Distribution {
+            tensions: t,
+            feasible,
+        },
+        alpha,
+    ))
 }
 
 /// Pott's improved closed-form tension distribution for `W t = f`,
@@ -195,6 +344,9 @@ impl TensionMethod {
 /// allocation. When the rounds run out, or the remaining cables no longer
 /// span the wrench space, the result is not feasible: the last round's
 /// tensions clamped to the bounds.
+// Kept out of line: inlined into a law that may not call it, it bloats
+// the law (the planar core's update ran 5 % slower).
+#[inline(never)]
 pub fn closed_form<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,
@@ -284,6 +436,9 @@ pub struct ActiveSet {
 /// satisfies the KKT conditions of this strictly convex problem, so it is the
 /// optimum: the search stops there (and the result does not depend on
 /// `hint`, up to round-off in the last bits).
+// Kept out of line: inlined into a law that may not call it, it bloats
+// the law (the planar core's update ran 5 % slower).
+#[inline(never)]
 pub fn min_norm_warm<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,
@@ -816,6 +971,120 @@ mod tests {
                 mu[i] < slack
             }
         })
+    }
+
+    /// `null_shift` on a random `n x (n + 1)` problem against `min_norm`:
+    /// the same tensions wherever the ceiling is not reached.
+    fn null_shift_against_min_norm<const N: usize, const M: usize>(rng: &mut Rng) -> usize {
+        let mut compared = 0;
+        for i in 0..300 {
+            let mut jac = SMatrix::<f64, M, N>::from_fn(|_, _| rng.range(-1.0, 1.0));
+            if i % 3 != 0 {
+                // Most random Jacobians of 7 cables have a null vector of
+                // mixed signs: project one out along a positive vector.
+                let n = SVector::<f64, M>::from_fn(|_, _| rng.range(0.1, 1.0)).normalize();
+                jac -= n * (n.transpose() * jac);
+            }
+            let (r, lo) = (0.035, 5.0);
+            let t_true = SVector::<f64, M>::from_fn(|_, _| rng.range(0.0, 80.0));
+            // F with J^T t = -F / r for some nonnegative t.
+            let f = -(jac.transpose() * t_true) * r;
+            let (d, alpha) = null_shift(&jac, &f, r, lo, f64::INFINITY, f64::NEG_INFINITY).unwrap();
+            let exact = min_norm(
+                &jac.transpose(),
+                &(-f / r),
+                &SVector::repeat(lo),
+                &SVector::repeat(f64::INFINITY),
+            )
+            .unwrap();
+            let Some(n) = null_vector(&jac) else { continue };
+            assert!((jac.transpose() * n).norm() < 1e-12 && (n.norm() - 1.0).abs() < 1e-12);
+            assert!(alpha >= 0.0);
+            // Every cable it can raise is at the floor or above, and the
+            // wrench is the one asked for.
+            let tol = 1e-9 * d.tensions.amax().max(1.0);
+            assert!((jac.transpose() * d.tensions + f / r).norm() < 1e-9 * (f.norm() / r).max(1.0));
+            if n.iter().all(|&v| v > 1e-12) {
+                assert!(d.feasible && d.tensions.min() >= lo - tol, "{}", d.tensions);
+                assert!(exact.feasible);
+                assert!(
+                    (d.tensions - exact.tensions).norm() < 1e-9 * exact.tensions.norm(),
+                    "{} vs {}",
+                    d.tensions,
+                    exact.tensions
+                );
+                compared += 1;
+            } else if d.tensions.min() < lo - tol {
+                // Outside wrench closure: the cables it cannot raise stay low.
+                assert!(!d.feasible);
+            }
+        }
+        compared
+    }
+
+    #[test]
+    fn null_shift_is_the_minimum_norm_distribution_with_one_degree_of_redundancy() {
+        let mut rng = Rng::new(41);
+        let planar = null_shift_against_min_norm::<3, 4>(&mut rng);
+        let spatial = null_shift_against_min_norm::<6, 7>(&mut rng);
+        assert!(planar > 150 && spatial > 150, "{planar} {spatial}");
+    }
+
+    #[test]
+    fn null_shift_clamps_at_the_ceiling_and_takes_one_degree_of_redundancy_only() {
+        let jac = SMatrix::<f64, 4, 3>::new(
+            0.7, 0.7, 0.1, -0.7, 0.7, -0.1, -0.7, -0.7, 0.1, 0.7, -0.7, -0.1,
+        );
+        let f = SVector::<f64, 3>::new(0.0, -10.0, 0.0);
+        let (free, _) = null_shift(&jac, &f, 0.035, 5.0, f64::INFINITY, f64::NEG_INFINITY).unwrap();
+        assert!(
+            free.feasible && free.tensions.max() > 100.0,
+            "{}",
+            free.tensions
+        );
+        let (capped, _) = null_shift(&jac, &f, 0.035, 5.0, 100.0, f64::NEG_INFINITY).unwrap();
+        assert!(!capped.feasible);
+        assert_eq!(capped.tensions, free.tensions.map(|v| v.min(100.0)));
+        // The release limit: the internal force starts no lower than asked.
+        let (held, alpha) = null_shift(&jac, &f, 0.035, 5.0, f64::INFINITY, 1e4).unwrap();
+        assert_eq!(alpha, 1e4);
+        assert!(held.tensions.min() > free.tensions.min() + 1e3);
+        // A singular Jacobian: zero tensions, reported, never NaN.
+        let (zero, _) = null_shift(
+            &SMatrix::<f64, 4, 3>::zeros(),
+            &f,
+            0.035,
+            5.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        )
+        .unwrap();
+        assert!(!zero.feasible && zero.tensions == SVector::<f64, 4>::zeros());
+        let wide = SMatrix::<f64, 5, 3>::from_fn(|i, j| (i + 2 * j) as f64);
+        assert!(null_shift(&wide, &f, 0.035, 5.0, f64::INFINITY, 0.0).is_none());
+        assert!(null_vector(&wide).is_none());
+        assert!(TensionMethod::NullShift
+            .refuse(3, 5)
+            .unwrap()
+            .contains("m = n + 1"));
+        assert!(TensionMethod::NullShift.refuse(6, 7).is_none());
+        assert!(TensionMethod::MinNorm.refuse(3, 5).is_none());
+    }
+
+    #[test]
+    fn the_pivoted_determinant_is_the_closed_forms() {
+        let mut rng = Rng::new(43);
+        for _ in 0..50 {
+            let a = nalgebra::Matrix4::<f64>::from_fn(|_, _| rng.range(-1.0, 1.0));
+            let d = determinant(&a);
+            assert!((d - a.determinant()).abs() < 1e-12, "{d}");
+            let b = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.range(-1.0, 1.0));
+            let want = nalgebra::DMatrix::from_fn(6, 6, |i, j| b[(i, j)]).determinant();
+            assert!((determinant(&b) - want).abs() < 1e-12 * want.abs().max(1.0));
+        }
+        let a = nalgebra::Matrix3::new(2.0, 1.0, 0.5, -1.0, 3.0, 0.25, 0.0, 1.0, 4.0);
+        assert_eq!(determinant(&a), a.determinant());
+        assert_eq!(determinant(&SMatrix::<f64, 5, 5>::zeros()), 0.0);
     }
 
     #[test]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,6 +202,41 @@ def test_tension_method_choice_and_errors(capsys):
     assert main(["simulate", "--robot", "ipanema2", "--duration", "1", "--tension-method",
                  "closed_form"]) == 0
     assert json.loads(capsys.readouterr().out)["tension_method"] == "closed_form"
+
+
+def test_null_shift_is_paper_mode_on_the_paper_robot_file_and_refused_elsewhere(tmp_path, capsys):
+    from cdpr_env.cli import main
+    from cdpr_env.spatial_env import SpatialCableRobotEnvV1
+
+    # The paper's internal-force step without a ceiling: the robot file
+    # through the law of any robot is paper mode, number for number.
+    a = cdpr_env.simulate("A", "composite", duration=2.0, stiffness=1e4)
+    b = cdpr_env.simulate_robot("kntu_planar", "A", "composite", duration=2.0, stiffness=1e4,
+                                tension_method="null_shift",
+                                settings={"ctrl.t_max": float("inf")})
+    n = len(b.t)
+    assert n == 2000 and b.tension_method == "null_shift"
+    # Paper mode takes the name of its own step, and no other.
+    same = cdpr_env.simulate("A", "composite", duration=2.0, stiffness=1e4,
+                             tension_method="null_shift")
+    assert np.array_equal(same.pose, a.pose)
+    with pytest.raises(cdpr_env.InvalidParameterError, match="paper mode's .* 'null_shift'"):
+        cdpr_env.simulate("A", duration=0.1, robot="kntu_planar", tension_method="min_norm")
+    for name in ("pose", "tension", "u"):
+        assert np.array_equal(np.asarray(getattr(a, name))[:n], np.asarray(getattr(b, name))), name
+    # One degree of redundancy only: 8 cables on 6 DOF, 6 on 3.
+    six = str(Path(__file__).parent / "robots" / "planar_six.toml")
+    for robot, m, dof in (("ipanema2", 8, 6), (six, 6, 3)):
+        with pytest.raises(cdpr_env.InvalidParameterError,
+                           match=rf"'tension_method'.*m = n \+ 1.*{m} cables on {dof} DOF"):
+            cdpr_env.simulate_robot(robot, duration=0.1, tension_method="null_shift")
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'tension_method'"):
+        SpatialCableRobotEnvV1(tension_method="null_shift")
+    out = tmp_path / "run.csv"
+    assert main(["simulate", "--robot", "ipanema2", "--duration", "0.1", "--tension-method",
+                 "null_shift", "--csv", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tension_method" in err[0] and not out.exists()
 
 
 def test_a_planar_robot_file_sets_the_simulated_plant(tmp_path):

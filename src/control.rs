@@ -1,23 +1,17 @@
-//! Controllers of the paper's section 5, behind one trait.
-//!
-//! All of them compute a Cartesian drum-side force `F` (N m: the units of
-//! `r * force`), map it to motor torques through `Jhat_dagger`, add the internal
-//! force that keeps every commanded tension at or above `t_min`, and (all but
-//! `adaptive_robust`) add the fast term `Kv (L1dot - L2dot)`.
-
-mod adaptive_robust;
-mod ctc;
-mod internal_force;
-mod pid;
-
-pub use adaptive_robust::{law9_step, law9_update, robust_term, widened_layer, AdaptiveRobust};
-pub use ctc::CompositeCtc;
-pub use internal_force::{internal_force, ModelTerms};
-pub use pid::CompositePid;
+//! The planar core's controller: the law of every robot ([`Composite`], paper
+//! eqs 4-9 and the three baselines) on the planar 3-DOF, 4-cable instance,
+//! driven by the planar core's [`Gains`]. Its internal force is the paper's
+//! shift along the one null vector ([`crate::tension::null_shift`]), which is
+//! what paper mode's numbers have always been to the bit. Also the release
+//! limits' bounds and the speed floor, which the envs of either core use.
 
 use crate::error::{CdprError, Result};
-use crate::geometry::{Cables, Pose};
+use crate::geometry::Pose;
+use crate::law::{Composite, Law, LawGains, LawOutput};
 use crate::params::{Gains, RobotParams};
+use crate::plant::{Robot, State};
+use crate::platform::Planar;
+use crate::tension::TensionMethod;
 use crate::trajectory::Reference;
 
 /// Smoothing speeds `v0` (m/s) and `w0` (rad/s) of the speed-dependent floor:
@@ -96,41 +90,6 @@ pub fn release_rate_peak(t_min: f64, r: f64, k: f64, kv: f64, im_hi: f64) -> f64
     0.5 * t_min.max(1.0) * w / f
 }
 
-/// What the controller measures each control period: the exact pose, its rate
-/// and the drum angles and rates (encoders).
-#[derive(Debug, Clone, Copy)]
-pub struct Measurement {
-    pub x: Pose,
-    pub xd: Pose,
-    pub q: Cables,
-    pub qd: Cables,
-}
-
-/// One control update.
-#[derive(Debug, Clone, Copy)]
-pub struct ControlOutput {
-    /// Motor torques to hold over the next period (N m).
-    pub u: Cables,
-    /// Commanded tensions `-u_r / r`, after the internal-force step (N).
-    pub commanded_tension: Cables,
-    /// Sliding surface `S` (adaptive law) or `xtdot + Lambda xt` (others).
-    pub s: Pose,
-}
-
-/// A sampled-data controller running once per control period.
-pub trait Controller {
-    /// Compute the torques for measurement `m` against reference `r`, then
-    /// advance the controller's own state by one period `dt` (s).
-    fn update(&mut self, m: &Measurement, r: &Reference, dt: f64) -> ControlOutput;
-    /// The adaptive gains `rho` in force, for controllers that have them.
-    fn rho(&self) -> Option<Pose> {
-        None
-    }
-    /// Replace the gains (takes effect at the next update; internal state kept).
-    fn set_gains(&mut self, gains: Gains);
-    fn gains(&self) -> &Gains;
-}
-
 /// The four controllers by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum ControllerKind {
@@ -181,65 +140,198 @@ impl ControllerKind {
     }
 }
 
-/// Enum dispatch over the concrete controllers (cheap to clone and copy into
-/// batched environments).
+/// The planar core's controller (see the module's docs).
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub enum AnyController {
-    Adaptive(AdaptiveRobust),
-    Pid(CompositePid),
-    Ctc(CompositeCtc),
+pub struct PlanarController {
+    law: Composite<Planar, 3, 4>,
+    gains: Gains,
+    kind: ControllerKind,
+    /// The nominal viscous friction of `Neq`.
+    fd: Pose,
 }
 
-impl AnyController {
-    pub fn new(kind: ControllerKind, model: RobotParams, gains: Gains) -> Self {
-        match kind {
-            ControllerKind::Composite => {
-                AnyController::Adaptive(AdaptiveRobust::new(model, gains, true))
-            }
-            ControllerKind::AdaptiveRobust => {
-                AnyController::Adaptive(AdaptiveRobust::new(model, gains, false))
-            }
-            ControllerKind::CompositePid => AnyController::Pid(CompositePid::new(model, gains)),
-            ControllerKind::CompositeCtc => AnyController::Ctc(CompositeCtc::new(model, gains)),
-        }
-    }
-
-    fn inner(&self) -> &dyn Controller {
-        match self {
-            AnyController::Adaptive(c) => c,
-            AnyController::Pid(c) => c,
-            AnyController::Ctc(c) => c,
-        }
+/// The controller's nominal robot: `RobotParams` as the law's model (the
+/// law reads no stiffness or damping of it).
+fn nominal(model: &RobotParams) -> Robot<Planar, 3, 4> {
+    let g = &model.geometry;
+    Robot {
+        anchors: g.anchors,
+        attach: g.attach,
+        m: model.m,
+        inertia: model.iz,
+        r: model.r,
+        im: model.im,
+        stiffness: nalgebra::SVector::zeros(),
+        axial: nalgebra::SVector::zeros(),
+        damping: nalgebra::SVector::zeros(),
+        bilateral: false,
+        g: model.g,
+        home: nalgebra::Vector2::zeros(),
     }
 }
 
-impl Controller for AnyController {
+impl PlanarController {
+    pub fn new(kind: ControllerKind, model: &RobotParams, gains: Gains) -> Self {
+        let law = Law::from_name(kind.name()).expect("every controller kind is a law");
+        let mut law = Composite::new(
+            nominal(model),
+            LawGains::from_planar(&gains),
+            law,
+            gains.t_min,
+            f64::INFINITY,
+        );
+        law.tension_method = TensionMethod::NullShift;
+        let mut c = PlanarController {
+            law,
+            gains,
+            kind,
+            fd: model.fd,
+        };
+        c.set_gains(gains);
+        c
+    }
+
+    /// Torques for the measured state (exact pose and rates, drum encoders)
+    /// against reference `r`; then the controller's own state advances by
+    /// one period `dt` (s).
     #[inline]
-    fn update(&mut self, m: &Measurement, r: &Reference, dt: f64) -> ControlOutput {
-        match self {
-            AnyController::Adaptive(c) => c.update(m, r, dt),
-            AnyController::Pid(c) => c.update(m, r, dt),
-            AnyController::Ctc(c) => c.update(m, r, dt),
-        }
+    pub fn update(&mut self, m: &State<Planar, 3, 4>, r: &Reference, dt: f64) -> LawOutput<4> {
+        self.law.update(m, r, dt)
     }
-    fn rho(&self) -> Option<Pose> {
-        self.inner().rho()
+
+    /// The adaptive gains `rho` in force, for the adaptive laws.
+    pub fn rho(&self) -> Option<Pose> {
+        self.kind.is_adaptive().then_some(self.law.rho)
     }
-    fn set_gains(&mut self, gains: Gains) {
-        match self {
-            AnyController::Adaptive(c) => c.set_gains(gains),
-            AnyController::Pid(c) => c.set_gains(gains),
-            AnyController::Ctc(c) => c.set_gains(gains),
-        }
+
+    /// Replace the gains (from the next update; the controller's state kept).
+    pub fn set_gains(&mut self, gains: Gains) {
+        self.gains = gains;
+        self.law.gains = LawGains::from_planar(&gains);
+        self.law.set_t_min(gains.t_min);
+        self.law.residual = gains.residual;
+        self.law
+            .set_planar_core(gains.kv, self.fd, gains.release_rate);
     }
-    fn gains(&self) -> &Gains {
-        self.inner().gains()
+
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// The internal force along the null vector last period (N), to be
+    /// checked finite in a restored simulation.
+    pub fn internal_force(&self) -> f64 {
+        self.law.planar_core().map_or(0.0, |p| p.alpha)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn at(pose: Pose, twist: Pose) -> State<Planar, 3, 4> {
+        State {
+            pose,
+            twist,
+            q: nalgebra::SVector::zeros(),
+            qd: nalgebra::SVector::zeros(),
+        }
+    }
+
+    fn hold(pos: Pose) -> Reference {
+        Reference {
+            pos,
+            vel: Pose::zeros(),
+            acc: Pose::zeros(),
+        }
+    }
+
+    #[test]
+    fn the_release_limit_lets_the_internal_force_fall_at_its_rate_only() {
+        let cfg = crate::params::SimConfig::paper(1e4);
+        let mut gains = cfg.gains;
+        gains.t_min = 20.0;
+        let s = at(Pose::new(0.1, 0.05, 0.02), Pose::zeros());
+        let null =
+            crate::tension::null_vector(&nominal(&cfg.model).kinematics(&s.pose).jac).unwrap();
+        // A reference far off (a large force and internal force), then the pose itself.
+        let (far, near) = (hold(Pose::new(0.4, -0.3, 0.3)), hold(s.pose));
+        let dt = 1e-3;
+        let run = |rate: f64| {
+            let mut g = gains;
+            g.release_rate = rate;
+            let mut c = PlanarController::new(ControllerKind::CompositePid, &cfg.model, g);
+            [&far, &near, &near].map(|r| {
+                let o = c.update(&s, r, dt);
+                // The internal force is the commanded tensions' null coordinate.
+                (o, o.commanded_tension.dot(&null), c.internal_force())
+            })
+        };
+        let free = run(f64::INFINITY);
+        let limited = run(500.0);
+        assert!(free[0].1 > 100.0, "{}", free[0].1);
+        assert!((free[0].1 - free[0].2).abs() < 1e-9);
+        // Rising is never limited; falling is, by 500 N/s x 1 ms per period.
+        assert_eq!(free[0].1, limited[0].1);
+        assert!((limited[1].1 - (free[0].1 - 0.5)).abs() < 1e-9);
+        assert!((limited[2].1 - (free[0].1 - 1.0)).abs() < 1e-9);
+        assert!(free[1].1 < free[0].1 - 50.0 && free[1].0.commanded_tension.min() >= 20.0 - 1e-9);
+    }
+
+    #[test]
+    fn the_speed_floor_lifts_the_commanded_tensions_while_moving() {
+        let cfg = crate::params::SimConfig::paper(1e4);
+        let mut gains = cfg.gains;
+        gains.t_min = 20.0;
+        let moving = at(Pose::new(0.2, 0.1, 0.05), Pose::new(0.3, -0.4, 0.2));
+        let r = hold(Pose::new(0.2, 0.1, 0.05));
+        let lowest = |g: Gains, s: &State<Planar, 3, 4>| {
+            let mut c = PlanarController::new(ControllerKind::Composite, &cfg.model, g);
+            c.update(s, &r, 1e-3).commanded_tension.min()
+        };
+        assert!((lowest(gains, &moving) - 20.0).abs() < 1e-9);
+        gains.floor_rate = [2.0, 0.5];
+        let floor = 20.0 + speed_floor(&gains.floor_rate, 600.0, 0.5, 0.2);
+        assert!(floor > 500.0);
+        assert!((lowest(gains, &moving) - floor).abs() < 1e-9);
+        // One drum's larger Kv sets the floor (the largest counts).
+        let mut g = gains;
+        g.kv[2] = 900.0;
+        let floor900 = 20.0 + speed_floor(&gains.floor_rate, 900.0, 0.5, 0.2);
+        assert!((lowest(g, &moving) - floor900).abs() < 1e-9);
+        // At rest the floor is t_min.
+        let rest = at(moving.pose, Pose::zeros());
+        assert!((lowest(gains, &rest) - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_fast_term_acts_per_drum_and_the_nominal_friction_enters_neq() {
+        let cfg = crate::params::SimConfig::paper(1e4);
+        let s = State {
+            qd: nalgebra::SVector::<f64, 4>::new(0.1, -0.2, 0.3, 0.05),
+            ..at(Pose::new(0.1, 0.0, 0.0), Pose::new(0.2, 0.1, 0.0))
+        };
+        let r = hold(Pose::new(0.1, 0.0, 0.0));
+        let u = |g: Gains, model: &RobotParams| {
+            PlanarController::new(ControllerKind::CompositePid, model, g)
+                .update(&s, &r, 1e-3)
+                .u
+        };
+        let base = u(cfg.gains, &cfg.model);
+        let mut g = cfg.gains;
+        g.kv[1] += 100.0;
+        let k = nominal(&cfg.model).kinematics(&s.pose);
+        let stretch_rate = k.jac * s.twist - s.qd * cfg.model.r;
+        let d = u(g, &cfg.model) - base;
+        assert!((d[1] - 100.0 * stretch_rate[1]).abs() < 1e-9, "{d}");
+        assert!(d[0] == 0.0 && d[2] == 0.0 && d[3] == 0.0, "{d}");
+        // Fd xd adds r Fd xd to F: the platform feels J^T du = r Fd xd.
+        let mut model = cfg.model;
+        model.fd = Pose::new(3.0, 2.0, 0.5);
+        let du = u(cfg.gains, &model) - base;
+        let want = model.fd.component_mul(&s.twist) * model.r;
+        assert!((k.jac.transpose() * du - want).norm() < 1e-9, "{du}");
+    }
 
     /// The impulse response of `G`, integrated numerically.
     fn undershoot_by_quadrature(zeta: f64) -> f64 {
