@@ -45,10 +45,9 @@ fn main() {
         black_box(plant.derivative(0.0, black_box(&s), black_box(&u)));
     });
     let mut ctrl = PlanarController::new(ControllerKind::Composite, &c.model, c.gains);
-    let m = s;
     let r = Trajectory::CaseB.eval(3.0);
     time("composite controller update", "call", 1_000_000, || {
-        black_box(ctrl.update(black_box(&m), black_box(&r), 1e-3));
+        black_box(ctrl.update(black_box(&s), black_box(&r), 1e-3));
     });
     for (label, dt) in [("paper dt = 0.1 ms", 1e-4), ("auto dt", 0.0)] {
         let mut cfg = c;

@@ -146,8 +146,6 @@ pub struct PlanarController {
     law: Composite<Planar, 3, 4>,
     gains: Gains,
     kind: ControllerKind,
-    /// The nominal viscous friction of `Neq`.
-    fd: Pose,
 }
 
 /// The controller's nominal robot: `RobotParams` as the law's model (the
@@ -181,14 +179,27 @@ impl PlanarController {
             f64::INFINITY,
         );
         law.tension_method = TensionMethod::NullShift;
-        let mut c = PlanarController {
-            law,
-            gains,
-            kind,
-            fd: model.fd,
-        };
+        law.set_planar_core(gains.kv, model.fd, gains.release_rate);
+        let mut c = PlanarController { law, gains, kind };
         c.set_gains(gains);
         c
+    }
+
+    /// A controller for `kind` on `model` under `gains` (checked by the
+    /// caller), with the state of `from`: how a restored simulation takes
+    /// nothing but the controller's state from the bytes. `None` when that
+    /// state is not finite (or `rho` negative).
+    pub fn restored(
+        kind: ControllerKind,
+        model: &RobotParams,
+        gains: Gains,
+        from: &PlanarController,
+    ) -> Option<Self> {
+        from.law.state_is_valid().then(|| {
+            let mut c = Self::new(kind, model, gains);
+            c.law = c.law.with_state_of(&from.law);
+            c
+        })
     }
 
     /// Torques for the measured state (exact pose and rates, drum encoders)
@@ -210,16 +221,15 @@ impl PlanarController {
         self.law.gains = LawGains::from_planar(&gains);
         self.law.set_t_min(gains.t_min);
         self.law.residual = gains.residual;
-        self.law
-            .set_planar_core(gains.kv, self.fd, gains.release_rate);
+        let fd = self.law.planar_core().map_or(Pose::zeros(), |p| p.fd);
+        self.law.set_planar_core(gains.kv, fd, gains.release_rate);
     }
 
     pub fn gains(&self) -> &Gains {
         &self.gains
     }
 
-    /// The internal force along the null vector last period (N), to be
-    /// checked finite in a restored simulation.
+    /// The internal force along the null vector last period (N).
     pub fn internal_force(&self) -> f64 {
         self.law.planar_core().map_or(0.0, |p| p.alpha)
     }
@@ -263,6 +273,8 @@ mod tests {
             let mut c = PlanarController::new(ControllerKind::CompositePid, &cfg.model, g);
             [&far, &near, &near].map(|r| {
                 let o = c.update(&s, r, dt);
+                // New gains (the same) keep the internal force held.
+                c.set_gains(g);
                 // The internal force is the commanded tensions' null coordinate.
                 (o, o.commanded_tension.dot(&null), c.internal_force())
             })
@@ -276,6 +288,60 @@ mod tests {
         assert!((limited[1].1 - (free[0].1 - 0.5)).abs() < 1e-9);
         assert!((limited[2].1 - (free[0].1 - 1.0)).abs() < 1e-9);
         assert!(free[1].1 < free[0].1 - 50.0 && free[1].0.commanded_tension.min() >= 20.0 - 1e-9);
+        // The platform's wrench is the same either way: only the null space differs.
+        let k = nominal(&cfg.model).kinematics(&s.pose);
+        let d = k.jac.transpose() * (limited[1].0.u - free[1].0.u);
+        assert!(d.norm() < 1e-9, "{d}");
+        // A new t_min takes effect at the next update.
+        let mut c = PlanarController::new(ControllerKind::CompositePid, &cfg.model, gains);
+        assert!((c.update(&s, &near, dt).commanded_tension.min() - 20.0).abs() < 1e-9);
+        let mut g = gains;
+        g.t_min = 35.0;
+        c.set_gains(g);
+        assert!((c.update(&s, &near, dt).commanded_tension.min() - 35.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_restored_controller_takes_its_state_from_the_bytes_and_nothing_else() {
+        let cfg = crate::params::SimConfig::paper(1e4);
+        let mut gains = cfg.gains;
+        gains.release_rate = 500.0;
+        let s = State {
+            qd: nalgebra::SVector::<f64, 4>::new(0.1, -0.2, 0.3, 0.05),
+            ..at(Pose::new(0.1, 0.05, 0.02), Pose::new(0.2, 0.1, 0.0))
+        };
+        let r = hold(Pose::new(0.3, -0.2, 0.2));
+        let kind = ControllerKind::Composite;
+        let mut c = PlanarController::new(kind, &cfg.model, gains);
+        for _ in 0..5 {
+            c.update(&s, &r, 1e-3);
+        }
+        let restored = |c: &PlanarController| PlanarController::restored(kind, &cfg.model, gains, c);
+        let mut a = restored(&c).unwrap();
+        let mut b = c.clone();
+        assert_eq!(a.update(&s, &r, 1e-3).u, b.update(&s, &r, 1e-3).u);
+        // Tampered gains are replaced by the checked ones; the state is kept.
+        let mut t = c.clone();
+        t.law.gains.gamma[0] = 0.0;
+        t.law.planar_core_mut().unwrap().kv[1] = -1e6;
+        t.law.planar_core_mut().unwrap().release_rate = f64::INFINITY;
+        let mut a = restored(&t).unwrap();
+        let mut b = c.clone();
+        let want = b.update(&s, &r, 1e-3).u;
+        assert_ne!(t.update(&s, &r, 1e-3).u, want, "the tampering would show");
+        assert_eq!(a.update(&s, &r, 1e-3).u, want);
+        // A state that is not finite is refused.
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut t = c.clone();
+            t.law.planar_core_mut().unwrap().alpha = bad;
+            assert!(restored(&t).is_none());
+            let mut t = c.clone();
+            t.law.rho[2] = bad;
+            assert!(restored(&t).is_none());
+        }
+        let mut t = c.clone();
+        t.law.rho[0] = -1.0;
+        assert!(restored(&t).is_none());
     }
 
     #[test]

@@ -3,12 +3,13 @@
 //! Frames: world frame with `y` up (gravity along `-y`); the pose
 //! `x = [x, y, phi]` is the platform's centre of mass in metres and its angle in
 //! radians. Cable `i` runs from the fixed anchor `A_i` to the platform point
-//! `B_i = p + R(phi) b_i`. This is the planar core's (the paper's robot, which
-//! the planar controllers, simulation and env run on); [`crate::plant`] is the
-//! same model written over any [`crate::platform::Platform`] and cable count,
-//! and a test there checks its planar instance against this one.
+//! `B_i = p + R(phi) b_i`. The planar core's settings (the anchor rectangle)
+//! and its env's workspace checks use it; [`crate::plant`] is the same model
+//! written over any [`crate::platform::Platform`] and cable count, which the
+//! simulation and the controllers run on, and a test there checks its planar
+//! instance against this one.
 
-use nalgebra::{Matrix3, Matrix4x3, Vector2, Vector3, Vector4};
+use nalgebra::{Matrix4x3, Vector2, Vector3, Vector4};
 
 /// Pose or pose-rate `[x (m), y (m), phi (rad)]`, or a wrench `[Fx, Fy, Mz]`.
 pub type Pose = Vector3<f64>;
@@ -137,28 +138,7 @@ impl Kinematics {
 /// Computed as the generalised cross product of the three columns of `J`: entry
 /// `i` is `(-1)^i det(J without row i)`.
 pub fn null_vector(jac: &Jacobian) -> Option<Cables> {
-    let mut n = Cables::zeros();
-    for i in 0..4 {
-        let mut m = Matrix3::zeros();
-        let mut r = 0;
-        for k in 0..4 {
-            if k != i {
-                m.set_row(r, &jac.row(k));
-                r += 1;
-            }
-        }
-        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
-        n[i] = sign * m.determinant();
-    }
-    let norm = n.norm();
-    if norm.is_nan() || norm <= 1e-12 {
-        return None;
-    }
-    n /= norm;
-    if n.sum() < 0.0 {
-        n = -n;
-    }
-    Some(n)
+    crate::tension::null_vector(jac)
 }
 
 /// Wrench closure of a 3-DOF/4-cable robot at one pose: `J` has full rank and a

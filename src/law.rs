@@ -24,9 +24,9 @@
 //!
 //! The internal-force step distributes `J^T t = -F / r` over the cables with
 //! every tension in `[t_min, t_max]` ([`tension`]); with one degree of
-//! redundancy its minimum-norm solution is the paper's smallest shift along
-//! the null vector (the planar core's `internal_force`) wherever `t_max` is
-//! not reached.
+//! redundancy and a positive null vector its minimum-norm solution is the
+//! paper's smallest shift along the null vector ([`tension::null_shift`],
+//! paper mode's step) wherever `t_max` is not reached.
 
 use std::fmt::Debug;
 
@@ -670,6 +670,32 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         self.t_min = t_min;
     }
 
+    /// This controller with the state of `from` (the adaptive gains, the
+    /// PID integral, the held floor, the distribution's warm start and the
+    /// internal force): everything else stays as constructed. A restored
+    /// controller is built afresh from its checked configuration and
+    /// takes only its state from the bytes.
+    pub(crate) fn with_state_of(mut self, from: &Self) -> Self {
+        self.rho = from.rho;
+        self.integral = from.integral;
+        self.floor_prev = from.floor_prev;
+        self.active = from.active;
+        if let (Some(p), Some(q)) = (&mut self.planar, &from.planar) {
+            p.alpha = q.alpha;
+        }
+        self
+    }
+
+    /// The state [`Self::with_state_of`] carries is finite (the floor held
+    /// may be `-inf`, none) and `rho` non-negative.
+    pub(crate) fn state_is_valid(&self) -> bool {
+        self.rho.iter().all(|v| v.is_finite() && *v >= 0.0)
+            && self.integral.iter().all(|v| v.is_finite())
+            && !self.floor_prev.is_nan()
+            && self.floor_prev != f64::INFINITY
+            && self.planar.is_none_or(|p| p.alpha.is_finite())
+    }
+
     /// The controller's model of the robot.
     pub fn model(&self) -> &Robot<P, N, M> {
         &self.model
@@ -692,6 +718,13 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         self.floor_prev = v;
     }
 
+    /// The planar core's additions to tamper with, for the restore check's
+    /// tests.
+    #[cfg(test)]
+    pub(crate) fn planar_core_mut(&mut self) -> Option<&mut PlanarCore<N, M>> {
+        self.planar.as_mut()
+    }
+
     /// Torques for the measured state `m` (exact pose and rates, drum
     /// encoders) against `r`; then law (9) over one period `dt`.
     pub fn update(
@@ -706,8 +739,8 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         let e = P::errors(&m.pose, &m.twist, &k.rot, r, &g.lambda);
         let jd = k.jac_dot(&m.twist);
         let rr = md.r;
-        // Meq v and Ceq v, applied to vectors rather than formed, as the
-        // planar ModelTerms does.
+        // Meq v and Ceq v, applied to vectors rather than formed (in the
+        // order paper mode's numbers have always been computed in).
         let meq_times = |v: &SVector<f64, N>| {
             P::mass_times(md.m, &md.inertia, v) * rr
                 + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr
@@ -726,7 +759,7 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
             }
             _ => -P::weight(md.m, md.g) * rr,
         };
-        let kv = self.planar.map_or(SVector::repeat(g.kv), |p| p.kv);
+        let kv = self.planar.map_or_else(|| SVector::repeat(g.kv), |p| p.kv);
         // The layer in force this period, for the robust term and law (9) alike.
         let layer = self.layer();
         let mut f = match self.law {
@@ -773,10 +806,9 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
             }
             // From F itself, not the wrench: the paper's order of operations.
             tension::TensionMethod::NullShift => {
-                let alpha_min = match &self.planar {
-                    Some(p) => p.alpha - p.release_rate * dt,
-                    None => f64::NEG_INFINITY,
-                };
+                let alpha_min = self
+                    .planar
+                    .map_or(f64::NEG_INFINITY, |p| p.alpha - p.release_rate * dt);
                 match tension::null_shift(&k.jac, &f, rr, lo[0], hi[0], alpha_min) {
                     Some((d, alpha)) => {
                         if let Some(p) = &mut self.planar {

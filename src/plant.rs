@@ -545,7 +545,7 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     /// `alpha` the smallest shift that takes every tension to `t_min`, and
     /// `q = (L1 - L0) / r - t / (K r)`. `None` elsewhere (more redundancy,
     /// an axial stiffness, a null vector of mixed signs).
-    fn paper_balance(
+    pub(crate) fn paper_balance(
         &self,
         k: &Kinematics<P, N, M>,
         t_min: f64,

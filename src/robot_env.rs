@@ -1277,6 +1277,12 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
         if P::refuse(Some(&self.trajectory)).is_some() {
             return Err(bad("reference"));
         }
+        // The controller is the configuration's: its method, and none of
+        // the planar core's additions.
+        if self.ctrl.tension_method != self.cfg.tension_method || self.ctrl.planar_core().is_some()
+        {
+            return Err(bad("controller"));
+        }
         let in_box = |a: &[f64]| a.iter().all(|v| v.is_finite() && v.abs() <= 1.0);
         if !(in_box(&self.gain_action) && in_box(&self.prev_action) && in_box(&self.applied_action))
         {

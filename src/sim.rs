@@ -4,7 +4,7 @@
 use crate::control::{ControllerKind, PlanarController};
 use crate::dynamics::{Plant, State};
 use crate::error::{CdprError, Result};
-use crate::geometry::{min_norm_tensions, null_vector, Cables, Pose};
+use crate::geometry::{Cables, Pose};
 use crate::integrate::rk4_step_and_tensions;
 use crate::params::SimConfig;
 use crate::trajectory::{Reference, Trajectory};
@@ -48,17 +48,9 @@ pub fn initial_state_at(p: &Plant, pose: &Pose, min_tension: f64) -> Result<(Sta
             pose.as_slice()
         ),
     };
-    // Static balance J^T t = m g (the weight): t_p = pinv(J^T) m g.
-    let tp = min_norm_tensions(&k.jac, &p.robot().gravity_wrench()).ok_or_else(singular)?;
-    let n = null_vector(&k.jac).ok_or_else(singular)?;
-    let alpha = (0..4)
-        .map(|i| (min_tension - tp[i]) / n[i])
-        .fold(f64::NEG_INFINITY, f64::max);
-    let t = tp + n * alpha;
-    // Bilateral or unilateral, the cable is stretched by t / K at rest.
-    // (At the origin the first term is exactly 0: the same q0 as always, bit for bit.)
-    let q = (k.lengths - p.rest_lengths()) / p.robot().r
-        - t.component_div(&(p.robot().stiffness * p.robot().r));
+    // Static balance J^T t = m g (the weight) with every tension at least
+    // `min_tension`; bilateral or unilateral, the cable is stretched by t / K.
+    let (t, q) = p.paper_balance(&k, min_tension).ok_or_else(singular)?;
     let state = State {
         pose: *pose,
         twist: Pose::zeros(),
@@ -193,16 +185,13 @@ impl Simulation {
         if self.diverged.is_none() && !self.state.is_finite() {
             return Err(bad("state"));
         }
-        // (rho may sit outside bounds that the env's projection changed since
-        // its last update, so only its sign and finiteness are checked.)
-        if let Some(rho) = self.controller.rho() {
-            if !rho.iter().all(|v| v.is_finite() && *v >= 0.0) {
-                return Err(bad("adaptive gain rho"));
-            }
-        }
-        if !self.controller.internal_force().is_finite() {
-            return Err(bad("internal force"));
-        }
+        // The controller is built afresh from the checked gains and takes
+        // only its state from the bytes. (rho may sit outside bounds that the
+        // env's projection changed since its last update, so only its sign
+        // and finiteness are checked.)
+        self.controller =
+            PlanarController::restored(self.kind, &self.config.model, c.gains, &self.controller)
+                .ok_or_else(|| bad("controller state"))?;
         self.trajectory.validate()?;
         let r = self.trajectory.eval(self.time());
         // The cached reference is derived data too: recomputed, not read.

@@ -24,7 +24,10 @@
 //! of CASPR and WireX: it is cheaper (at most `m - n + 1` solves of an
 //! `n x n` system) but neither exact nor complete: its tensions lie closest
 //! to the middle of the bounds, not to zero, and it can report no solution
-//! where one exists. [`TensionMethod`] selects one of the two by name.
+//! where one exists.
+//!
+//! A third, [`null_shift`], is the paper's internal-force step for one degree
+//! of redundancy (paper mode's). [`TensionMethod`] selects one by name.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -175,14 +178,6 @@ impl TensionMethod {
         }
     }
 
-    pub fn name(self) -> &'static str {
-        match self {
-            TensionMethod::MinNorm => "min_norm",
-            TensionMethod::ClosedForm => "closed_form",
-            TensionMethod::NullShift => "null_shift",
-        }
-    }
-
     /// Why this method cannot distribute over `m` cables on an `n`-DOF
     /// platform, if it cannot.
     pub fn refuse(self, n: usize, m: usize) -> Option<String> {
@@ -215,9 +210,12 @@ fn determinant<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
             let mut m = *a;
             let mut det = 1.0;
             for c in 0..N {
-                let p = (c..N)
-                    .max_by(|&i, &j| m[(i, c)].abs().total_cmp(&m[(j, c)].abs()))
-                    .unwrap_or(c);
+                let mut p = c;
+                for i in c + 1..N {
+                    if m[(i, c)].abs() > m[(p, c)].abs() {
+                        p = i;
+                    }
+                }
                 if m[(p, c)] == 0.0 {
                     return 0.0;
                 }
@@ -277,15 +275,17 @@ pub fn null_vector<const N: usize, const M: usize>(
 /// cable with `n_i > 0` to `lo` (N), and the result is `t = t_c + alpha n`.
 /// Returns the distribution and `alpha`.
 ///
-/// Wherever `hi` is not reached this is the minimum-norm solution of
-/// [`min_norm`] (with one null direction, the smallest shift that meets the
-/// floor); it is computed in this order because the planar reproduction's
-/// numbers are this computation's to the last bit. It never lowers a
-/// tension: above `hi` the tensions are clamped to it and reported
-/// infeasible, and cables with `n_i <= 0` (the pose is outside wrench
-/// closure) cannot be raised and stay below `lo`, reported infeasible. A
-/// singular `J` gives `J^+ = 0` and `n = 0`: zero tensions, infeasible.
-/// `None` unless `m = n + 1`.
+/// Inside wrench closure (every `n_i > 0`) and wherever `hi` is not reached
+/// this is the minimum-norm solution of [`min_norm`] (with one null
+/// direction, the smallest shift that meets the floor); it is computed in
+/// this order because the planar reproduction's numbers are this
+/// computation's to the last bit. The shift is never negative, so it never
+/// lowers a tension. Tensions above `hi` are cut to it, reported infeasible.
+/// Outside wrench closure (a null vector of mixed signs) the cables with
+/// `n_i <= 0` are not raised and may stay below `lo`, unclamped and reported
+/// infeasible, where [`min_norm`] may still find a negative shift that
+/// meets the floor. A singular `J` gives `J^+ = 0` and `n = 0`: zero
+/// tensions, infeasible. `None` unless `m = n + 1`.
 #[inline]
 pub fn null_shift<const N: usize, const M: usize>(
     jac: &SMatrix<f64, M, N>,
@@ -314,12 +314,14 @@ pub fn null_shift<const N: usize, const M: usize>(
     let mut t = tc + n * alpha;
     // Every cable with n_i > 0 is at lo or above by construction; only the
     // others need the test.
+    let tol = || FEAS_TOL * lo.abs().max(1.0 + t.amax());
     let mut feasible = null.is_some()
-        && (0..M).all(|i| n[i] > 1e-12 || t[i] >= lo - FEAS_TOL * lo.abs().max(1.0 + t.amax()))
+        && (0..M).all(|i| n[i] > 1e-12 || t[i] >= lo - tol())
         && t.iter().all(|v| v.is_finite());
     if t.iter().any(|&v| v > hi) {
+        // Round-off above the ceiling is cut without a report.
+        feasible &= t.iter().all(|&v| v <= hi + tol());
         t = t.map(|v| v.min(hi.max(lo)));
-        feasible = false;
     }
     Some((
         Distribution {
@@ -1072,19 +1074,66 @@ mod tests {
     }
 
     #[test]
-    fn the_pivoted_determinant_is_the_closed_forms() {
+    fn the_eliminations_determinant_is_lus() {
         let mut rng = Rng::new(43);
         for _ in 0..50 {
             let a = nalgebra::Matrix4::<f64>::from_fn(|_, _| rng.range(-1.0, 1.0));
             let d = determinant(&a);
-            assert!((d - a.determinant()).abs() < 1e-12, "{d}");
+            assert!((d - a.lu().determinant()).abs() < 1e-12, "{d}");
             let b = SMatrix::<f64, 6, 6>::from_fn(|_, _| rng.range(-1.0, 1.0));
             let want = nalgebra::DMatrix::from_fn(6, 6, |i, j| b[(i, j)]).determinant();
             assert!((determinant(&b) - want).abs() < 1e-12 * want.abs().max(1.0));
         }
-        let a = nalgebra::Matrix3::new(2.0, 1.0, 0.5, -1.0, 3.0, 0.25, 0.0, 1.0, 4.0);
-        assert_eq!(determinant(&a), a.determinant());
+        // Zero pivots on the diagonal: permutations, whose determinant is
+        // their sign.
+        let swap = nalgebra::Matrix4::<f64>::from_fn(|i, j| f64::from(u8::from(i + j == 3)));
+        assert_eq!(determinant(&swap), 1.0);
+        let cycle = SMatrix::<f64, 6, 6>::from_fn(|i, j| f64::from(u8::from(j == (i + 1) % 6)));
+        assert_eq!(determinant(&cycle), -1.0);
         assert_eq!(determinant(&SMatrix::<f64, 5, 5>::zeros()), 0.0);
+    }
+
+    #[test]
+    fn null_shift_never_shifts_down_where_min_norm_would() {
+        // Outside wrench closure: n ∝ (0.6, 0.5, -0.4, -0.1), and commanded
+        // tensions orthogonal to it with the fourth cable below the floor.
+        // Shifts in [-156, -10] meet the floor (min_norm takes -10); the
+        // paper's step does not shift down, and says so.
+        let n = SVector::<f64, 4>::new(0.6, 0.5, -0.4, -0.1).normalize();
+        let tc = SVector::<f64, 4>::new(100.0, 100.0, 273.75, 5.0);
+        assert!(tc.dot(&n).abs() < 1e-12);
+        // J with J^T n = 0: Gram-Schmidt of the unit vectors against n.
+        let mut cols: Vec<SVector<f64, 4>> = Vec::new();
+        for k in 0..3 {
+            let mut c = SVector::<f64, 4>::zeros();
+            c[k] = 1.0;
+            c -= n * n.dot(&c);
+            for b in &cols {
+                c -= b * b.dot(&c);
+            }
+            cols.push(c.normalize());
+        }
+        let jac = SMatrix::<f64, 4, 3>::from_columns(&cols);
+        let r = 0.035;
+        let f = -(jac.transpose() * tc) * r;
+        let (d, alpha) = null_shift(&jac, &f, r, 6.0, f64::INFINITY, f64::NEG_INFINITY).unwrap();
+        assert!((null_vector(&jac).unwrap() - n).norm() < 1e-12);
+        assert_eq!(alpha, 0.0);
+        assert!(
+            !d.feasible && (d.tensions - tc).norm() < 1e-9,
+            "{}",
+            d.tensions
+        );
+        let exact = min_norm(
+            &jac.transpose(),
+            &(-f / r),
+            &SVector::repeat(6.0),
+            &SVector::repeat(f64::INFINITY),
+        )
+        .unwrap();
+        assert!(exact.feasible, "{}", exact.tensions);
+        let shift = (exact.tensions - tc).dot(&n);
+        assert!((shift - (5.0 - 6.0) / n[3].abs()).abs() < 1e-9, "{shift}");
     }
 
     #[test]
