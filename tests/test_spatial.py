@@ -456,6 +456,38 @@ def test_spatial_robots_with_other_cable_counts(tmp_path):
         cdpr_env.robot_description(thirteen)
 
 
+def test_a_seven_cable_spatial_robot_takes_the_papers_step():
+    from cdpr_env.spatial_env import SpatialCableRobotEnvV1
+
+    # One degree of redundancy on six DOF: the paper's step applies, and on
+    # Case S it is the minimum-norm distribution to round-off.
+    seven = Path(__file__).parent / "robots" / "spatial_seven.toml"
+    d = cdpr_env.robot_description(seven)
+    assert d["cables"] == 7
+    runs = [cdpr_env.simulate_robot(seven, "S", duration=8.0, tension_method=m)
+            for m in ("min_norm", "null_shift")]
+    for r in runs:
+        m = r.metrics()
+        assert not m["diverged"] and m["min_tension"] > 0 and m["infeasible_periods"] == 0
+        assert max(m["rms_position_error_after_5s"]) < 0.01
+    assert np.abs(np.asarray(runs[0].pose) - np.asarray(runs[1].pose)).max() < 1e-10
+    assert np.abs(np.asarray(runs[0].tension) - np.asarray(runs[1].tension)).max() < 1e-6
+    # The rest state (paper mode's order of operations for one degree of
+    # redundancy) holds the minimum-norm tensions of the NumPy reference.
+    run = cdpr_env.open_loop(seven, np.tile(cdpr_env.holding_torques(seven), (100, 1)))
+    assert np.abs(run.pose[-1, :3] - [0, 0, 3.5]).max() < 1e-9
+    ref = Spatial(d)
+    _, J = ref.lengths(ref.home, ID)
+    t = min_norm_tensions(J.T, np.array([0, 0, -ref.m * ref.g, 0, 0, 0]), d["pretension"])
+    np.testing.assert_allclose(run.tension[0], t, rtol=1e-9)
+    # And the env on it.
+    env = SpatialCableRobotEnvV1(robot=str(seven), tension_method="null_shift", episode_seconds=0.5)
+    env.reset(seed=3)
+    for _ in range(10):
+        _, _, term, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert not term and np.isfinite(info["min_tension"])
+
+
 def test_workspace_command_takes_a_wrench_box(capsys):
     from cdpr_env.cli import main
 
