@@ -314,7 +314,7 @@ pub fn bound_axis(
 /// (`widen: false`, v1-v3) or, with `widen` (`env.widen_layer`, v4), the
 /// boundary layer widened instead of the gain capped: `k` and `rho_max`
 /// stay as asked, the slope cap `hi g0` goes to the controller
-/// ([`crate::control::adaptive_robust::widened_layer`]), and law (9) keeps
+/// ([`crate::law::widened_layer`]), and law (9) keeps
 /// the lower edge of [`bound_axis`]. Returns `(k, rho_min, rho_max,
 /// slope_cap)`, the cap infinite without `widen`.
 pub fn certified_axis(

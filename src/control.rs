@@ -316,7 +316,8 @@ mod tests {
         for _ in 0..5 {
             c.update(&s, &r, 1e-3);
         }
-        let restored = |c: &PlanarController| PlanarController::restored(kind, &cfg.model, gains, c);
+        let restored =
+            |c: &PlanarController| PlanarController::restored(kind, &cfg.model, gains, c);
         let mut a = restored(&c).unwrap();
         let mut b = c.clone();
         assert_eq!(a.update(&s, &r, 1e-3).u, b.update(&s, &r, 1e-3).u);

@@ -4,7 +4,7 @@
 //! baselines of its section 5.
 //!
 //! The physics, control and integration modules are plain Rust; only
-//! [`python`] (behind the `python` feature) touches pyo3.
+//! `python` (behind the `python` feature) touches pyo3.
 
 pub mod batch;
 pub mod cables;

@@ -118,7 +118,7 @@ pub struct Gains {
     pub release_rate: f64,
     /// Largest boundary-layer gain `(k + rho) / eps` per axis: where `k + rho`
     /// would exceed `slope_cap eps`, the layer widens to
-    /// `eps = (k + rho) / slope_cap` instead ([`crate::control::adaptive_robust::widened_layer`]);
+    /// `eps = (k + rho) / slope_cap` instead ([`crate::law::widened_layer`]);
     /// `inf` (the paper's) leaves `eps` as it is.
     #[serde(default = "infinite_pose")]
     pub slope_cap: Pose,

@@ -1333,7 +1333,7 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
 
     /// Start an episode; a refused reset leaves the env as it was.
     ///
-    /// [`Self::try_reset`] changes nothing but the random stream before its
+    /// `Self::try_reset` changes nothing but the random stream before its
     /// last check, so restoring the stream restores the env; without
     /// `plant.*` options a reset allocates nothing.
     pub fn reset(&mut self, opts: &RobotResetOptions) -> Result<()> {
