@@ -145,6 +145,13 @@ def main(argv: list[str] | None = None) -> int:
     except CdprError as e:
         print(f"cdpr-sim: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (`| head`): stop quietly, as a Unix tool does
+        # on SIGPIPE, with stdout on /dev/null so the exit's flush is silent.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + 13
     except OSError as e:
         print(f"cdpr-sim: error: {e}", file=sys.stderr)
         return 1

@@ -171,3 +171,15 @@ def test_unwritable_outputs_fail_before_any_work(tmp_path):
         bad = subprocess.run([sys.executable, "-m", "cdpr_env.cli", *argv], capture_output=True, text=True)
         assert bad.returncode != 0 and bad.stderr.count("\n") == 1, bad.stderr
         assert time.perf_counter() - t0 < 10.0  # a 3000 s run with a CSV would take far longer
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    # `cdpr-sim params | head -1`: the pipe closes before the output is
+    # written; the command stops as a Unix tool does on SIGPIPE, without a
+    # traceback or an error line.
+    with subprocess.Popen([sys.executable, "-m", "cdpr_env.cli", "params"],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE) as p:
+        p.stdout.close()
+        err = p.stderr.read().decode()
+        rc = p.wait(timeout=60)
+    assert rc == 141 and err == "", err
