@@ -5,11 +5,12 @@
 //! what paper mode's numbers have always been to the bit. Also the release
 //! limits' bounds and the speed floor, which the envs of either core use.
 
+use crate::dynamics::planar_robot;
 use crate::error::{CdprError, Result};
 use crate::geometry::Pose;
 use crate::law::{Composite, Law, LawGains, LawOutput};
 use crate::params::{Gains, RobotParams};
-use crate::plant::{Robot, State};
+use crate::plant::State;
 use crate::platform::Planar;
 use crate::tension::TensionMethod;
 use crate::trajectory::Reference;
@@ -99,7 +100,7 @@ pub enum ControllerKind {
     CompositeCtc,
 }
 
-pub const CONTROLLER_NAMES: &str = "composite, adaptive_robust, composite_pid, composite_ctc";
+pub const CONTROLLER_NAMES: &str = crate::law::LAW_NAMES;
 
 impl ControllerKind {
     /// Every law but `adaptive_robust` has the fast term.
@@ -132,6 +133,16 @@ impl ControllerKind {
         }
     }
 
+    /// The law it names.
+    pub fn law(self) -> Law {
+        match self {
+            ControllerKind::Composite => Law::Adaptive { fast_term: true },
+            ControllerKind::AdaptiveRobust => Law::Adaptive { fast_term: false },
+            ControllerKind::CompositePid => Law::Pid,
+            ControllerKind::CompositeCtc => Law::Ctc,
+        }
+    }
+
     pub fn is_adaptive(&self) -> bool {
         matches!(
             self,
@@ -148,33 +159,12 @@ pub struct PlanarController {
     kind: ControllerKind,
 }
 
-/// The controller's nominal robot: `RobotParams` as the law's model (the
-/// law reads no stiffness or damping of it).
-fn nominal(model: &RobotParams) -> Robot<Planar, 3, 4> {
-    let g = &model.geometry;
-    Robot {
-        anchors: g.anchors,
-        attach: g.attach,
-        m: model.m,
-        inertia: model.iz,
-        r: model.r,
-        im: model.im,
-        stiffness: nalgebra::SVector::zeros(),
-        axial: nalgebra::SVector::zeros(),
-        damping: nalgebra::SVector::zeros(),
-        bilateral: false,
-        g: model.g,
-        home: nalgebra::Vector2::zeros(),
-    }
-}
-
 impl PlanarController {
     pub fn new(kind: ControllerKind, model: &RobotParams, gains: Gains) -> Self {
-        let law = Law::from_name(kind.name()).expect("every controller kind is a law");
         let mut law = Composite::new(
-            nominal(model),
+            planar_robot(model),
             LawGains::from_planar(&gains),
-            law,
+            kind.law(),
             gains.t_min,
             f64::INFINITY,
         );
@@ -263,7 +253,7 @@ mod tests {
         gains.t_min = 20.0;
         let s = at(Pose::new(0.1, 0.05, 0.02), Pose::zeros());
         let null =
-            crate::tension::null_vector(&nominal(&cfg.model).kinematics(&s.pose).jac).unwrap();
+            crate::tension::null_vector(&planar_robot(&cfg.model).kinematics(&s.pose).jac).unwrap();
         // A reference far off (a large force and internal force), then the pose itself.
         let (far, near) = (hold(Pose::new(0.4, -0.3, 0.3)), hold(s.pose));
         let dt = 1e-3;
@@ -289,7 +279,7 @@ mod tests {
         assert!((limited[2].1 - (free[0].1 - 1.0)).abs() < 1e-9);
         assert!(free[1].1 < free[0].1 - 50.0 && free[1].0.commanded_tension.min() >= 20.0 - 1e-9);
         // The platform's wrench is the same either way: only the null space differs.
-        let k = nominal(&cfg.model).kinematics(&s.pose);
+        let k = planar_robot(&cfg.model).kinematics(&s.pose);
         let d = k.jac.transpose() * (limited[1].0.u - free[1].0.u);
         assert!(d.norm() < 1e-9, "{d}");
         // A new t_min takes effect at the next update.
@@ -387,7 +377,7 @@ mod tests {
         let base = u(cfg.gains, &cfg.model);
         let mut g = cfg.gains;
         g.kv[1] += 100.0;
-        let k = nominal(&cfg.model).kinematics(&s.pose);
+        let k = planar_robot(&cfg.model).kinematics(&s.pose);
         let stretch_rate = k.jac * s.twist - s.qd * cfg.model.r;
         let d = u(g, &cfg.model) - base;
         assert!((d[1] - 100.0 * stretch_rate[1]).abs() < 1e-9, "{d}");

@@ -15,6 +15,27 @@ pub type Plant = plant::Plant<Planar, 3, 4>;
 /// Mechanical state: pose `x`, its rate, drum angles `q` (rad) and rates.
 pub type State = plant::State<Planar, 3, 4>;
 
+/// The planar core's robot parameters as the generic robot, its cables
+/// without stiffness or damping (the controller's model reads neither; the
+/// true plant sets them from its cable law).
+pub fn planar_robot(p: &RobotParams) -> Robot<Planar, 3, 4> {
+    let g = &p.geometry;
+    Robot {
+        anchors: g.anchors,
+        attach: g.attach,
+        m: p.m,
+        inertia: p.iz,
+        r: p.r,
+        im: p.im,
+        stiffness: nalgebra::SVector::zeros(),
+        axial: nalgebra::SVector::zeros(),
+        damping: nalgebra::SVector::zeros(),
+        bilateral: false,
+        g: p.g,
+        home: nalgebra::Vector2::zeros(),
+    }
+}
+
 impl plant::Plant<Planar, 3, 4> {
     /// The true plant of a run configuration: its robot, cable law and the
     /// friction and disturbance only the true plant has. The drum angles are
@@ -24,21 +45,12 @@ impl plant::Plant<Planar, 3, 4> {
         cable: &CableModel,
         extras: &PlantExtras,
     ) -> Result<Self> {
-        let g = &robot.geometry;
         Plant::with_extras(
             Robot {
-                anchors: g.anchors,
-                attach: g.attach,
-                m: robot.m,
-                inertia: robot.iz,
-                r: robot.r,
-                im: robot.im,
                 stiffness: cable.stiffness,
-                axial: nalgebra::SVector::zeros(),
                 damping: cable.damping,
                 bilateral: cable.bilateral,
-                g: robot.g,
-                home: nalgebra::Vector2::zeros(),
+                ..planar_robot(robot)
             },
             Extras {
                 fd: robot.fd,
