@@ -21,6 +21,12 @@ fn time<F: FnMut()>(name: &str, per: &str, iters: usize, mut f: F) -> f64 {
             return f64::NAN;
         }
     }
+    // `MICRO_ONCE=1`: one call each, for a profiler that counts instructions.
+    if std::env::var_os("MICRO_ONCE").is_some() {
+        f();
+        println!("{name:<44} ran once");
+        return f64::NAN;
+    }
     for _ in 0..iters / 10 + 1 {
         f();
     }
@@ -173,6 +179,12 @@ fn spatial() {
             );
         },
     );
+    let file = _core::robot_file::RobotFile::shipped("ipanema2").unwrap();
+    time("spatial Case S run, 20 s, composite", "run", 10, || {
+        black_box(
+            _core::law::run(&file, "composite", 20.0, None, 0.0, &[], "min_norm", None).unwrap(),
+        );
+    });
     time("spatial tracking errors", "call", 1_000_000, || {
         black_box(Spatial::errors(
             black_box(&s.pose),

@@ -1080,12 +1080,23 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     let mut ctrl = Composite::new(nominal, gains, spec.law, file.t_min, file.t_max);
     ctrl.tension_method = spec.method;
     let periods = (spec.duration / control_dt).round() as usize;
+    // Each column sized once: growing them by doubling copied every
+    // recorded number about once more and faulted its pages in twice.
+    let coords = P::POSE_NAMES.len();
     let mut out = LawRun {
         cables: M,
         axes: &P::AXIS_NAMES,
         pose_names: P::POSE_NAMES,
         substeps: n,
-        ..Default::default()
+        t: Vec::with_capacity(periods),
+        pose: Vec::with_capacity(periods * coords),
+        pose_ref: Vec::with_capacity(periods * coords),
+        q: Vec::with_capacity(periods * M),
+        tension: Vec::with_capacity(periods * M),
+        u: Vec::with_capacity(periods * M),
+        rho: Vec::with_capacity(periods * N),
+        feasible: Vec::with_capacity(periods),
+        diverged: None,
     };
     let adaptive = matches!(spec.law, Law::Adaptive { .. });
     for k in 0..periods {
@@ -1116,6 +1127,21 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
             out.diverged = reason;
             break;
         }
+    }
+    if out.diverged.is_some() {
+        // A run that ended early gives back the rest of its reservation.
+        for v in [
+            &mut out.t,
+            &mut out.pose,
+            &mut out.pose_ref,
+            &mut out.q,
+            &mut out.tension,
+            &mut out.u,
+            &mut out.rho,
+        ] {
+            v.shrink_to_fit();
+        }
+        out.feasible.shrink_to_fit();
     }
     Ok(out)
 }
@@ -1150,6 +1176,38 @@ mod tests {
         )
         .unwrap();
         (run, rec)
+    }
+
+    #[test]
+    fn a_run_that_ends_early_keeps_only_the_rows_it_recorded() {
+        // Paper mode's Case A at K = 1e4 without the fast term diverges near
+        // 1.2 s: the reservation for 20 s is given back.
+        let f = RobotFile::shipped("kntu_planar").unwrap();
+        let traj = Some(Path::Lifted(Trajectory::CaseA));
+        let run = run(
+            &f,
+            "adaptive_robust",
+            20.0,
+            Some(1e4),
+            0.0,
+            &[],
+            "null_shift",
+            traj,
+        );
+        let run = run.unwrap();
+        assert!(
+            run.diverged.is_some() && run.t.len() < 2000,
+            "{}",
+            run.t.len()
+        );
+        assert_eq!(run.t.capacity(), run.t.len());
+        assert_eq!(run.tension.capacity(), run.tension.len());
+        assert_eq!(run.tension.len(), 4 * run.t.len());
+        assert_eq!(run.feasible.capacity(), run.feasible.len());
+        // A complete run fills what it reserved.
+        let full = super::run(&f, "composite", 0.5, None, 0.0, &[], "null_shift", traj).unwrap();
+        assert!(full.diverged.is_none());
+        assert_eq!((full.t.len(), full.t.capacity()), (500, 500));
     }
 
     #[test]
