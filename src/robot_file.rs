@@ -644,12 +644,16 @@ impl RobotFile {
     /// [`Self::planar_core_fit`].)
     fn check_home(&self) -> Result<()> {
         for (sec, b) in [("true", &self.truth), ("nominal", &self.nominal)] {
-            crate::with_robot!(self, check_home_robot(self, b)).map_err(|e| match e {
-                CdprError::InvalidParameter { .. } => e,
-                e => CdprError::SingularGeometry {
+            crate::with_robot!(self, check_home_robot(self, b)).map_err(|e| {
+                let detail = match e {
+                    CdprError::InvalidParameter { .. } => return e,
+                    CdprError::SingularGeometry { detail, .. } => detail,
+                    e => e.to_string(),
+                };
+                CdprError::SingularGeometry {
                     name: format!("{}: {sec}", self.source),
-                    detail: format!("home pose {:?}: {e}", self.home),
-                },
+                    detail: format!("home pose {:?}: {detail}", self.home),
+                }
             })?;
         }
         Ok(())
@@ -780,7 +784,14 @@ impl RobotFile {
                 body.axial_k_at_home(&home);
             }
         }
-        self.check_home()
+        // A home that no longer holds is this setting's fault: named by it.
+        self.check_home().map_err(|e| match e {
+            CdprError::SingularGeometry { detail, .. } => CdprError::SingularGeometry {
+                name: name.into(),
+                detail,
+            },
+            e => e,
+        })
     }
 
     /// The true and nominal robots on platform `P` with `M` cables.
@@ -1093,8 +1104,21 @@ fn check_home_robot<P: Platform<N>, const N: usize, const M: usize>(
 ) -> Result<()> {
     let r: Robot<P, N, M> = file.body(b);
     Plant::new(r)?;
-    r.static_tensions(&P::pose_at(&r.home), file.t_min, file.t_max)
-        .map(|_| ())
+    let home = P::pose_at(&r.home);
+    r.static_tensions(&home, file.t_min, file.t_max)?;
+    // Held at rest is not enough: a suspended robot is, with every cable
+    // pulling one way. The robots here are fully constrained.
+    let w = r.kinematics(&home).jac.transpose();
+    if !crate::workspace::in_closure(&w, &mut crate::tension::ActiveSet::default()) {
+        return Err(CdprError::SingularGeometry {
+            name: "anchors".into(),
+            detail: "not in wrench closure: no positive tensions balance \
+                     each other, so the cables cannot resist every wrench (a suspended \
+                     robot, or anchors in a plane on one side of the platform)"
+                .into(),
+        });
+    }
+    Ok(())
 }
 
 /// The shipped IPAnema 2: `(true plant, nominal model)`.
@@ -1175,6 +1199,49 @@ mod tests {
             let e = RobotFile::parse(&text, "my.toml").unwrap_err().to_string();
             assert!(e.contains("my.toml") && e.contains(field), "{field}: {e}");
         }
+    }
+
+    #[test]
+    fn a_suspended_robot_is_refused_though_it_holds_its_home() {
+        // Every anchor raised to the top of the frame, in one model:
+        // gravity is still held by tensions in bounds (the old check passed),
+        // but every cable pulls upwards.
+        let raise = |text: &str, section: &str| -> String {
+            let mut inside = false;
+            let lines: Vec<String> = text
+                .lines()
+                .map(|l| {
+                    if l.starts_with('[') {
+                        inside = l == format!("[{section}]");
+                    }
+                    let row =
+                        l.trim_start().starts_with("[-4") || l.trim_start().starts_with("[ 4");
+                    if inside && row {
+                        l.replace(", 1.0]", ", 5.0]")
+                    } else {
+                        l.to_string()
+                    }
+                })
+                .collect();
+            lines.join("\n")
+        };
+        let text = SHIPPED[1].1;
+        for section in ["true", "nominal"] {
+            let t = raise(text, section);
+            let named = format!("hang.toml: {section}");
+            assert_ne!(t, text);
+            let e = RobotFile::parse(&t, "hang.toml").unwrap_err();
+            assert!(matches!(e, CdprError::SingularGeometry { .. }), "{e}");
+            let e = e.to_string();
+            assert!(
+                e.contains(&named) && e.contains("not in wrench closure"),
+                "{e}"
+            );
+            // The static check runs first and passed: gravity alone is held.
+            assert!(!e.contains("no tensions in"), "{e}");
+        }
+        // The shipped robots and the test robots are in closure at home.
+        assert!(RobotFile::parse(text, "ok.toml").is_ok());
     }
 
     #[test]

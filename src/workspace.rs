@@ -134,6 +134,19 @@ fn feasible<const N: usize, const M: usize>(
         .is_ok_and(|d| d.feasible)
 }
 
+/// Whether structure matrix `w` is in wrench closure: full rank, and some
+/// strictly positive tensions in `[CLOSURE_FLOOR, 1]` produce no wrench, so
+/// the cables can balance every wrench (a suspended robot, whose cables all
+/// pull one way, is not). Non-finite entries are outside.
+pub fn in_closure<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    hint: &mut ActiveSet,
+) -> bool {
+    // Tested at s = CLOSURE_FLOOR, well above the distribution's feasibility
+    // tolerance; a singular `w` has no solution at all.
+    w.iter().all(|v| v.is_finite()) && feasible(w, &SVector::zeros(), CLOSURE_FLOOR, 1.0, hint)
+}
+
 /// Largest `x` in `[a, b]` with `ok(x)`, given `ok(a)` and not `ok(b)`.
 fn bisect(mut a: f64, mut b: f64, mut ok: impl FnMut(f64) -> bool) -> f64 {
     let tol = MARGIN_TOL * (a.abs().max(b.abs())).max(1e-12);
@@ -167,11 +180,8 @@ fn classify<const N: usize, const M: usize>(
     match kind {
         WorkspaceKind::Closure => {
             let z = SVector::<f64, N>::zeros();
-            // Closure iff some null-space tensions in [s, 1] exist for s > 0;
-            // tested at s = CLOSURE_FLOOR, well above the distribution's
-            // feasibility tolerance.
             let floor = CLOSURE_FLOOR;
-            if !feasible(w, &z, floor, 1.0, hint) {
+            if !in_closure(w, hint) {
                 return PointResult {
                     inside: false,
                     margin: 0.0,

@@ -90,3 +90,29 @@ def test_cli_errors_are_one_line(args, needle):
     assert len(lines) == 1, p.stderr
     assert needle in lines[0]
     assert "Traceback" not in p.stderr and "panicked" not in p.stderr
+
+
+def test_a_suspended_robot_is_not_fully_constrained(tmp_path, capsys):
+    # Every anchor on top: gravity is held by tensions in bounds, but the
+    # cables all pull upwards and cannot resist every wrench.
+    from cdpr_env import ROBOTS_DIR
+    from cdpr_env.cli import main
+
+    src = (ROBOTS_DIR / "kntu_planar.toml").read_text()
+    top = "anchors = [[-1.1, 1.1], [1.1, 1.1], [0.5, 1.1], [-0.5, 1.1]]"
+    hang = tmp_path / "hang.toml"
+    hang.write_text(src.replace("anchors = [[-1.1, -1.1], [1.1, -1.1], [1.1, 1.1], [-1.1, 1.1]]", top))
+    assert hang.read_text() != src
+    with pytest.raises(SingularGeometryError, match=r"hang\.toml: true.*not in wrench closure"):
+        simulate("A", robot=str(hang), duration=0.1)
+    assert main(["simulate", "--robot", str(hang), "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not in wrench closure" in err
+    # The spatial robot's lower anchors raised to the top, by a setting: named by it.
+    upper = [[-4.2, 3.15], [4.2, 3.15], [4.2, -3.15], [-4.2, -3.15]]
+    anchors = [c for x, y in upper * 2 for c in (x, y, 5.0)]
+    with pytest.raises(SingularGeometryError, match=r"'plant\.anchors'.*not in wrench closure"):
+        simulate("S", robot="ipanema2", duration=0.1, settings={"plant.anchors": anchors})
+    # The lower four back at z = 1: the true frame again, which runs.
+    anchors[14::3] = [1.0] * 4
+    assert simulate("S", robot="ipanema2", duration=0.1, settings={"plant.anchors": anchors}).diverged is None
