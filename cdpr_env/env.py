@@ -559,6 +559,7 @@ class CableRobotEnvV1(CableRobotEnv):
     | ``widen_layer`` | ``False`` (``True`` in v4) | keyword only: with ``certified``, keep each axis' boundary-layer gain ``(k + rho) / eps`` at most ``hi g0`` by widening the layer, ``eps = max(eps, (k + rho) / (hi g0))`` every control period, instead of capping ``k`` and ``rho`` (step 2 above); ``k`` and ``rho_max`` stay as asked. The certificate bounds only that gain; the cap left a small ``eps`` with a weak robust force that a held internal force on a mis-modelled plant could overcome (docs/certified_gains.md, "Widening the boundary layer") |
     | ``symlog_obs`` | ``False`` (``True`` in v3 and v4) | keyword only: entries 0-25 of the observation through ``symlog`` before the squash (above), so that no entry reaches the squash's knee under any family of the falsification suite |
     | ``robot`` | ``None`` | keyword only: a robot name or file. A spatial robot (``"ipanema2"``) gives :class:`cdpr_env.spatial_env.SpatialCableRobotEnvV1` (docs/spatial_env.md); a planar file that the planar core runs (4 cables, home at the origin, constant stiffness), this env with the file's settings under ``settings``; any other planar file, :class:`cdpr_env.spatial_env.PlanarFileCableRobotEnvV1` |
+    | ``tension_method`` | ``None`` | keyword only: the internal-force step; this env's is the paper's, ``"null_shift"`` (``None`` or that; anything else is refused). The env on robot files (``robot=``) takes ``"min_norm"`` (its default), ``"closed_form"`` or ``"null_shift"`` (docs/robot_files.md) |
 
     ``reset()`` returns ``info["plant"]`` (the episode's simulated plant,
     ``{setting: value}``) and ``info["stiffness"]`` (N/m). ``step()``'s info
@@ -640,7 +641,12 @@ class CableRobotEnvV1(CableRobotEnv):
         release_limit: bool | str = False,
         symlog_obs: bool = False,
         widen_layer: bool = False,
+        tension_method: str | None = None,
     ):
+        from cdpr_env.simulation import check_core_tension_method
+
+        check_core_tension_method(tension_method, "give a robot file that the env on robot "
+                                                  "files runs for another")
         self.robot = robot
         super().__init__(
             action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,

@@ -181,6 +181,15 @@ CSV_COLUMNS = [
 ]  # fmt: skip
 
 
+def check_core_tension_method(tension_method, otherwise: str) -> None:
+    """The planar core (paper mode, its env) has one internal-force step, the
+    paper's, ``"null_shift"``; anything else is refused, saying ``otherwise``."""
+    if tension_method not in (None, "null_shift"):
+        raise InvalidParameterError(
+            f"invalid value for parameter 'tension_method': paper mode's internal-force step is "
+            f"the paper's, 'null_shift', got {tension_method!r} (leave it out, or {otherwise})")
+
+
 def simulate(
     case: str | None = "A",
     controller: str = "composite",
@@ -256,11 +265,8 @@ def simulate(
             raise InvalidParameterError(
                 f"invalid value for parameter 'case': 'S' needs a spatial robot, {robot!r} is planar")
         settings = [*_core.planar_settings(spec), *_as_pairs(settings)]
-    if tension_method not in (None, "null_shift"):
-        raise InvalidParameterError(
-            f"invalid value for parameter 'tension_method': paper mode's internal-force step is "
-            f"the paper's, 'null_shift', got {tension_method!r} (leave it out, or run the robot "
-            f"file through cdpr_env.simulate_robot for another)")
+    check_core_tension_method(tension_method, "run the robot file through "
+                                              "cdpr_env.simulate_robot for another")
     if case is not None:
         if case not in CASES:
             raise UnknownParameterError(

@@ -261,7 +261,12 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
         release_limit: bool | str = False,
         symlog_obs: bool = False,
         widen_layer: bool = False,
+        tension_method: str | None = None,
     ):
+        from cdpr_env.simulation import check_core_tension_method
+
+        check_core_tension_method(tension_method, "give a robot file that the env on robot "
+                                                  "files runs for another")
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
         self.robot = robot

@@ -313,3 +313,28 @@ def test_the_planar_speed_floor_is_opt_in_with_rates_numpy_agrees_with():
     vec.close()
     with pytest.raises(cdpr_env.InvalidParameterError, match="fast_term_floor"):
         CableRobotEnvV1(fast_term_floor=1)
+
+
+def test_the_planar_core_env_takes_its_own_tension_method_and_refuses_others():
+    # Its step is the paper's (null_shift); robot files' envs take the others.
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # v1 is not the newest
+        for robot in (None, "kntu_planar"):
+            kw = {} if robot is None else {"robot": robot}
+            a = gym.make("cdpr_env/CableRobot-v1", tension_method="null_shift", **kw)
+            b = gym.make("cdpr_env/CableRobot-v1", **kw)
+            oa, _ = a.reset(seed=3)
+            ob, _ = b.reset(seed=3)
+            for _ in range(5):
+                oa = a.step(np.zeros(a.action_space.shape, np.float32))[0]
+                ob = b.step(np.zeros(b.action_space.shape, np.float32))[0]
+            np.testing.assert_array_equal(oa, ob)
+            a.close()
+            b.close()
+            with pytest.raises(cdpr_env.InvalidParameterError, match="tension_method.*'min_norm'"):
+                gym.make("cdpr_env/CableRobot-v1", tension_method="min_norm", **kw)
+        with pytest.raises(cdpr_env.InvalidParameterError, match="tension_method"):
+            gym.make_vec("cdpr_env/CableRobot-v1", num_envs=2, vectorization_mode="vector_entry_point",
+                         tension_method="closed_form")
