@@ -21,10 +21,13 @@ fn time<F: FnMut()>(name: &str, per: &str, iters: usize, mut f: F) -> f64 {
             return f64::NAN;
         }
     }
-    // `MICRO_ONCE=1`: one call each, for a profiler that counts instructions.
+    // `MICRO_ONCE=1`: one pass of `iters` calls, untimed, for a profiler
+    // that counts instructions.
     if std::env::var_os("MICRO_ONCE").is_some() {
-        f();
-        println!("{name:<44} ran once");
+        for _ in 0..iters {
+            f();
+        }
+        println!("{name:<44} ran {iters} times");
         return f64::NAN;
     }
     for _ in 0..iters / 10 + 1 {

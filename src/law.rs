@@ -71,7 +71,7 @@ pub fn widened_layer<const N: usize>(
 }
 
 /// [`law9_step`] on every axis of `rho`.
-#[inline]
+#[inline(always)]
 pub fn law9_update<const N: usize>(
     rho: &mut SVector<f64, N>,
     s: &SVector<f64, N>,

@@ -249,10 +249,8 @@ pub fn null_vector<const N: usize, const M: usize>(
     }
     let mut n = SVector::<f64, M>::zeros();
     for i in 0..M {
-        let mut minor = SMatrix::<f64, N, N>::zeros();
-        for (r, k) in (0..M).filter(|&k| k != i).enumerate() {
-            minor.set_row(r, &jac.row(k));
-        }
+        // Every row but row i, in order (no filter: a loop that unrolls).
+        let minor = SMatrix::<f64, N, N>::from_fn(|r, c| jac[(r + usize::from(r >= i), c)]);
         let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
         n[i] = sign * determinant(&minor);
     }
