@@ -174,17 +174,12 @@ def _export_mjcf(args) -> int:
 
 
 def _check_outputs(*paths) -> None:
-    """Fail on an output path that cannot be written before any work, not after:
-    its folder is created (as the writers do) and must be writable."""
-    import os
-
+    """Fail on an output path that cannot be written before any work, not
+    after: its folder must exist or be creatable (the writers create it), and
+    writable. Nothing is created here."""
     for p in paths:
-        if p is None:
-            continue
-        folder = Path(os.path.realpath(p)).parent
-        folder.mkdir(parents=True, exist_ok=True)
-        if not os.access(folder, os.W_OK):
-            raise PermissionError(f"cannot write into {folder} (for {p})")
+        if p is not None:
+            _check_out_folder(Path(p).parent, str(p))
 
 
 def _simulate(args) -> int:
@@ -362,11 +357,26 @@ def _params(args) -> int:
     return 0
 
 
+def _check_out_folder(out: Path, name: str = "out") -> None:
+    """Refuse ``out`` unless it is a folder, or could be made one, that this
+    user can write in (``name``: the argument it came from); creates nothing."""
+    import os
+
+    p = Path(os.path.realpath(out))
+    while not p.exists() and p.parent != p:
+        p = p.parent
+    if not p.is_dir():
+        raise InvalidParameterError(f"invalid value for parameter '{name}': '{p}' is not a folder")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise InvalidParameterError(f"invalid value for parameter '{name}': cannot write in '{p}'")
+
+
 def _reproduce(args) -> int:
     from cdpr_env.reproduce import progress_bar, run_all, summary_markdown, write_outputs
 
-    # Fail on an unusable output folder before minutes of simulation, not after.
-    args.out.mkdir(parents=True, exist_ok=True)
+    # Fail on an unusable output folder before minutes of simulation, not
+    # after, and without creating it: a refused run leaves nothing behind.
+    _check_out_folder(args.out)
     if args.robot is not None:
         import cdpr_env
 
@@ -387,8 +397,13 @@ def _reproduce(args) -> int:
                 "invalid value for parameter 'robot': the paper reproduction runs the paper's robot; "
                 "give a spatial robot or leave --robot out")
     cases = ("A", "B") if args.case == "all" else (args.case,)
+    settings = _parse_set(args.set)
+    # The settings checked by one control period before minutes of runs.
+    from cdpr_env import simulate
+
+    simulate(cases[0], duration=1e-3, settings=settings)
     results = run_all(cases, progress=progress_bar if sys.stderr.isatty() else None,
-                      settings=_parse_set(args.set))
+                      settings=settings)
     write_outputs(results, args.out)
     print(summary_markdown(results))
     print(f"results written to {args.out}/")

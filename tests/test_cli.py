@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 
+import cdpr_env
 from cdpr_env.cli import main
 from cdpr_env.simulation import CSV_COLUMNS
 
@@ -183,3 +184,24 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
         err = p.stderr.read().decode()
         rc = p.wait(timeout=60)
     assert rc == 141 and err == "", err
+
+
+def test_a_refused_run_leaves_nothing_behind(tmp_path, capsys):
+    hang = tmp_path / "hang.toml"
+    src = (cdpr_env.ROBOTS_DIR / "kntu_planar.toml").read_text()
+    hang.write_text(src.replace("anchors = [[-1.1, -1.1], [1.1, -1.1], [1.1, 1.1], [-1.1, 1.1]]",
+                                "anchors = [[-1.1, 1.1], [1.1, 1.1], [0.5, 1.1], [-0.5, 1.1]]"))
+    (tmp_path / "afile").write_text("")
+    for argv, word in [
+        (["--robot", str(hang), "--out", str(tmp_path / "a")], "wrench closure"),
+        (["--set", "plant.m=-1", "--out", str(tmp_path / "b" / "c")], "plant.m"),
+        (["--robot", "ipanema2", "--set", "plant.m=3", "--out", str(tmp_path / "d")], "--set"),
+        (["--case", "A", "--out", str(tmp_path / "afile" / "e")], "not a folder"),
+    ]:
+        assert main(["reproduce", *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and word in err, err
+    # Nor does a refused simulation with its outputs in a new folder.
+    assert main(["simulate", "--robot", str(hang), "--csv", str(tmp_path / "f" / "o.csv")]) == 2
+    assert "wrench closure" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "hang.toml"]
