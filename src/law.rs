@@ -727,7 +727,35 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
 
     /// Torques for the measured state `m` (exact pose and rates, drum
     /// encoders) against `r`; then law (9) over one period `dt`.
+    #[inline]
     pub fn update(
+        &mut self,
+        m: &crate::plant::State<P, N, M>,
+        r: &P::Reference,
+        dt: f64,
+    ) -> LawOutput<M> {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::wide::<N>() {
+            // SAFETY: the CPU has AVX2 and FMA (detected at run time).
+            return unsafe { self.update_avx2(m, r, dt) };
+        }
+        self.update_of(m, r, dt)
+    }
+
+    /// [`Self::update`] compiled for AVX2 ([`crate::simd`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn update_avx2(
+        &mut self,
+        m: &crate::plant::State<P, N, M>,
+        r: &P::Reference,
+        dt: f64,
+    ) -> LawOutput<M> {
+        self.update_of(m, r, dt)
+    }
+
+    #[inline(always)]
+    fn update_of(
         &mut self,
         m: &crate::plant::State<P, N, M>,
         r: &P::Reference,

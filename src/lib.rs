@@ -25,6 +25,7 @@ pub mod rng;
 pub mod robot_env;
 pub mod robot_file;
 pub mod sim;
+pub mod simd;
 pub mod spatial;
 pub mod spatial_certify;
 pub mod spatial_control;

@@ -70,6 +70,7 @@ pub struct Kinematics<P: Platform<N>, const N: usize, const M: usize> {
 
 impl<P: Platform<N>, const N: usize, const M: usize> Kinematics<P, N, M> {
     /// Time derivative of the Jacobian at `twist`.
+    #[inline(always)]
     pub fn jac_dot(&self, twist: &SVector<f64, N>) -> SMatrix<f64, M, N> {
         let mut jd = SMatrix::<f64, M, N>::zeros();
         for i in 0..M {
@@ -418,6 +419,33 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         s: &State<P, N, M>,
         u: &SVector<f64, M>,
     ) -> (State<P, N, M>, SVector<f64, M>) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::wide::<N>() {
+            // SAFETY: the CPU has AVX2 and FMA (detected at run time).
+            return unsafe { self.derivative_and_tensions_avx2(t, s, u) };
+        }
+        self.derivative_and_tensions_of(t, s, u)
+    }
+
+    /// [`Self::derivative_and_tensions`] compiled for AVX2 ([`crate::simd`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn derivative_and_tensions_avx2(
+        &self,
+        t: f64,
+        s: &State<P, N, M>,
+        u: &SVector<f64, M>,
+    ) -> (State<P, N, M>, SVector<f64, M>) {
+        self.derivative_and_tensions_of(t, s, u)
+    }
+
+    #[inline(always)]
+    fn derivative_and_tensions_of(
+        &self,
+        t: f64,
+        s: &State<P, N, M>,
+        u: &SVector<f64, M>,
+    ) -> (State<P, N, M>, SVector<f64, M>) {
         let p = &self.robot;
         let k = p.kinematics(&s.pose);
         let r = p.r;
@@ -590,10 +618,39 @@ pub fn rk4_step_and_tensions<P: Platform<N>, const N: usize, const M: usize>(
     u: &SVector<f64, M>,
     h: f64,
 ) -> (State<P, N, M>, SVector<f64, M>) {
-    let (k1, tension) = plant.derivative_and_tensions(t, s, u);
-    let k2 = plant.derivative(t + 0.5 * h, &s.add_scaled(&k1, 0.5 * h), u);
-    let k3 = plant.derivative(t + 0.5 * h, &s.add_scaled(&k2, 0.5 * h), u);
-    let k4 = plant.derivative(t + h, &s.add_scaled(&k3, h), u);
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::wide::<N>() {
+        // SAFETY: the CPU has AVX2 and FMA (detected at run time).
+        return unsafe { rk4_step_and_tensions_avx2(plant, t, s, u, h) };
+    }
+    rk4_with(|t, s| plant.derivative_and_tensions(t, s, u), t, s, h)
+}
+
+/// [`rk4_step_and_tensions`] compiled for AVX2 ([`crate::simd`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn rk4_step_and_tensions_avx2<P: Platform<N>, const N: usize, const M: usize>(
+    plant: &Plant<P, N, M>,
+    t: f64,
+    s: &State<P, N, M>,
+    u: &SVector<f64, M>,
+    h: f64,
+) -> (State<P, N, M>, SVector<f64, M>) {
+    rk4_with(|t, s| plant.derivative_and_tensions_avx2(t, s, u), t, s, h)
+}
+
+/// The RK4 step on the derivative `f`, which also returns the tensions.
+#[inline(always)]
+fn rk4_with<P: Platform<N>, const N: usize, const M: usize>(
+    f: impl Fn(f64, &State<P, N, M>) -> (State<P, N, M>, SVector<f64, M>),
+    t: f64,
+    s: &State<P, N, M>,
+    h: f64,
+) -> (State<P, N, M>, SVector<f64, M>) {
+    let (k1, tension) = f(t, s);
+    let k2 = f(t + 0.5 * h, &s.add_scaled(&k1, 0.5 * h)).0;
+    let k3 = f(t + 0.5 * h, &s.add_scaled(&k2, 0.5 * h)).0;
+    let k4 = f(t + h, &s.add_scaled(&k3, h)).0;
     let c = h / 6.0;
     let next = State {
         pose: P::rk4_combine(&s.pose, [&k1.pose, &k2.pose, &k3.pose, &k4.pose], c),

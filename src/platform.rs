@@ -392,7 +392,7 @@ impl Platform<6> for Spatial {
         )
     }
 
-    #[inline]
+    #[inline(always)]
     fn jac_dot_row(
         rot: &Matrix3<f64>,
         twist: &SVector<f64, 6>,

@@ -446,6 +446,35 @@ pub fn min_norm_warm<const N: usize, const M: usize>(
     hi: &SVector<f64, M>,
     hint: &mut ActiveSet,
 ) -> Result<Distribution<M>, TensionError> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::wide::<N>() {
+        // SAFETY: the CPU has AVX2 and FMA (detected at run time).
+        return unsafe { min_norm_warm_avx2(w, f, lo, hi, hint) };
+    }
+    min_norm_warm_of(w, f, lo, hi, hint)
+}
+
+/// [`min_norm_warm`] compiled for AVX2 ([`crate::simd`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn min_norm_warm_avx2<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+    hint: &mut ActiveSet,
+) -> Result<Distribution<M>, TensionError> {
+    min_norm_warm_of(w, f, lo, hi, hint)
+}
+
+#[inline(always)]
+fn min_norm_warm_of<const N: usize, const M: usize>(
+    w: &SMatrix<f64, N, M>,
+    f: &SVector<f64, N>,
+    lo: &SVector<f64, M>,
+    hi: &SVector<f64, M>,
+    hint: &mut ActiveSet,
+) -> Result<Distribution<M>, TensionError> {
     if M > N && M - N > MAX_REDUNDANCY {
         // Beyond the enumeration's range: the dual active-set method.
         return min_norm_dual_warm(w, f, lo, hi, hint);
@@ -593,6 +622,7 @@ pub fn min_norm_dual<const N: usize, const M: usize>(
 /// tensions with `W t = f` and those cables at their bounds of least norm,
 /// accepted when every other tension is within its bounds and the
 /// multipliers of the held bounds have the KKT signs.
+#[inline(always)]
 fn try_active_set<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,

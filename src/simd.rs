@@ -1,0 +1,95 @@
+//! Run-time choice of wider vector instructions (AVX2) for the hot loops:
+//! the plant's derivative, the law's update and the tension distribution
+//! are compiled twice, for the baseline x86-64 and for AVX2 with FMA, and
+//! the CPU picks. Results are bit-identical either way: Rust never fuses a
+//! multiply and an add, nor reorders floating-point operations, so the wider
+//! registers change how many operations run at once, not their results
+//! (tested: [`set_enabled`]).
+
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// 0: not yet detected; 1: baseline; 2: AVX2 and FMA.
+static MODE: AtomicU8 = AtomicU8::new(0);
+
+/// Whether the AVX2 copies run: the CPU has AVX2 and FMA, and
+/// [`set_enabled`] has not turned them off.
+#[inline]
+pub fn avx2() -> bool {
+    match MODE.load(Ordering::Relaxed) {
+        2 => true,
+        1 => false,
+        _ => detect(),
+    }
+}
+
+/// Whether the AVX2 copies run for a platform of `N` degrees of freedom:
+/// the spatial ones only. Measured (`cargo bench --bench micro`, best of 6
+/// runs each): a 20 s Case S run takes about a quarter less, but the planar
+/// controller's update ran slower in its AVX2 copy (about 300 against 250 ns;
+/// its 3 x 4 matrices are too small to gain), so the planar instances keep
+/// the baseline code.
+#[inline]
+pub fn wide<const N: usize>() -> bool {
+    N >= 6 && avx2()
+}
+
+#[cold]
+fn detect() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    let on =
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+    #[cfg(not(target_arch = "x86_64"))]
+    let on = false;
+    MODE.store(if on { 2 } else { 1 }, Ordering::Relaxed);
+    on
+}
+
+/// Allow the AVX2 copies where the CPU has them (`true`, the default) or
+/// run the baseline ones (`false`), process-wide: for comparing the two.
+pub fn set_enabled(enabled: bool) {
+    MODE.store(0, Ordering::Relaxed);
+    if !enabled {
+        MODE.store(1, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_avx2_copies_give_the_baseline_results_to_the_bit() {
+        // Case S on the IPAnema 2 under every law and both of its tension
+        // methods, and the paper's robot file under its own step: every
+        // recorded number equal, whichever copies ran.
+        let runs = |enabled: bool| {
+            set_enabled(enabled);
+            let mut out = Vec::new();
+            for (robot, methods) in [
+                ("ipanema2", &["min_norm", "closed_form"][..]),
+                ("kntu_planar", &["null_shift"][..]),
+            ] {
+                let f = crate::robot_file::RobotFile::shipped(robot).unwrap();
+                let traj = (robot == "kntu_planar").then_some(crate::law::Path::Lifted(
+                    crate::trajectory::Trajectory::CaseB,
+                ));
+                for law in crate::law::LAW_NAMES.split(", ") {
+                    for m in methods {
+                        let r = crate::law::run(&f, law, 4.0, None, 0.0, &[], m, traj).unwrap();
+                        for v in [&r.pose, &r.q, &r.tension, &r.u, &r.rho] {
+                            out.extend(v.iter().map(|x| x.to_bits()));
+                        }
+                    }
+                }
+            }
+            out
+        };
+        let wide = runs(true);
+        let base = runs(false);
+        set_enabled(true);
+        assert!(wide.len() > 100_000);
+        let first = wide.iter().zip(&base).position(|(a, b)| a != b);
+        assert_eq!(first, None, "AVX2 {}", avx2());
+        assert_eq!(wide.len(), base.len());
+    }
+}
