@@ -443,7 +443,12 @@ impl Platform<6> for Spatial {
     }
 
     fn tilt(pose: &SpatialPose) -> f64 {
-        orientation_error(&pose.quat, &Quat::new(1.0, 0.0, 0.0, 0.0)).norm()
+        // The rotation angle 2 atan2(|v|, |w|), the norm of the orientation
+        // error from home, without normalising or forming the rotation
+        // vector: the divergence check takes it every period.
+        let q = &pose.quat;
+        let v = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+        2.0 * v.atan2(q[0].abs())
     }
 
     fn height(pose: &SpatialPose) -> f64 {
@@ -508,5 +513,32 @@ impl Platform<6> for Spatial {
             ),
             |(lo, hi), a| (lo.inf(a), hi.sup(a)),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_spatial_tilt_is_the_orientation_errors_angle_from_home() {
+        // Unit and scaled quaternions, either sign, up to and past a half turn.
+        let home = Quat::new(1.0, 0.0, 0.0, 0.0);
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for k in 0..2000 {
+            let q = Quat::new(next(), next(), next(), next()) * (0.5 + 2.0 * (k % 3) as f64);
+            let pose = SpatialPose::new(Vector3::zeros(), q);
+            let want = orientation_error(&q, &home).norm();
+            let got = Spatial::tilt(&pose);
+            assert!((got - want).abs() < 1e-12, "{q:?}: {got} against {want}");
+        }
+        let quarter = SpatialPose::new(Vector3::zeros(), Quat::new(1.0, 0.0, 1.0 + 1e-9, 0.0));
+        assert!(Spatial::tilt(&quarter) > std::f64::consts::FRAC_PI_2);
     }
 }
