@@ -164,7 +164,7 @@ def _export_mjcf(args) -> int:
     from cdpr_env import mjcf
     from cdpr_env.io import write_text
 
-    _check_outputs(args.out)
+    _check_outputs(out=args.out)
     xml = mjcf.to_mjcf(args.robot, mjcf.DEFAULT_TIMESTEP if args.timestep is None else args.timestep)
     if args.out:
         write_text(args.out, xml)
@@ -173,13 +173,16 @@ def _export_mjcf(args) -> int:
     return 0
 
 
-def _check_outputs(*paths) -> None:
-    """Fail on an output path that cannot be written before any work, not
-    after: its folder must exist or be creatable (the writers create it), and
-    writable. Nothing is created here."""
-    for p in paths:
+def _check_outputs(**paths) -> None:
+    """Fail on an output path (``NAME=path``, by its option's name) that
+    cannot be written before any work, not after: the folder it resolves
+    into must exist or be creatable (the writers create it), and writable.
+    Nothing is created here."""
+    import os
+
+    for name, p in paths.items():
         if p is not None:
-            _check_out_folder(Path(p).parent, str(p))
+            _check_out_folder(Path(os.path.realpath(p)).parent, name)
 
 
 def _simulate(args) -> int:
@@ -187,7 +190,7 @@ def _simulate(args) -> int:
     from cdpr_env.io import write_csv, write_json
     from cdpr_env.simulation import simulate
 
-    _check_outputs(args.csv, args.json, args.gif)
+    _check_outputs(csv=args.csv, json=args.json, gif=args.gif)
     spatial = (args.robot is not None
                and cdpr_env.robot_description(args.robot)["kind"] == "spatial")
     if args.gif and not spatial:
@@ -247,7 +250,7 @@ def _open_loop(args) -> int:
     from cdpr_env.io import write_csv
     from cdpr_env.robot import read_torques
 
-    _check_outputs(args.csv)
+    _check_outputs(csv=args.csv)
     d = cdpr_env.robot_description(args.robot)
     m = d["cables"]
     if args.torques is not None:
@@ -282,7 +285,7 @@ def _workspace(args) -> int:
             raise InvalidParameterError(
                 f"invalid value for parameter '{what}': {text!r} is not a number list") from None
 
-    _check_outputs(args.csv, args.png, args.cloud)
+    _check_outputs(csv=args.csv, png=args.png, cloud=args.cloud)
     if (args.grid is None) == (args.at is None):
         raise InvalidParameterError("invalid value for parameter 'grid': give exactly one of --grid and --at")
     def spans(text: str, what: str, form: str) -> list[list[float]]:
@@ -362,10 +365,12 @@ def _check_out_folder(out: Path, name: str = "out") -> None:
     user can write in (``name``: the argument it came from); creates nothing."""
     import os
 
-    p = Path(os.path.realpath(out))
-    while not p.exists() and p.parent != p:
-        p = p.parent
-    if not p.is_dir():
+    p = os.path.realpath(out)
+    # os.path.exists is False where a parent cannot be searched; the
+    # access check below then names the folder that stops it.
+    while not os.path.exists(p) and os.path.dirname(p) != p:
+        p = os.path.dirname(p)
+    if not os.path.isdir(p):
         raise InvalidParameterError(f"invalid value for parameter '{name}': '{p}' is not a folder")
     if not os.access(p, os.W_OK | os.X_OK):
         raise InvalidParameterError(f"invalid value for parameter '{name}': cannot write in '{p}'")
@@ -376,7 +381,13 @@ def _reproduce(args) -> int:
 
     # Fail on an unusable output folder before minutes of simulation, not
     # after, and without creating it: a refused run leaves nothing behind.
+    import os
+
+    if os.path.lexists(args.out) and not os.path.isdir(args.out):
+        raise InvalidParameterError(f"invalid value for parameter 'out': '{args.out}' is not a folder")
     _check_out_folder(args.out)
+    # The outputs are staged beside the folder and moved in.
+    _check_out_folder(Path(os.path.abspath(args.out)).parent)
     if args.robot is not None:
         import cdpr_env
 

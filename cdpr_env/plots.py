@@ -26,6 +26,7 @@ def _subplots(*args, figsize, **kwargs):
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
 

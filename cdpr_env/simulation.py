@@ -186,8 +186,9 @@ def check_core_tension_method(tension_method, otherwise: str) -> None:
     paper's, ``"null_shift"``; anything else is refused, saying ``otherwise``."""
     if tension_method not in (None, "null_shift"):
         raise InvalidParameterError(
-            f"invalid value for parameter 'tension_method': paper mode's internal-force step is "
-            f"the paper's, 'null_shift', got {tension_method!r} (leave it out, or {otherwise})")
+            f"invalid value for parameter 'tension_method': the planar core's internal-force "
+            f"step, paper mode's for the paper's robot and 4-cable files at the origin, is "
+            f"'null_shift', got {tension_method!r} (leave it out, or {otherwise})")
 
 
 def simulate(

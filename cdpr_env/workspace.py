@@ -275,5 +275,6 @@ def _wrench_box(wrench, dof: int) -> list[float]:
 
 def _save_no_tight(fig, path: Path) -> Path:
     # A colour bar shared by several panels does not go with tight_layout.
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     return path

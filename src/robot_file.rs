@@ -1240,8 +1240,10 @@ mod tests {
             // The static check runs first and passed: gravity alone is held.
             assert!(!e.contains("no tensions in"), "{e}");
         }
-        // The shipped robots and the test robots are in closure at home.
-        assert!(RobotFile::parse(text, "ok.toml").is_ok());
+        // Both shipped robots are in closure at home.
+        for (name, text) in SHIPPED {
+            assert!(RobotFile::parse(text, name).is_ok(), "{name}");
+        }
     }
 
     #[test]

@@ -205,3 +205,23 @@ def test_a_refused_run_leaves_nothing_behind(tmp_path, capsys):
     assert main(["simulate", "--robot", str(hang), "--csv", str(tmp_path / "f" / "o.csv")]) == 2
     assert "wrench closure" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "hang.toml"]
+
+
+def test_outputs_go_into_new_folders_and_are_checked_where_they_resolve(tmp_path, capsys):
+    # A new folder is created by the writer, figures included.
+    png, csv_path = tmp_path / "new" / "map.png", tmp_path / "other" / "w.csv"
+    assert main(["workspace", "--robot", "kntu_planar", "--kind", "closure", "--grid=-0.5:0.5:0.5,-0.5:0.5:0.5",
+                 "--png", str(png), "--csv", str(csv_path)]) == 0
+    assert png.stat().st_size > 0 and csv_path.stat().st_size > 0
+    # A link is checked where it points: into a file's "folder", refused by name.
+    (tmp_path / "afile").write_text("")
+    link = tmp_path / "link.csv"
+    link.symlink_to(tmp_path / "afile" / "o.csv")
+    assert main(["simulate", "--duration", "0.01", "--csv", str(link)]) == 2
+    err = capsys.readouterr().err
+    assert "parameter 'csv'" in err and "not a folder" in err
+    # An --out that exists but is no folder (a dangling link) is refused before the runs.
+    dangling = tmp_path / "gone"
+    dangling.symlink_to(tmp_path / "nowhere")
+    assert main(["reproduce", "--case", "A", "--out", str(dangling)]) == 2
+    assert "not a folder" in capsys.readouterr().err
