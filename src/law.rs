@@ -30,7 +30,7 @@
 
 use std::fmt::Debug;
 
-use nalgebra::{Matrix3, SVector, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use serde::{de::DeserializeOwned, Serialize};
 
 use crate::error::{CdprError, Result};
@@ -765,7 +765,12 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         let md = &self.model;
         let k = md.kinematics(&m.pose);
         let e = P::errors(&m.pose, &m.twist, &k.rot, r, &g.lambda);
-        let jd = k.jac_dot(&m.twist);
+        // The PID law never needs Jdot.
+        let jd = if self.law == Law::Pid {
+            SMatrix::<f64, M, N>::zeros()
+        } else {
+            k.jac_dot(&m.twist)
+        };
         let rr = md.r;
         // Meq v and Ceq v, applied to vectors rather than formed (in the
         // order paper mode's numbers have always been computed in).

@@ -304,18 +304,21 @@ pub fn null_shift<const N: usize, const M: usize>(
     let tc = -(jdag * f) / r;
     let mut alpha: f64 = alpha_min.max(0.0);
     let n = null.unwrap_or_else(SVector::<f64, M>::zeros);
+    let mut raised = 0;
     for i in 0..M {
         if n[i] > 1e-12 {
             alpha = alpha.max((lo - tc[i]) / n[i]);
+            raised += 1;
         }
     }
     let mut t = tc + n * alpha;
-    // Every cable with n_i > 0 is at lo or above by construction; only the
-    // others need the test.
     let tol = || FEAS_TOL * lo.abs().max(1.0 + t.amax());
-    let mut feasible = null.is_some()
-        && (0..M).all(|i| n[i] > 1e-12 || t[i] >= lo - tol())
-        && t.iter().all(|v| v.is_finite());
+    let mut feasible = null.is_some() && t.iter().all(|v| v.is_finite());
+    if raised < M {
+        // Every cable with n_i > 0 is at lo or above by construction; only
+        // the others need the test.
+        feasible &= (0..M).all(|i| n[i] > 1e-12 || t[i] >= lo - tol());
+    }
     if t.iter().any(|&v| v > hi) {
         // Round-off above the ceiling is cut without a report.
         feasible &= t.iter().all(|&v| v <= hi + tol());
