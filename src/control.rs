@@ -169,10 +169,9 @@ impl PlanarController {
             f64::INFINITY,
         );
         law.tension_method = TensionMethod::NullShift;
+        law.residual = gains.residual;
         law.set_planar_core(gains.kv, model.fd, gains.release_rate);
-        let mut c = PlanarController { law, gains, kind };
-        c.set_gains(gains);
-        c
+        PlanarController { law, gains, kind }
     }
 
     /// A controller for `kind` on `model` under `gains` (checked by the

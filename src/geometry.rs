@@ -150,13 +150,6 @@ pub fn wrench_closure(jac: &Jacobian, tol: f64) -> bool {
     }
 }
 
-/// The least-norm `t` with `J^T t = w`, i.e. `pinv(J^T) w = J (J^T J)^-1 w`.
-/// `None` if `J^T J` is singular.
-pub fn min_norm_tensions(jac: &Jacobian, w: &Pose) -> Option<Cables> {
-    let jtj = jac.transpose() * jac;
-    jtj.try_inverse().map(|inv| jac * (inv * w))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -216,14 +209,5 @@ mod tests {
         g.attach = [Vector2::zeros(); 4];
         let k = g.kinematics(&Pose::new(0.0, 0.5, 0.0));
         assert!(!wrench_closure(&k.jac, 1e-9));
-    }
-
-    #[test]
-    fn min_norm_tensions_balance_the_wrench() {
-        let g = paper();
-        let k = g.kinematics(&Pose::new(0.2, 0.1, 0.05));
-        let w = Pose::new(1.0, 30.0, -0.4);
-        let t = min_norm_tensions(&k.jac, &w).unwrap();
-        assert!((k.jac.transpose() * t - w).norm() < 1e-10);
     }
 }
