@@ -645,8 +645,7 @@ class CableRobotEnvV1(CableRobotEnv):
     ):
         from cdpr_env.simulation import check_core_tension_method
 
-        check_core_tension_method(tension_method, "for 'min_norm' or 'closed_form' give a "
-                                                  "robot file beyond the planar core")
+        check_core_tension_method(tension_method)
         self.robot = robot
         super().__init__(
             action_mode, task, randomize_plant, stiffness, agent_dt, episode_seconds, obs_noise,

@@ -181,9 +181,13 @@ CSV_COLUMNS = [
 ]  # fmt: skip
 
 
-def check_core_tension_method(tension_method, otherwise: str) -> None:
+def check_core_tension_method(
+        tension_method,
+        otherwise: str = "for 'min_norm' or 'closed_form' give a robot file beyond the planar core",
+) -> None:
     """The planar core (paper mode, its env) has one internal-force step, the
-    paper's, ``"null_shift"``; anything else is refused, saying ``otherwise``."""
+    paper's, ``"null_shift"``; anything else is refused, saying ``otherwise``
+    (by default the envs' alternative)."""
     if tension_method not in (None, "null_shift"):
         raise InvalidParameterError(
             f"invalid value for parameter 'tension_method': the planar core's internal-force "

@@ -265,8 +265,7 @@ class CableRobotVectorEnvV1(CableRobotVectorEnv):
     ):
         from cdpr_env.simulation import check_core_tension_method
 
-        check_core_tension_method(tension_method, "for 'min_norm' or 'closed_form' give a "
-                                                  "robot file beyond the planar core")
+        check_core_tension_method(tension_method)
         # max_episode_steps: passed by gymnasium.make_vec from the spec; the
         # core truncates at episode_seconds, which the spec is derived from.
         self.robot = robot

@@ -623,7 +623,8 @@ pub fn rk4_step_and_tensions<P: Platform<N>, const N: usize, const M: usize>(
         // SAFETY: the CPU has AVX2 and FMA (detected at run time).
         return unsafe { rk4_step_and_tensions_avx2(plant, t, s, u, h) };
     }
-    rk4_with(|t, s| plant.derivative_and_tensions(t, s, u), t, s, h)
+    // The dispatch is decided: the stages call the baseline body directly.
+    rk4_with(|t, s| plant.derivative_and_tensions_of(t, s, u), t, s, h)
 }
 
 /// [`rk4_step_and_tensions`] compiled for AVX2 ([`crate::simd`]).

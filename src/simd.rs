@@ -40,17 +40,21 @@ fn detect() -> bool {
         std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
     #[cfg(not(target_arch = "x86_64"))]
     let on = false;
-    MODE.store(if on { 2 } else { 1 }, Ordering::Relaxed);
-    on
+    // Only "not yet detected" is replaced: a `set_enabled(false)` made
+    // meanwhile stands.
+    let _ = MODE.compare_exchange(
+        0,
+        if on { 2 } else { 1 },
+        Ordering::Relaxed,
+        Ordering::Relaxed,
+    );
+    MODE.load(Ordering::Relaxed) == 2
 }
 
 /// Allow the AVX2 copies where the CPU has them (`true`, the default) or
 /// run the baseline ones (`false`), process-wide: for comparing the two.
 pub fn set_enabled(enabled: bool) {
-    MODE.store(0, Ordering::Relaxed);
-    if !enabled {
-        MODE.store(1, Ordering::Relaxed);
-    }
+    MODE.store(if enabled { 0 } else { 1 }, Ordering::Relaxed);
 }
 
 #[cfg(test)]
@@ -64,6 +68,9 @@ mod tests {
         // recorded number equal, whichever copies ran.
         let runs = |enabled: bool| {
             set_enabled(enabled);
+            if !enabled {
+                assert!(!avx2(), "set_enabled(false) left the AVX2 copies on");
+            }
             let mut out = Vec::new();
             for (robot, methods) in [
                 ("ipanema2", &["min_norm", "closed_form"][..]),
@@ -86,7 +93,12 @@ mod tests {
         };
         let wide = runs(true);
         let base = runs(false);
+        // Still off after the runs: their detections did not overwrite it.
+        assert!(!avx2());
         set_enabled(true);
+        if !avx2() {
+            eprintln!("this CPU has no AVX2 and FMA: both passes ran the baseline copies");
+        }
         assert!(wide.len() > 100_000);
         let first = wide.iter().zip(&base).position(|(a, b)| a != b);
         assert_eq!(first, None, "AVX2 {}", avx2());
