@@ -279,14 +279,34 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         let inv_inertia = P::invert(&robot.inertia).ok_or_else(|| {
             CdprError::invalid("inertia", "the platform inertia must be invertible")
         })?;
+        // The dynamics divide by these: a positive value whose reciprocal
+        // overflows would turn the first step into NaN.
+        let inv_m = robot.m.recip();
+        if !(robot.m > 0.0 && inv_m.is_finite()) {
+            return Err(CdprError::invalid(
+                "mass",
+                format!("must be positive with a finite inverse, got {:?}", robot.m),
+            ));
+        }
+        let inv_im = robot.im.map(f64::recip);
+        if let Some(i) = (0..M).find(|&i| !(robot.im[i] > 0.0 && inv_im[i].is_finite())) {
+            return Err(CdprError::invalid(
+                "drum_inertia",
+                format!(
+                    "must be positive with a finite inverse, got {:?} for cable {}",
+                    robot.im[i],
+                    i + 1
+                ),
+            ));
+        }
         let l0 = robot.kinematics(&P::pose_at(&robot.home)).lengths;
         let nonzero = |v: &SVector<f64, N>| v.iter().any(|&x| x != 0.0);
         Ok(Plant {
             robot,
             l0,
-            inv_m: robot.m.recip(),
+            inv_m,
             inv_inertia,
-            inv_im: robot.im.map(f64::recip),
+            inv_im,
             extras,
             damped: robot.damping.iter().any(|&c| c != 0.0),
             axial: robot.axial.iter().any(|&a| a > 0.0),
@@ -701,6 +721,31 @@ mod tests {
             g: 9.81,
             home: Vector2::zeros(),
         }
+    }
+
+    #[test]
+    fn a_mass_or_inertia_whose_inverse_overflows_is_refused() {
+        // Positive and finite, but 1 / x is infinite: the first step would
+        // be NaN. Each is named; the robots as given are accepted.
+        let tiny = f64::from_bits(1); // 5e-324
+        assert!(Plant::new(six()).is_ok());
+        type Set = fn(&mut Robot<Planar, 3, 6>, f64);
+        let cases: [(&str, Set); 3] = [
+            ("'mass'", |r, v| r.m = v),
+            ("'inertia'", |r, v| r.inertia = v),
+            ("'drum_inertia'", |r, v| r.im[4] = v),
+        ];
+        for (name, set) in cases {
+            let mut r = six();
+            set(&mut r, tiny);
+            let e = Plant::new(r).unwrap_err().to_string();
+            assert!(e.contains(name), "{e}");
+        }
+        let (mut truth, _) = crate::robot_file::ipanema2();
+        assert!(Plant::new(truth).is_ok());
+        truth.inertia[(0, 0)] = tiny;
+        let e = Plant::new(truth).unwrap_err().to_string();
+        assert!(e.contains("'inertia'"), "{e}");
     }
 
     #[test]

@@ -297,7 +297,11 @@ impl Platform<3> for Planar {
     }
 
     fn invert(iz: &f64) -> Option<f64> {
-        (*iz > 0.0 && iz.is_finite()).then(|| iz.recip())
+        // A positive inertia whose inverse overflows (below 1 / f64::MAX) is
+        // no more invertible than zero.
+        (*iz > 0.0 && iz.is_finite())
+            .then(|| iz.recip())
+            .filter(|v| v.is_finite())
     }
 
     fn bounds(points: &[Vector2<f64>]) -> (Vector2<f64>, Vector2<f64>) {
@@ -502,7 +506,9 @@ impl Platform<6> for Spatial {
     }
 
     fn invert(inertia: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-        inertia.try_inverse()
+        inertia
+            .try_inverse()
+            .filter(|inv| inv.iter().all(|v| v.is_finite()))
     }
 
     fn bounds(points: &[Vector3<f64>]) -> (Vector3<f64>, Vector3<f64>) {

@@ -1706,10 +1706,17 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
             }
             let o = self.ctrl.update(&self.state, &self.reference, CONTROL_DT);
             let t0 = self.time();
+            let mut next = self.state;
             for j in 0..self.substeps {
-                self.state =
-                    crate::plant::rk4_step(&self.plant, t0 + j as f64 * h, &self.state, &o.u, h);
+                next = crate::plant::rk4_step(&self.plant, t0 + j as f64 * h, &next, &o.u, h);
             }
+            if !next.is_finite() {
+                // The episode ends at the last finite state, so that neither
+                // the observation nor this period's costs carry a NaN.
+                reason = Termination::Diverged;
+                break;
+            }
+            self.state = next;
             self.periods += 1;
             n += 1;
             self.reference = P::reference(Some(&self.trajectory), self.time(), &self.home);
@@ -2101,6 +2108,23 @@ mod tests {
             );
             assert_eq!(env.state.q.as_slice(), &run.q[8 * row..8 * row + 8]);
         }
+    }
+
+    #[test]
+    fn a_step_that_overflows_ends_at_the_last_finite_state() {
+        // A twist no plant reaches: the period's RK4 step overflows. The
+        // episode ends there, its reward and observation finite.
+        let mut env = SpatialEnv::<8>::new(cfg(ActionMode::Gains, RobotTask::CaseS), 3).unwrap();
+        env.step(&[0.0; 5]);
+        env.state.twist[0] = 1e300;
+        let before = env.state;
+        let info = env.step(&[0.0; 5]);
+        assert!(info.terminated && info.termination == Termination::Diverged);
+        assert!(info.reward.is_finite(), "{info:?}");
+        assert!(env.state.is_finite() && env.state.twist == before.twist);
+        let mut obs = vec![0f32; 64];
+        env.observe(&mut obs);
+        assert!(obs.iter().all(|v| v.is_finite()), "{obs:?}");
     }
 
     #[test]

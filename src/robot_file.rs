@@ -644,7 +644,7 @@ impl RobotFile {
     /// [`Self::planar_core_fit`].)
     fn check_home(&self) -> Result<()> {
         for (sec, b) in [("true", &self.truth), ("nominal", &self.nominal)] {
-            crate::with_robot!(self, check_home_robot(self, b)).map_err(|e| {
+            crate::with_robot!(self, check_home_robot(self, sec, b)).map_err(|e| {
                 let detail = match e {
                     CdprError::InvalidParameter { .. } => return e,
                     CdprError::SingularGeometry { detail, .. } => detail,
@@ -784,11 +784,16 @@ impl RobotFile {
                 body.axial_k_at_home(&home);
             }
         }
-        // A home that no longer holds is this setting's fault: named by it.
+        // A robot that no longer holds or runs is this setting's fault:
+        // named by it.
         self.check_home().map_err(|e| match e {
             CdprError::SingularGeometry { detail, .. } => CdprError::SingularGeometry {
                 name: name.into(),
                 detail,
+            },
+            CdprError::InvalidParameter { reason, .. } => CdprError::InvalidParameter {
+                name: name.into(),
+                reason,
             },
             e => e,
         })
@@ -1100,10 +1105,19 @@ macro_rules! with_robot {
 
 fn check_home_robot<P: Platform<N>, const N: usize, const M: usize>(
     file: &RobotFile,
+    sec: &str,
     b: &Body,
 ) -> Result<()> {
     let r: Robot<P, N, M> = file.body(b);
-    Plant::new(r)?;
+    // The plant names the field (`mass`, `inertia`, `drum_inertia`): here
+    // with the file and section it is in.
+    Plant::new(r).map_err(|e| match e {
+        CdprError::InvalidParameter { name, reason } => CdprError::InvalidParameter {
+            name: format!("{}: {sec}.{name}", file.source),
+            reason,
+        },
+        e => e,
+    })?;
     let home = P::pose_at(&r.home);
     r.static_tensions(&home, file.t_min, file.t_max)?;
     // Held at rest is not enough: a suspended robot is, with every cable

@@ -107,12 +107,23 @@ fn bound_tolerance<const M: usize>(lo: &SVector<f64, M>, tp: &SVector<f64, M>) -
 }
 
 /// `t` clamped to the bounds: round-off may leave a bound crossed by ~1e-12.
+/// `f64::clamp`'s comparisons, without its panic on a NaN bound (a law fed
+/// a non-finite state has one; the run's divergence check ends it).
 fn clamped<const M: usize>(
     t: &SVector<f64, M>,
     lo: &SVector<f64, M>,
     hi: &SVector<f64, M>,
 ) -> SVector<f64, M> {
-    t.zip_zip_map(lo, hi, |v, a, b| v.clamp(a, b.max(a)))
+    t.zip_zip_map(lo, hi, |v, a, b| {
+        let b = b.max(a);
+        if v < a {
+            a
+        } else if v > b {
+            b
+        } else {
+            v
+        }
+    })
 }
 
 /// A solution found, clamped to the bounds and feasible only where the clamp

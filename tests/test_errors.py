@@ -1,8 +1,10 @@
 """Bad input gives a typed ValueError naming the parameter; never a panic or NaN."""
 import math
+import re
 import subprocess
 import sys
 
+import gymnasium as gym
 import pytest
 
 from cdpr_env import (
@@ -116,3 +118,26 @@ def test_a_suspended_robot_is_not_fully_constrained(tmp_path, capsys):
     # The lower four back at z = 1: the true frame again, which runs.
     anchors[14::3] = [1.0] * 4
     assert simulate("S", robot="ipanema2", duration=0.1, settings={"plant.anchors": anchors}).diverged is None
+
+
+def test_a_mass_or_inertia_too_small_to_invert_is_refused(tmp_path):
+    # Positive and finite, but its inverse overflows: the env's first step
+    # was NaN (a fuzz run found it with the nominal inertia at 5e-324).
+    from cdpr_env import ROBOTS_DIR
+
+    src = (ROBOTS_DIR / "ipanema2.toml").read_text()
+    for old, new, name in [
+        ("inertia = [1.0, 1.0, 1.0]", "inertia = [5e-324, 1.0, 1.0]", "inertia"),
+        ("drum_inertia = 0.024", "drum_inertia = 5e-324", "drum_inertia"),
+    ]:
+        bad = tmp_path / "tiny.toml"
+        bad.write_text(src.replace(old, new, 1))
+        assert bad.read_text() != src
+        where = rf"'{re.escape(str(bad))}: (true|nominal)\.{name}'"
+        with pytest.raises(InvalidParameterError, match=where + ".*(finite inverse|invertible)"):
+            simulate("S", robot=str(bad), duration=0.1)
+        with pytest.raises(InvalidParameterError, match=where):
+            gym.make("cdpr_env/CableRobot-v1", robot=str(bad))
+    # A setting that does it is named by the setting.
+    with pytest.raises(InvalidParameterError, match=r"'plant\.m'.*finite inverse"):
+        simulate("S", robot="ipanema2", duration=0.1, settings={"plant.m": 5e-324})
