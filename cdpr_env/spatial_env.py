@@ -301,8 +301,10 @@ class SpatialCableRobotEnvV1(RobotFileCableRobotEnvV1):
 
     At rest at home, balanced with the smallest tension at ``t_min``
     (``reset_noise_scale``: position and rotation vector drawn within +-
-    that). Terminated on divergence (non-finite state, the centre of mass
-    outside the anchors' box, a rotation beyond pi/2), a cable slack for
+    that). Terminated on divergence (a step that would leave the state
+    non-finite, which ends the episode at its last finite state with a
+    finite observation and reward; the centre of mass outside the anchors'
+    box; a rotation beyond pi/2), a cable slack for
     50 ms, or the centre of mass within ``workspace_margin`` of the anchors'
     box; truncated after ``episode_seconds``.
 
