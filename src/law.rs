@@ -37,6 +37,7 @@ use crate::error::{CdprError, Result};
 use crate::params::Gains;
 use crate::plant::Robot;
 use crate::platform::{orientation_error, Planar, Platform, Spatial};
+use crate::small;
 use crate::spatial_control::SpatialReference;
 use crate::tension;
 use crate::trajectory::Reference;
@@ -238,7 +239,9 @@ impl Tracking<6> for Spatial {
     type Reference = SpatialReference;
     const GYROSCOPIC: bool = true;
 
-    #[inline]
+    // Always inlined, as what the AVX2 copy of the law calls must be
+    // (`crate::small`): a call of its own runs as baseline code.
+    #[inline(always)]
     fn errors(
         pose: &crate::platform::SpatialPose,
         twist: &SVector<f64, 6>,
@@ -772,20 +775,6 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
             k.jac_dot(&m.twist)
         };
         let rr = md.r;
-        // Meq v and Ceq v, applied to vectors rather than formed (in the
-        // order paper mode's numbers have always been computed in).
-        let meq_times = |v: &SVector<f64, N>| {
-            P::mass_times(md.m, &md.inertia, v) * rr
-                + k.jac.tr_mul(&md.im.component_mul(&(k.jac * v))) / rr
-        };
-        let ceq_times = |v: &SVector<f64, N>| {
-            let drums = k.jac.tr_mul(&md.im.component_mul(&(jd * v))) / rr;
-            if P::GYROSCOPIC {
-                P::gyroscopic(&md.inertia, &m.twist, v) * rr + drums
-            } else {
-                drums
-            }
-        };
         let neq = match &self.planar {
             Some(p) if p.fd != SVector::<f64, N>::zeros() => {
                 (-P::weight(md.m, md.g) + p.fd.component_mul(&m.twist)) * rr
@@ -798,11 +787,12 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         let mut f = match self.law {
             Law::Adaptive { .. } => {
                 let robust = robust_term(&g.k, &self.rho, &e.s, &layer);
-                meq_times(&e.xrd) + ceq_times(&e.xr) + neq - robust
+                meq_times(md, &k.jac, &e.xrd) + ceq_times(md, &k.jac, &jd, &m.twist, &e.xr) + neq
+                    - robust
             }
             Law::Ctc => {
                 let a = P::ctc_acceleration(&k.rot, r, &e, &g.ctc_kp, &g.ctc_kd);
-                meq_times(&a) + ceq_times(&m.twist) + neq
+                meq_times(md, &k.jac, &a) + ceq_times(md, &k.jac, &jd, &m.twist, &m.twist) + neq
             }
             Law::Pid => {
                 neq - g.pid_kp.component_mul(&e.err)
@@ -876,6 +866,40 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
             commanded_tension: t,
             feasible,
         }
+    }
+}
+
+// Meq v and Ceq v, applied to vectors rather than formed (in the order paper
+// mode's numbers have always been computed in). Functions, not closures in
+// `update_of`: a closure is compiled with the features of the function it is
+// written in, so one there would run as baseline code under the AVX2 copy.
+
+/// `Meq v = (Mp v) r + J^T Im J v / r` of the nominal model `md`.
+#[inline(always)]
+fn meq_times<P: Tracking<N>, const N: usize, const M: usize>(
+    md: &Robot<P, N, M>,
+    jac: &SMatrix<f64, M, N>,
+    v: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    P::mass_times(md.m, &md.inertia, v) * md.r
+        + small::tr_mul_v(jac, &md.im.component_mul(&small::mul_mv(jac, v))) / md.r
+}
+
+/// `Ceq v = (w x Ip v) r + J^T Im Jdot v / r` at the platform's angular
+/// rate in `twist` (the gyroscopic term on a spatial platform only).
+#[inline(always)]
+fn ceq_times<P: Tracking<N>, const N: usize, const M: usize>(
+    md: &Robot<P, N, M>,
+    jac: &SMatrix<f64, M, N>,
+    jd: &SMatrix<f64, M, N>,
+    twist: &SVector<f64, N>,
+    v: &SVector<f64, N>,
+) -> SVector<f64, N> {
+    let drums = small::tr_mul_v(jac, &md.im.component_mul(&small::mul_mv(jd, v))) / md.r;
+    if P::GYROSCOPIC {
+        P::gyroscopic(&md.inertia, twist, v) * md.r + drums
+    } else {
+        drums
     }
 }
 

@@ -26,6 +26,7 @@ pub mod robot_env;
 pub mod robot_file;
 pub mod sim;
 pub mod simd;
+pub mod small;
 pub mod spatial;
 pub mod spatial_certify;
 pub mod spatial_control;

@@ -406,11 +406,14 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     ) -> SVector<f64, M> {
         let c = &self.robot.damping;
         if self.robot.bilateral {
-            return SVector::from_fn(|i, _| kq[i] * e[i] + c[i] * ed[i]);
+            return crate::small::vector_of(|i| kq[i] * e[i] + c[i] * ed[i]);
         }
-        SVector::from_fn(|i, _| {
+        // Computed for every cable, then chosen: a select, which vectorises
+        // where a branch per cable did not.
+        crate::small::vector_of(|i| {
+            let taut = (kq[i] * e[i] + c[i] * ed[i]).max(0.0);
             if e[i] > 0.0 {
-                (kq[i] * e[i] + c[i] * ed[i]).max(0.0)
+                taut
             } else {
                 0.0
             }

@@ -152,6 +152,7 @@ pub fn quat_rate(q: &Quat, w: &Vector3<f64>) -> Quat {
 
 /// Rotation vector (rad) of `R_a R_b^T`: the orientation error of `a` from `b`
 /// in the world frame.
+#[inline(always)]
 pub fn orientation_error(a: &Quat, b: &Quat) -> Vector3<f64> {
     let qa = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(a[0], a[1], a[2], a[3]));
     let qb = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(b[0], b[1], b[2], b[3]));

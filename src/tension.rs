@@ -31,6 +31,8 @@
 
 use nalgebra::{SMatrix, SVector};
 
+use crate::small;
+
 /// Largest redundancy `m - n` the enumeration handles (face sets of at most
 /// this many bounds); [`min_norm_dual`] takes larger ones.
 pub const MAX_REDUNDANCY: usize = 4;
@@ -109,6 +111,7 @@ fn bound_tolerance<const M: usize>(lo: &SVector<f64, M>, tp: &SVector<f64, M>) -
 /// `t` clamped to the bounds: round-off may leave a bound crossed by ~1e-12.
 /// `f64::clamp`'s comparisons, without its panic on a NaN bound (a law fed
 /// a non-finite state has one; the run's divergence check ends it).
+#[inline(always)]
 fn clamped<const M: usize>(
     t: &SVector<f64, M>,
     lo: &SVector<f64, M>,
@@ -128,6 +131,7 @@ fn clamped<const M: usize>(
 
 /// A solution found, clamped to the bounds and feasible only where the clamp
 /// left the wrench met (bounds far narrower than the tolerance would not).
+#[inline(always)]
 fn solution<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,
@@ -155,12 +159,13 @@ fn no_solution<const M: usize>(
 }
 
 /// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
+#[inline(always)]
 fn supplies<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     t: &SVector<f64, M>,
     f: &SVector<f64, N>,
 ) -> bool {
-    (w * t - f).norm() <= 1e-7 * (f.norm() + w.norm() * t.norm()) + 1e-9 * w.norm()
+    (small::mul_mv(w, t) - f).norm() <= 1e-7 * (f.norm() + w.norm() * t.norm()) + 1e-9 * w.norm()
 }
 
 /// The tension distribution a controller uses, by name.
@@ -667,12 +672,11 @@ fn try_active_set<const N: usize, const M: usize>(
     }
     // t = W_F^T lambda + held with W_F W_F^T lambda = f - W held.
     let wf = SMatrix::<f64, N, M>::from_fn(|r, c| w[(r, c)] * free[c]);
-    let chol = (wf * wf.transpose())
-        .cholesky()
-        .filter(|c| !ill_conditioned(c))?;
-    let lambda = chol.solve(&(f - w * held));
-    let t = wf.transpose() * lambda + held;
-    let mu = t - w.transpose() * lambda;
+    let gram = small::mul_mm(&wf, &wf.transpose());
+    let chol = small::cholesky(gram).filter(|c| !ill_conditioned(c))?;
+    let lambda = chol.solve(&(f - small::mul_mv(w, &held)));
+    let t = small::mul_mv(&wf.transpose(), &lambda) + held;
+    let mu = t - small::mul_mv(&w.transpose(), &lambda);
     // Without a bound tolerance given: one scaled by these tensions, as
     // [`bound_tolerance`] scales by the particular solution's. The
     // multipliers' sign is checked to `kkt_tol`.
