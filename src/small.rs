@@ -1,12 +1,12 @@
-//! Products of small fixed-size matrices, always inlined, in the order of
-//! operations nalgebra's own use, so that their results are the same to the
-//! bit.
+//! Products of small fixed-size matrices and a Cholesky factor, always
+//! inlined, in nalgebra's own order of operations, so that their results
+//! are nalgebra's to the bit.
 //!
 //! Why: where nalgebra's product is not inlined it is a call of its own,
 //! compiled for the baseline x86-64 even when its caller is one of the AVX2
 //! copies of [`crate::simd`] (a target feature does not cross a call). These
 //! run inside their caller and take its instructions. Measured on a Case S
-//! period (callgrind): the tension distribution's `W_F W_F^T` alone was two
+//! period (callgrind), the tension distribution's products alone were two
 //! such calls of about 400 instructions each.
 
 use nalgebra::{SMatrix, SVector};
