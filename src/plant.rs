@@ -420,6 +420,8 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         })
     }
 
+    // Always inlined: the env's AVX2 step calls it every period.
+    #[inline(always)]
     pub fn tensions(&self, s: &State<P, N, M>) -> SVector<f64, M> {
         let k = self.robot.kinematics(&s.pose);
         let (e, ed) = self.stretch(&k, s);

@@ -1673,6 +1673,7 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
     }
 
     /// Cable stretch rates `L1dot - L2dot` (m/s) as the controller estimates them.
+    #[inline(always)]
     fn stretch_rate(&self) -> SVector<f64, M> {
         let s = &self.state;
         let k = self.ctrl.model().kinematics(&s.pose);
@@ -1686,6 +1687,26 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
 
     /// One agent step; the action must already be valid ([`Self::check_action`]).
     pub fn step_until(&mut self, a: &[f64], stop: &AtomicBool) -> (RobotStepInfo, bool) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::simd::wide::<N>() {
+            // SAFETY: the CPU has AVX2 and FMA (detected at run time).
+            return unsafe { self.step_until_avx2(a, stop) };
+        }
+        self.step_until_of(a, stop)
+    }
+
+    /// [`Self::step_until`] compiled for AVX2 ([`crate::simd`]): the
+    /// tensions and stretch rates of a period's costs ran as baseline code
+    /// (1,393 of a spatial period's 11,311 instructions, callgrind; the
+    /// period now takes 10,460).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn step_until_avx2(&mut self, a: &[f64], stop: &AtomicBool) -> (RobotStepInfo, bool) {
+        self.step_until_of(a, stop)
+    }
+
+    #[inline(always)]
+    fn step_until_of(&mut self, a: &[f64], stop: &AtomicBool) -> (RobotStepInfo, bool) {
         let chatter = self.apply_action(a);
         let t_min = self.cfg.file.t_min.max(1e-9);
         let t_max = self.cfg.t_max;

@@ -64,8 +64,9 @@ mod tests {
     #[test]
     fn the_avx2_copies_give_the_baseline_results_to_the_bit() {
         // Case S on the IPAnema 2 under every law and both of its tension
-        // methods, and the paper's robot file under its own step: every
-        // recorded number equal, whichever copies ran.
+        // methods, the paper's robot file under its own step, and env
+        // episodes on the IPAnema 2: every recorded number equal, whichever
+        // copies ran.
         let runs = |enabled: bool| {
             set_enabled(enabled);
             if !enabled {
@@ -86,6 +87,29 @@ mod tests {
                         for v in [&r.pose, &r.q, &r.tension, &r.u, &r.rho] {
                             out.extend(v.iter().map(|x| x.to_bits()));
                         }
+                    }
+                }
+            }
+            // The env on the IPAnema 2: its step has an AVX2 copy of its own.
+            use crate::batch::AgentEnv;
+            for mode in [
+                crate::env::ActionMode::Gains,
+                crate::env::ActionMode::Residual,
+            ] {
+                let f = crate::robot_file::RobotFile::shipped("ipanema2").unwrap();
+                let task = crate::robot_env::RobotTask::Random;
+                let cfg = crate::robot_env::RobotEnvConfig::v1(f, mode, task).unwrap();
+                let mut env = crate::robot_env::AnyRobotEnv::new(cfg, 5).unwrap();
+                let mut obs = vec![0f32; env.obs_dim()];
+                let a: Vec<f64> = (0..env.act_dim()).map(|i| 0.3 - 0.2 * i as f64).collect();
+                AgentEnv::reset(&mut env, &Default::default()).unwrap();
+                for _ in 0..100 {
+                    let info = env.step(&a);
+                    AgentEnv::observe(&mut env, &mut obs);
+                    out.extend(obs.iter().map(|x| u64::from(x.to_bits())));
+                    out.extend([info.reward, info.min_tension].map(f64::to_bits));
+                    if info.terminated || info.truncated {
+                        AgentEnv::reset(&mut env, &Default::default()).unwrap();
                     }
                 }
             }
