@@ -11,7 +11,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::error::{CdprError, Result};
-use crate::platform::Platform;
+use crate::platform::{positive_recip, Platform};
 use crate::tension;
 
 /// A robot: geometry, rigid body, drums and cables (one plant, true or
@@ -269,6 +269,9 @@ pub struct Plant<P: Platform<N>, const N: usize, const M: usize> {
     external: Option<SVector<f64, N>>,
 }
 
+/// [`Plant::divergence`]'s name for a state with a NaN or infinite entry.
+pub const NON_FINITE: &str = "non_finite";
+
 impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
     pub fn new(robot: Robot<P, N, M>) -> Result<Self> {
         Self::with_extras(robot, Extras::default())
@@ -279,25 +282,22 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         let inv_inertia = P::invert(&robot.inertia).ok_or_else(|| {
             CdprError::invalid("inertia", "the platform inertia must be invertible")
         })?;
-        // The dynamics divide by these: a positive value whose reciprocal
-        // overflows would turn the first step into NaN.
-        let inv_m = robot.m.recip();
-        if !(robot.m > 0.0 && inv_m.is_finite()) {
-            return Err(CdprError::invalid(
-                "mass",
-                format!("must be positive with a finite inverse, got {:?}", robot.m),
-            ));
-        }
-        let inv_im = robot.im.map(f64::recip);
-        if let Some(i) = (0..M).find(|&i| !(robot.im[i] > 0.0 && inv_im[i].is_finite())) {
-            return Err(CdprError::invalid(
-                "drum_inertia",
-                format!(
-                    "must be positive with a finite inverse, got {:?} for cable {}",
-                    robot.im[i],
-                    i + 1
-                ),
-            ));
+        let refuse = |name: &str, got: String| {
+            CdprError::invalid(
+                name,
+                format!("must be positive with a finite inverse, got {got}"),
+            )
+        };
+        let inv_m =
+            positive_recip(robot.m).ok_or_else(|| refuse("mass", format!("{:?}", robot.m)))?;
+        let mut inv_im = SVector::<f64, M>::zeros();
+        for i in 0..M {
+            inv_im[i] = positive_recip(robot.im[i]).ok_or_else(|| {
+                refuse(
+                    "drum_inertia",
+                    format!("{:?} for cable {}", robot.im[i], i + 1),
+                )
+            })?;
         }
         let l0 = robot.kinematics(&P::pose_at(&robot.home)).lengths;
         let nonzero = |v: &SVector<f64, N>| v.iter().any(|&x| x != 0.0);
@@ -340,7 +340,7 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
         let (lo, hi) = &self.anchor_box;
         let p = P::position(&s.pose);
         if !s.is_finite() {
-            Some("non_finite")
+            Some(NON_FINITE)
         } else if (0..P::POINT_DIM).any(|i| p[i] < lo[i] || p[i] > hi[i]) {
             Some("left_workspace")
         } else if P::tilt(&s.pose) > std::f64::consts::FRAC_PI_2 {

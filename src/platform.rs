@@ -150,6 +150,13 @@ pub fn quat_rate(q: &Quat, w: &Vector3<f64>) -> Quat {
     )
 }
 
+/// `1 / v` for a positive `v` whose inverse is finite (the dynamics divide
+/// by masses and inertias: a positive one whose reciprocal overflows would
+/// turn the first step into NaN).
+pub fn positive_recip(v: f64) -> Option<f64> {
+    (v > 0.0).then(|| v.recip()).filter(|r| r.is_finite())
+}
+
 /// Rotation vector (rad) of `R_a R_b^T`: the orientation error of `a` from `b`
 /// in the world frame.
 #[inline(always)]
@@ -300,9 +307,7 @@ impl Platform<3> for Planar {
     fn invert(iz: &f64) -> Option<f64> {
         // A positive inertia whose inverse overflows (below 1 / f64::MAX) is
         // no more invertible than zero.
-        (*iz > 0.0 && iz.is_finite())
-            .then(|| iz.recip())
-            .filter(|v| v.is_finite())
+        iz.is_finite().then_some(*iz).and_then(positive_recip)
     }
 
     fn bounds(points: &[Vector2<f64>]) -> (Vector2<f64>, Vector2<f64>) {

@@ -1731,7 +1731,8 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
             for j in 0..self.substeps {
                 next = crate::plant::rk4_step(&self.plant, t0 + j as f64 * h, &next, &o.u, h);
             }
-            if !next.is_finite() {
+            let diverged = self.plant.divergence(&next);
+            if diverged == Some(crate::plant::NON_FINITE) {
                 // The episode ends at the last finite state, so that neither
                 // the observation nor this period's costs carry a NaN.
                 reason = Termination::Diverged;
@@ -1772,7 +1773,7 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
             let s = &self.state;
             let (lo, hi) = &self.bounds;
             let p = P::position(&s.pose);
-            if self.plant.divergence(s).is_some() {
+            if diverged.is_some() {
                 reason = Termination::Diverged;
             } else if self.slack_time > self.cfg.slack_limit_s {
                 reason = Termination::Slack;

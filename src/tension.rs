@@ -79,6 +79,15 @@ fn ill_conditioned<const N: usize>(chol: &nalgebra::Cholesky<f64, nalgebra::Cons
     mn.is_nan() || mx.is_nan() || mn <= 1e-7 * mx
 }
 
+/// The Cholesky factor of `a` (a Gram matrix `W W^T`), `None` where it
+/// has none or is [`ill_conditioned`].
+#[inline(always)]
+fn factor<const N: usize>(
+    a: SMatrix<f64, N, N>,
+) -> Option<nalgebra::Cholesky<f64, nalgebra::Const<N>>> {
+    small::cholesky(a).filter(|c| !ill_conditioned(c))
+}
+
 /// `W W^T` factored and the minimum-norm particular solution
 /// `t_p = W^T (W W^T)^-1 f`; an error when the cables do not span every
 /// wrench direction.
@@ -86,10 +95,7 @@ fn particular<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,
 ) -> Result<(nalgebra::Cholesky<f64, nalgebra::Const<N>>, SVector<f64, M>), TensionError> {
-    let chol = (w * w.transpose())
-        .cholesky()
-        .filter(|c| !ill_conditioned(c))
-        .ok_or(TensionError::Singular)?;
+    let chol = factor(small::mul_mm(w, &w.transpose())).ok_or(TensionError::Singular)?;
     let tp = w.transpose() * chol.solve(f);
     if !tp.iter().all(|v| v.is_finite()) {
         return Err(TensionError::Singular);
@@ -398,7 +404,7 @@ pub fn closed_form<const N: usize, const M: usize>(
             a += c * c.transpose();
             r -= c * (0.5 * (lo[i] + hi[i]));
         }
-        let Some(chol) = a.cholesky().filter(|c| !ill_conditioned(c)) else {
+        let Some(chol) = factor(a) else {
             return if free == M {
                 Err(TensionError::Singular)
             } else {
@@ -672,8 +678,7 @@ fn try_active_set<const N: usize, const M: usize>(
     }
     // t = W_F^T lambda + held with W_F W_F^T lambda = f - W held.
     let wf = SMatrix::<f64, N, M>::from_fn(|r, c| w[(r, c)] * free[c]);
-    let gram = small::mul_mm(&wf, &wf.transpose());
-    let chol = small::cholesky(gram).filter(|c| !ill_conditioned(c))?;
+    let chol = factor(small::mul_mm(&wf, &wf.transpose()))?;
     let lambda = chol.solve(&(f - small::mul_mv(w, &held)));
     let t = small::mul_mv(&wf.transpose(), &lambda) + held;
     let mu = t - small::mul_mv(&w.transpose(), &lambda);
