@@ -24,7 +24,7 @@ from cdpr_env.robot import (
     simulate_robot,
 )
 from cdpr_env.mjcf import to_mjcf
-from cdpr_env.simulation import CASES, CONTROLLERS, SimResult, simulate
+from cdpr_env.simulation import CASES, CONTROLLERS, OPEN_LOOP, SimResult, simulate
 from cdpr_env.workspace import WorkspaceResult, orientation_range, workspace
 
 
@@ -65,6 +65,7 @@ _register()
 __all__ = [
     "CASES",
     "CONTROLLERS",
+    "OPEN_LOOP",
     "CdprError",
     "ConcurrentUseError",
     "InvalidParameterError",

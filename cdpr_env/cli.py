@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from cdpr_env._core import CdprError, InvalidParameterError
-from cdpr_env.simulation import CONTROLLERS
+from cdpr_env.simulation import CONTROLLERS, OPEN_LOOP
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,7 +45,11 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="A or B (planar, the default A), S (a spatial robot's reference case)")
     s.add_argument("--robot", default=None, metavar="NAME|FILE",
                    help="kntu_planar, ipanema2 or a robot file (default: paper mode's planar robot)")
-    s.add_argument("--controller", choices=CONTROLLERS, default="composite")
+    s.add_argument("--controller", choices=[*CONTROLLERS, OPEN_LOOP], default="composite",
+                   help=f"the law in the loop, or {OPEN_LOOP}: hold --torques from rest at home")
+    s.add_argument("--torques", type=Path, metavar="CSV",
+                   help=f"{OPEN_LOOP} only: one row of drum torques (N m) per 1 ms control period, "
+                        "an optional header first (default: the holding torques for --duration)")
     s.add_argument("--duration", type=float, default=20.0, help="simulated seconds (default 20)")
     s.add_argument("--stiffness", type=float, default=None, help="cable stiffness K in N/m")
     s.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -191,6 +195,12 @@ def _simulate(args) -> int:
     from cdpr_env.simulation import simulate
 
     _check_outputs(csv=args.csv, json=args.json, gif=args.gif)
+    if args.controller == OPEN_LOOP:
+        return _simulate_open_loop(args)
+    if args.torques is not None:
+        raise InvalidParameterError(
+            f"invalid value for parameter 'torques': a torque schedule is held by the "
+            f"'{OPEN_LOOP}' controller only, not by '{args.controller}'")
     spatial = (args.robot is not None
                and cdpr_env.robot_description(args.robot)["kind"] == "spatial")
     if args.gif and not spatial:
@@ -243,14 +253,33 @@ def _simulate(args) -> int:
     return 0
 
 
-def _open_loop(args) -> int:
+def _simulate_open_loop(args) -> int:
+    """``simulate --controller open_loop``: the ``open-loop`` command's run,
+    on paper mode's robot unless ``--robot`` says otherwise."""
+    # What an open-loop run has no use for is refused, not ignored.
+    for flag, value in (("set", args.set), ("trajectory", args.trajectory),
+                        ("param", args.param), ("stiffness", args.stiffness),
+                        ("tension-method", args.tension_method),
+                        ("six-coordinate", args.six_coordinate), ("gif", args.gif),
+                        ("case", args.case)):
+        if value:
+            raise InvalidParameterError(
+                f"invalid value for parameter '{flag}': the '{OPEN_LOOP}' controller holds "
+                f"--torques on the robot file's plant from rest at home and takes no --{flag}")
+    if args.robot is None:
+        args.robot = "kntu_planar"
+    args.control_dt, args.dt = 1e-3, 0.0
+    return _open_loop(args, json_path=args.json)
+
+
+def _open_loop(args, json_path: Path | None = None) -> int:
     import numpy as np
 
     import cdpr_env
-    from cdpr_env.io import write_csv
+    from cdpr_env.io import write_csv, write_json
     from cdpr_env.robot import read_torques
 
-    _check_outputs(csv=args.csv)
+    _check_outputs(csv=args.csv, json=json_path)
     d = cdpr_env.robot_description(args.robot)
     m = d["cables"]
     if args.torques is not None:
@@ -263,13 +292,10 @@ def _open_loop(args) -> int:
         torques = np.tile(cdpr_env.holding_torques(args.robot), (steps, 1))
     r = cdpr_env.open_loop(args.robot, torques, control_dt=args.control_dt, dt=args.dt)
     if args.csv:
-        header = (["t", *r.pose_names] + [f"t{i + 1}" for i in range(m)]
-                  + [f"q{i + 1}" for i in range(m)])
-        write_csv(args.csv, header, np.column_stack([r.t, r.pose, r.tension, r.q]))
-    out = {"robot": d["name"], "periods": len(r.t) - 1, "substeps": r.substeps,
-           "diverged": r.diverged, "final_pose": dict(zip(r.pose_names, r.pose[-1].tolist())),
-           "min_tension": float(r.tension.min()), "max_tension": float(r.tension.max()),
-           "holding_torques": r.holding.tolist()}
+        write_csv(args.csv, *r.csv_rows())
+    out = {"robot": d["name"], **r.metrics()}
+    if json_path:
+        write_json(json_path, out)
     print(json.dumps(out, indent=2, allow_nan=False))
     return 0
 

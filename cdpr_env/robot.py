@@ -62,6 +62,30 @@ class OpenLoopResult:
     #: Why the run stopped early (``non_finite``, ``left_workspace``,
     #: ``rotation_beyond_pi_over_2``), or ``None``.
     diverged: str | None
+    #: The torques held in each row's period (N m); NaN in the last row,
+    #: which only reports the state the schedule ended in.
+    u: np.ndarray | None = None
+
+    def csv_rows(self) -> tuple[list[str], np.ndarray]:
+        """Header and rows of the CSV export: ``t``, the pose, tensions
+        ``t1..tm``, drum angles ``q1..qm`` and torques ``u1..um``."""
+        m = self.tension.shape[1]
+        u = self.u if self.u is not None else np.full(self.tension.shape, np.nan)
+        header = (["t", *self.pose_names] + [f"t{i + 1}" for i in range(m)]
+                  + [f"q{i + 1}" for i in range(m)] + [f"u{i + 1}" for i in range(m)])
+        return header, np.column_stack([self.t, self.pose, self.tension, self.q, u])
+
+    def metrics(self) -> dict[str, Any]:
+        """The command line's JSON: ``periods`` held, ``substeps``,
+        ``diverged``, ``final_pose`` by coordinate, ``min_tension``,
+        ``max_tension`` (N) and ``holding_torques`` (N m)."""
+        from cdpr_env.simulation import _finite_or_none
+
+        return _finite_or_none({
+            "periods": len(self.t) - 1, "substeps": self.substeps, "diverged": self.diverged,
+            "final_pose": dict(zip(self.pose_names, self.pose[-1].tolist())),
+            "min_tension": float(self.tension.min()), "max_tension": float(self.tension.max()),
+            "holding_torques": self.holding.tolist()})
 
 
 def open_loop(robot: str | os.PathLike, torques, control_dt: float = 1e-3,
@@ -77,7 +101,10 @@ def open_loop(robot: str | os.PathLike, torques, control_dt: float = 1e-3,
             f"invalid value for parameter 'torques': expected a 2-D array (steps, cables), "
             f"got shape {t.shape}")
     r = _core.open_loop(_spec(robot), np.ascontiguousarray(t), float(control_dt), float(dt))
-    return OpenLoopResult(**r)
+    rows = len(r["t"])
+    u = np.full((rows, t.shape[1]), np.nan)
+    u[:rows - 1] = t[:rows - 1]
+    return OpenLoopResult(**r, u=u)
 
 
 def read_torques(path: str | os.PathLike, cables: int) -> np.ndarray:
@@ -129,9 +156,14 @@ TRANSIENT_S = 5.0
 
 
 def _angle(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-    """Rotation angle (rad) between orientation quaternions, row by row."""
-    c = np.abs(np.sum(q * qd, axis=1) / (np.linalg.norm(q, axis=1) * np.linalg.norm(qd, axis=1)))
-    return 2.0 * np.arccos(np.clip(c, 0.0, 1.0))
+    """Rotation angle (rad) between orientation quaternions, row by row:
+    ``2 atan2(|v|, |w|)`` of ``qd* q = (w, v)``, exact to round-off at small
+    angles, where ``2 arccos(w)`` cannot resolve below about 3e-8 rad."""
+    q = q / np.linalg.norm(q, axis=1)[:, None]
+    qd = qd / np.linalg.norm(qd, axis=1)[:, None]
+    w = np.sum(q * qd, axis=1)
+    v = qd[:, :1] * q[:, 1:] - q[:, :1] * qd[:, 1:] - np.cross(qd[:, 1:], q[:, 1:])
+    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,9 @@ from cdpr_env import _core
 from cdpr_env._core import InvalidParameterError, UnknownParameterError
 
 CONTROLLERS = ("composite", "adaptive_robust", "composite_pid", "composite_ctc")
+#: The controller that holds a torque schedule (``simulate(..., torques=...)``):
+#: no feedback, so not one of :data:`CONTROLLERS` (which the reproduction runs).
+OPEN_LOOP = "open_loop"
 CASES = {"A": ("case_a", 1000.0), "B": ("case_b", 10000.0)}
 #: Metrics that look at the tracking error skip the first 5 s of transient.
 TRANSIENT_S = 5.0
@@ -159,10 +162,37 @@ class SimResult:
         }
 
     def csv_rows(self) -> tuple[list[str], np.ndarray]:
-        """Header and rows of the CSV export (rho columns NaN when absent)."""
+        """Header and rows of the CSV export (rho columns NaN when absent). The
+        drum angles ``q1..q4`` come last, after paper mode's original columns,
+        so that those keep their places."""
         rho = self.rho if self.rho is not None else np.full((len(self.t), 3), np.nan)
-        data = np.column_stack([self.t, self.x, self.x_ref, self.tension, rho, self.u])
+        data = np.column_stack([self.t, self.x, self.x_ref, self.tension, rho, self.u, self.q])
         return CSV_COLUMNS, data
+
+
+def _open_loop(robot, torques, duration, **closed_loop_only):
+    """:func:`simulate`'s ``"open_loop"``: the schedule (or the holding
+    torques for ``duration``) on ``robot``'s true plant."""
+    from cdpr_env import robot as robots
+
+    for name, value in closed_loop_only.items():
+        if value is not None:
+            raise InvalidParameterError(
+                f"invalid value for parameter '{name}': the '{OPEN_LOOP}' controller holds a "
+                f"torque schedule on the robot file's plant and takes no {name} (change the "
+                f"plant in the robot file)")
+    robot = "kntu_planar" if robot is None else robot
+    if torques is None:
+        try:
+            duration = float(duration)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(
+                f"invalid value for parameter 'duration': {duration!r} is not a number") from None
+        if not 0.0 < duration <= 3600.0:
+            raise InvalidParameterError(
+                f"invalid value for parameter 'duration': must be in (0, 3600] s, got {duration}")
+        torques = np.tile(robots.holding_torques(robot), (max(1, round(duration / 1e-3)), 1))
+    return robots.open_loop(robot, torques)
 
 
 def _finite_or_none(v: Any) -> Any:
@@ -177,7 +207,7 @@ def _finite_or_none(v: Any) -> Any:
 
 CSV_COLUMNS = [
     "t", "x", "y", "phi", "x_d", "y_d", "phi_d", "t1", "t2", "t3", "t4",
-    "rho_x", "rho_y", "rho_phi", "u1", "u2", "u3", "u4",
+    "rho_x", "rho_y", "rho_phi", "u1", "u2", "u3", "u4", "q1", "q2", "q3", "q4",
 ]  # fmt: skip
 
 
@@ -207,14 +237,23 @@ def simulate(
     robot: str | None = None,
     progress=None,
     tension_method: str | None = None,
+    torques=None,
 ):
-    """Run one closed-loop simulation in paper mode unless told otherwise.
+    """Run one closed-loop simulation in paper mode unless told otherwise,
+    or, with ``controller="open_loop"``, hold a torque schedule.
 
     Args:
         case: ``"A"`` or ``"B"`` (the paper's trajectory and stiffness; a
             robot file run through the law of any robot keeps its own
             stiffness), or ``None`` together with ``trajectory``.
-        controller: one of :data:`CONTROLLERS`.
+        controller: one of :data:`CONTROLLERS`, or :data:`OPEN_LOOP`
+            (``"open_loop"``): ``torques`` held on the robot's true plant from
+            rest at its home pose (``robot``, by default ``"kntu_planar"``,
+            paper mode's robot; :func:`cdpr_env.open_loop`, which this calls,
+            returning its :class:`cdpr_env.robot.OpenLoopResult`). An
+            open-loop run has no reference, so ``case`` does not apply to it
+            and it takes no ``stiffness``, ``settings``, ``trajectory`` or
+            ``tension_method`` (set the plant in the robot file).
         duration: simulated time (s), > 0.
         stiffness: cable stiffness ``K`` (N/m); defaults to the case's value
             (to the file's, for a robot file run through the law of any robot).
@@ -249,10 +288,21 @@ def simulate(
             paper's shift along the null vector, one degree of redundancy
             only). Paper mode's internal-force step is the paper's
             ``null_shift`` and takes no other.
+        torques: ``"open_loop"`` only: the schedule, a ``(periods, cables)``
+            array of drum torques (N m), one row per 1 ms control period; by
+            default the torques that hold the rest state, for ``duration`` s.
 
     Raises:
         CdprError: a subclass of ``ValueError`` naming the bad parameter.
     """
+    if controller == OPEN_LOOP:
+        return _open_loop(robot, torques, duration, stiffness=stiffness, settings=settings,
+                          trajectory=trajectory, trajectory_params=trajectory_params,
+                          tension_method=tension_method)
+    if torques is not None:
+        raise InvalidParameterError(
+            f"invalid value for parameter 'torques': a torque schedule is held by the "
+            f"'{OPEN_LOOP}' controller only, not by {controller!r}")
     if robot is not None:
         from cdpr_env import robot as robots
 

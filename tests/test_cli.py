@@ -8,6 +8,7 @@ import sys
 import numpy as np
 
 import cdpr_env
+import numpy_reference as ref
 from cdpr_env.cli import main
 from cdpr_env.simulation import CSV_COLUMNS
 
@@ -31,6 +32,25 @@ def test_simulate_writes_csv_and_json(tmp_path, capsys):
     # The JSON's minimum tension is the minimum of the CSV's tension columns.
     t = np.array([[float(v) for v in r[7:11]] for r in rows[1:]])
     assert math.isclose(t.min(), data["min_tension"], rel_tol=1e-12)
+
+
+def test_csv_drum_angles_give_its_tensions_through_the_numpy_plant(tmp_path):
+    # The q columns are the drum angles: with the pose columns they give the
+    # tension columns through the independent NumPy plant (Case B's K).
+    path = tmp_path / "b.csv"
+    assert main(["simulate", "--case", "B", "--duration", "0.5", "--csv", str(path)]) == 0
+    rows = list(csv.reader(path.read_text().splitlines()))
+    head = rows[0]
+    data = np.array([[float(v) for v in r] for r in rows[1:]])
+    col = {n: data[:, head.index(n)] for n in head}
+    plant = ref.paper_setup(cdpr_env.CASES["B"][1])[0]
+    for i in range(0, len(data), 50):
+        s = np.zeros(14)
+        s[0:3] = [col["x"][i], col["y"][i], col["phi"][i]]
+        s[6:10] = [col[f"q{j}"][i] for j in range(1, 5)]
+        t = [col[f"t{j}"][i] for j in range(1, 5)]
+        np.testing.assert_allclose(plant.tension(s), t, rtol=1e-9, atol=1e-9)
+    assert np.ptp(col["q1"]) > 0
 
 
 def test_non_adaptive_run_has_empty_rho_columns(tmp_path):
@@ -107,6 +127,32 @@ def test_spatial_robot_on_the_command_line(tmp_path, capsys):
     assert all(r[-1] == "1.0" for r in rows[1:])
     tension = np.array([[float(r[rows[0].index(f"t{i}")]) for i in range(1, 9)] for r in rows[1:]])
     assert math.isclose(tension.min(), m["min_tension"], rel_tol=1e-12)
+
+
+def test_simulate_open_loop_controller_on_the_command_line(tmp_path, capsys):
+    hold = cdpr_env.holding_torques("kntu_planar")
+    sched = tmp_path / "torques.csv"
+    rows = [hold * (1.0 + 0.01 * k) for k in range(30)]
+    sched.write_text("u1,u2,u3,u4\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in rows))
+    out, js = tmp_path / "o.csv", tmp_path / "o.json"
+    assert main(["simulate", "--controller", "open_loop", "--torques", str(sched),
+                 "--csv", str(out), "--json", str(js)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads(js.read_text())
+    assert printed["robot"] == "kntu_planar" and printed["periods"] == 30
+    lines = list(csv.reader(out.read_text().splitlines()))
+    head, data = lines[0], np.array([[float(v) if v else np.nan for v in r] for r in lines[1:]])
+    u = data[:, [head.index(f"u{i}") for i in range(1, 5)]]
+    np.testing.assert_array_equal(u[:-1], np.array(rows))
+    assert np.isnan(u[-1]).all()
+    # A closed-loop argument is refused and nothing is written.
+    bad = tmp_path / "bad.csv"
+    assert main(["simulate", "--controller", "open_loop", "--set", "plant.m=3",
+                 "--csv", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'set'" in err and not bad.exists()
+    assert main(["simulate", "--torques", str(sched), "--csv", str(bad)]) == 2
+    assert "'torques'" in capsys.readouterr().err and not bad.exists()
 
 
 def test_open_loop_on_the_command_line(tmp_path, capsys):

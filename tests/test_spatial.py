@@ -9,6 +9,7 @@ import pytest
 
 import cdpr_env
 from cdpr_env import _core
+from cdpr_env.robot import _angle
 
 from numpy_spatial import Composite, Spatial, case_s, min_norm_tensions
 
@@ -128,6 +129,55 @@ def test_robot_files_from_a_path_and_their_errors(tmp_path):
     outside.write_text(src.replace("position = [0.0, 0.0, 3.5]", "position = [0.0, 0.0, 9.0]"))
     with pytest.raises(cdpr_env.SingularGeometryError, match="outside.toml"):
         cdpr_env.robot_description(str(outside))
+
+
+def test_simulate_open_loop_controller_holds_the_schedule():
+    d = cdpr_env.robot_description("ipanema2")
+    ref = Spatial(d)
+    steps = 200
+    tt = np.arange(steps) * 1e-3
+    torques = holding("ipanema2") + 0.05 * np.sin(2 * np.pi * 3.0 * tt[:, None] + np.arange(8)[None, :])
+    run = cdpr_env.simulate(None, "open_loop", robot="ipanema2", torques=torques)
+    assert isinstance(run, cdpr_env.OpenLoopResult) and run.diverged is None
+    np.testing.assert_array_equal(run.u[:-1], torques)
+    assert np.isnan(run.u[-1]).all() and run.metrics()["periods"] == steps
+    h = 1e-3 / run.substeps
+    x = np.concatenate([ref.home, ID, np.zeros(6), run.q[0], np.zeros(8)])
+    worst = 0.0
+    for k in range(steps):
+        for _ in range(run.substeps):
+            x = ref.rk4(x, torques[k], h)
+        worst = max(worst, np.abs(x[:7] - run.pose[k + 1]).max())
+    assert worst < 1e-9, worst
+    # Without a schedule: paper mode's robot under its holding torques, at rest.
+    rest = cdpr_env.simulate(None, "open_loop", duration=0.5)
+    assert rest.metrics()["periods"] == 500 and np.abs(rest.pose).max() < 1e-9
+    header = rest.csv_rows()[0]
+    assert header[:4] == ["t", "x", "y", "phi"] and header[-4:] == ["u1", "u2", "u3", "u4"]
+
+
+def test_the_open_loop_controller_takes_no_closed_loop_arguments():
+    for kw, name in [({"settings": {"plant.m": 3.0}}, "settings"), ({"stiffness": 1e4}, "stiffness"),
+                     ({"trajectory": "circle"}, "trajectory"),
+                     ({"tension_method": "min_norm"}, "tension_method"),
+                     ({"duration": -1.0}, "duration")]:
+        with pytest.raises(cdpr_env.InvalidParameterError, match=f"'{name}'"):
+            cdpr_env.simulate(None, "open_loop", **kw)
+    with pytest.raises(cdpr_env.InvalidParameterError, match="'torques'.*open_loop"):
+        cdpr_env.simulate("A", "composite", torques=np.zeros((3, 4)))
+    with pytest.raises(cdpr_env.InvalidParameterError, match="7 columns, expected 8"):
+        cdpr_env.simulate(None, "open_loop", robot="ipanema2", torques=np.zeros((3, 7)))
+
+
+@pytest.mark.parametrize("k", [1e4, 1e6])
+def test_the_automatic_step_is_within_a_micrometre_of_a_converged_run(k):
+    # Case S's first 2 s (the transient, the fastest motion) against a 10 us step.
+    auto = cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=2.0, stiffness=k)
+    fine = cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=2.0, stiffness=k,
+                                   settings={"sim.dt": 1e-5})
+    assert auto.substeps < 10 and fine.substeps == 100
+    assert np.abs(auto.pose[:, :3] - fine.pose[:, :3]).max() < 1e-6
+    assert _angle(auto.pose[:, 3:], fine.pose[:, 3:]).max() < 1e-6
 
 
 def test_bad_torque_schedules_are_refused_by_name():
