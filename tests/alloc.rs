@@ -73,6 +73,60 @@ fn batched_steps_do_not_allocate() {
         robot_allocations_per_step(&planar, 16, 2, Autoreset::NextStep),
         0
     );
+    // The residual action mode, and Pott's closed-form distribution.
+    let residual = robot_config(&spatial, ActionMode::Residual);
+    assert_eq!(allocations_of(residual, 16, 2), 0);
+    let mut closed = robot_config(&spatial, ActionMode::Gains);
+    closed.tension_method = _core::tension::TensionMethod::ClosedForm;
+    assert_eq!(allocations_of(closed, 16, 2), 0);
+    // Twelve cables: redundancy six, past the enumeration, so the dual
+    // active-set method distributes the tensions.
+    let twelve = twelve_cables(&spatial);
+    assert_eq!(twelve.cables(), 12);
+    assert_eq!(
+        robot_allocations_per_step(&twelve, 16, 2, Autoreset::NextStep),
+        0
+    );
+}
+
+/// The IPAnema 2 with four cables more (two upper ones at the middle of the
+/// long edges, two lower ones at the middle of the short edges), as
+/// `tests/test_spatial.py` builds it.
+fn twelve_cables(ipanema2: &_core::robot_file::RobotFile) -> _core::robot_file::RobotFile {
+    let src = include_str!("../cdpr_env/robots/ipanema2.toml");
+    let add = |t: String, last: &str, extra: &str| {
+        let from = format!("{last},\n]");
+        assert!(t.contains(&from), "{last} not in the file");
+        t.replace(&from, &format!("{last},\n{extra}\n]"))
+    };
+    let t = add(
+        src.to_string(),
+        "[-4.0, -3.0, 1.0]",
+        "[0.0, 3.0, 5.0], [0.0, -3.0, 5.0], [4.0, 0.0, 1.0], [-4.0, 0.0, 1.0],",
+    );
+    let t = add(
+        t,
+        "[-4.2, -3.15, 1.0]",
+        "[0.0, 3.15, 5.0], [0.0, -3.15, 5.0], [4.2, 0.0, 1.0], [-4.2, 0.0, 1.0],",
+    );
+    let t = add(
+        t,
+        "[-0.75, -0.10,   0.25]",
+        "[0.0, 0.125, -0.25], [0.0, -0.125, -0.25], [0.75, 0.0, 0.25], [-0.75, 0.0, 0.25],",
+    );
+    let f = _core::robot_file::RobotFile::parse(&t, "twelve.toml").unwrap();
+    assert_eq!(f.kind, ipanema2.kind);
+    f
+}
+
+fn robot_config(
+    file: &_core::robot_file::RobotFile,
+    mode: ActionMode,
+) -> _core::robot_env::RobotEnvConfig {
+    use _core::robot_env::{RobotEnvConfig, RobotTask};
+    let mut cfg = RobotEnvConfig::v1(file.clone(), mode, RobotTask::Random).unwrap();
+    cfg.max_steps = 5; // several autoresets inside the measured steps
+    cfg
 }
 
 fn robot_allocations_per_step(
@@ -81,9 +135,20 @@ fn robot_allocations_per_step(
     threads: usize,
     mode: Autoreset,
 ) -> usize {
-    use _core::robot_env::{AnyRobotEnv, RobotEnvConfig, RobotResetOptions, RobotTask};
-    let mut cfg = RobotEnvConfig::v1(file.clone(), ActionMode::Gains, RobotTask::Random).unwrap();
-    cfg.max_steps = 5; // several autoresets inside the measured steps
+    robot_allocations(robot_config(file, ActionMode::Gains), n, threads, mode)
+}
+
+fn allocations_of(cfg: _core::robot_env::RobotEnvConfig, n: usize, threads: usize) -> usize {
+    robot_allocations(cfg, n, threads, Autoreset::NextStep)
+}
+
+fn robot_allocations(
+    cfg: _core::robot_env::RobotEnvConfig,
+    n: usize,
+    threads: usize,
+    mode: Autoreset,
+) -> usize {
+    use _core::robot_env::{AnyRobotEnv, RobotResetOptions};
     let envs = (0..n as u64)
         .map(|s| AnyRobotEnv::new(cfg.clone(), s).unwrap())
         .collect();
