@@ -169,7 +169,6 @@ impl PlanarController {
             f64::INFINITY,
         );
         law.tension_method = TensionMethod::NullShift;
-        law.residual = gains.residual;
         law.set_planar_core(gains.kv, model.fd, gains.release_rate);
         PlanarController { law, gains, kind }
     }
@@ -196,7 +195,7 @@ impl PlanarController {
     /// one period `dt` (s).
     #[inline]
     pub fn update(&mut self, m: &State<Planar, 3, 4>, r: &Reference, dt: f64) -> LawOutput<4> {
-        self.law.update(m, r, dt)
+        self.law.update_with(m, r, &self.gains.residual, dt)
     }
 
     /// The adaptive gains `rho` in force, for the adaptive laws.
@@ -209,7 +208,6 @@ impl PlanarController {
         self.gains = gains;
         self.law.gains = LawGains::from_planar(&gains);
         self.law.set_t_min(gains.t_min);
-        self.law.residual = gains.residual;
         let fd = self.law.planar_core().map_or(Pose::zeros(), |p| p.fd);
         self.law.set_planar_core(gains.kv, fd, gains.release_rate);
     }

@@ -734,6 +734,15 @@ impl CableEnv {
         {
             return Err(bad("gain action"));
         }
+        // A residual is an action in [-1, 1] times its scale (none in gain mode).
+        let residual = self.sim.controller.gains().residual;
+        let within = |i: usize| match self.cfg.action_mode {
+            ActionMode::Residual => residual[i].abs() <= self.cfg.residual_scale[i].abs(),
+            ActionMode::Gains => residual[i] == 0.0,
+        };
+        if !(0..3).all(within) {
+            return Err(bad("residual action"));
+        }
         if !(self.slack_time.is_finite() && self.slack_time >= 0.0)
             || self.steps > self.cfg.max_steps
         {

@@ -585,9 +585,6 @@ pub struct Composite<P: Tracking<N>, const N: usize, const M: usize> {
     active: tension::ActiveSet,
     /// How commanded tensions are distributed over the cables.
     pub tension_method: tension::TensionMethod,
-    /// A generalised force added to `F` before the tension distribution
-    /// (drum-side units, as `F`): the env's residual action.
-    pub residual: SVector<f64, N>,
     /// The distribution's lower bound last period (N), where
     /// `floor_release` keeps it from falling faster.
     floor_prev: f64,
@@ -640,7 +637,6 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
             t_max,
             active: tension::ActiveSet::default(),
             tension_method: tension::TensionMethod::MinNorm,
-            residual: SVector::zeros(),
             floor_prev: f64::NEG_INFINITY,
             planar: None,
         }
@@ -737,24 +733,40 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         r: &P::Reference,
         dt: f64,
     ) -> LawOutput<M> {
+        self.update_with(m, r, &SVector::zeros(), dt)
+    }
+
+    /// As [`Self::update`], with `residual` (drum-side units, as `F`; the
+    /// env's residual action) added to the law's generalised force `F`
+    /// before the tension distribution. An input, not a state of the law:
+    /// the caller holds it.
+    #[inline]
+    pub fn update_with(
+        &mut self,
+        m: &crate::plant::State<P, N, M>,
+        r: &P::Reference,
+        residual: &SVector<f64, N>,
+        dt: f64,
+    ) -> LawOutput<M> {
         #[cfg(target_arch = "x86_64")]
         if crate::simd::wide::<N>() {
             // SAFETY: the CPU has AVX2 and FMA (detected at run time).
-            return unsafe { self.update_avx2(m, r, dt) };
+            return unsafe { self.update_avx2(m, r, residual, dt) };
         }
-        self.update_of(m, r, dt)
+        self.update_of(m, r, residual, dt)
     }
 
-    /// [`Self::update`] compiled for AVX2 ([`crate::simd`]).
+    /// [`Self::update_with`] compiled for AVX2 ([`crate::simd`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn update_avx2(
         &mut self,
         m: &crate::plant::State<P, N, M>,
         r: &P::Reference,
+        residual: &SVector<f64, N>,
         dt: f64,
     ) -> LawOutput<M> {
-        self.update_of(m, r, dt)
+        self.update_of(m, r, residual, dt)
     }
 
     #[inline(always)]
@@ -762,6 +774,7 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         &mut self,
         m: &crate::plant::State<P, N, M>,
         r: &P::Reference,
+        residual: &SVector<f64, N>,
         dt: f64,
     ) -> LawOutput<M> {
         let g = &self.gains;
@@ -800,8 +813,8 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
                     - g.pid_kd.component_mul(&e.derr)
             }
         };
-        if self.residual != SVector::<f64, N>::zeros() {
-            f += self.residual;
+        if *residual != SVector::<f64, N>::zeros() {
+            f += residual;
         }
         let floor = if g.floor_rate == [0.0; 2] {
             self.t_min

@@ -1200,6 +1200,9 @@ pub struct RobotEnv<P: EnvPlatform<N>, const N: usize, const M: usize> {
     /// The last action (5 or `N` entries used), for the chatter cost.
     prev_action: [f64; 6],
     applied_action: [f64; 5],
+    /// The residual action's generalised force (drum-side units, as `F`),
+    /// the law's input every period until the next action; zero in gain mode.
+    residual: SVector<f64, N>,
     last: RobotStepInfo,
 }
 
@@ -1258,6 +1261,7 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
             gain_action: [0.0; 5],
             prev_action: [0.0; 6],
             applied_action: [0.0; 5],
+            residual: SVector::zeros(),
             last: RobotStepInfo::default(),
         };
         env.reset(&RobotResetOptions::default())?;
@@ -1287,6 +1291,15 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
         if !(in_box(&self.gain_action) && in_box(&self.prev_action) && in_box(&self.applied_action))
         {
             return Err(bad("gain action"));
+        }
+        // A residual is an action in [-1, 1] times its scale (none in gain mode).
+        let scale = &self.cfg.residual_scale;
+        let within = |i: usize, v: f64| match self.cfg.action_mode {
+            ActionMode::Residual => scale.get(i).is_some_and(|s| v.abs() <= s.abs()),
+            ActionMode::Gains => v == 0.0,
+        };
+        if !self.residual.iter().enumerate().all(|(i, &v)| within(i, v)) {
+            return Err(bad("residual action"));
         }
         // A held floor of +inf (or NaN) would make every bound infinite.
         if !(self.state.is_finite() && self.slack_time.is_finite() && self.slack_time >= 0.0)
@@ -1492,6 +1505,7 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
         self.gain_action = [0.0; 5];
         self.prev_action = [0.0; 6];
         self.applied_action = [0.0; 5];
+        self.residual = SVector::zeros();
         self.last = RobotStepInfo {
             gains: self.applied_gains(),
             ..Default::default()
@@ -1623,7 +1637,7 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
             }
             ActionMode::Residual => {
                 let s = &self.cfg.residual_scale;
-                self.ctrl.residual = SVector::from_fn(|i, _| a[i] * s[i]);
+                self.residual = SVector::from_fn(|i, _| a[i] * s[i]);
                 // Certified: the default gains' adaptation bounded as the zero
                 // gain action bounds it.
                 let cert = self.cfg.file.certificate.as_ref();
@@ -1725,7 +1739,9 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
                 finished = false;
                 break;
             }
-            let o = self.ctrl.update(&self.state, &self.reference, CONTROL_DT);
+            let o = self
+                .ctrl
+                .update_with(&self.state, &self.reference, &self.residual, CONTROL_DT);
             let t0 = self.time();
             let mut next = self.state;
             for j in 0..self.substeps {

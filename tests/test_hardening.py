@@ -465,3 +465,32 @@ def test_item7_v1_constructor_stiffness_is_used_or_refused():
         CableRobotEnvV1(stiffness=1e16)
     with pytest.raises(InvalidParameterError, match="RK4 steps"):
         CableRobotEnvV1(stiffness=1e16, certified=False).reset(seed=0)
+
+
+@pytest.mark.parametrize("spatial", [False, True])
+def test_a_pickled_residual_beyond_its_scale_is_refused(spatial):
+    import struct
+
+    from cdpr_env import _core
+    from cdpr_env.spatial_env import SpatialCableRobotEnvV1
+
+    # The residual scales (drum-side N m): 1 on the translations, 0.1 on the
+    # rotations; an action of 0.375 there holds 0.0375 (in no other field).
+    make, loads, n, rot = ((SpatialCableRobotEnvV1, _core._spatial_env_from_bytes, 6, 3) if spatial
+                           else (CableRobotEnvV1, _core._env_from_bytes, 3, 1))
+    env = make(action_mode="residual", episode_seconds=1.0)
+    env.reset(seed=0)
+    env.step(np.full(n, 0.375, np.float32))
+    raw = env._core.__reduce__()[1][0]
+    held = struct.pack("<d", 0.375 * 0.1)
+    assert raw.count(held) == rot
+    at = raw.index(held)
+
+    def with_first(v: float) -> bytes:
+        return raw[:at] + struct.pack("<d", v) + raw[at + 8:]
+
+    ok = loads(with_first(-0.1))    # an action of -1: within the scale
+    ok.step(np.zeros(n))
+    for v in (np.nextafter(0.1, 1.0), 1e9, float("nan"), float("inf")):
+        with pytest.raises(cdpr_env.CdprError, match="residual"):
+            loads(with_first(float(v)))
