@@ -111,6 +111,8 @@ def _build_parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("params", help="every parameter with its default, unit, range and meaning")
     pp.add_argument("pattern", nargs="?", default=None,
                     help="only names containing this (case-insensitive), or matching it as a glob (ctrl.*)")
+    pp.add_argument("--robot", default=None, metavar="NAME|FILE",
+                    help="the settings of a robot file's run (simulate --robot), with the file's values")
     sub.add_parser("bench", help="benchmarks; args after 'bench' go to it (--quick, --only, --json)",
                    add_help=False)
     r = sub.add_parser("reproduce", help="all controllers on the paper's cases, with figures")
@@ -364,7 +366,19 @@ def _params(args) -> int:
 
     from cdpr_env import _core
 
-    rows = _core.parameter_table()
+    if args.robot is not None:
+        import cdpr_env
+        from cdpr_env.robot import _spec
+
+        d = cdpr_env.robot_description(args.robot)
+        rows = _core.robot_parameter_table(_spec(args.robot))
+        head = (f"robot {d['name']} ({d['kind']}, {d['cables']} cables): `simulate --robot "
+                f"{args.robot} --set NAME=VALUE`; the file's values (the law's gains: its [gains] "
+                "over the platform's defaults; - where it has none)")
+    else:
+        rows = _core.parameter_table()
+        head = ("paper mode's planar robot; `simulate --set NAME=VALUE` (a scalar broadcasts). "
+                "Spatial robots and the other planar robot files: `cdpr-sim params --robot NAME|FILE`.")
     if args.pattern:
         pat = args.pattern.lower()
         rows = [r for r in rows if pat in r[0].lower() or fnmatch.fnmatch(r[0].lower(), pat)]
@@ -372,14 +386,14 @@ def _params(args) -> int:
             raise InvalidParameterError(f"invalid value for parameter 'pattern': no parameter matches {args.pattern!r}")
 
     def fmt(v: list[float]) -> str:
+        if not v:
+            return "-"
         if len(set(v)) == 1:
             return f"{v[0]:g}"
         return ",".join(f"{x:g}" for x in v)
 
-    print("paper mode's planar robot; `simulate --set NAME=VALUE` (a scalar broadcasts). "
-          "Spatial robots and the other planar robot files: "
-          "cdpr_env.robot.spatial_parameter_names().")
-    print("| name | default | unit | range | meaning |")
+    print(head)
+    print(f"| name | {'value' if args.robot is not None else 'default'} | unit | range | meaning |")
     print("|---|---|---|---|---|")
     for name, default, unit, rng, meaning in rows:
         print(f"| {name} | {fmt(default)} | {unit} | {rng} | {meaning} |")

@@ -459,6 +459,31 @@ impl<const N: usize> LawGains<N> {
         Ok(())
     }
 
+    /// The value of gain `name` ([`crate::robot_file::GAIN_NAMES`]) as
+    /// [`Self::set`] takes it; `None` for another name.
+    pub fn get(&self, name: &str) -> Option<Vec<f64>> {
+        let axes = |x: &SVector<f64, N>| x.as_slice().to_vec();
+        Some(match name {
+            "ctrl.Kv" => vec![self.kv],
+            "ctrl.Lambda" => axes(&self.lambda),
+            "ctrl.k" => axes(&self.k),
+            "ctrl.Gamma" => axes(&self.gamma),
+            "ctrl.eps" => axes(&self.eps),
+            "ctrl.rho0" => axes(&self.rho0),
+            "ctrl.rho_min" => axes(&self.rho_min),
+            "ctrl.rho_max" => axes(&self.rho_max),
+            "ctrl.floor_rate" => self.floor_rate.to_vec(),
+            "ctrl.floor_release" => vec![self.floor_release],
+            "ctrl.gain_cap" => axes(&self.gain_cap),
+            "ctc.Kp" => axes(&self.ctc_kp),
+            "ctc.Kd" => axes(&self.ctc_kd),
+            "pid.Kp" => axes(&self.pid_kp),
+            "pid.Ki" => axes(&self.pid_ki),
+            "pid.Kd" => axes(&self.pid_kd),
+            _ => return None,
+        })
+    }
+
     /// [`Self::set`] without the check across the two `rho` bounds, for a
     /// set of gains given at once.
     pub fn set_value(&mut self, name: &str, v: &[f64]) -> Result<()> {

@@ -799,6 +799,54 @@ impl RobotFile {
         })
     }
 
+    /// The value of every setting of [`ROBOT_SETTINGS`], in order, as
+    /// [`Self::set_field`] and the law's gains take it: the robot's, the
+    /// file's gains over its platform's defaults, and `sim.dt` 0 (the step
+    /// from the stiffest mode). Empty for an `EA` none of whose cables has.
+    pub fn setting_values(&self) -> Result<Vec<Vec<f64>>> {
+        let gain = |name: &str| -> Result<Option<Vec<f64>>> {
+            Ok(match self.kind {
+                Kind::Planar => self
+                    .law_gains(crate::law::LawGains::<3>::paper())?
+                    .get(name),
+                Kind::Spatial => self
+                    .law_gains(crate::law::LawGains::<6>::ipanema2())?
+                    .get(name),
+            })
+        };
+        let mut out = Vec::with_capacity(SPATIAL_SETTING_NAMES.len());
+        for name in SPATIAL_SETTING_NAMES {
+            if let Some(v) = gain(name)? {
+                out.push(v);
+                continue;
+            }
+            let (section, field) = name.split_once('.').unwrap_or(("", name));
+            let body = if section == "model" {
+                &self.nominal
+            } else {
+                &self.truth
+            };
+            let flat = |pts: &Vec<Vec<f64>>| pts.iter().flatten().copied().collect();
+            out.push(match (section, field) {
+                ("ctrl", "t_min") => vec![self.t_min],
+                ("ctrl", "t_max") => vec![self.t_max],
+                ("sim", "dt") => vec![0.0],
+                (_, "m") => vec![body.mass],
+                (_, "inertia") => body.inertia.clone(),
+                (_, "r") => vec![body.drum_radius],
+                (_, "Im") => body.drum_inertia.clone(),
+                (_, "K") => body.stiffness.clone(),
+                (_, "EA") if body.axial.iter().any(|&a| a > 0.0) => body.axial.clone(),
+                (_, "EA") => Vec::new(),
+                (_, "damping") => body.damping.clone(),
+                (_, "anchors") => flat(&body.anchors),
+                (_, "attach") => flat(&body.attach),
+                _ => return Err(unknown_spatial(name)),
+            });
+        }
+        Ok(out)
+    }
+
     /// The true and nominal robots on platform `P` with `M` cables.
     pub fn robots<P: Platform<N>, const N: usize, const M: usize>(
         &self,
@@ -939,47 +987,255 @@ impl RobotFile {
     }
 }
 
-/// Names [`RobotFile::set_field`] takes, and the gains of
-/// [`crate::law::LawGains::set`].
-pub const SPATIAL_SETTING_NAMES: [&str; 37] = [
-    "plant.m",
-    "plant.inertia",
-    "plant.r",
-    "plant.Im",
-    "plant.K",
-    "plant.EA",
-    "plant.damping",
-    "plant.anchors",
-    "plant.attach",
-    "model.m",
-    "model.inertia",
-    "model.r",
-    "model.Im",
-    "model.K",
-    "model.EA",
-    "model.damping",
-    "model.anchors",
-    "model.attach",
-    "ctrl.t_min",
-    "ctrl.t_max",
-    "ctrl.Kv",
-    "ctrl.Lambda",
-    "ctrl.k",
-    "ctrl.Gamma",
-    "ctrl.eps",
-    "ctrl.rho0",
-    "ctrl.rho_min",
-    "ctrl.rho_max",
-    "ctrl.floor_rate",
-    "ctrl.floor_release",
-    "ctrl.gain_cap",
-    "ctc.Kp",
-    "ctc.Kd",
-    "pid.Kp",
-    "pid.Ki",
-    "pid.Kd",
-    "sim.dt",
+/// One setting of a robot file's run: what `cdpr-sim params --robot` prints.
+pub struct SettingInfo {
+    pub name: &'static str,
+    pub unit: &'static str,
+    /// The values [`RobotFile::set_field`] or [`crate::law::LawGains::set`]
+    /// takes (`n` error axes, `m` cables, `n_dim` coordinates per point).
+    pub range: &'static str,
+    pub meaning: &'static str,
+}
+
+/// The settings of a robot file's run, the robot's (`plant.*`, `model.*`,
+/// `ctrl.t_min`, `ctrl.t_max`: [`RobotFile::set_field`]), the law's gains
+/// ([`crate::law::LawGains::set`]; [`GAIN_NAMES`]) and the RK4 step, in that
+/// order; [`SPATIAL_SETTING_NAMES`] lists their names.
+pub const ROBOT_SETTINGS: [SettingInfo; 37] = [
+    SettingInfo {
+        name: "plant.m",
+        unit: "kg",
+        range: "> 0",
+        meaning: "the true (simulated) platform mass",
+    },
+    SettingInfo {
+        name: "plant.inertia",
+        unit: "kg m^2",
+        range: "> 0; spatial: 3 (diagonal) or 9 values, symmetric positive definite",
+        meaning: "the true platform inertia about its centre (planar: Iz)",
+    },
+    SettingInfo {
+        name: "plant.r",
+        unit: "m",
+        range: "> 0",
+        meaning: "the true drum radius",
+    },
+    SettingInfo {
+        name: "plant.Im",
+        unit: "kg m^2",
+        range: "> 0, 1 or m values",
+        meaning: "the true motor and drum inertia per cable",
+    },
+    SettingInfo {
+        name: "plant.K",
+        unit: "N/m",
+        range: "> 0, 1 or m values",
+        meaning: "the true cable stiffness (constant; for EA cables: EA / L at home)",
+    },
+    SettingInfo {
+        name: "plant.EA",
+        unit: "N",
+        range: "> 0, 1 or m values",
+        meaning: "the true axial stiffness, K = EA / L2 (none: constant K)",
+    },
+    SettingInfo {
+        name: "plant.damping",
+        unit: "N s/m",
+        range: ">= 0, 1 or m values",
+        meaning: "the true cable damping",
+    },
+    SettingInfo {
+        name: "plant.anchors",
+        unit: "m",
+        range: "n_dim values per cable, wrench closure at home",
+        meaning: "the true anchor points (world frame)",
+    },
+    SettingInfo {
+        name: "plant.attach",
+        unit: "m",
+        range: "n_dim values per cable, wrench closure at home",
+        meaning: "the true attachment points (platform frame)",
+    },
+    SettingInfo {
+        name: "model.m",
+        unit: "kg",
+        range: "> 0",
+        meaning: "the controller's model: platform mass",
+    },
+    SettingInfo {
+        name: "model.inertia",
+        unit: "kg m^2",
+        range: "as plant.inertia",
+        meaning: "the controller's model: platform inertia",
+    },
+    SettingInfo {
+        name: "model.r",
+        unit: "m",
+        range: "> 0",
+        meaning: "the controller's model: drum radius",
+    },
+    SettingInfo {
+        name: "model.Im",
+        unit: "kg m^2",
+        range: "> 0, 1 or m values",
+        meaning: "the controller's model: drum inertia",
+    },
+    SettingInfo {
+        name: "model.K",
+        unit: "N/m",
+        range: "> 0, 1 or m values",
+        meaning: "the controller's model: cable stiffness",
+    },
+    SettingInfo {
+        name: "model.EA",
+        unit: "N",
+        range: "> 0, 1 or m values",
+        meaning: "the controller's model: axial stiffness (none: constant K)",
+    },
+    SettingInfo {
+        name: "model.damping",
+        unit: "N s/m",
+        range: ">= 0, 1 or m values",
+        meaning: "the controller's model: cable damping",
+    },
+    SettingInfo {
+        name: "model.anchors",
+        unit: "m",
+        range: "as plant.anchors",
+        meaning: "the controller's model: anchor points",
+    },
+    SettingInfo {
+        name: "model.attach",
+        unit: "m",
+        range: "as plant.attach",
+        meaning: "the controller's model: attachment points",
+    },
+    SettingInfo {
+        name: "ctrl.t_min",
+        unit: "N",
+        range: "[0, ctrl.t_max)",
+        meaning: "floor of every commanded tension",
+    },
+    SettingInfo {
+        name: "ctrl.t_max",
+        unit: "N",
+        range: "> ctrl.t_min (inf: none)",
+        meaning: "ceiling of every commanded tension",
+    },
+    SettingInfo {
+        name: "ctrl.Kv",
+        unit: "N m s/m",
+        range: ">= 0, one value",
+        meaning: "fast-term gain of Kv (L1dot - L2dot)",
+    },
+    SettingInfo {
+        name: "ctrl.Lambda",
+        unit: "1/s",
+        range: ">= 0, 1 or n values",
+        meaning: "sliding-surface slope",
+    },
+    SettingInfo {
+        name: "ctrl.k",
+        unit: "N m",
+        range: ">= 0, 1 or n values",
+        meaning: "fixed part of the robust gain k + rho",
+    },
+    SettingInfo {
+        name: "ctrl.Gamma",
+        unit: "1",
+        range: "> 0, 1 or n values",
+        meaning: "adaptation constant of law (9)",
+    },
+    SettingInfo {
+        name: "ctrl.eps",
+        unit: "m/s, rad/s",
+        range: "> 0, 1 or n values",
+        meaning: "boundary-layer width of tanh(S / eps)",
+    },
+    SettingInfo {
+        name: "ctrl.rho0",
+        unit: "N m",
+        range: ">= 0, 1 or n values",
+        meaning: "initial adaptive gain",
+    },
+    SettingInfo {
+        name: "ctrl.rho_min",
+        unit: "N m",
+        range: ">= 0, 1 or n values, <= ctrl.rho_max",
+        meaning: "lower projection bound of rho",
+    },
+    SettingInfo {
+        name: "ctrl.rho_max",
+        unit: "N m",
+        range: ">= ctrl.rho_min (inf: unbounded)",
+        meaning: "upper projection bound of rho",
+    },
+    SettingInfo {
+        name: "ctrl.floor_rate",
+        unit: "1/s, m/s",
+        range: "2 values >= 0",
+        meaning: "speed-dependent raise of the floor: t_min + Kv (c_v s(|v|) + c_w s(|w|))",
+    },
+    SettingInfo {
+        name: "ctrl.floor_release",
+        unit: "N/s",
+        range: "> 0 (inf: no limit)",
+        meaning: "fastest fall of the tension floor",
+    },
+    SettingInfo {
+        name: "ctrl.gain_cap",
+        unit: "1/(m/s), 1/(rad/s)",
+        range: "> 0 (inf: no cap), 1 or n values",
+        meaning: "largest boundary-layer gain (k + rho) / eps; the layer widens beyond it",
+    },
+    SettingInfo {
+        name: "ctc.Kp",
+        unit: "1/s^2",
+        range: ">= 0, 1 or n values",
+        meaning: "composite_ctc outer-loop stiffness",
+    },
+    SettingInfo {
+        name: "ctc.Kd",
+        unit: "1/s",
+        range: ">= 0, 1 or n values",
+        meaning: "composite_ctc outer-loop damping",
+    },
+    SettingInfo {
+        name: "pid.Kp",
+        unit: "N m per m or rad",
+        range: ">= 0, 1 or n values",
+        meaning: "composite_pid proportional gain",
+    },
+    SettingInfo {
+        name: "pid.Ki",
+        unit: "N m per m s",
+        range: ">= 0, 1 or n values",
+        meaning: "composite_pid integral gain",
+    },
+    SettingInfo {
+        name: "pid.Kd",
+        unit: "N m per m/s",
+        range: ">= 0, 1 or n values",
+        meaning: "composite_pid derivative gain",
+    },
+    SettingInfo {
+        name: "sim.dt",
+        unit: "s",
+        range: ">= 0 (0: from the stiffest mode)",
+        meaning: "the RK4 step",
+    },
 ];
+
+/// The names of [`ROBOT_SETTINGS`], in order.
+pub const SPATIAL_SETTING_NAMES: [&str; 37] = {
+    let mut names = [""; 37];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = ROBOT_SETTINGS[i].name;
+        i += 1;
+    }
+    names
+};
 
 pub(crate) fn unknown_spatial(name: &str) -> CdprError {
     CdprError::UnknownParameter {
@@ -991,6 +1247,29 @@ pub(crate) fn unknown_spatial(name: &str) -> CdprError {
 /// The law gains [`crate::law::LawGains::set`] takes (a robot file's
 /// `[gains]` names).
 pub const GAIN_NAMES: &[&str] = SPATIAL_SETTING_NAMES.split_at(20).1.split_at(16).0;
+
+// The slice above is the gains' block of the table: a reordered table
+// fails to compile here rather than hand the law a robot's name.
+const _: () = {
+    const fn same(a: &str, b: &str) -> bool {
+        let (a, b) = (a.as_bytes(), b.as_bytes());
+        if a.len() != b.len() {
+            return false;
+        }
+        let mut i = 0;
+        while i < a.len() {
+            if a[i] != b[i] {
+                return false;
+            }
+            i += 1;
+        }
+        true
+    }
+    assert!(same(SPATIAL_SETTING_NAMES[19], "ctrl.t_max"));
+    assert!(same(GAIN_NAMES[0], "ctrl.Kv"));
+    assert!(same(GAIN_NAMES[GAIN_NAMES.len() - 1], "pid.Kd"));
+    assert!(same(SPATIAL_SETTING_NAMES[36], "sim.dt"));
+};
 
 /// A `[gains]` table flattened to `(setting name, values)`: `ctrl.Kv = 70`
 /// under `[gains]` (a dotted key) is the setting `ctrl.Kv`; a value is a
@@ -1145,6 +1424,57 @@ pub fn ipanema2() -> (SpatialRobot<8>, SpatialRobot<8>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_setting_reads_back_the_value_that_setting_it_again_leaves_unchanged() {
+        let files = [
+            RobotFile::shipped("kntu_planar").unwrap(),
+            RobotFile::shipped("ipanema2").unwrap(),
+            RobotFile::parse(include_str!("../tests/robots/planar_six.toml"), "six").unwrap(),
+            RobotFile::parse(include_str!("../tests/robots/spatial_seven.toml"), "seven").unwrap(),
+        ];
+        for f in &files {
+            let values = f.setting_values().unwrap();
+            assert_eq!(values.len(), ROBOT_SETTINGS.len());
+            for (name, v) in SPATIAL_SETTING_NAMES.iter().zip(&values) {
+                let what = format!("{}: {name}", f.source);
+                if v.is_empty() {
+                    assert!(name.ends_with(".EA"), "{what}");
+                } else if *name == "sim.dt" {
+                    assert_eq!(v, &[0.0]);
+                } else if GAIN_NAMES.contains(name) {
+                    // The file's gains are the law's: set again, unchanged.
+                    match f.kind {
+                        Kind::Planar => {
+                            let g = f.law_gains(crate::law::LawGains::<3>::paper()).unwrap();
+                            let mut h = g;
+                            h.set(name, v).unwrap();
+                            assert_eq!(h, g, "{what}");
+                        }
+                        Kind::Spatial => {
+                            let g = f.law_gains(crate::law::LawGains::<6>::ipanema2()).unwrap();
+                            let mut h = g;
+                            h.set(name, v).unwrap();
+                            assert_eq!(h, g, "{what}");
+                        }
+                    }
+                } else {
+                    let mut g = f.clone();
+                    g.set_field(name, v)
+                        .unwrap_or_else(|e| panic!("{what}: {e}"));
+                    assert_eq!(&g, f, "{what}");
+                }
+            }
+            // What it reads is the file's, not a copy of the defaults.
+            let mut g = f.clone();
+            g.set_field("plant.m", &[values[0][0] * 2.0]).unwrap();
+            g.set_field("ctrl.t_min", &[values[18][0] + 1.0]).unwrap();
+            let changed = g.setting_values().unwrap();
+            assert_eq!(changed[0], [values[0][0] * 2.0]);
+            assert_eq!(changed[18], [values[18][0] + 1.0]);
+            assert_eq!(SPATIAL_SETTING_NAMES[18], "ctrl.t_min");
+        }
+    }
 
     #[test]
     fn shipped_planar_file_is_paper_mode() {

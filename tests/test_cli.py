@@ -271,3 +271,23 @@ def test_outputs_go_into_new_folders_and_are_checked_where_they_resolve(tmp_path
     dangling.symlink_to(tmp_path / "nowhere")
     assert main(["reproduce", "--case", "A", "--out", str(dangling)]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_params_of_a_robot_file_give_its_values(capsys):
+    assert main(["params", "--robot", "ipanema2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = {c[1].strip(): c[2].strip() for c in (ln.split("|") for ln in lines[3:])}
+    assert list(rows) == cdpr_env.robot.spatial_parameter_names()
+    d = cdpr_env.robot_description("ipanema2")
+    # The values are the description's (the true and nominal sections).
+    nums = lambda text: [float(v) for v in text.split(",")]  # noqa: E731
+    assert nums(rows["plant.m"]) == [d["true"]["mass"]]
+    assert nums(rows["model.m"]) == [d["nominal"]["mass"]]
+    np.testing.assert_array_equal(nums(rows["plant.anchors"]), np.asarray(d["true"]["anchors"]).ravel())
+    assert rows["plant.EA"] == "-" and nums(rows["ctrl.t_min"]) == [d["t_min"]]
+    # A planar file, its gains only.
+    assert main(["params", "--robot", "tests/robots/planar_six.toml", "ctrl.*"]) == 0
+    out = capsys.readouterr().out
+    assert "planar, 6 cables" in out and "| ctrl.Lambda | 10 |" in out and "plant." not in out
+    assert main(["params", "--robot", "nope"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1

@@ -47,6 +47,15 @@ use pyo3::types::{PyBytes, PyDict, PyString};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// A row of `cdpr-sim params`: name, values, unit, range, meaning.
+type ParameterRow = (
+    &'static str,
+    Vec<f64>,
+    &'static str,
+    &'static str,
+    &'static str,
+);
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
@@ -64,6 +73,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(robot::planar_settings, m)?)?;
     m.add_function(wrap_pyfunction!(robot::workspace, m)?)?;
     m.add_function(wrap_pyfunction!(robot::spatial_parameter_names, m)?)?;
+    m.add_function(wrap_pyfunction!(robot::robot_parameter_table, m)?)?;
     m.add_class::<PyEnvConfig>()?;
     m.add_class::<PyResetOptions>()?;
     m.add_class::<CoreEnv>()?;

@@ -269,3 +269,16 @@ pub(crate) fn workspace<'py>(
 pub(crate) fn spatial_parameter_names() -> Vec<&'static str> {
     crate::robot_file::SPATIAL_SETTING_NAMES.to_vec()
 }
+
+/// Every setting of a robot file's run with the file's value (empty where
+/// it has none), unit, range and meaning: `cdpr-sim params --robot`.
+#[pyfunction]
+pub(crate) fn robot_parameter_table(spec: &str) -> PyResult<Vec<super::ParameterRow>> {
+    let f = load(spec)?;
+    let values = f.setting_values().map_err(to_py)?;
+    Ok(crate::robot_file::ROBOT_SETTINGS
+        .iter()
+        .zip(values)
+        .map(|(s, v)| (s.name, v, s.unit, s.range, s.meaning))
+        .collect())
+}

@@ -202,16 +202,7 @@ pub(super) fn gain_bounds(
 /// Every planar parameter with its paper-mode default (Case A stiffness),
 /// unit, range and meaning: `[(name, default, unit, range, meaning)]`.
 #[pyfunction]
-#[allow(clippy::type_complexity)]
-pub(super) fn parameter_table() -> PyResult<
-    Vec<(
-        &'static str,
-        Vec<f64>,
-        &'static str,
-        &'static str,
-        &'static str,
-    )>,
-> {
+pub(super) fn parameter_table() -> PyResult<Vec<super::ParameterRow>> {
     let c = SimConfig::paper(1000.0);
     crate::params::PARAMETER_INFO
         .iter()
