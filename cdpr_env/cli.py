@@ -259,12 +259,12 @@ def _simulate_open_loop(args) -> int:
     """``simulate --controller open_loop``: the ``open-loop`` command's run,
     on paper mode's robot unless ``--robot`` says otherwise."""
     # What an open-loop run has no use for is refused, not ignored.
-    for flag, value in (("set", args.set), ("trajectory", args.trajectory),
-                        ("param", args.param), ("stiffness", args.stiffness),
+    for flag, value in (("set", args.set or None), ("trajectory", args.trajectory),
+                        ("param", args.param or None), ("stiffness", args.stiffness),
                         ("tension-method", args.tension_method),
-                        ("six-coordinate", args.six_coordinate), ("gif", args.gif),
+                        ("six-coordinate", args.six_coordinate or None), ("gif", args.gif),
                         ("case", args.case)):
-        if value:
+        if value is not None:
             raise InvalidParameterError(
                 f"invalid value for parameter '{flag}': the '{OPEN_LOOP}' controller holds "
                 f"--torques on the robot file's plant from rest at home and takes no --{flag}")
@@ -275,24 +275,15 @@ def _simulate_open_loop(args) -> int:
 
 
 def _open_loop(args, json_path: Path | None = None) -> int:
-    import numpy as np
-
     import cdpr_env
     from cdpr_env.io import write_csv, write_json
     from cdpr_env.robot import read_torques
+    from cdpr_env.simulation import _open_loop as _open_loop_run
 
     _check_outputs(csv=args.csv, json=json_path)
     d = cdpr_env.robot_description(args.robot)
-    m = d["cables"]
-    if args.torques is not None:
-        torques = read_torques(args.torques, m)
-    else:
-        if not (args.duration > 0 and args.duration <= 3600):
-            raise InvalidParameterError(
-                f"invalid value for parameter 'duration': must be in (0, 3600] s, got {args.duration}")
-        steps = max(1, int(round(args.duration / args.control_dt)))
-        torques = np.tile(cdpr_env.holding_torques(args.robot), (steps, 1))
-    r = cdpr_env.open_loop(args.robot, torques, control_dt=args.control_dt, dt=args.dt)
+    torques = None if args.torques is None else read_torques(args.torques, d["cables"])
+    r = _open_loop_run(args.robot, torques, args.duration, control_dt=args.control_dt, dt=args.dt)
     if args.csv:
         write_csv(args.csv, *r.csv_rows())
     out = {"robot": d["name"], **r.metrics()}
@@ -371,10 +362,18 @@ def _params(args) -> int:
         from cdpr_env.robot import _spec
 
         d = cdpr_env.robot_description(args.robot)
-        rows = _core.robot_parameter_table(_spec(args.robot))
-        head = (f"robot {d['name']} ({d['kind']}, {d['cables']} cables): `simulate --robot "
-                f"{args.robot} --set NAME=VALUE`; the file's values (the law's gains: its [gains] "
-                "over the platform's defaults; - where it has none)")
+        what = f"robot {d['name']} ({d['kind']}, {d['cables']} cables)"
+        if d["planar_core"]:
+            # The planar core runs it as paper mode, under paper mode's names.
+            own = dict(_core.planar_settings(_spec(args.robot)))
+            rows = [(n, own.get(n, v), *rest) for n, v, *rest in _core.parameter_table()]
+            head = (f"{what}: the planar core runs it as paper mode, so `simulate --robot "
+                    f"{args.robot} --set NAME=VALUE` takes paper mode's names; the file's values")
+        else:
+            rows = _core.robot_parameter_table(_spec(args.robot))
+            head = (f"{what}: `simulate --robot {args.robot} --set NAME=VALUE`; the file's "
+                    "values (the law's gains: its [gains] over the platform's defaults; - where "
+                    "it has none)")
     else:
         rows = _core.parameter_table()
         head = ("paper mode's planar robot; `simulate --set NAME=VALUE` (a scalar broadcasts). "
@@ -395,8 +394,11 @@ def _params(args) -> int:
     print(head)
     print(f"| name | {'value' if args.robot is not None else 'default'} | unit | range | meaning |")
     print("|---|---|---|---|---|")
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")   # a |v| in a meaning would split the row
+
     for name, default, unit, rng, meaning in rows:
-        print(f"| {name} | {fmt(default)} | {unit} | {rng} | {meaning} |")
+        print(f"| {name} | {fmt(default)} | {cell(unit)} | {cell(rng)} | {cell(meaning)} |")
     return 0
 
 

@@ -95,7 +95,12 @@ def open_loop(robot: str | os.PathLike, torques, control_dt: float = 1e-3,
     balanced with the minimum-norm tensions of at least ``t_min``. ``dt`` is
     the RK4 step (0: from the stiffest cable mode, ``h omega <= 0.5``).
     :func:`holding_torques` gives the torques that keep that state at rest."""
-    t = np.asarray(torques, dtype=np.float64)
+    try:
+        t = np.asarray(torques, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise _core.InvalidParameterError(
+            "invalid value for parameter 'torques': expected a 2-D array of numbers (steps, "
+            "cables)") from None
     if t.ndim != 2:
         raise _core.InvalidParameterError(
             f"invalid value for parameter 'torques': expected a 2-D array (steps, cables), "

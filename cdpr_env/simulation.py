@@ -170,9 +170,11 @@ class SimResult:
         return CSV_COLUMNS, data
 
 
-def _open_loop(robot, torques, duration, **closed_loop_only):
-    """:func:`simulate`'s ``"open_loop"``: the schedule (or the holding
-    torques for ``duration``) on ``robot``'s true plant."""
+def _open_loop(robot, torques, duration, control_dt: float = 1e-3, dt: float = 0.0,
+               **closed_loop_only):
+    """:func:`simulate`'s ``"open_loop"`` (and the command line's): the
+    schedule, or the holding torques for ``duration``, on ``robot``'s true
+    plant (paper mode's by default)."""
     from cdpr_env import robot as robots
 
     for name, value in closed_loop_only.items():
@@ -191,8 +193,9 @@ def _open_loop(robot, torques, duration, **closed_loop_only):
         if not 0.0 < duration <= 3600.0:
             raise InvalidParameterError(
                 f"invalid value for parameter 'duration': must be in (0, 3600] s, got {duration}")
-        torques = np.tile(robots.holding_torques(robot), (max(1, round(duration / 1e-3)), 1))
-    return robots.open_loop(robot, torques)
+        steps = max(1, round(duration / control_dt)) if control_dt > 0 else 1
+        torques = np.tile(robots.holding_torques(robot), (steps, 1))
+    return robots.open_loop(robot, torques, control_dt=control_dt, dt=dt)
 
 
 def _finite_or_none(v: Any) -> Any:
@@ -251,9 +254,11 @@ def simulate(
             rest at its home pose (``robot``, by default ``"kntu_planar"``,
             paper mode's robot; :func:`cdpr_env.open_loop`, which this calls,
             returning its :class:`cdpr_env.robot.OpenLoopResult`). An
-            open-loop run has no reference, so ``case`` does not apply to it
-            and it takes no ``stiffness``, ``settings``, ``trajectory`` or
-            ``tension_method`` (set the plant in the robot file).
+            open-loop run has no reference, so ``case`` and ``progress`` do not
+            apply to it, ``duration`` only without ``torques`` (a schedule sets
+            its own), and it takes no ``stiffness``, ``settings``,
+            ``trajectory`` or ``tension_method`` (set the plant in the robot
+            file).
         duration: simulated time (s), > 0.
         stiffness: cable stiffness ``K`` (N/m); defaults to the case's value
             (to the file's, for a robot file run through the law of any robot).

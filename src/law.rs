@@ -1080,7 +1080,7 @@ pub fn run(
     let method = tension::TensionMethod::parse(tension_method)?;
     let mut file = file.clone();
     let mut gain_settings = Vec::new();
-    let mut dt = dt;
+    let (mut dt, mut dt_name) = (dt, "dt");
     for (name, v) in settings {
         if name.starts_with("plant.")
             || name.starts_with("model.")
@@ -1090,6 +1090,7 @@ pub fn run(
             file.set_field(name, v)?;
         } else if name == "sim.dt" {
             dt = crate::params::scalar(name, v)?;
+            dt_name = "sim.dt";
         } else {
             gain_settings.push((name.as_str(), v.as_slice()));
         }
@@ -1115,7 +1116,7 @@ pub fn run(
     }
     if !(dt >= 0.0 && dt.is_finite()) {
         return Err(CdprError::invalid(
-            "dt",
+            dt_name,
             format!("must be >= 0, got {dt:?}"),
         ));
     }

@@ -804,19 +804,24 @@ impl RobotFile {
     /// file's gains over its platform's defaults, and `sim.dt` 0 (the step
     /// from the stiffest mode). Empty for an `EA` none of whose cables has.
     pub fn setting_values(&self) -> Result<Vec<Vec<f64>>> {
-        let gain = |name: &str| -> Result<Option<Vec<f64>>> {
-            Ok(match self.kind {
-                Kind::Planar => self
-                    .law_gains(crate::law::LawGains::<3>::paper())?
-                    .get(name),
-                Kind::Spatial => self
-                    .law_gains(crate::law::LawGains::<6>::ipanema2())?
-                    .get(name),
-            })
+        let (planar, spatial) = match self.kind {
+            Kind::Planar => (
+                Some(self.law_gains(crate::law::LawGains::<3>::paper())?),
+                None,
+            ),
+            Kind::Spatial => (
+                None,
+                Some(self.law_gains(crate::law::LawGains::<6>::ipanema2())?),
+            ),
+        };
+        let gain = |name: &str| match (&planar, &spatial) {
+            (Some(g), _) => g.get(name),
+            (_, Some(g)) => g.get(name),
+            _ => None,
         };
         let mut out = Vec::with_capacity(SPATIAL_SETTING_NAMES.len());
         for name in SPATIAL_SETTING_NAMES {
-            if let Some(v) = gain(name)? {
+            if let Some(v) = gain(name) {
                 out.push(v);
                 continue;
             }
@@ -1029,7 +1034,7 @@ pub const ROBOT_SETTINGS: [SettingInfo; 37] = [
     SettingInfo {
         name: "plant.K",
         unit: "N/m",
-        range: "> 0, 1 or m values",
+        range: "> 0, 1 or m values (replaces EA)",
         meaning: "the true cable stiffness (constant; for EA cables: EA / L at home)",
     },
     SettingInfo {
@@ -1083,7 +1088,7 @@ pub const ROBOT_SETTINGS: [SettingInfo; 37] = [
     SettingInfo {
         name: "model.K",
         unit: "N/m",
-        range: "> 0, 1 or m values",
+        range: "> 0, 1 or m values (replaces EA)",
         meaning: "the controller's model: cable stiffness",
     },
     SettingInfo {
@@ -1167,7 +1172,7 @@ pub const ROBOT_SETTINGS: [SettingInfo; 37] = [
     SettingInfo {
         name: "ctrl.rho_max",
         unit: "N m",
-        range: ">= ctrl.rho_min (inf: unbounded)",
+        range: ">= ctrl.rho_min (inf: unbounded), 1 or n values",
         meaning: "upper projection bound of rho",
     },
     SettingInfo {
@@ -1184,7 +1189,7 @@ pub const ROBOT_SETTINGS: [SettingInfo; 37] = [
     },
     SettingInfo {
         name: "ctrl.gain_cap",
-        unit: "1/(m/s), 1/(rad/s)",
+        unit: "N m per m/s, N m per rad/s",
         range: "> 0 (inf: no cap), 1 or n values",
         meaning: "largest boundary-layer gain (k + rho) / eps; the layer widens beyond it",
     },
@@ -1427,13 +1432,20 @@ mod tests {
 
     #[test]
     fn every_setting_reads_back_the_value_that_setting_it_again_leaves_unchanged() {
+        let six = RobotFile::parse(include_str!("../tests/robots/planar_six.toml"), "six").unwrap();
+        // EA cables, the true plant's and the model's.
+        let mut ea = six.clone();
+        ea.set_field("plant.EA", &[2e5]).unwrap();
+        ea.set_field("model.EA", &[1.8e5]).unwrap();
         let files = [
             RobotFile::shipped("kntu_planar").unwrap(),
             RobotFile::shipped("ipanema2").unwrap(),
-            RobotFile::parse(include_str!("../tests/robots/planar_six.toml"), "six").unwrap(),
+            six,
             RobotFile::parse(include_str!("../tests/robots/spatial_seven.toml"), "seven").unwrap(),
+            ea,
         ];
         for f in &files {
+            let axial = f.truth.axial.iter().any(|&a| a > 0.0);
             let values = f.setting_values().unwrap();
             assert_eq!(values.len(), ROBOT_SETTINGS.len());
             for (name, v) in SPATIAL_SETTING_NAMES.iter().zip(&values) {
@@ -1442,6 +1454,9 @@ mod tests {
                     assert!(name.ends_with(".EA"), "{what}");
                 } else if *name == "sim.dt" {
                     assert_eq!(v, &[0.0]);
+                } else if axial && name.ends_with(".K") {
+                    // K read from EA cables (EA / L at home) replaces EA when set.
+                    assert!(v.iter().all(|&k| k > 0.0), "{what}");
                 } else if GAIN_NAMES.contains(name) {
                     // The file's gains are the law's: set again, unchanged.
                     match f.kind {

@@ -494,3 +494,24 @@ def test_a_pickled_residual_beyond_its_scale_is_refused(spatial):
     for v in (np.nextafter(0.1, 1.0), 1e9, float("nan"), float("inf")):
         with pytest.raises(cdpr_env.CdprError, match="residual"):
             loads(with_first(float(v)))
+
+
+@pytest.mark.parametrize("spatial", [False, True])
+def test_pickles_of_another_build_are_refused_by_name(spatial):
+    import pickle
+
+    from cdpr_env import _core
+    from cdpr_env.spatial_env import SpatialCableRobotEnvV1
+
+    env = SpatialCableRobotEnvV1(episode_seconds=1.0) if spatial else CableRobotEnvV1(episode_seconds=1.0)
+    env.reset(seed=0)
+    raw = env._core.__reduce__()[1][0]
+    loads = _core._spatial_env_from_bytes if spatial else _core._env_from_bytes
+    tag = raw[:raw.index(b";") + 1]
+    assert tag.startswith(f"cdpr_env {cdpr_env.__version__} ".encode())
+    clone = pickle.loads(pickle.dumps(env))     # this build's pickle restores
+    np.testing.assert_array_equal(clone._core.state(), env._core.state())
+    # Bytes as a build without the tag (or with another layout) wrote them.
+    for other in (raw[len(tag):], raw.replace(tag, tag.replace(b";", b"0;"), 1)):
+        with pytest.raises(cdpr_env.CdprError, match="another version of cdpr_env"):
+            loads(other)

@@ -408,8 +408,7 @@ impl CoreEnv {
         &self,
         py: Python<'py>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
-        let bytes = bincode::serialize(&self.env)
-            .map_err(|e| CdprError::new_err(format!("cannot pickle the env: {e}")))?;
+        let bytes = super::to_pickle(&self.env)?;
         let f = py.import("cdpr_env._core")?.getattr("_env_from_bytes")?;
         Ok((f, (PyBytes::new(py, &bytes),)))
     }
@@ -417,8 +416,7 @@ impl CoreEnv {
 
 #[pyfunction]
 pub(super) fn _env_from_bytes(data: &[u8]) -> PyResult<CoreEnv> {
-    let mut env: CableEnv = bincode::deserialize(data)
-        .map_err(|e| CdprError::new_err(format!("cannot unpickle the env: {e}")))?;
+    let mut env: CableEnv = super::from_pickle(data)?;
     env.check_restored().map_err(to_py)?;
     Ok(CoreEnv { env })
 }

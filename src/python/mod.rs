@@ -47,6 +47,42 @@ use pyo3::types::{PyBytes, PyDict, PyString};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// What a pickled env's bytes start with: the package's version and the
+/// pickled type's name and size. bincode writes no field names, so bytes of
+/// a build whose layout differs would decode into shifted fields; these are
+/// refused by name instead (most layout changes change the size).
+fn pickle_tag<T>() -> String {
+    format!(
+        "cdpr_env {} {} {};",
+        env!("CARGO_PKG_VERSION"),
+        std::any::type_name::<T>(),
+        std::mem::size_of::<T>()
+    )
+}
+
+/// `value`'s pickle bytes: [`pickle_tag`], then bincode.
+fn to_pickle<T: serde::Serialize>(value: &T) -> PyResult<Vec<u8>> {
+    let mut out = pickle_tag::<T>().into_bytes();
+    bincode::serialize_into(&mut out, value)
+        .map_err(|e| CdprError::new_err(format!("cannot pickle the env: {e}")))?;
+    Ok(out)
+}
+
+/// The value of [`to_pickle`]'s bytes, refused (one clear error) when they
+/// come from another build or are not a whole pickle.
+fn from_pickle<T: serde::de::DeserializeOwned>(data: &[u8]) -> PyResult<T> {
+    let tag = pickle_tag::<T>();
+    let body = data.strip_prefix(tag.as_bytes()).ok_or_else(|| {
+        CdprError::new_err(format!(
+            "cannot unpickle the env: the bytes are not this build's pickle of it (it \
+             expects them to start with {tag:?}: pickled by another version of cdpr_env, or \
+             not an env)"
+        ))
+    })?;
+    bincode::deserialize(body)
+        .map_err(|e| CdprError::new_err(format!("cannot unpickle the env: {e}")))
+}
+
 /// A row of `cdpr-sim params`: name, values, unit, range, meaning.
 type ParameterRow = (
     &'static str,

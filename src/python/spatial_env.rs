@@ -1,7 +1,7 @@
 //! Bindings of the env on robot files (`cdpr_env.spatial_env`: spatial robots
 //! and planar files the planar core does not take): one env and a batch.
 
-use super::{batch_bench, batch_step, not_contiguous, to_py, CdprError, InvalidParameterError};
+use super::{batch_bench, batch_step, not_contiguous, to_py, InvalidParameterError};
 use crate::batch::{Autoreset, BatchEnv};
 use crate::env::ActionMode;
 use crate::error::CdprError as CoreError;
@@ -352,8 +352,7 @@ impl CoreSpatialEnv {
         &self,
         py: Python<'py>,
     ) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
-        let bytes = bincode::serialize(&self.env)
-            .map_err(|e| CdprError::new_err(format!("cannot pickle the env: {e}")))?;
+        let bytes = super::to_pickle(&self.env)?;
         let f = py
             .import("cdpr_env._core")?
             .getattr("_spatial_env_from_bytes")?;
@@ -363,8 +362,7 @@ impl CoreSpatialEnv {
 
 #[pyfunction]
 fn _spatial_env_from_bytes(data: &[u8]) -> PyResult<CoreSpatialEnv> {
-    let mut env: AnyRobotEnv = bincode::deserialize(data)
-        .map_err(|e| CdprError::new_err(format!("cannot unpickle the env: {e}")))?;
+    let mut env: AnyRobotEnv = super::from_pickle(data)?;
     env.check_restored().map_err(to_py)?;
     Ok(CoreSpatialEnv { env })
 }
