@@ -295,33 +295,157 @@ fn points(name: &str, v: &[f64]) -> Result<[Vector2<f64>; 4]> {
     }))
 }
 
-fn set_robot(p: &mut RobotParams, name: &str, field: &str, v: &[f64]) -> Result<bool> {
-    match field {
-        "m" => p.m = scalar(name, v)?,
-        "Iz" => p.iz = scalar(name, v)?,
-        "Im" => p.im = cables(name, v)?,
-        "r" => p.r = scalar(name, v)?,
-        "xA" | "yA" | "R_B" => {
-            let x = scalar(name, v)?;
-            match field {
-                "xA" => p.xa = x,
-                "yA" => p.ya = x,
-                _ => p.rb = x,
-            }
-            let rect = Geometry::rectangle(p.xa, p.ya, p.rb);
-            if field == "R_B" {
-                p.geometry.attach = rect.attach;
-            } else {
-                p.geometry.anchors = rect.anchors;
-            }
-        }
-        "anchors" => p.geometry.anchors = points(name, v)?,
-        "attach" => p.geometry.attach = points(name, v)?,
-        "Fd" => p.fd = pose(name, v)?,
-        "g" => p.g = scalar(name, v)?,
-        _ => return Ok(false),
+/// A setting's value type: how [`SimConfig::set`] reads it from the values
+/// given and [`SimConfig::get`] gives them back.
+trait Field: Sized {
+    fn read(name: &str, v: &[f64]) -> Result<Self>;
+    fn values(&self) -> Vec<f64>;
+}
+
+impl Field for f64 {
+    fn read(name: &str, v: &[f64]) -> Result<Self> {
+        scalar(name, v)
     }
-    Ok(true)
+    fn values(&self) -> Vec<f64> {
+        vec![*self]
+    }
+}
+
+impl Field for Pose {
+    fn read(name: &str, v: &[f64]) -> Result<Self> {
+        pose(name, v)
+    }
+    fn values(&self) -> Vec<f64> {
+        self.as_slice().to_vec()
+    }
+}
+
+impl Field for Cables {
+    fn read(name: &str, v: &[f64]) -> Result<Self> {
+        cables(name, v)
+    }
+    fn values(&self) -> Vec<f64> {
+        self.as_slice().to_vec()
+    }
+}
+
+impl Field for [Vector2<f64>; 4] {
+    fn read(name: &str, v: &[f64]) -> Result<Self> {
+        points(name, v)
+    }
+    fn values(&self) -> Vec<f64> {
+        self.iter().flat_map(|a| [a.x, a.y]).collect()
+    }
+}
+
+/// `ctrl.floor_rate`'s two rates.
+impl Field for [f64; 2] {
+    fn read(name: &str, v: &[f64]) -> Result<Self> {
+        floor_rate(name, v)
+    }
+    fn values(&self) -> Vec<f64> {
+        self.to_vec()
+    }
+}
+
+/// `plant.bilateral`: nonzero is true.
+impl Field for bool {
+    fn read(name: &str, v: &[f64]) -> Result<Self> {
+        Ok(scalar(name, v)? != 0.0)
+    }
+    fn values(&self) -> Vec<f64> {
+        vec![f64::from(u8::from(*self))]
+    }
+}
+
+/// The settings that are one field of the config each: `set_field` and
+/// `get_field` come from the one list, and `FIELD_SETTINGS` names them.
+macro_rules! field_settings {
+    ($($name:literal => $($field:ident).+;)*) => {
+        /// [`SimConfig::set`] of a setting that is one field; `None` for another name.
+        fn set_field(c: &mut SimConfig, name: &str, v: &[f64]) -> Option<Result<()>> {
+            Some(match name {
+                $($name => Field::read(name, v).map(|x| c.$($field).+ = x),)*
+                _ => return None,
+            })
+        }
+
+        /// [`SimConfig::get`] of a setting that is one field.
+        fn get_field(c: &SimConfig, name: &str) -> Option<Vec<f64>> {
+            Some(match name {
+                $($name => Field::values(&c.$($field).+),)*
+                _ => return None,
+            })
+        }
+
+        #[cfg(test)]
+        const FIELD_SETTINGS: &[&str] = &[$($name),*];
+    };
+}
+
+field_settings! {
+    "plant.m" => plant.m;
+    "plant.Iz" => plant.iz;
+    "plant.Im" => plant.im;
+    "plant.r" => plant.r;
+    "plant.anchors" => plant.geometry.anchors;
+    "plant.attach" => plant.geometry.attach;
+    "plant.Fd" => plant.fd;
+    "plant.g" => plant.g;
+    "plant.K" => cable.stiffness;
+    "plant.damping" => cable.damping;
+    "plant.bilateral" => cable.bilateral;
+    "plant.Fs" => extras.fs;
+    "plant.Fs_vel" => extras.fs_vel;
+    "plant.Td" => extras.td;
+    "plant.Td_amp" => extras.td_amp;
+    "plant.Td_freq" => extras.td_freq;
+    "model.m" => model.m;
+    "model.Iz" => model.iz;
+    "model.Im" => model.im;
+    "model.r" => model.r;
+    "model.anchors" => model.geometry.anchors;
+    "model.attach" => model.geometry.attach;
+    "model.Fd" => model.fd;
+    "model.g" => model.g;
+    "ctrl.Kv" => gains.kv;
+    "ctrl.Lambda" => gains.lambda;
+    "ctrl.k" => gains.k;
+    "ctrl.Gamma" => gains.gamma;
+    "ctrl.eps" => gains.eps;
+    "ctrl.rho0" => gains.rho0;
+    "ctrl.rho_min" => gains.rho_min;
+    "ctrl.rho_max" => gains.rho_max;
+    "ctrl.t_min" => gains.t_min;
+    "ctrl.floor_rate" => gains.floor_rate;
+    "ctrl.release_rate" => gains.release_rate;
+    "pid.Kp" => gains.pid_kp;
+    "pid.Ki" => gains.pid_ki;
+    "pid.Kd" => gains.pid_kd;
+    "ctc.Kp" => gains.ctc_kp;
+    "ctc.Kd" => gains.ctc_kd;
+    "sim.dt" => dt;
+    "sim.control_dt" => control_dt;
+    "init.min_tension" => init_min_tension;
+}
+
+/// The anchor rectangle's width `xA` and height `yA` and the platform's
+/// half-length `R_B` of `p`, which set the anchors or attachment points of
+/// a rectangle (the other two kept): `field` is one of the three.
+fn set_rectangle(p: &mut RobotParams, name: &str, field: &str, v: &[f64]) -> Result<()> {
+    let x = scalar(name, v)?;
+    match field {
+        "xA" => p.xa = x,
+        "yA" => p.ya = x,
+        _ => p.rb = x,
+    }
+    let rect = Geometry::rectangle(p.xa, p.ya, p.rb);
+    if field == "R_B" {
+        p.geometry.attach = rect.attach;
+    } else {
+        p.geometry.anchors = rect.anchors;
+    }
+    Ok(())
 }
 
 impl SimConfig {
@@ -338,68 +462,17 @@ impl SimConfig {
         {
             return Err(CdprError::invalid(name, format!("{bad} is not finite")));
         }
-        let (group, field) = name.split_once('.').unwrap_or(("", name));
-        let known = match group {
-            "plant" => {
-                if set_robot(&mut self.plant, name, field, v)? {
-                    true
-                } else {
-                    match field {
-                        "K" => self.cable.stiffness = cables(name, v)?,
-                        "damping" => self.cable.damping = cables(name, v)?,
-                        "bilateral" => self.cable.bilateral = scalar(name, v)? != 0.0,
-                        "Fs" => self.extras.fs = pose(name, v)?,
-                        "Fs_vel" => self.extras.fs_vel = scalar(name, v)?,
-                        "Td" => self.extras.td = pose(name, v)?,
-                        "Td_amp" => self.extras.td_amp = pose(name, v)?,
-                        "Td_freq" => self.extras.td_freq = scalar(name, v)?,
-                        _ => return Err(unknown(name)),
-                    }
-                    true
-                }
+        if let Some(done) = set_field(self, name, v) {
+            return done;
+        }
+        match name.split_once('.') {
+            Some(("plant", f @ ("xA" | "yA" | "R_B"))) => {
+                set_rectangle(&mut self.plant, name, f, v)
             }
-            "model" => set_robot(&mut self.model, name, field, v)?,
-            "ctrl" | "pid" | "ctc" => {
-                let g = &mut self.gains;
-                match name {
-                    "ctrl.Kv" => g.kv = cables(name, v)?,
-                    "ctrl.Lambda" => g.lambda = pose(name, v)?,
-                    "ctrl.k" => g.k = pose(name, v)?,
-                    "ctrl.Gamma" => g.gamma = pose(name, v)?,
-                    "ctrl.eps" => g.eps = pose(name, v)?,
-                    "ctrl.rho0" => g.rho0 = pose(name, v)?,
-                    "ctrl.rho_min" => g.rho_min = pose(name, v)?,
-                    "ctrl.rho_max" => g.rho_max = pose(name, v)?,
-                    "ctrl.t_min" => g.t_min = scalar(name, v)?,
-                    "ctrl.floor_rate" => g.floor_rate = floor_rate(name, v)?,
-                    "ctrl.release_rate" => g.release_rate = scalar(name, v)?,
-                    "pid.Kp" => g.pid_kp = pose(name, v)?,
-                    "pid.Ki" => g.pid_ki = pose(name, v)?,
-                    "pid.Kd" => g.pid_kd = pose(name, v)?,
-                    "ctc.Kp" => g.ctc_kp = pose(name, v)?,
-                    "ctc.Kd" => g.ctc_kd = pose(name, v)?,
-                    _ => return Err(unknown(name)),
-                }
-                true
+            Some(("model", f @ ("xA" | "yA" | "R_B"))) => {
+                set_rectangle(&mut self.model, name, f, v)
             }
-            "sim" => {
-                match field {
-                    "dt" => self.dt = scalar(name, v)?,
-                    "control_dt" => self.control_dt = scalar(name, v)?,
-                    _ => return Err(unknown(name)),
-                }
-                true
-            }
-            "init" if field == "min_tension" => {
-                self.init_min_tension = scalar(name, v)?;
-                true
-            }
-            _ => false,
-        };
-        if known {
-            Ok(())
-        } else {
-            Err(unknown(name))
+            _ => Err(unknown(name)),
         }
     }
 
@@ -971,63 +1044,20 @@ impl SimConfig {
     /// The value of setting `name` (as `set` takes it: one value per axis,
     /// cable or coordinate).
     pub fn get(&self, name: &str) -> Result<Vec<f64>> {
-        let (group, field) = name.split_once('.').unwrap_or(("", name));
-        let robot = |p: &RobotParams| -> Option<Vec<f64>> {
-            Some(match field {
-                "m" => vec![p.m],
-                "Iz" => vec![p.iz],
-                "Im" => p.im.as_slice().to_vec(),
-                "r" => vec![p.r],
-                "xA" => vec![p.xa],
-                "yA" => vec![p.ya],
-                "R_B" => vec![p.rb],
-                "anchors" => p.geometry.anchors.iter().flat_map(|a| [a.x, a.y]).collect(),
-                "attach" => p.geometry.attach.iter().flat_map(|a| [a.x, a.y]).collect(),
-                "Fd" => p.fd.as_slice().to_vec(),
-                "g" => vec![p.g],
-                _ => return None,
-            })
+        if let Some(v) = get_field(self, name) {
+            return Ok(v);
+        }
+        let p = match name.split_once('.') {
+            Some(("plant", _)) => &self.plant,
+            Some(("model", _)) => &self.model,
+            _ => return Err(unknown(name)),
         };
-        let g = &self.gains;
-        let v = match group {
-            "plant" => robot(&self.plant).or_else(|| {
-                Some(match field {
-                    "K" => self.cable.stiffness.as_slice().to_vec(),
-                    "damping" => self.cable.damping.as_slice().to_vec(),
-                    "bilateral" => vec![f64::from(u8::from(self.cable.bilateral))],
-                    "Fs" => self.extras.fs.as_slice().to_vec(),
-                    "Fs_vel" => vec![self.extras.fs_vel],
-                    "Td" => self.extras.td.as_slice().to_vec(),
-                    "Td_amp" => self.extras.td_amp.as_slice().to_vec(),
-                    "Td_freq" => vec![self.extras.td_freq],
-                    _ => return None,
-                })
-            }),
-            "model" => robot(&self.model),
-            _ => Some(match name {
-                "ctrl.Kv" => g.kv.as_slice().to_vec(),
-                "ctrl.Lambda" => g.lambda.as_slice().to_vec(),
-                "ctrl.k" => g.k.as_slice().to_vec(),
-                "ctrl.Gamma" => g.gamma.as_slice().to_vec(),
-                "ctrl.eps" => g.eps.as_slice().to_vec(),
-                "ctrl.rho0" => g.rho0.as_slice().to_vec(),
-                "ctrl.rho_min" => g.rho_min.as_slice().to_vec(),
-                "ctrl.rho_max" => g.rho_max.as_slice().to_vec(),
-                "ctrl.t_min" => vec![g.t_min],
-                "ctrl.floor_rate" => g.floor_rate.to_vec(),
-                "ctrl.release_rate" => vec![g.release_rate],
-                "pid.Kp" => g.pid_kp.as_slice().to_vec(),
-                "pid.Ki" => g.pid_ki.as_slice().to_vec(),
-                "pid.Kd" => g.pid_kd.as_slice().to_vec(),
-                "ctc.Kp" => g.ctc_kp.as_slice().to_vec(),
-                "ctc.Kd" => g.ctc_kd.as_slice().to_vec(),
-                "sim.dt" => vec![self.dt],
-                "sim.control_dt" => vec![self.control_dt],
-                "init.min_tension" => vec![self.init_min_tension],
-                _ => return Err(unknown(name)),
-            }),
-        };
-        v.ok_or_else(|| unknown(name))
+        match name.split_once('.').map(|(_, f)| f) {
+            Some("xA") => Ok(vec![p.xa]),
+            Some("yA") => Ok(vec![p.ya]),
+            Some("R_B") => Ok(vec![p.rb]),
+            _ => Err(unknown(name)),
+        }
     }
 }
 
@@ -1044,6 +1074,20 @@ mod table_tests {
         assert_eq!(names.len(), PARAMETER_INFO.len(), "a name listed twice");
         let e = SimConfig::paper(1e3).set("plant.nope", &[1.0]).unwrap_err();
         assert!(e.to_string().contains(&PARAMETER_NAMES.join(", ")), "{e}");
+    }
+
+    #[test]
+    fn the_field_settings_and_the_rectangles_are_the_table() {
+        let mut listed: Vec<String> = FIELD_SETTINGS.iter().map(|n| n.to_string()).collect();
+        for body in ["plant", "model"] {
+            for f in ["xA", "yA", "R_B"] {
+                listed.push(format!("{body}.{f}"));
+            }
+        }
+        let mut table: Vec<String> = PARAMETER_NAMES.iter().map(|n| n.to_string()).collect();
+        listed.sort();
+        table.sort();
+        assert_eq!(listed, table);
     }
 
     #[test]
