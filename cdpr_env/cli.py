@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from cdpr_env._core import CdprError, InvalidParameterError
-from cdpr_env.simulation import CONTROLLERS, OPEN_LOOP
+from cdpr_env.simulation import CONTROLLERS, OPEN_LOOP, PAPER_ROBOT
 
 
 class _Parser(argparse.ArgumentParser):
@@ -269,7 +269,7 @@ def _simulate_open_loop(args) -> int:
                 f"invalid value for parameter '{flag}': the '{OPEN_LOOP}' controller holds "
                 f"--torques on the robot file's plant from rest at home and takes no --{flag}")
     if args.robot is None:
-        args.robot = "kntu_planar"
+        args.robot = PAPER_ROBOT
     args.control_dt, args.dt = 1e-3, 0.0
     return _open_loop(args, json_path=args.json)
 

@@ -24,6 +24,8 @@ CONTROLLERS = ("composite", "adaptive_robust", "composite_pid", "composite_ctc")
 #: The controller that holds a torque schedule (``simulate(..., torques=...)``):
 #: no feedback, so not one of :data:`CONTROLLERS` (which the reproduction runs).
 OPEN_LOOP = "open_loop"
+#: The shipped robot file of paper mode's robot (an open-loop run's default).
+PAPER_ROBOT = "kntu_planar"
 CASES = {"A": ("case_a", 1000.0), "B": ("case_b", 10000.0)}
 #: Metrics that look at the tracking error skip the first 5 s of transient.
 TRANSIENT_S = 5.0
@@ -183,7 +185,7 @@ def _open_loop(robot, torques, duration, control_dt: float = 1e-3, dt: float = 0
                 f"invalid value for parameter '{name}': the '{OPEN_LOOP}' controller holds a "
                 f"torque schedule on the robot file's plant and takes no {name} (change the "
                 f"plant in the robot file)")
-    robot = "kntu_planar" if robot is None else robot
+    robot = PAPER_ROBOT if robot is None else robot
     if torques is None:
         try:
             duration = float(duration)

@@ -23,6 +23,19 @@ pub enum ActionMode {
 }
 
 impl ActionMode {
+    /// A residual an env of this mode can hold (a restored one's check): an
+    /// action in `[-1, 1]` times `scale` in residual mode (exact: rounding
+    /// keeps `|a s| <= |s|`), none in gain mode.
+    pub fn holds_residual(self, residual: &[f64], scale: &[f64]) -> bool {
+        match self {
+            ActionMode::Residual => {
+                residual.len() == scale.len()
+                    && residual.iter().zip(scale).all(|(r, s)| r.abs() <= s.abs())
+            }
+            ActionMode::Gains => residual.iter().all(|&r| r == 0.0),
+        }
+    }
+
     pub fn from_name(name: &str) -> Result<Self> {
         match name {
             "gains" => Ok(ActionMode::Gains),
@@ -734,13 +747,12 @@ impl CableEnv {
         {
             return Err(bad("gain action"));
         }
-        // A residual is an action in [-1, 1] times its scale (none in gain mode).
         let residual = self.sim.controller.gains().residual;
-        let within = |i: usize| match self.cfg.action_mode {
-            ActionMode::Residual => residual[i].abs() <= self.cfg.residual_scale[i].abs(),
-            ActionMode::Gains => residual[i] == 0.0,
-        };
-        if !(0..3).all(within) {
+        if !self
+            .cfg
+            .action_mode
+            .holds_residual(residual.as_slice(), self.cfg.residual_scale.as_slice())
+        {
             return Err(bad("residual action"));
         }
         if !(self.slack_time.is_finite() && self.slack_time >= 0.0)

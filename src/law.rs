@@ -459,28 +459,39 @@ impl<const N: usize> LawGains<N> {
         Ok(())
     }
 
+    /// Where gain `name` ([`crate::robot_file::GAIN_NAMES`]) is kept, by its
+    /// value's shape: the one map from names to fields, which [`Self::get`]
+    /// and [`Self::set_value`] share; `None` for another name.
+    fn slot(&mut self, name: &str) -> Option<GainSlot<'_, N>> {
+        Some(match name {
+            "ctrl.Kv" => GainSlot::One(&mut self.kv),
+            "ctrl.floor_release" => GainSlot::One(&mut self.floor_release),
+            "ctrl.floor_rate" => GainSlot::Two(&mut self.floor_rate),
+            "ctrl.Lambda" => GainSlot::Axes(&mut self.lambda),
+            "ctrl.k" => GainSlot::Axes(&mut self.k),
+            "ctrl.Gamma" => GainSlot::Axes(&mut self.gamma),
+            "ctrl.eps" => GainSlot::Axes(&mut self.eps),
+            "ctrl.rho0" => GainSlot::Axes(&mut self.rho0),
+            "ctrl.rho_min" => GainSlot::Axes(&mut self.rho_min),
+            "ctrl.rho_max" => GainSlot::Axes(&mut self.rho_max),
+            "ctrl.gain_cap" => GainSlot::Axes(&mut self.gain_cap),
+            "ctc.Kp" => GainSlot::Axes(&mut self.ctc_kp),
+            "ctc.Kd" => GainSlot::Axes(&mut self.ctc_kd),
+            "pid.Kp" => GainSlot::Axes(&mut self.pid_kp),
+            "pid.Ki" => GainSlot::Axes(&mut self.pid_ki),
+            "pid.Kd" => GainSlot::Axes(&mut self.pid_kd),
+            _ => return None,
+        })
+    }
+
     /// The value of gain `name` ([`crate::robot_file::GAIN_NAMES`]) as
     /// [`Self::set`] takes it; `None` for another name.
     pub fn get(&self, name: &str) -> Option<Vec<f64>> {
-        let axes = |x: &SVector<f64, N>| x.as_slice().to_vec();
-        Some(match name {
-            "ctrl.Kv" => vec![self.kv],
-            "ctrl.Lambda" => axes(&self.lambda),
-            "ctrl.k" => axes(&self.k),
-            "ctrl.Gamma" => axes(&self.gamma),
-            "ctrl.eps" => axes(&self.eps),
-            "ctrl.rho0" => axes(&self.rho0),
-            "ctrl.rho_min" => axes(&self.rho_min),
-            "ctrl.rho_max" => axes(&self.rho_max),
-            "ctrl.floor_rate" => self.floor_rate.to_vec(),
-            "ctrl.floor_release" => vec![self.floor_release],
-            "ctrl.gain_cap" => axes(&self.gain_cap),
-            "ctc.Kp" => axes(&self.ctc_kp),
-            "ctc.Kd" => axes(&self.ctc_kd),
-            "pid.Kp" => axes(&self.pid_kp),
-            "pid.Ki" => axes(&self.pid_ki),
-            "pid.Kd" => axes(&self.pid_kd),
-            _ => return None,
+        let mut g = *self;
+        Some(match g.slot(name)? {
+            GainSlot::One(x) => vec![*x],
+            GainSlot::Two(x) => x.to_vec(),
+            GainSlot::Axes(x) => x.as_slice().to_vec(),
         })
     }
 
@@ -519,33 +530,34 @@ impl<const N: usize> LawGains<N> {
                 }),
             }
         };
-        let positive = |x: SVector<f64, N>, what: &str| -> Result<SVector<f64, N>> {
-            if x.iter().all(|&a| a > 0.0) {
-                Ok(x)
-            } else {
-                Err(CdprError::invalid(name, what))
-            }
+        // The gains the law divides by, or whose cap is a gain.
+        let positive = match name {
+            "ctrl.Gamma" | "ctrl.eps" => Some("must be > 0"),
+            "ctrl.gain_cap" => Some("must be > 0 (inf: no cap)"),
+            _ => None,
         };
-        match name {
-            "ctrl.Kv" => self.kv = crate::params::scalar(name, v)?,
-            "ctrl.Lambda" => self.lambda = axes()?,
-            "ctrl.k" => self.k = axes()?,
-            "ctrl.Gamma" => self.gamma = positive(axes()?, "must be > 0")?,
-            "ctrl.eps" => self.eps = positive(axes()?, "must be > 0")?,
-            "ctrl.rho0" => self.rho0 = axes()?,
-            "ctrl.rho_min" => self.rho_min = axes()?,
-            "ctrl.rho_max" => self.rho_max = axes()?,
-            "ctc.Kp" => self.ctc_kp = axes()?,
-            "ctc.Kd" => self.ctc_kd = axes()?,
-            "pid.Kp" => self.pid_kp = axes()?,
-            "pid.Ki" => self.pid_ki = axes()?,
-            "pid.Kd" => self.pid_kd = axes()?,
-            "ctrl.floor_rate" => self.floor_rate = crate::params::floor_rate(name, v)?,
-            "ctrl.gain_cap" => self.gain_cap = positive(axes()?, "must be > 0 (inf: no cap)")?,
-            _ => return Err(crate::robot_file::unknown_spatial(name)),
+        match self.slot(name) {
+            Some(GainSlot::One(x)) => *x = crate::params::scalar(name, v)?,
+            Some(GainSlot::Two(x)) => *x = crate::params::floor_rate(name, v)?,
+            Some(GainSlot::Axes(x)) => {
+                let a = axes()?;
+                if let Some(what) = positive.filter(|_| a.iter().any(|&g| g <= 0.0)) {
+                    return Err(CdprError::invalid(name, what));
+                }
+                *x = a;
+            }
+            None => return Err(crate::robot_file::unknown_spatial(name)),
         }
         Ok(())
     }
+}
+
+/// A gain's field in [`LawGains`], by the shape of its value: one number,
+/// two (`floor_rate`), or one per error axis.
+enum GainSlot<'a, const N: usize> {
+    One(&'a mut f64),
+    Two(&'a mut [f64; 2]),
+    Axes(&'a mut SVector<f64, N>),
 }
 
 /// The laws by name.

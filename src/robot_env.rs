@@ -1292,13 +1292,8 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
         {
             return Err(bad("gain action"));
         }
-        // A residual is an action in [-1, 1] times its scale (none in gain mode).
-        let scale = &self.cfg.residual_scale;
-        let within = |i: usize, v: f64| match self.cfg.action_mode {
-            ActionMode::Residual => scale.get(i).is_some_and(|s| v.abs() <= s.abs()),
-            ActionMode::Gains => v == 0.0,
-        };
-        if !self.residual.iter().enumerate().all(|(i, &v)| within(i, v)) {
+        let (mode, scale) = (self.cfg.action_mode, &self.cfg.residual_scale);
+        if !mode.holds_residual(self.residual.as_slice(), scale) {
             return Err(bad("residual action"));
         }
         // A held floor of +inf (or NaN) would make every bound infinite.

@@ -804,25 +804,22 @@ impl RobotFile {
     /// file's gains over its platform's defaults, and `sim.dt` 0 (the step
     /// from the stiffest mode). Empty for an `EA` none of whose cables has.
     pub fn setting_values(&self) -> Result<Vec<Vec<f64>>> {
-        let (planar, spatial) = match self.kind {
-            Kind::Planar => (
-                Some(self.law_gains(crate::law::LawGains::<3>::paper())?),
-                None,
-            ),
-            Kind::Spatial => (
-                None,
-                Some(self.law_gains(crate::law::LawGains::<6>::ipanema2())?),
-            ),
-        };
-        let gain = |name: &str| match (&planar, &spatial) {
-            (Some(g), _) => g.get(name),
-            (_, Some(g)) => g.get(name),
-            _ => None,
+        // The law's gains, in the order of GAIN_NAMES.
+        fn gains<P: crate::law::Follow<N>, const N: usize>(f: &RobotFile) -> Result<Vec<Vec<f64>>> {
+            let g = f.law_gains(P::default_gains())?;
+            Ok(GAIN_NAMES
+                .iter()
+                .map(|n| g.get(n).unwrap_or_default())
+                .collect())
+        }
+        let gains = match self.kind {
+            Kind::Planar => gains::<crate::platform::Planar, 3>(self)?,
+            Kind::Spatial => gains::<crate::platform::Spatial, 6>(self)?,
         };
         let mut out = Vec::with_capacity(SPATIAL_SETTING_NAMES.len());
         for name in SPATIAL_SETTING_NAMES {
-            if let Some(v) = gain(name) {
-                out.push(v);
+            if let Some(i) = GAIN_NAMES.iter().position(|g| *g == name) {
+                out.push(gains[i].clone());
                 continue;
             }
             let (section, field) = name.split_once('.').unwrap_or(("", name));
@@ -1459,19 +1456,26 @@ mod tests {
                     assert!(v.iter().all(|&k| k > 0.0), "{what}");
                 } else if GAIN_NAMES.contains(name) {
                     // The file's gains are the law's: set again, unchanged.
+                    fn unchanged<const N: usize>(
+                        g: crate::law::LawGains<N>,
+                        name: &str,
+                        v: &[f64],
+                    ) {
+                        let mut h = g;
+                        h.set(name, v).unwrap();
+                        assert_eq!(h, g, "{name}");
+                    }
                     match f.kind {
-                        Kind::Planar => {
-                            let g = f.law_gains(crate::law::LawGains::<3>::paper()).unwrap();
-                            let mut h = g;
-                            h.set(name, v).unwrap();
-                            assert_eq!(h, g, "{what}");
-                        }
-                        Kind::Spatial => {
-                            let g = f.law_gains(crate::law::LawGains::<6>::ipanema2()).unwrap();
-                            let mut h = g;
-                            h.set(name, v).unwrap();
-                            assert_eq!(h, g, "{what}");
-                        }
+                        Kind::Planar => unchanged(
+                            f.law_gains(crate::law::LawGains::<3>::paper()).unwrap(),
+                            name,
+                            v,
+                        ),
+                        Kind::Spatial => unchanged(
+                            f.law_gains(crate::law::LawGains::<6>::ipanema2()).unwrap(),
+                            name,
+                            v,
+                        ),
                     }
                 } else {
                     let mut g = f.clone();

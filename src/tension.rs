@@ -171,7 +171,8 @@ fn supplies<const N: usize, const M: usize>(
     t: &SVector<f64, M>,
     f: &SVector<f64, N>,
 ) -> bool {
-    (small::mul_mv(w, t) - f).norm() <= 1e-7 * (f.norm() + w.norm() * t.norm()) + 1e-9 * w.norm()
+    let wn = w.norm();
+    (small::mul_mv(w, t) - f).norm() <= 1e-7 * (f.norm() + wn * t.norm()) + 1e-9 * wn
 }
 
 /// The tension distribution a controller uses, by name.
