@@ -44,15 +44,17 @@ use crate::trajectory::Reference;
 
 pub use crate::control::{speed_floor, FLOOR_SMOOTHING};
 
-/// The robust term `(k + rho) tanh(S / eps)`, per axis of any robot.
-#[inline]
-pub fn robust_term<const N: usize>(
+/// The robust term `(k + rho) tanh(S / eps)`, per axis of any robot, its
+/// `tanh` the platform's ([`Tracking::tanh_each`]).
+#[inline(always)]
+pub fn robust_term<P: Tracking<N>, const N: usize>(
     k: &SVector<f64, N>,
     rho: &SVector<f64, N>,
     s: &SVector<f64, N>,
     eps: &SVector<f64, N>,
 ) -> SVector<f64, N> {
-    SVector::from_fn(|i, _| (k[i] + rho[i]) * (s[i] / eps[i]).tanh())
+    let th = P::tanh_each(&s.component_div(eps));
+    SVector::from_fn(|i, _| (k[i] + rho[i]) * th[i])
 }
 
 /// The boundary layer in force: `eps`, widened on each axis where the gain
@@ -159,6 +161,13 @@ pub trait Tracking<const N: usize>: Platform<N> {
     ) -> SVector<f64, N>;
     /// Speed (m/s) and angular rate (rad/s) of a twist.
     fn speeds(twist: &SVector<f64, N>) -> (f64, f64);
+    /// `tanh` of every entry, as the robust term takes it: the C library's
+    /// (the planar platform's, so that paper mode's numbers stay as they
+    /// have always been) unless a platform says otherwise.
+    #[inline(always)]
+    fn tanh_each(x: &SVector<f64, N>) -> SVector<f64, N> {
+        SVector::from_fn(|i, _| x[i].tanh())
+    }
     /// Append the reference pose's coordinates, in the order of
     /// [`Platform::POSE_NAMES`].
     fn extend_reference(r: &Self::Reference, out: &mut Vec<f64>);
@@ -317,6 +326,13 @@ impl Tracking<6> for Spatial {
     fn speeds(twist: &SVector<f64, 6>) -> (f64, f64) {
         let (v, w) = split(twist);
         (v.norm(), w.norm())
+    }
+
+    /// [`crate::elementary::tanh_each`]: vectorised in the AVX2 copy, the
+    /// same bits on every machine.
+    #[inline(always)]
+    fn tanh_each(x: &SVector<f64, 6>) -> SVector<f64, 6> {
+        crate::elementary::tanh_each(x)
     }
 
     fn extend_reference(r: &SpatialReference, out: &mut Vec<f64>) {
@@ -818,12 +834,6 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         let md = &self.model;
         let k = md.kinematics(&m.pose);
         let e = P::errors(&m.pose, &m.twist, &k.rot, r, &g.lambda);
-        // The PID law never needs Jdot.
-        let jd = if self.law == Law::Pid {
-            SMatrix::<f64, M, N>::zeros()
-        } else {
-            k.jac_dot(&m.twist)
-        };
         let rr = md.r;
         let neq = match &self.planar {
             Some(p) if p.fd != SVector::<f64, N>::zeros() => {
@@ -836,13 +846,15 @@ impl<P: Tracking<N>, const N: usize, const M: usize> Composite<P, N, M> {
         let layer = self.layer();
         let mut f = match self.law {
             Law::Adaptive { .. } => {
-                let robust = robust_term(&g.k, &self.rho, &e.s, &layer);
-                meq_times(md, &k.jac, &e.xrd) + ceq_times(md, &k.jac, &jd, &m.twist, &e.xr) + neq
+                let robust = robust_term::<P, N>(&g.k, &self.rho, &e.s, &layer);
+                let jdv = k.jac_dot_times(&m.twist, &e.xr);
+                meq_times(md, &k.jac, &e.xrd) + ceq_times(md, &k.jac, &jdv, &m.twist, &e.xr) + neq
                     - robust
             }
             Law::Ctc => {
                 let a = P::ctc_acceleration(&k.rot, r, &e, &g.ctc_kp, &g.ctc_kd);
-                meq_times(md, &k.jac, &a) + ceq_times(md, &k.jac, &jd, &m.twist, &m.twist) + neq
+                let jdv = k.jac_dot_times(&m.twist, &m.twist);
+                meq_times(md, &k.jac, &a) + ceq_times(md, &k.jac, &jdv, &m.twist, &m.twist) + neq
             }
             Law::Pid => {
                 neq - g.pid_kp.component_mul(&e.err)
@@ -936,16 +948,17 @@ fn meq_times<P: Tracking<N>, const N: usize, const M: usize>(
 }
 
 /// `Ceq v = (w x Ip v) r + J^T Im Jdot v / r` at the platform's angular
-/// rate in `twist` (the gyroscopic term on a spatial platform only).
+/// rate in `twist` (the gyroscopic term on a spatial platform only), given
+/// `jdv = Jdot v`.
 #[inline(always)]
 fn ceq_times<P: Tracking<N>, const N: usize, const M: usize>(
     md: &Robot<P, N, M>,
     jac: &SMatrix<f64, M, N>,
-    jd: &SMatrix<f64, M, N>,
+    jdv: &SVector<f64, M>,
     twist: &SVector<f64, N>,
     v: &SVector<f64, N>,
 ) -> SVector<f64, N> {
-    let drums = small::tr_mul_v(jac, &md.im.component_mul(&small::mul_mv(jd, v))) / md.r;
+    let drums = small::tr_mul_v(jac, &md.im.component_mul(jdv)) / md.r;
     if P::GYROSCOPIC {
         P::gyroscopic(&md.inertia, twist, v) * md.r + drums
     } else {
@@ -1342,7 +1355,7 @@ mod tests {
             let f = |s: f64| {
                 let mut v = nalgebra::Vector3::zeros();
                 v[i] = s;
-                robust_term(&k, &rho, &v, &w)[i]
+                robust_term::<Planar, 3>(&k, &rho, &v, &w)[i]
             };
             let slope = (f(h) - f(-h)) / (2.0 * h);
             assert!(slope <= cap[i] * (1.0 + 1e-6), "axis {i}: {slope}");

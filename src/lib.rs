@@ -12,6 +12,7 @@ pub mod certified_table;
 pub mod certify;
 pub mod control;
 pub mod dynamics;
+pub mod elementary;
 pub mod env;
 pub mod error;
 pub mod geometry;

@@ -69,6 +69,13 @@ pub struct Kinematics<P: Platform<N>, const N: usize, const M: usize> {
 }
 
 impl<P: Platform<N>, const N: usize, const M: usize> Kinematics<P, N, M> {
+    /// `Jdot v`, [`Self::jac_dot`]`(twist) * v` by the platform's shorter
+    /// way where it has one ([`Platform::jac_dot_times`]).
+    #[inline(always)]
+    pub fn jac_dot_times(&self, twist: &SVector<f64, N>, v: &SVector<f64, N>) -> SVector<f64, M> {
+        P::jac_dot_times(self, twist, v)
+    }
+
     /// Time derivative of the Jacobian at `twist`.
     #[inline(always)]
     pub fn jac_dot(&self, twist: &SVector<f64, N>) -> SMatrix<f64, M, N> {
@@ -343,7 +350,7 @@ impl<P: Platform<N>, const N: usize, const M: usize> Plant<P, N, M> {
             Some(NON_FINITE)
         } else if (0..P::POINT_DIM).any(|i| p[i] < lo[i] || p[i] > hi[i]) {
             Some("left_workspace")
-        } else if P::tilt(&s.pose) > std::f64::consts::FRAC_PI_2 {
+        } else if P::overturned(&s.pose) {
             Some("rotation_beyond_pi_over_2")
         } else {
             None

@@ -83,6 +83,20 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
         unit: &Self::Point,
         arm: &Self::Point,
     ) -> SVector<f64, N>;
+    /// `Jdot v`: the Jacobian's rate at `twist` ([`Self::jac_dot_row`] of
+    /// every cable of `k`) applied to `v`, without forming it where a
+    /// platform knows a shorter way.
+    #[inline(always)]
+    fn jac_dot_times<const M: usize>(
+        k: &crate::plant::Kinematics<Self, N, M>,
+        twist: &SVector<f64, N>,
+        v: &SVector<f64, N>,
+    ) -> SVector<f64, M>
+    where
+        Self: Sized,
+    {
+        crate::small::mul_mv(&k.jac_dot(twist), v)
+    }
     /// The pose's rate at `twist`.
     fn pose_rate(pose: &Self::Pose, twist: &SVector<f64, N>) -> Self::Pose;
     /// The same pose with its orientation normalised.
@@ -96,6 +110,12 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
     fn pose_sum(pose: &Self::Pose) -> f64;
     /// Angle of the platform from its home orientation (rad).
     fn tilt(pose: &Self::Pose) -> f64;
+    /// The platform turned more than a right angle from home ([`Self::tilt`]
+    /// beyond pi/2), the divergence check's test of every period.
+    #[inline]
+    fn overturned(pose: &Self::Pose) -> bool {
+        Self::tilt(pose) > std::f64::consts::FRAC_PI_2
+    }
     /// Height of the centre of mass against gravity (m).
     fn height(pose: &Self::Pose) -> f64;
     /// The weight `m g` as a wrench (world force, zero moment).
@@ -121,21 +141,24 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
     fn bounds(points: &[Self::Point]) -> (Self::Point, Self::Point);
 }
 
-/// Rotation matrix of a (not necessarily normalised) quaternion.
+/// Rotation matrix of a (not necessarily normalised) quaternion: the unit
+/// quaternion's formula with `2` replaced by `s = 2 / |q|^2`, which
+/// normalises it without a square root (one division where there were a
+/// root and four, at the head of every plant derivative).
 #[inline]
 pub fn rotation(q: &Quat) -> Matrix3<f64> {
-    let n = q.norm();
-    let (w, x, y, z) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    let s = 2.0 / (w * w + x * x + y * y + z * z);
     Matrix3::new(
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y - w * z),
-        2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y),
-        2.0 * (y * z + w * x),
-        1.0 - 2.0 * (x * x + y * y),
+        1.0 - s * (y * y + z * z),
+        s * (x * y - w * z),
+        s * (x * z + w * y),
+        s * (x * y + w * z),
+        1.0 - s * (x * x + z * z),
+        s * (y * z - w * x),
+        s * (x * z - w * y),
+        s * (y * z + w * x),
+        1.0 - s * (x * x + y * y),
     )
 }
 
@@ -158,12 +181,41 @@ pub fn positive_recip(v: f64) -> Option<f64> {
 }
 
 /// Rotation vector (rad) of `R_a R_b^T`: the orientation error of `a` from `b`
-/// in the world frame.
+/// in the world frame (neither need be normalised).
+///
+/// `q = a b*` has the direction of `a b^-1`, and the rotation vector, `2
+/// atan2(|v|, |w|) / |v|` times `v` signed as `w` (the shorter way round),
+/// does not depend on `q`'s length, so nothing is normalised. Below 0.2 rad
+/// (`|v| <= |w| / 10`) the factor is `2 / |w|` times the series of `atan(x)
+/// / x` in `x^2 = |v|^2 / w^2`, to `x^14` (remainder below 6e-18): no arc
+/// tangent and no square root in the law's every period.
 #[inline(always)]
 pub fn orientation_error(a: &Quat, b: &Quat) -> Vector3<f64> {
-    let qa = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(a[0], a[1], a[2], a[3]));
-    let qb = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(b[0], b[1], b[2], b[3]));
-    (qa * qb.inverse()).scaled_axis()
+    let (aw, ax, ay, az) = (a[0], a[1], a[2], a[3]);
+    let (bw, bx, by, bz) = (b[0], b[1], b[2], b[3]);
+    let w = aw * bw + ax * bx + ay * by + az * bz;
+    let v = Vector3::new(
+        -aw * bx + ax * bw - ay * bz + az * by,
+        -aw * by + ax * bz + ay * bw - az * bx,
+        -aw * bz - ax * by + ay * bx + az * bw,
+    );
+    let v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    let w2 = w * w;
+    let factor = if v2 <= 0.01 * w2 && w2 > 0.0 {
+        let x2 = v2 / w2;
+        let mut p = 1.0 / 15.0;
+        for k in (0..7).rev() {
+            p = 1.0 / (2 * k + 1) as f64 - x2 * p;
+        }
+        2.0 / w * p
+    } else {
+        let n = v2.sqrt();
+        if n == 0.0 {
+            return Vector3::zeros();
+        }
+        2.0 * n.atan2(w.abs()) / n * if w < 0.0 { -1.0 } else { 1.0 }
+    };
+    v * factor
 }
 
 /// A planar platform: pose `[x (m), y (m), phi (rad)]`, twist
@@ -421,6 +473,36 @@ impl Platform<6> for Spatial {
         SVector::<f64, 6>::new(sd[0], sd[1], sd[2], md[0], md[1], md[2])
     }
 
+    /// Row `i` of `Jdot` dotted with `v = [v_p, v_o]` is `sd . v_p + md .
+    /// v_o`, with [`Self::jac_dot_row`]'s `sd` and `md = -w_b x m + R^T (ed
+    /// x s + e x sd)`. With the triple products turned it is `sd . (v_p + c x
+    /// e) + ed . (s x c) - m . g`, where `c = R v_o` and `g = v_o x w_b` are
+    /// the same for every cable and `m` is the Jacobian row's moment: about
+    /// half the operations of forming the rows.
+    #[inline(always)]
+    fn jac_dot_times<const M: usize>(
+        k: &crate::plant::Kinematics<Self, 6, M>,
+        twist: &SVector<f64, 6>,
+        v: &SVector<f64, 6>,
+    ) -> SVector<f64, M> {
+        let rot = &k.rot;
+        let lin = Vector3::new(twist[0], twist[1], twist[2]);
+        let w_body = Vector3::new(twist[3], twist[4], twist[5]);
+        let w = rot * w_body;
+        let v_p = Vector3::new(v[0], v[1], v[2]);
+        let v_o = Vector3::new(v[3], v[4], v[5]);
+        let c = rot * v_o;
+        let g = v_o.cross(&w_body);
+        crate::small::vector_of(|i| {
+            let (s, e, l) = (&k.units[i], &k.arms[i], k.lengths[i]);
+            let ed = w.cross(e);
+            let bd = lin + ed;
+            let sd = (bd - s * s.dot(&bd)) / l;
+            let m = Vector3::new(k.jac[(i, 3)], k.jac[(i, 4)], k.jac[(i, 5)]);
+            sd.dot(&(v_p + c.cross(e))) + ed.dot(&s.cross(&c)) - m.dot(&g)
+        })
+    }
+
     #[inline]
     fn pose_rate(pose: &SpatialPose, twist: &SVector<f64, 6>) -> SpatialPose {
         SpatialPose::new(
@@ -459,6 +541,13 @@ impl Platform<6> for Spatial {
         let q = &pose.quat;
         let v = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
         2.0 * v.atan2(q[0].abs())
+    }
+
+    #[inline]
+    fn overturned(pose: &SpatialPose) -> bool {
+        // 2 atan2(|v|, |w|) > pi/2 where |v| > |w|: no arc tangent, no root.
+        let q = &pose.quat;
+        q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > q[0] * q[0]
     }
 
     fn height(pose: &SpatialPose) -> f64 {
@@ -552,5 +641,82 @@ mod tests {
         }
         let quarter = SpatialPose::new(Vector3::zeros(), Quat::new(1.0, 0.0, 1.0 + 1e-9, 0.0));
         assert!(Spatial::tilt(&quarter) > std::f64::consts::FRAC_PI_2);
+        assert!(Spatial::overturned(&quarter));
+        let short = SpatialPose::new(Vector3::zeros(), Quat::new(1.0, 0.0, 1.0 - 1e-9, 0.0));
+        assert!(!Spatial::overturned(&short));
+    }
+
+    #[test]
+    fn the_orientation_error_is_nalgebras_rotation_vector() {
+        // Small and large angles, either sign of w, scaled quaternions.
+        let mut rng = crate::rng::Rng::new(29);
+        let unit = |q: &Quat| {
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+        };
+        for k in 0..20000 {
+            let a = Quat::from_fn(|_, _| rng.range(-1.0, 1.0)) * 10f64.powi(k % 5 - 2);
+            let spread = [1e-9, 1e-4, 0.05, 0.1, 0.2, 1.0, 3.0][k as usize % 7];
+            let d = Quat::new(
+                1.0,
+                spread * rng.range(-1.0, 1.0),
+                spread * rng.range(-1.0, 1.0),
+                spread * rng.range(-1.0, 1.0),
+            );
+            // b: a turned by d, so that the error spans small to large.
+            let ua = unit(&a);
+            let ub = unit(&d) * ua;
+            let b = Quat::new(ub.w, ub.i, ub.j, ub.k) * rng.range(0.5, 2.0);
+            let want = (ua * unit(&b).inverse()).scaled_axis();
+            let got = orientation_error(&a, &b);
+            // Both take v from a product whose terms cancel: round-off of
+            // the unit quaternions' size, whatever the angle.
+            let err = (got - want).norm();
+            assert!(
+                err <= 2e-15 + 2e-15 * want.norm(),
+                "{k}: {got:?} against {want:?}"
+            );
+        }
+        let home = Quat::new(1.0, 0.0, 0.0, 0.0);
+        assert_eq!(orientation_error(&(home * 2.0), &home), Vector3::zeros());
+        let nan = Quat::new(f64::NAN, 0.0, 0.0, 0.0);
+        assert!(orientation_error(&nan, &home).iter().all(|v| v.is_nan()));
+    }
+
+    #[test]
+    fn the_rotation_of_a_scaled_quaternion_is_nalgebras_of_the_unit_one() {
+        let mut rng = crate::rng::Rng::new(23);
+        for k in 0..2000 {
+            let q = Quat::from_fn(|_, _| rng.range(-1.0, 1.0)) * 10f64.powi(k % 7 - 3);
+            let unit =
+                UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+            let err = (rotation(&q) - unit.to_rotation_matrix().into_inner()).amax();
+            assert!(err < 1e-15, "{q:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn overturned_is_a_tilt_beyond_a_right_angle() {
+        // Either sign of w, scaled quaternions, near and far from the edge.
+        let mut seed = 11u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for k in 0..20000 {
+            let mut q = Quat::new(next(), next(), next(), next()) * (0.5 + 2.0 * (k % 3) as f64);
+            if k % 2 == 0 {
+                // |v| within a few parts in 1e6 of |w|: the edge itself.
+                let v = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+                let scale = q[0].abs() / v * (1.0 + 1e-6 * next());
+                for i in 1..4 {
+                    q[i] *= scale;
+                }
+            }
+            let pose = SpatialPose::new(Vector3::zeros(), q);
+            let by_angle = Spatial::tilt(&pose) > std::f64::consts::FRAC_PI_2;
+            assert_eq!(Spatial::overturned(&pose), by_angle, "{q:?}");
+        }
     }
 }

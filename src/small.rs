@@ -1,6 +1,6 @@
-//! Products of small fixed-size matrices and a Cholesky factor, always
-//! inlined, in nalgebra's own order of operations, so that their results
-//! are nalgebra's to the bit.
+//! Products of small fixed-size matrices, always inlined, in nalgebra's own
+//! order of operations, so that their results are nalgebra's to the bit;
+//! and an `L D L^T` factor of a small symmetric matrix ([`Ldlt`]).
 //!
 //! Why: where nalgebra's product is not inlined it is a call of its own,
 //! compiled for the baseline x86-64 even when its caller is one of the AVX2
@@ -56,34 +56,89 @@ pub fn mul_mm<const R: usize, const K: usize, const C: usize>(
     y
 }
 
-/// `a.cholesky()` in nalgebra's order (its `Cholesky::new`): column by
-/// column, each less the earlier columns scaled by its row's entries, then
-/// divided by the square root of its diagonal; `None` where a diagonal is
-/// zero, negative or NaN. The strictly upper triangle keeps `a`'s entries,
-/// as nalgebra's does.
-#[inline(always)]
-pub fn cholesky<const N: usize>(
-    mut a: SMatrix<f64, N, N>,
-) -> Option<nalgebra::Cholesky<f64, nalgebra::Const<N>>> {
-    for j in 0..N {
-        for k in 0..j {
-            let factor = -a[(j, k)];
-            for i in j..N {
-                a[(i, j)] += factor * a[(i, k)];
+/// A symmetric positive definite matrix factored as `L D L^T` (`L` unit
+/// lower triangular, `D` diagonal): a Cholesky factor without its square
+/// roots, and solves without divisions. Not nalgebra's: its own order of
+/// operations (tested against nalgebra's Cholesky solve to round-off).
+///
+/// Why: the tension distribution factors a 6 x 6 Gram matrix every period,
+/// and the factor and its two triangular solves are one chain of dependent
+/// operations. A square root and a division per column, and a division per
+/// row of each solve, made most of its time; here a column costs one
+/// division, and the solves multiply by the pivots' inverses.
+#[derive(Debug, Clone, Copy)]
+pub struct Ldlt<const N: usize> {
+    /// `L` below the diagonal (the diagonal and above are not used).
+    l: SMatrix<f64, N, N>,
+    /// The pivots, `D`'s diagonal, and their inverses.
+    d: SVector<f64, N>,
+    inv_d: SVector<f64, N>,
+}
+
+impl<const N: usize> Ldlt<N> {
+    /// The factor of `a` (its lower triangle is read); `None` where a pivot
+    /// is zero, negative or NaN (not positive definite).
+    #[inline(always)]
+    pub fn new(a: &SMatrix<f64, N, N>) -> Option<Self> {
+        let mut l = *a;
+        let mut d = SVector::<f64, N>::zeros();
+        let mut inv_d = SVector::<f64, N>::zeros();
+        for j in 0..N {
+            // Column j less the earlier columns, each scaled by its pivot
+            // and row j's entry: below the diagonal L_ij d_j, on it d_j.
+            for k in 0..j {
+                let factor = l[(j, k)] * d[k];
+                for i in j..N {
+                    l[(i, j)] -= factor * l[(i, k)];
+                }
+            }
+            let dj = l[(j, j)];
+            if dj.is_nan() || dj <= 0.0 {
+                return None;
+            }
+            d[j] = dj;
+            inv_d[j] = 1.0 / dj;
+            for i in j + 1..N {
+                l[(i, j)] *= inv_d[j];
             }
         }
-        let diag = a[(j, j)];
-        // nalgebra refuses zero, and `try_sqrt` a negative number or NaN.
-        if diag.is_nan() || diag <= 0.0 {
-            return None;
-        }
-        let denom = diag.sqrt();
-        a[(j, j)] = denom;
-        for i in j + 1..N {
-            a[(i, j)] /= denom;
-        }
+        Some(Ldlt { l, d, inv_d })
     }
-    Some(nalgebra::Cholesky::pack_dirty(a))
+
+    /// The pivots `D` (the squares of the Cholesky factor's diagonal).
+    pub fn pivots(&self) -> &SVector<f64, N> {
+        &self.d
+    }
+
+    /// `x` with `L D L^T x = b`.
+    #[inline(always)]
+    pub fn solve(&self, b: &SVector<f64, N>) -> SVector<f64, N> {
+        let l = &self.l;
+        let mut x = *b;
+        for k in 0..N {
+            for i in k + 1..N {
+                x[i] -= l[(i, k)] * x[k];
+            }
+        }
+        for i in 0..N {
+            x[i] *= self.inv_d[i];
+        }
+        for k in (0..N).rev() {
+            for i in 0..k {
+                x[i] -= l[(k, i)] * x[k];
+            }
+        }
+        x
+    }
+
+    /// [`Self::solve`] for each column of `b`.
+    pub fn solve_columns<const C: usize>(&self, b: &SMatrix<f64, N, C>) -> SMatrix<f64, N, C> {
+        let mut x = *b;
+        for j in 0..C {
+            x.set_column(j, &self.solve(&b.column(j).into_owned()));
+        }
+        x
+    }
 }
 
 /// `a.tr_mul(x)` in nalgebra's order: each entry the dot product of a
@@ -154,20 +209,45 @@ mod tests {
             let b = random::<C, 5>(rng);
             assert_eq!(mul_mm(&a, &b).map(f64::to_bits), (a * b).map(f64::to_bits));
             let v: SVector<f64, C> = vector_of(|i| x[i] * 2.0);
-            // Symmetric positive definite (and not quite: a row of zeros).
-            let g = a * a.transpose() + SMatrix::<f64, R, R>::identity() * 1e-9;
-            let bits = |c: Option<nalgebra::Cholesky<f64, nalgebra::Const<R>>>| {
-                c.map(|c| c.l_dirty().map(f64::to_bits))
-            };
-            assert_eq!(bits(cholesky(g)), bits(g.cholesky()));
-            let mut bad = g;
-            bad.row_mut(R / 2).fill(0.0);
-            bad.column_mut(R / 2).fill(0.0);
-            assert!(cholesky(bad).is_none() && bad.cholesky().is_none());
-            bad[(R / 2, R / 2)] = f64::NAN;
-            assert!(cholesky(bad).is_none() && bad.cholesky().is_none());
             assert_eq!(v, x * 2.0);
         }
+    }
+
+    #[test]
+    fn ldlt_solves_as_nalgebras_cholesky_does() {
+        let mut rng = Rng::new(5);
+        for _ in 0..500 {
+            // Gram matrices of the robots' sizes, scaled over six decades.
+            let scale = 10f64.powf(rng.range(-3.0, 3.0));
+            let w = SMatrix::<f64, 6, 8>::from_fn(|_, _| rng.range(-1.0, 1.0) * scale);
+            let g = w * w.transpose();
+            let b = random::<6, 1>(&mut rng);
+            let want = g.cholesky().unwrap().solve(&b);
+            let f = Ldlt::new(&g).unwrap();
+            let got = f.solve(&b);
+            // Relative to what round-off in a solve of this condition allows.
+            let cond = g.norm() * g.try_inverse().unwrap().norm();
+            let err = (got - want).norm() / want.norm();
+            assert!(err < 1e-15 * cond, "{err} at condition {cond}");
+            assert!((g * got - b).norm() <= 1e-12 * g.norm() * got.norm());
+            // The pivots are the squared diagonal of the Cholesky factor.
+            let l = g.cholesky().unwrap().l();
+            for i in 0..6 {
+                let c = l[(i, i)] * l[(i, i)];
+                assert!((f.pivots()[i] - c).abs() <= 1e-15 * cond * c);
+            }
+            let cols = f.solve_columns(&SMatrix::<f64, 6, 2>::from_columns(&[b, b * 2.0]));
+            assert_eq!(cols.column(0), got);
+        }
+        // Not positive definite: a zero row and column, a NaN, a negative pivot.
+        let mut bad = SMatrix::<f64, 3, 3>::identity();
+        bad[(1, 1)] = 0.0;
+        assert!(Ldlt::new(&bad).is_none());
+        bad[(1, 1)] = f64::NAN;
+        assert!(Ldlt::new(&bad).is_none());
+        bad[(1, 1)] = -1.0;
+        assert!(Ldlt::new(&bad).is_none());
+        assert!(Ldlt::new(&SMatrix::<f64, 3, 3>::identity()).is_some());
     }
 
     #[test]

@@ -124,6 +124,28 @@ mod tests {
     }
 
     #[test]
+    fn jdot_times_a_vector_is_the_formed_jdot_times_it() {
+        // The law's shorter way against the rows formed, at random poses,
+        // twists and vectors of several scales.
+        let (truth, _) = ipanema2();
+        let mut rng = crate::rng::Rng::new(17);
+        let mut r = |a: f64| rng.range(-a, a);
+        for k in 0..500 {
+            let scale = 10f64.powi(k % 5 - 2);
+            let p = Vector3::new(r(1.0), r(1.0), 3.0 + r(1.0));
+            let quat = Quat::new(1.0, r(0.3), r(0.3), r(0.3)).normalize();
+            let twist = Twist::new(r(1.0), r(1.0), r(1.0), r(2.0), r(2.0), r(2.0)) * scale;
+            let v = Twist::new(r(1.0), r(1.0), r(1.0), r(2.0), r(2.0), r(2.0));
+            let kin = truth.kinematics(&SpatialPose::new(p, quat));
+            let want = kin.jac_dot(&twist) * v;
+            let got = kin.jac_dot_times(&twist, &v);
+            let err = (got - want).amax();
+            let size = want.amax().max(scale * v.amax());
+            assert!(err <= 1e-14 * size, "{k}: {err} of {size}");
+        }
+    }
+
+    #[test]
     fn home_is_an_exact_equilibrium_with_the_documented_tensions() {
         let (truth, nominal) = ipanema2();
         for (robot, upper) in [(truth, 112.97), (nominal, 95.5)] {

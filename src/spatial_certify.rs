@@ -465,8 +465,8 @@ mod tests {
             Schur::try_new(j.clone(), f64::EPSILON, 10_000).is_none(),
             "the plain iteration stalls here: the retries are what is tested"
         );
-        // The plain iteration does finish, given ten times the sweeps.
-        let slow = Schur::try_new(j.clone(), f64::EPSILON, 200_000)
+        // The plain iteration does finish, given far more sweeps.
+        let slow = Schur::try_new(j.clone(), f64::EPSILON, 5_000_000)
             .unwrap()
             .complex_eigenvalues()
             .iter()

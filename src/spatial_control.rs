@@ -39,10 +39,13 @@ pub fn case_s(t: f64, home: &Vector3<f64>) -> SpatialReference {
     let w1 = 0.2 * PI;
     let w2 = 0.1 * PI;
     let on = if t >= 2.5 { 1.0 } else { 0.0 };
-    let (s1, c1) = (w1 * t).sin_cos();
     let (s2, c2) = (w2 * t).sin_cos();
+    // w1 t is 2 w2 t exactly (0.2 is 2 x 0.1 in binary): the double angle
+    // rather than a second call, and the half yaw (at most 0.05 rad) by its
+    // polynomials (crate::elementary).
+    let (s1, c1) = (2.0 * s2 * c2, (c2 - s2) * (c2 + s2));
     let psi = 0.1 * s1;
-    let (sp, cp) = (0.5 * psi).sin_cos();
+    let (sp, cp) = crate::elementary::sin_cos_small(0.5 * psi);
     SpatialReference {
         pos: Vector3::new(home.x + 0.5 * c1 * on, home.y + 0.5 * s1, home.z + 0.2 * s2),
         vel: Vector3::new(-0.5 * w1 * s1 * on, 0.5 * w1 * c1, 0.2 * w2 * c2),

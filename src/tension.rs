@@ -68,24 +68,23 @@ pub enum TensionError {
     Unbounded,
 }
 
-/// `W W^T` as good as singular: its Cholesky factor's diagonal spans more
-/// than 1e7 (a condition number above 1e14), where a solve is round-off.
-fn ill_conditioned<const N: usize>(chol: &nalgebra::Cholesky<f64, nalgebra::Const<N>>) -> bool {
-    let d = chol.l_dirty().diagonal();
-    let (mx, mn) = d.iter().fold((0.0f64, f64::INFINITY), |(a, b), &v| {
-        (a.max(v.abs()), b.min(v.abs()))
-    });
-    // NaN on the diagonal counts as singular too.
-    mn.is_nan() || mx.is_nan() || mn <= 1e-7 * mx
+/// `W W^T` as good as singular: its pivots span more than 1e14 (the
+/// Cholesky factor's diagonal more than 1e7; a condition number above
+/// 1e14), where a solve is round-off.
+fn ill_conditioned<const N: usize>(f: &small::Ldlt<N>) -> bool {
+    let (mx, mn) = f
+        .pivots()
+        .iter()
+        .fold((0.0f64, f64::INFINITY), |(a, b), &v| (a.max(v), b.min(v)));
+    // NaN among the pivots counts as singular too.
+    mn.is_nan() || mx.is_nan() || mn <= 1e-14 * mx
 }
 
-/// The Cholesky factor of `a` (a Gram matrix `W W^T`), `None` where it
+/// The `L D L^T` factor of `a` (a Gram matrix `W W^T`), `None` where it
 /// has none or is [`ill_conditioned`].
 #[inline(always)]
-fn factor<const N: usize>(
-    a: SMatrix<f64, N, N>,
-) -> Option<nalgebra::Cholesky<f64, nalgebra::Const<N>>> {
-    small::cholesky(a).filter(|c| !ill_conditioned(c))
+fn factor<const N: usize>(a: SMatrix<f64, N, N>) -> Option<small::Ldlt<N>> {
+    small::Ldlt::new(&a).filter(|f| !ill_conditioned(f))
 }
 
 /// `W W^T` factored and the minimum-norm particular solution
@@ -94,7 +93,7 @@ fn factor<const N: usize>(
 fn particular<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,
-) -> Result<(nalgebra::Cholesky<f64, nalgebra::Const<N>>, SVector<f64, M>), TensionError> {
+) -> Result<(small::Ldlt<N>, SVector<f64, M>), TensionError> {
     let chol = factor(small::mul_mm(w, &w.transpose())).ok_or(TensionError::Singular)?;
     let tp = w.transpose() * chol.solve(f);
     if !tp.iter().all(|v| v.is_finite()) {
@@ -528,7 +527,7 @@ fn min_norm_warm_of<const N: usize, const M: usize>(
     }
     // Null-space basis: pivoted Gram-Schmidt on the columns of the projector
     // I - W^T (W W^T)^-1 W, whose range is the null space (rank d).
-    let proj = SMatrix::<f64, M, M>::identity() - w.transpose() * chol.solve(w);
+    let proj = SMatrix::<f64, M, M>::identity() - w.transpose() * chol.solve_columns(w);
     let mut basis = [SVector::<f64, M>::zeros(); MAX_REDUNDANCY];
     for k in 0..d {
         let mut best = (0.0, SVector::<f64, M>::zeros());
