@@ -1,6 +1,6 @@
 //! Elementary functions for the spatial robot's hot loop, in portable code:
-//! the hyperbolic tangent of the robust term, and the sine and cosine of a
-//! small angle.
+//! the hyperbolic tangent of the robust term, and the sine and cosine of
+//! Case S's reference.
 //!
 //! Why not the system's: a call into the C library is a call of its own,
 //! compiled for the baseline CPU and one value at a time, and it was about
@@ -79,6 +79,66 @@ pub fn tanh_each<const N: usize>(x: &SVector<f64, N>) -> SVector<f64, N> {
     }
     out
 }
+
+/// `pi / 2` in three pieces of 33 bits (fdlibm's `pio2_1`, `pio2_2`,
+/// `pio2_3`), so that `k` times each is exact for `|k| < 2^20`, and the
+/// rest beyond them.
+const PIO2: [f64; 3] = [
+    f64::from_bits(0x3ff9_21fb_5440_0000),
+    f64::from_bits(0x3dd0_b461_1a60_0000),
+    f64::from_bits(0x3ba3_198a_2e00_0000),
+];
+const PIO2_REST: f64 = f64::from_bits(0x397b_839a_2520_49c1);
+
+/// Largest `|x|` [`sin_cos`] reduces itself.
+const REDUCED: f64 = 1e5;
+
+/// `(sin x, cos x)`, within a few units in the last place (tested against
+/// the C library's): `x = k pi/2 + r` with `|r| <= pi/4` (Cody and Waite's
+/// reduction, `pi/2` in three exact pieces), then the Taylor polynomials of
+/// `sin r` to `r^17` and `cos r` to `r^18` (remainders below `1e-19`) and
+/// the quadrant's signs. Beyond `|x| = 1e5`, and for NaN and infinities,
+/// the C library's.
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    if x.is_nan() || x.abs() > REDUCED {
+        return x.sin_cos();
+    }
+    let t = x * std::f64::consts::FRAC_2_PI + ROUND;
+    let k = t - ROUND;
+    let quadrant = t.to_bits() & 3;
+    let r = ((x - k * PIO2[0]) - k * PIO2[1]) - k * PIO2[2];
+    let r = r - k * PIO2_REST;
+    let r2 = r * r;
+    let c = &INV_FACTORIAL_18;
+    // sin r / r = 1 - r^2/3! + ... - r^16/17!; cos r = 1 - r^2/2! + ... + r^18/18!.
+    let mut ps = c[17];
+    for j in (0..8).rev() {
+        ps = c[2 * j + 1] - r2 * ps;
+    }
+    let mut pc = c[18];
+    for j in (0..9).rev() {
+        pc = c[2 * j] - r2 * pc;
+    }
+    let (sn, cs) = (r * ps, pc);
+    match quadrant {
+        0 => (sn, cs),
+        1 => (cs, -sn),
+        2 => (-sn, -cs),
+        _ => (-cs, sn),
+    }
+}
+
+/// `1 / k!` for `k = 0 ..= 18`.
+const INV_FACTORIAL_18: [f64; 19] = {
+    let mut c = [1.0; 19];
+    let mut k = 1;
+    while k < 19 {
+        c[k] = c[k - 1] / k as f64;
+        k += 1;
+    }
+    c
+};
 
 /// Largest `|a|` [`sin_cos_small`] takes its polynomials for.
 const SMALL_ANGLE: f64 = 0.1;
@@ -167,6 +227,36 @@ mod tests {
             let n = tanh_each(&SVector::<f64, 1>::new(-v))[0];
             assert_eq!(p.to_bits(), (-n).to_bits());
         }
+    }
+
+    #[test]
+    fn sin_cos_is_the_c_librarys_to_a_few_ulps() {
+        // Dense near zero, across many quadrants, and up to the reduction's
+        // limit; errors relative to the value, or to 1e-16 near its zeros.
+        let mut rng = crate::rng::Rng::new(31);
+        let mut xs: Vec<f64> = (-40_000..=40_000).map(|i| i as f64 * 1e-3).collect();
+        for _ in 0..200_000 {
+            xs.push(rng.range(-1.0, 1.0) * 10f64.powf(rng.range(-8.0, 5.0)));
+        }
+        for k in 1..2000 {
+            // Next to multiples of pi / 2, where the reduction cancels.
+            let m = k as f64 * std::f64::consts::FRAC_PI_2;
+            xs.extend([m, m.next_up(), -m]);
+        }
+        let mut worst: f64 = 0.0;
+        for &x in &xs {
+            let (s, c) = sin_cos(x);
+            let (ws, wc) = x.sin_cos();
+            for (got, want) in [(s, ws), (c, wc)] {
+                let err = (got - want).abs() / want.abs().max(1e-16);
+                worst = worst.max(err);
+                assert!(err <= 4.0 * f64::EPSILON, "{x}: {got} against {want}");
+            }
+        }
+        assert!(worst > 0.0);
+        assert_eq!(sin_cos(0.0), (0.0, 1.0));
+        assert_eq!(sin_cos(2e5), 2e5f64.sin_cos());
+        assert!(sin_cos(f64::NAN).0.is_nan() && sin_cos(f64::INFINITY).1.is_nan());
     }
 
     #[test]

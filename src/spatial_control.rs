@@ -39,7 +39,7 @@ pub fn case_s(t: f64, home: &Vector3<f64>) -> SpatialReference {
     let w1 = 0.2 * PI;
     let w2 = 0.1 * PI;
     let on = if t >= 2.5 { 1.0 } else { 0.0 };
-    let (s2, c2) = (w2 * t).sin_cos();
+    let (s2, c2) = crate::elementary::sin_cos(w2 * t);
     // w1 t is 2 w2 t exactly (0.2 is 2 x 0.1 in binary): the double angle
     // rather than a second call, and the half yaw (at most 0.05 rad) by its
     // polynomials (crate::elementary).

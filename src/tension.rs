@@ -681,18 +681,20 @@ fn try_active_set<const N: usize, const M: usize>(
     let chol = factor(small::mul_mm(&wf, &wf.transpose()))?;
     let lambda = chol.solve(&(f - small::mul_mv(w, &held)));
     let t = small::mul_mv(&wf.transpose(), &lambda) + held;
-    let mu = t - small::mul_mv(&w.transpose(), &lambda);
     // Without a bound tolerance given: one scaled by these tensions, as
-    // [`bound_tolerance`] scales by the particular solution's. The
-    // multipliers' sign is checked to `kkt_tol`.
+    // [`bound_tolerance`] scales by the particular solution's. The held
+    // bounds' multipliers, `t_i - w_i . lambda`, have their sign checked to
+    // `kkt_tol` (only theirs: a free cable's is zero).
     let tol = tol.unwrap_or_else(|| bound_tolerance(lo, &t));
     let ok = (0..M).all(|i| {
         if free[i] == 1.0 {
-            t[i] >= lo[i] - tol && t[i] <= hi[i] + tol
-        } else if ceiling[i] {
-            mu[i] <= kkt_tol
+            return t[i] >= lo[i] - tol && t[i] <= hi[i] + tol;
+        }
+        let mu = t[i] - small::dot::<N>(|r| w[(r, i)] * lambda[r]);
+        if ceiling[i] {
+            mu <= kkt_tol
         } else {
-            mu[i] >= -kkt_tol
+            mu >= -kkt_tol
         }
     });
     ok.then_some(t)
