@@ -5,8 +5,9 @@
 //! Why not the system's: a call into the C library is a call of its own,
 //! compiled for the baseline CPU and one value at a time, and it was about
 //! a seventh of a Case S period's instructions (callgrind: six `tanh`, three
-//! `sin_cos`). These are plain arithmetic, always inlined, so the AVX2 copies
-//! of [`crate::simd`] run them four values to an instruction; and being
+//! `sin_cos`). These are plain arithmetic, always inlined into the AVX2
+//! copies of [`crate::simd`] (which run the six `tanh` four values to an
+//! instruction; the sine and cosine are one value, with no call); and being
 //! Rust's own operations, they give the same bits on every machine and in
 //! either copy, where the C library's results may differ between versions.
 //! The planar instances keep the C library's functions, so paper mode's
@@ -14,11 +15,12 @@
 
 use nalgebra::SVector;
 
-/// `1 / k!` for `k = 0 ..= 14`: the Taylor coefficients of `exp`.
-const INV_FACTORIAL: [f64; 15] = {
-    let mut c = [1.0; 15];
+/// `1 / k!` for `k = 0 ..= 18`: the Taylor coefficients of `exp`, and of
+/// `sin` and `cos` with alternating signs.
+const INV_FACTORIAL: [f64; 19] = {
+    let mut c = [1.0; 19];
     let mut k = 1;
-    while k < 15 {
+    while k < 19 {
         c[k] = c[k - 1] / k as f64;
         k += 1;
     }
@@ -32,7 +34,8 @@ const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 /// an integer held in the low bits.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
-/// Beyond this `2 |x|`, `tanh(x)` rounds to `+-1` (`1 - tanh(20) < 2^-57`).
+/// Beyond this `2 |x|`, `tanh(x)` rounds to `+-1` (`1 - tanh(20) < 2^-56`,
+/// below half a unit in the last place of 1).
 const SATURATED: f64 = 40.0;
 
 /// `tanh` of every entry of `x`, within a few units in the last place of
@@ -110,8 +113,8 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     let r = ((x - k * PIO2[0]) - k * PIO2[1]) - k * PIO2[2];
     let r = r - k * PIO2_REST;
     let r2 = r * r;
-    let c = &INV_FACTORIAL_18;
-    // sin r / r = 1 - r^2/3! + ... - r^16/17!; cos r = 1 - r^2/2! + ... + r^18/18!.
+    let c = &INV_FACTORIAL;
+    // sin r / r = 1 - r^2/3! + ... + r^16/17!; cos r = 1 - r^2/2! + ... - r^18/18!.
     let mut ps = c[17];
     for j in (0..8).rev() {
         ps = c[2 * j + 1] - r2 * ps;
@@ -129,22 +132,11 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     }
 }
 
-/// `1 / k!` for `k = 0 ..= 18`.
-const INV_FACTORIAL_18: [f64; 19] = {
-    let mut c = [1.0; 19];
-    let mut k = 1;
-    while k < 19 {
-        c[k] = c[k - 1] / k as f64;
-        k += 1;
-    }
-    c
-};
-
 /// Largest `|a|` [`sin_cos_small`] takes its polynomials for.
 const SMALL_ANGLE: f64 = 0.1;
 
 /// `(sin a, cos a)`: for `|a| <= 0.1` their Taylor polynomials (to `a^9`
-/// and `a^10`; remainders below `1e-19` relative), otherwise the C
+/// and `a^10`; remainders below `3e-18` relative), otherwise the C
 /// library's.
 #[inline(always)]
 pub fn sin_cos_small(a: f64) -> (f64, f64) {

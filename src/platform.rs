@@ -665,9 +665,14 @@ mod tests {
             // b: a turned by d, so that the error spans small to large.
             let ua = unit(&a);
             let ub = unit(&d) * ua;
-            let b = Quat::new(ub.w, ub.i, ub.j, ub.k) * rng.range(0.5, 2.0);
+            // Scaled, and on odd k negated: the same rotation, its product
+            // with a then has w < 0 (the sign the shorter way round flips).
+            let sign = if k % 2 == 1 { -1.0 } else { 1.0 };
+            let b = Quat::new(ub.w, ub.i, ub.j, ub.k) * (sign * rng.range(0.5, 2.0));
             let want = (ua * unit(&b).inverse()).scaled_axis();
             let got = orientation_error(&a, &b);
+            let w = a.dot(&b);
+            assert!(k % 2 == 0 || w < 0.0, "{k}: w = {w}");
             // Both take v from a product whose terms cancel: round-off of
             // the unit quaternions' size, whatever the angle.
             let err = (got - want).norm();

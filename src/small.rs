@@ -238,6 +238,15 @@ mod tests {
             }
             let cols = f.solve_columns(&SMatrix::<f64, 6, 2>::from_columns(&[b, b * 2.0]));
             assert_eq!(cols.column(0), got);
+            assert_eq!(cols.column(1), f.solve(&(b * 2.0)));
+            // Only the lower triangle is read: garbage above changes nothing.
+            let mut dirty = g;
+            for i in 0..6 {
+                for j in i + 1..6 {
+                    dirty[(i, j)] = f64::NAN;
+                }
+            }
+            assert_eq!(Ldlt::new(&dirty).unwrap().solve(&b), got);
         }
         // Not positive definite: a zero row and column, a NaN, a negative pivot.
         let mut bad = SMatrix::<f64, 3, 3>::identity();

@@ -465,7 +465,8 @@ mod tests {
             Schur::try_new(j.clone(), f64::EPSILON, 10_000).is_none(),
             "the plain iteration stalls here: the retries are what is tested"
         );
-        // The plain iteration does finish, given far more sweeps.
+        // The plain iteration does finish, given far more sweeps (between 1e6
+        // and 2e6 here; 1e5 before the Gram factor became L D L^T).
         let slow = Schur::try_new(j.clone(), f64::EPSILON, 5_000_000)
             .unwrap()
             .complex_eigenvalues()

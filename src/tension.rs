@@ -76,8 +76,8 @@ fn ill_conditioned<const N: usize>(f: &small::Ldlt<N>) -> bool {
         .pivots()
         .iter()
         .fold((0.0f64, f64::INFINITY), |(a, b), &v| (a.max(v), b.min(v)));
-    // NaN among the pivots counts as singular too.
-    mn.is_nan() || mx.is_nan() || mn <= 1e-14 * mx
+    // No NaN gets here: the factor refuses a pivot that is not positive.
+    mn <= 1e-14 * mx
 }
 
 /// The `L D L^T` factor of `a` (a Gram matrix `W W^T`), `None` where it
@@ -365,7 +365,7 @@ pub fn null_shift<const N: usize, const M: usize>(
 ///    bound, move its force to the right-hand side, and repeat with one cable
 ///    fewer, as long as more cables than DOF remain.
 ///
-/// At most `m - n + 1` rounds, each an `n x n` Cholesky solve; no
+/// At most `m - n + 1` rounds, each an `n x n` `L D L^T` solve; no
 /// allocation. When the rounds run out, or the remaining cables no longer
 /// span the wrench space, the result is not feasible: the last round's
 /// tensions clamped to the bounds.
