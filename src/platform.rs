@@ -162,6 +162,23 @@ pub fn rotation(q: &Quat) -> Matrix3<f64> {
     )
 }
 
+/// The rates of a cable's rotated attachment vector `e` and unit vector
+/// `s` (length `l`) at platform velocity `v` and world angular velocity
+/// `w`: `ed = w x e`, and `sd` the part of the attachment point's velocity
+/// `v + ed` normal to `s`, over the length.
+#[inline(always)]
+fn arm_and_unit_rates(
+    v: &Vector3<f64>,
+    w: &Vector3<f64>,
+    l: f64,
+    s: &Vector3<f64>,
+    e: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let ed = w.cross(e);
+    let bd = v + ed;
+    (ed, (bd - s * s.dot(&bd)) / l)
+}
+
 /// `dq/dt = q (x) (0, omega) / 2` for a body-frame angular velocity.
 #[inline]
 pub fn quat_rate(q: &Quat, w: &Vector3<f64>) -> Quat {
@@ -464,10 +481,7 @@ impl Platform<6> for Spatial {
     ) -> SVector<f64, 6> {
         let v = Vector3::new(twist[0], twist[1], twist[2]);
         let w_body = Vector3::new(twist[3], twist[4], twist[5]);
-        let w = rot * w_body;
-        let ed = w.cross(e);
-        let bd = v + ed;
-        let sd = (bd - s * s.dot(&bd)) / l;
+        let (ed, sd) = arm_and_unit_rates(&v, &(rot * w_body), l, s, e);
         let m = rot.transpose() * e.cross(s);
         let md = -w_body.cross(&m) + rot.transpose() * (ed.cross(s) + e.cross(&sd));
         SVector::<f64, 6>::new(sd[0], sd[1], sd[2], md[0], md[1], md[2])
@@ -494,10 +508,8 @@ impl Platform<6> for Spatial {
         let c = rot * v_o;
         let g = v_o.cross(&w_body);
         crate::small::vector_of(|i| {
-            let (s, e, l) = (&k.units[i], &k.arms[i], k.lengths[i]);
-            let ed = w.cross(e);
-            let bd = lin + ed;
-            let sd = (bd - s * s.dot(&bd)) / l;
+            let (s, e) = (&k.units[i], &k.arms[i]);
+            let (ed, sd) = arm_and_unit_rates(&lin, &w, k.lengths[i], s, e);
             let m = Vector3::new(k.jac[(i, 3)], k.jac[(i, 4)], k.jac[(i, 5)]);
             sd.dot(&(v_p + c.cross(e))) + ed.dot(&s.cross(&c)) - m.dot(&g)
         })
@@ -702,13 +714,8 @@ mod tests {
     #[test]
     fn overturned_is_a_tilt_beyond_a_right_angle() {
         // Either sign of w, scaled quaternions, near and far from the edge.
-        let mut seed = 11u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut rng = crate::rng::Rng::new(11);
+        let mut next = || rng.range(-1.0, 1.0);
         for k in 0..20000 {
             let mut q = Quat::new(next(), next(), next(), next()) * (0.5 + 2.0 * (k % 3) as f64);
             if k % 2 == 0 {

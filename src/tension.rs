@@ -94,12 +94,12 @@ fn particular<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     f: &SVector<f64, N>,
 ) -> Result<(small::Ldlt<N>, SVector<f64, M>), TensionError> {
-    let chol = factor(small::mul_mm(w, &w.transpose())).ok_or(TensionError::Singular)?;
-    let tp = w.transpose() * chol.solve(f);
+    let gram = factor(small::mul_mm(w, &w.transpose())).ok_or(TensionError::Singular)?;
+    let tp = w.transpose() * gram.solve(f);
     if !tp.iter().all(|v| v.is_finite()) {
         return Err(TensionError::Singular);
     }
-    Ok((chol, tp))
+    Ok((gram, tp))
 }
 
 /// The feasibility tolerance on the bounds. Round-off scales with the
@@ -404,14 +404,14 @@ pub fn closed_form<const N: usize, const M: usize>(
             a += c * c.transpose();
             r -= c * (0.5 * (lo[i] + hi[i]));
         }
-        let Some(chol) = factor(a) else {
+        let Some(gram) = factor(a) else {
             return if free == M {
                 Err(TensionError::Singular)
             } else {
                 Ok(no_solution(&t, lo, hi))
             };
         };
-        let y = chol.solve(&r);
+        let y = gram.solve(&r);
         if !y.iter().all(|v| v.is_finite()) {
             return Err(TensionError::Singular);
         }
@@ -518,7 +518,7 @@ fn min_norm_warm_of<const N: usize, const M: usize>(
             return Ok(solution(w, f, lo, hi, &t));
         }
     }
-    let (chol, tp) = particular(w, f)?;
+    let (gram, tp) = particular(w, f)?;
     let tol = bound_tolerance(lo, &tp);
     if (0..M).all(|i| tp[i] >= lo[i] - tol && tp[i] <= hi[i] + tol) {
         // No bound binds: the particular solution itself.
@@ -527,7 +527,7 @@ fn min_norm_warm_of<const N: usize, const M: usize>(
     }
     // Null-space basis: pivoted Gram-Schmidt on the columns of the projector
     // I - W^T (W W^T)^-1 W, whose range is the null space (rank d).
-    let proj = SMatrix::<f64, M, M>::identity() - w.transpose() * chol.solve_columns(w);
+    let proj = SMatrix::<f64, M, M>::identity() - w.transpose() * gram.solve_columns(w);
     let mut basis = [SVector::<f64, M>::zeros(); MAX_REDUNDANCY];
     for k in 0..d {
         let mut best = (0.0, SVector::<f64, M>::zeros());
@@ -678,8 +678,8 @@ fn try_active_set<const N: usize, const M: usize>(
     }
     // t = W_F^T lambda + held with W_F W_F^T lambda = f - W held.
     let wf = SMatrix::<f64, N, M>::from_fn(|r, c| w[(r, c)] * free[c]);
-    let chol = factor(small::mul_mm(&wf, &wf.transpose()))?;
-    let lambda = chol.solve(&(f - small::mul_mv(w, &held)));
+    let gram = factor(small::mul_mm(&wf, &wf.transpose()))?;
+    let lambda = gram.solve(&(f - small::mul_mv(w, &held)));
     let t = small::mul_mv(&wf.transpose(), &lambda) + held;
     // Without a bound tolerance given: one scaled by these tensions, as
     // [`bound_tolerance`] scales by the particular solution's. The held
