@@ -37,6 +37,7 @@ use crate::error::{CdprError, Result};
 use crate::params::Gains;
 use crate::plant::Robot;
 use crate::platform::{orientation_error, Planar, Platform, Spatial};
+use crate::record::{Record, Recorder};
 use crate::small;
 use crate::spatial_control::SpatialReference;
 use crate::tension;
@@ -168,9 +169,9 @@ pub trait Tracking<const N: usize>: Platform<N> {
     fn tanh_each(x: &SVector<f64, N>) -> SVector<f64, N> {
         SVector::from_fn(|i, _| x[i].tanh())
     }
-    /// Append the reference pose's coordinates, in the order of
-    /// [`Platform::POSE_NAMES`].
-    fn extend_reference(r: &Self::Reference, out: &mut Vec<f64>);
+    /// Write the reference pose's coordinates, in the order of
+    /// [`Platform::POSE_NAMES`], to `out` (exactly that many).
+    fn write_reference(r: &Self::Reference, out: &mut [f64]);
 }
 
 impl Tracking<3> for Planar {
@@ -228,8 +229,9 @@ impl Tracking<3> for Planar {
         )
     }
 
-    fn extend_reference(r: &Reference, out: &mut Vec<f64>) {
-        out.extend_from_slice(r.pos.as_slice());
+    #[inline]
+    fn write_reference(r: &Reference, out: &mut [f64]) {
+        out.copy_from_slice(r.pos.as_slice());
     }
 }
 
@@ -335,9 +337,10 @@ impl Tracking<6> for Spatial {
         crate::elementary::tanh_each(x)
     }
 
-    fn extend_reference(r: &SpatialReference, out: &mut Vec<f64>) {
-        out.extend_from_slice(r.pos.as_slice());
-        out.extend_from_slice(r.quat.as_slice());
+    #[inline]
+    fn write_reference(r: &SpatialReference, out: &mut [f64]) {
+        out[..3].copy_from_slice(r.pos.as_slice());
+        out[3..].copy_from_slice(r.quat.as_slice());
     }
 }
 
@@ -1062,18 +1065,44 @@ pub struct LawRun {
     /// The pose's coordinates (the width of `pose` and `pose_ref`): planar
     /// `x, y, phi`, spatial `x, y, z, qw, qx, qy, qz`.
     pub pose_names: &'static [&'static str],
-    pub t: Vec<f64>,
-    pub pose: Vec<f64>,
-    pub pose_ref: Vec<f64>,
-    pub q: Vec<f64>,
-    pub tension: Vec<f64>,
-    pub u: Vec<f64>,
-    /// The adaptive gains in force (NaN for the laws without).
-    pub rho: Vec<f64>,
+    /// The recorded columns, blocks in the order of [`LawRun::BLOCKS`].
+    pub record: Record<7>,
     /// Per row: the tension distribution was feasible.
     pub feasible: Vec<bool>,
     pub substeps: usize,
     pub diverged: Option<&'static str>,
+}
+
+impl LawRun {
+    /// The record's blocks: time (s), pose, reference pose, drum angles
+    /// (rad), tensions (N), torques (N m) and the adaptive gains in force
+    /// (NaN for the laws without).
+    pub const BLOCKS: [&'static str; 7] = ["t", "pose", "pose_ref", "q", "tension", "u", "rho"];
+
+    pub fn rows(&self) -> usize {
+        self.record.rows()
+    }
+    pub fn t(&self) -> &[f64] {
+        self.record.block(0)
+    }
+    pub fn pose(&self) -> &[f64] {
+        self.record.block(1)
+    }
+    pub fn pose_ref(&self) -> &[f64] {
+        self.record.block(2)
+    }
+    pub fn q(&self) -> &[f64] {
+        self.record.block(3)
+    }
+    pub fn tension(&self) -> &[f64] {
+        self.record.block(4)
+    }
+    pub fn u(&self) -> &[f64] {
+        self.record.block(5)
+    }
+    pub fn rho(&self) -> &[f64] {
+        self.record.block(6)
+    }
 }
 
 /// Run `controller` (one of [`LAW_NAMES`]) on any robot file for `duration`
@@ -1201,24 +1230,16 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     let mut ctrl = Composite::new(nominal, gains, spec.law, file.t_min, file.t_max);
     ctrl.tension_method = spec.method;
     let periods = (spec.duration / control_dt).round() as usize;
-    // Each column sized once: growing them by doubling copied every
-    // recorded number about once more and faulted its pages in twice.
     let coords = P::POSE_NAMES.len();
-    let mut out = LawRun {
-        cables: M,
-        axes: &P::AXIS_NAMES,
-        pose_names: P::POSE_NAMES,
-        substeps: n,
-        t: Vec::with_capacity(periods),
-        pose: Vec::with_capacity(periods * coords),
-        pose_ref: Vec::with_capacity(periods * coords),
-        q: Vec::with_capacity(periods * M),
-        tension: Vec::with_capacity(periods * M),
-        u: Vec::with_capacity(periods * M),
-        rho: Vec::with_capacity(periods * N),
-        feasible: Vec::with_capacity(periods),
-        diverged: None,
-    };
+    // One reservation for every column (crate::record); growing columns by
+    // doubling copied every recorded number about once more.
+    let mut rec = Recorder::new(periods, [1, coords, coords, M, M, M, N]);
+    let mut feasible = Vec::with_capacity(periods);
+    // Room for either platform's coordinates (3 planar, 7 spatial); the
+    // rows' widths stay constants, so their copies unroll.
+    let (mut pose, mut pose_ref) = ([0.0; 7], [0.0; 7]);
+    let (pose, pose_ref) = (&mut pose[..coords], &mut pose_ref[..coords]);
+    let mut diverged = None;
     let adaptive = matches!(spec.law, Law::Adaptive { .. });
     for k in 0..periods {
         let t = k as f64 * control_dt;
@@ -1229,41 +1250,40 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
             SVector::repeat(f64::NAN)
         };
         let o = ctrl.update(&s, &r, control_dt);
-        out.t.push(t);
-        P::extend_coords(&s.pose, &mut out.pose);
-        P::extend_reference(&r, &mut out.pose_ref);
-        out.q.extend_from_slice(s.q.as_slice());
-        out.u.extend_from_slice(o.u.as_slice());
-        out.rho.extend_from_slice(rho_now.as_slice());
-        out.feasible.push(o.feasible);
+        P::write_coords(&s.pose, pose);
+        P::write_reference(&r, pose_ref);
+        feasible.push(o.feasible);
         // The row's tensions are the first stage's, `plant.tensions(&s)`.
         let (next, tension) = crate::plant::rk4_step_and_tensions(&plant, t, &s, &o.u, h);
-        out.tension.extend_from_slice(tension.as_slice());
+        rec.push([
+            &[t],
+            pose,
+            pose_ref,
+            s.q.as_slice(),
+            tension.as_slice(),
+            o.u.as_slice(),
+            rho_now.as_slice(),
+        ]);
         s = next;
         for j in 1..n {
             s = crate::plant::rk4_step(&plant, t + j as f64 * h, &s, &o.u, h);
         }
-        let reason = plant.divergence(&s);
-        if reason.is_some() {
-            out.diverged = reason;
+        diverged = plant.divergence(&s);
+        if diverged.is_some() {
+            // A run that ended early gives back the rest of its reservation.
+            feasible.shrink_to_fit();
             break;
         }
     }
-    if out.diverged.is_some() {
-        // A run that ended early gives back the rest of its reservation.
-        for v in [
-            &mut out.t,
-            &mut out.pose,
-            &mut out.pose_ref,
-            &mut out.q,
-            &mut out.tension,
-            &mut out.u,
-            &mut out.rho,
-        ] {
-            v.shrink_to_fit();
-        }
-        out.feasible.shrink_to_fit();
-    }
+    let out = LawRun {
+        cables: M,
+        axes: &P::AXIS_NAMES,
+        pose_names: P::POSE_NAMES,
+        record: rec.finish(),
+        feasible,
+        substeps: n,
+        diverged,
+    };
     Ok(out)
 }
 
@@ -1317,18 +1337,19 @@ mod tests {
         );
         let run = run.unwrap();
         assert!(
-            run.diverged.is_some() && run.t.len() < 2000,
+            run.diverged.is_some() && run.rows() < 2000,
             "{}",
-            run.t.len()
+            run.rows()
         );
-        assert_eq!(run.t.capacity(), run.t.len());
-        assert_eq!(run.tension.capacity(), run.tension.len());
-        assert_eq!(run.tension.len(), 4 * run.t.len());
+        // 22 numbers a row: t, pose and reference (3 each), q, tension and
+        // u (4 each), rho (3).
+        assert_eq!(run.record.capacity(), 22 * run.rows());
+        assert_eq!(run.tension().len(), 4 * run.rows());
         assert_eq!(run.feasible.capacity(), run.feasible.len());
         // A complete run fills what it reserved.
         let full = super::run(&f, "composite", 0.5, None, 0.0, &[], "null_shift", traj).unwrap();
         assert!(full.diverged.is_none());
-        assert_eq!((full.t.len(), full.t.capacity()), (500, 500));
+        assert_eq!((full.rows(), full.record.capacity()), (500, 22 * 500));
     }
 
     #[test]
@@ -1512,28 +1533,28 @@ mod tests {
                     assert_eq!(run.diverged.is_some(), rec.diverged.is_some(), "{what}");
                     // Paper mode records the end state of a whole run as a last row.
                     let last = usize::from(rec.diverged.is_none());
-                    assert_eq!(run.t.len() + last, rec.samples.len(), "{what}");
-                    for (i, smp) in rec.samples[..run.t.len()].iter().enumerate() {
-                        assert_eq!(run.t[i], smp.t, "{what}");
+                    assert_eq!(run.rows() + last, rec.samples.len(), "{what}");
+                    for (i, smp) in rec.samples[..run.rows()].iter().enumerate() {
+                        assert_eq!(run.t()[i], smp.t, "{what}");
                         assert_eq!(
-                            &run.pose[3 * i..3 * i + 3],
+                            &run.pose()[3 * i..3 * i + 3],
                             smp.state.pose.as_slice(),
                             "{what}: {i}"
                         );
                         assert_eq!(
-                            &run.q[4 * i..4 * i + 4],
+                            &run.q()[4 * i..4 * i + 4],
                             smp.state.q.as_slice(),
                             "{what}: {i}"
                         );
                         assert_eq!(
-                            &run.tension[4 * i..4 * i + 4],
+                            &run.tension()[4 * i..4 * i + 4],
                             smp.tension.as_slice(),
                             "{what}: {i}"
                         );
-                        assert_eq!(&run.u[4 * i..4 * i + 4], smp.u.as_slice(), "{what}: {i}");
+                        assert_eq!(&run.u()[4 * i..4 * i + 4], smp.u.as_slice(), "{what}: {i}");
                         if kind.is_adaptive() {
                             assert_eq!(
-                                &run.rho[3 * i..3 * i + 3],
+                                &run.rho()[3 * i..3 * i + 3],
                                 smp.rho.as_slice(),
                                 "{what}: {i}"
                             );
@@ -1541,7 +1562,7 @@ mod tests {
                         assert!(run.feasible[i], "{what}: {i}");
                     }
                     if kind == ControllerKind::AdaptiveRobust {
-                        assert!(run.t.len() < 2000, "{what}: the paper's instability");
+                        assert!(run.rows() < 2000, "{what}: the paper's instability");
                     }
                 }
             }
@@ -1561,18 +1582,18 @@ mod tests {
             assert_eq!(run.pose_names, ["x", "y", "phi"]);
             // The planar core takes no t_max: where this law's distribution
             // meets it (feasible false) the two part.
-            let same = run.feasible.iter().position(|&f| !f).unwrap_or(run.t.len());
+            let same = run.feasible.iter().position(|&f| !f).unwrap_or(run.rows());
             let (mut pose, mut tension, mut u) = (0.0f64, 0.0f64, 0.0f64);
             let (mut t_big, mut u_big) = (0.0f64, 0.0f64);
             for (i, smp) in rec.samples[..same].iter().enumerate() {
-                assert_eq!(run.t[i], smp.t);
+                assert_eq!(run.t()[i], smp.t);
                 for j in 0..3 {
-                    assert_eq!(run.pose_ref[3 * i + j], smp.reference[j], "{law} ref");
-                    pose = pose.max((run.pose[3 * i + j] - smp.state.pose[j]).abs());
+                    assert_eq!(run.pose_ref()[3 * i + j], smp.reference[j], "{law} ref");
+                    pose = pose.max((run.pose()[3 * i + j] - smp.state.pose[j]).abs());
                 }
                 for j in 0..4 {
-                    tension = tension.max((run.tension[4 * i + j] - smp.tension[j]).abs());
-                    u = u.max((run.u[4 * i + j] - smp.u[j]).abs());
+                    tension = tension.max((run.tension()[4 * i + j] - smp.tension[j]).abs());
+                    u = u.max((run.u()[4 * i + j] - smp.u[j]).abs());
                     t_big = t_big.max(smp.tension[j].abs());
                     u_big = u_big.max(smp.u[j].abs());
                 }
@@ -1589,7 +1610,7 @@ mod tests {
                 assert!(rec.diverged.is_some() && same < 1200, "{same}");
                 let cap = 1e6 * 0.035;
                 assert!(
-                    run.u.iter().all(|&x| x >= -cap - 1e-6),
+                    run.u().iter().all(|&x| x >= -cap - 1e-6),
                     "torques past t_max"
                 );
             } else {

@@ -22,6 +22,7 @@ pub mod open_loop;
 pub mod params;
 pub mod plant;
 pub mod platform;
+pub mod record;
 pub mod rng;
 pub mod robot_env;
 pub mod robot_file;

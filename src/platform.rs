@@ -63,8 +63,15 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
     fn pose_at(p: &Self::Point) -> Self::Pose;
     /// The centre of mass of a pose.
     fn position(pose: &Self::Pose) -> Self::Point;
+    /// Write the pose's coordinates, in the order of [`Self::POSE_NAMES`],
+    /// to `out` (exactly that many).
+    fn write_coords(pose: &Self::Pose, out: &mut [f64]);
     /// Append the pose's coordinates, in the order of [`Self::POSE_NAMES`].
-    fn extend_coords(pose: &Self::Pose, out: &mut Vec<f64>);
+    fn extend_coords(pose: &Self::Pose, out: &mut Vec<f64>) {
+        let at = out.len();
+        out.resize(at + Self::POSE_NAMES.len(), 0.0);
+        Self::write_coords(pose, &mut out[at..]);
+    }
     fn rotation(pose: &Self::Pose) -> Self::Rotation;
     /// Cable from `anchor` to the platform point `attach` at a pose: length
     /// (m), unit vector from the anchor, the rotated attachment vector and
@@ -272,8 +279,9 @@ impl Platform<3> for Planar {
         Vector2::new(pose[0], pose[1])
     }
 
-    fn extend_coords(pose: &Vector3<f64>, out: &mut Vec<f64>) {
-        out.extend_from_slice(pose.as_slice());
+    #[inline]
+    fn write_coords(pose: &Vector3<f64>, out: &mut [f64]) {
+        out.copy_from_slice(pose.as_slice());
     }
 
     #[inline]
@@ -441,9 +449,10 @@ impl Platform<6> for Spatial {
         pose.p
     }
 
-    fn extend_coords(pose: &SpatialPose, out: &mut Vec<f64>) {
-        out.extend_from_slice(pose.p.as_slice());
-        out.extend_from_slice(pose.quat.as_slice());
+    #[inline]
+    fn write_coords(pose: &SpatialPose, out: &mut [f64]) {
+        out[..3].copy_from_slice(pose.p.as_slice());
+        out[3..].copy_from_slice(pose.quat.as_slice());
     }
 
     #[inline]

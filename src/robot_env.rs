@@ -2132,14 +2132,14 @@ mod tests {
             let row = 20 * (k + 1);
             assert_eq!(
                 env.state.pose.p.as_slice(),
-                &run.pose[7 * row..7 * row + 3],
+                &run.pose()[7 * row..7 * row + 3],
                 "step {k}"
             );
             assert_eq!(
                 env.state.pose.quat.as_slice(),
-                &run.pose[7 * row + 3..7 * row + 7]
+                &run.pose()[7 * row + 3..7 * row + 7]
             );
-            assert_eq!(env.state.q.as_slice(), &run.q[8 * row..8 * row + 8]);
+            assert_eq!(env.state.q.as_slice(), &run.q()[8 * row..8 * row + 8]);
         }
     }
 
@@ -2321,10 +2321,10 @@ mod tests {
             let row = 20 * (k + 1);
             assert_eq!(
                 env.state.pose.as_slice(),
-                &run.pose[3 * row..3 * row + 3],
+                &run.pose()[3 * row..3 * row + 3],
                 "step {k}"
             );
-            assert_eq!(env.state.q.as_slice(), &run.q[6 * row..6 * row + 6]);
+            assert_eq!(env.state.q.as_slice(), &run.q()[6 * row..6 * row + 6]);
         }
     }
 

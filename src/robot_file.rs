@@ -273,8 +273,19 @@ impl RobotFile {
 
     /// A shipped robot by name.
     pub fn shipped(name: &str) -> Result<Self> {
-        match SHIPPED.iter().find(|(n, _)| *n == name) {
-            Some((n, text)) => Self::parse(text, n),
+        // Parsed and checked once per process: the parse is about a tenth of
+        // a millisecond, 1 % of a whole 20 s spatial run.
+        static PARSED: [std::sync::OnceLock<RobotFile>; SHIPPED.len()] =
+            [const { std::sync::OnceLock::new() }; SHIPPED.len()];
+        match SHIPPED.iter().position(|(n, _)| *n == name) {
+            Some(i) => {
+                if let Some(f) = PARSED[i].get() {
+                    return Ok(f.clone());
+                }
+                let (n, text) = SHIPPED[i];
+                let f = Self::parse(text, n)?;
+                Ok(PARSED[i].get_or_init(|| f).clone())
+            }
             None => Err(CdprError::UnknownChoice {
                 what: "robot".into(),
                 name: name.into(),

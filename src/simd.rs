@@ -84,7 +84,7 @@ mod tests {
                 for law in crate::law::LAW_NAMES.split(", ") {
                     for m in methods {
                         let r = crate::law::run(&f, law, 4.0, None, 0.0, &[], m, traj).unwrap();
-                        for v in [&r.pose, &r.q, &r.tension, &r.u, &r.rho] {
+                        for v in [r.pose(), r.q(), r.tension(), r.u(), r.rho()] {
                             out.extend(v.iter().map(|x| x.to_bits()));
                         }
                     }

@@ -237,13 +237,13 @@ mod tests {
         let worst = (5000..10_000)
             .map(|k| {
                 (0..3)
-                    .map(|i| (run.pose[7 * k + i] - run.pose_ref[7 * k + i]).abs())
+                    .map(|i| (run.pose()[7 * k + i] - run.pose_ref()[7 * k + i]).abs())
                     .fold(0.0, f64::max)
             })
             .fold(0.0, f64::max);
         assert!(worst < 0.02, "{worst}");
         // The reference really moved: x spans most of its amplitude.
-        let xs: Vec<f64> = (0..10_000).map(|k| run.pose_ref[7 * k]).collect();
+        let xs: Vec<f64> = (0..10_000).map(|k| run.pose_ref()[7 * k]).collect();
         let span = xs.iter().cloned().fold(f64::MIN, f64::max)
             - xs.iter().cloned().fold(f64::MAX, f64::min);
         assert!(span > 0.4, "{span}");
@@ -254,13 +254,13 @@ mod tests {
         let f = RobotFile::shipped("ipanema2").unwrap();
         let run = run_case_s(&f, "composite", 20.0, None, 0.0, &[], "min_norm").unwrap();
         assert!(run.diverged.is_none(), "{:?}", run.diverged);
-        assert_eq!(run.t.len(), 20_000);
-        assert!(run.tension.iter().all(|&t| t > 0.0));
+        assert_eq!(run.rows(), 20_000);
+        assert!(run.tension().iter().all(|&t| t > 0.0));
         // After the transient the position error stays within a centimetre.
         let worst = (5000..20_000)
             .map(|k| {
                 (0..3)
-                    .map(|i| (run.pose[7 * k + i] - run.pose_ref[7 * k + i]).abs())
+                    .map(|i| (run.pose()[7 * k + i] - run.pose_ref()[7 * k + i]).abs())
                     .fold(0.0, f64::max)
             })
             .fold(0.0, f64::max);
@@ -275,10 +275,10 @@ mod tests {
         assert!(cf.diverged.is_none() && cf.feasible.iter().all(|&b| b));
         // A different distribution (mid-range tensions, higher than the
         // minimum-norm ones), the same wrench: the poses agree closely.
-        let mean = |r: &SpatialRun| r.tension.iter().sum::<f64>() / r.tension.len() as f64;
+        let mean = |r: &SpatialRun| r.tension().iter().sum::<f64>() / r.tension().len() as f64;
         assert!(mean(&cf) > mean(&qp) + 1.0, "{} {}", mean(&cf), mean(&qp));
-        let gap = (0..qp.pose.len())
-            .map(|i| (qp.pose[i] - cf.pose[i]).abs())
+        let gap = (0..qp.pose().len())
+            .map(|i| (qp.pose()[i] - cf.pose()[i]).abs())
             .fold(0.0, f64::max);
         assert!(gap < 5e-3, "{gap}");
         let e = run_case_s(&f, "composite", 1.0, None, 0.0, &[], "pott").unwrap_err();
@@ -301,12 +301,12 @@ mod settings_tests {
         // The nominal model set to the true plant's mass: a different run.
         let s = [("model.m".to_string(), vec![12.0])];
         let other = run_case_s(&f, "composite", 1.0, None, 0.0, &s, "min_norm").unwrap();
-        assert_ne!(base.pose, other.pose);
+        assert_ne!(base.pose(), other.pose());
         // Kv = 0 is the adaptive_robust law.
         let bare = run_case_s(&f, "adaptive_robust", 1.0, None, 0.0, &[], "min_norm").unwrap();
         let s = [("ctrl.Kv".to_string(), vec![0.0])];
         let kv0 = run_case_s(&f, "composite", 1.0, None, 0.0, &s, "min_norm").unwrap();
-        assert_eq!(bare.pose, kv0.pose);
+        assert_eq!(bare.pose(), kv0.pose());
         for (name, v, what) in [
             ("plant.mass", vec![1.0], "did you mean 'plant.m'"),
             ("plant.K", vec![1.0, 2.0], "1 or 8"),

@@ -1,11 +1,13 @@
 //! Bindings for robot files and open-loop runs.
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::intern;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PySlice};
 
 use super::{not_contiguous, to_py};
 use crate::error::CdprError;
+use crate::law::LawRun;
 use crate::robot_file::{Body, Kind, RobotFile};
 
 /// A shipped robot's name, or the path of a robot file.
@@ -175,7 +177,7 @@ pub(crate) fn robot_simulate<'py>(
     };
     let controller = controller.to_string();
     let method = tension_method.to_string();
-    let run = py
+    let mut run = py
         .detach(|| {
             crate::law::run(
                 &f,
@@ -189,20 +191,28 @@ pub(crate) fn robot_simulate<'py>(
             )
         })
         .map_err(to_py)?;
-    let rows = run.t.len();
-    let m = run.cables;
+    let rows = run.rows();
     let d = PyDict::new(py);
-    let mat = |v: Vec<f64>, w: usize| PyArray1::from_vec(py, v).reshape([rows, w]);
-    d.set_item("t", PyArray1::from_vec(py, run.t))?;
-    let width = run.pose_names.len();
     d.set_item("pose_names", run.pose_names.to_vec())?;
-    d.set_item("pose", mat(run.pose, width)?)?;
-    d.set_item("pose_ref", mat(run.pose_ref, width)?)?;
-    d.set_item("q", mat(run.q, m)?)?;
-    d.set_item("tension", mat(run.tension, m)?)?;
-    d.set_item("u", mat(run.u, m)?)?;
     d.set_item("axes", run.axes.to_vec())?;
-    d.set_item("rho", mat(run.rho, run.axes.len())?)?;
+    // One array owns the record; the columns are views into it, so the
+    // buffer goes back to the allocator whole (crate::record).
+    let layout: Vec<(usize, usize)> = (0..LawRun::BLOCKS.len())
+        .map(|b| run.record.layout(b))
+        .collect();
+    let all = PyArray1::from_vec(py, std::mem::take(&mut run.record).into_data());
+    for (name, (start, w)) in LawRun::BLOCKS.into_iter().zip(layout) {
+        let end = start + rows * w;
+        let view = all.get_item(PySlice::new(py, start as isize, end as isize, 1))?;
+        if name == "t" {
+            d.set_item(name, view)?;
+        } else {
+            d.set_item(
+                name,
+                view.call_method1(intern!(py, "reshape"), ((rows, w),))?,
+            )?;
+        }
+    }
     d.set_item("feasible", PyArray1::from_vec(py, run.feasible))?;
     d.set_item("substeps", run.substeps)?;
     d.set_item("diverged", run.diverged)?;
