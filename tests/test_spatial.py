@@ -456,6 +456,33 @@ def test_planar_and_spatial_results_share_the_array_names():
     np.testing.assert_array_equal(a.pose, a.x)
 
 
+
+def test_recorded_columns_are_separate_contiguous_views_that_outlive_later_runs():
+    # The core hands the record over as one buffer; each column a view into it.
+    names = ("t", "pose", "pose_ref", "q", "tension", "u", "rho")
+    first = cdpr_env.simulate_robot("ipanema2", "S", "composite", duration=0.5)
+    kept = {n: getattr(first, n).copy() for n in names}
+    for n in names:
+        a = getattr(first, n)
+        assert a.dtype == np.float64 and a.flags.c_contiguous and len(a) == 500, n
+        for other in names:
+            if other != n:
+                assert not np.shares_memory(a, getattr(first, other)), (n, other)
+    # Later runs (freed buffers reused) leave a live result as it was.
+    for _ in range(3):
+        later = cdpr_env.simulate_robot("ipanema2", "S", "adaptive_robust", duration=0.5)
+        assert not np.shares_memory(first.pose, later.pose)
+    for n in names:
+        np.testing.assert_array_equal(getattr(first, n), kept[n], err_msg=n)
+    # A run that ends early: its blocks moved together, each the rows it ran.
+    short = cdpr_env.simulate_robot("ipanema2", "S", "adaptive_robust", duration=20.0)
+    assert short.diverged is not None and 0 < len(short.t) < 20_000
+    head = cdpr_env.simulate_robot("ipanema2", "S", "adaptive_robust",
+                                   duration=len(short.t) * 1e-3)
+    for n in names:
+        assert getattr(short, n).shape == getattr(head, n).shape, n
+        np.testing.assert_array_equal(getattr(short, n), getattr(head, n), err_msg=n)
+
 def _ipanema_variant(tmp_path, name, extra_anchor_true, extra_anchor_nominal, extra_attach):
     src = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text()
     t = src.replace("[-4.0, -3.0, 1.0],\n]", "[-4.0, -3.0, 1.0],\n" + extra_anchor_nominal + "\n]")
