@@ -181,9 +181,9 @@ class RobotResult:
     phi``; spatial ``x, y, z, rx, ry, rz``; NaN for the non-adaptive laws);
     ``feasible``: the tension distribution found tensions in ``[t_min,
     t_max]`` that period. ``t`` to ``rho`` are C-contiguous views of one
-    array (one allocation for the whole record, reused by the next run); a
-    view kept alive keeps that whole buffer, so ``.copy()`` a column to keep
-    it alone."""
+    array (one allocation for the whole record, whose pages the allocator
+    reuses for a later run once it is freed); a view kept alive keeps that
+    whole buffer, so ``.copy()`` a column to keep it alone."""
 
     robot: str
     case: str

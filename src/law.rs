@@ -1079,9 +1079,11 @@ impl LawRun {
     /// (NaN for the laws without).
     pub const BLOCKS: [&'static str; 7] = ["t", "pose", "pose_ref", "q", "tension", "u", "rho"];
 
+    /// The periods recorded.
     pub fn rows(&self) -> usize {
         self.record.rows()
     }
+    // Each block row-major, `rows()` rows of its width.
     pub fn t(&self) -> &[f64] {
         self.record.block(0)
     }
@@ -1237,6 +1239,7 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     let mut feasible = Vec::with_capacity(periods);
     // Room for either platform's coordinates (3 planar, 7 spatial); the
     // rows' widths stay constants, so their copies unroll.
+    const { assert!(P::POSE_NAMES.len() <= 7) };
     let (mut pose, mut pose_ref) = ([0.0; 7], [0.0; 7]);
     let (pose, pose_ref) = (&mut pose[..coords], &mut pose_ref[..coords]);
     let mut diverged = None;

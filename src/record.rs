@@ -1,12 +1,13 @@
 //! A run's recorded columns, all of them in one allocation.
 //!
 //! A 20 s spatial run records 45 numbers per control period, 7 MB in all.
-//! As seven separate columns of about a megabyte, the C allocator returned
-//! them to the system when the arrays were freed, and the next run faulted
-//! every page in again: 1,725 page faults, about 3 ms of a 22 ms run. One
-//! buffer of that size stays with the allocator between runs (glibc raises
-//! its threshold for returning memory to the largest block freed), so a
-//! process that runs many simulations reuses the same pages.
+//! As seven separate columns of up to about a megabyte, the C allocator
+//! returned them to the system when the arrays were freed, and the next run
+//! faulted every page in again: 1,724 page faults, about 3 ms of a 25 ms
+//! run. One buffer of that size stays with the allocator between runs
+//! (glibc raises its mmap threshold to the size of a mapped block freed, and
+//! its trim threshold to twice that), so a process that runs many
+//! simulations reuses the same pages.
 //!
 //! The buffer holds `B` blocks, each `rows x width` in row-major order, one
 //! after another. Rows are written in place into the reserved capacity (no
@@ -30,10 +31,13 @@ impl<const B: usize> Recorder<B> {
     /// Room for `capacity` rows of blocks `widths` wide, reserved at once.
     pub fn new(capacity: usize, widths: [usize; B]) -> Self {
         let mut starts = [0; B];
-        let mut at = 0;
+        let mut at = 0usize;
         for (s, w) in starts.iter_mut().zip(widths) {
             *s = at;
-            at += capacity * w;
+            at = capacity
+                .checked_mul(w)
+                .and_then(|n| at.checked_add(n))
+                .expect("record size overflows usize");
         }
         Self {
             data: Vec::with_capacity(at),
@@ -45,8 +49,8 @@ impl<const B: usize> Recorder<B> {
     }
 
     /// Record one row: `parts[b]`, exactly `widths[b]` numbers, to block
-    /// `b`. Panics past the capacity or on a part of the wrong length (both
-    /// would leave a recorded number unwritten).
+    /// `b`. Panics past the capacity or on a part of the wrong length
+    /// (either would break the layout that [`Recorder::finish`] relies on).
     // Inlined, so that the copies' lengths are the callers' constants.
     #[inline(always)]
     pub fn push(&mut self, parts: [&[f64]; B]) {

@@ -273,8 +273,8 @@ impl RobotFile {
 
     /// A shipped robot by name.
     pub fn shipped(name: &str) -> Result<Self> {
-        // Parsed and checked once per process: the parse is about a tenth of
-        // a millisecond, 1 % of a whole 20 s spatial run.
+        // Parsed and checked once per process: parsing took about 0.2 ms, 1 %
+        // of a whole 20 s spatial run.
         static PARSED: [std::sync::OnceLock<RobotFile>; SHIPPED.len()] =
             [const { std::sync::OnceLock::new() }; SHIPPED.len()];
         match SHIPPED.iter().position(|(n, _)| *n == name) {

@@ -456,7 +456,6 @@ def test_planar_and_spatial_results_share_the_array_names():
     np.testing.assert_array_equal(a.pose, a.x)
 
 
-
 def test_recorded_columns_are_separate_contiguous_views_that_outlive_later_runs():
     # The core hands the record over as one buffer; each column a view into it.
     names = ("t", "pose", "pose_ref", "q", "tension", "u", "rho")
@@ -482,6 +481,7 @@ def test_recorded_columns_are_separate_contiguous_views_that_outlive_later_runs(
     for n in names:
         assert getattr(short, n).shape == getattr(head, n).shape, n
         np.testing.assert_array_equal(getattr(short, n), getattr(head, n), err_msg=n)
+
 
 def _ipanema_variant(tmp_path, name, extra_anchor_true, extra_anchor_nominal, extra_attach):
     src = (cdpr_env.ROBOTS_DIR / "ipanema2.toml").read_text()

@@ -25,7 +25,7 @@ fuzz_target!(|data: &[u8]| {
             _core::spatial_control::run_case_s(&file, "composite", 0.05, None, 0.0, &[], "min_norm")
         {
             if run.diverged.is_none() {
-                assert!(run.pose.iter().chain(&run.tension).all(|v| v.is_finite()));
+                assert!(run.pose().iter().chain(run.tension()).all(|v| v.is_finite()));
             }
         }
     }

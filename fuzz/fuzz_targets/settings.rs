@@ -27,7 +27,7 @@ fuzz_target!(|data: &[u8]| {
         if let Ok(mut sim) = Simulation::new(cfg, ControllerKind::Composite, traj) {
             if let Ok(rec) = sim.run(0.02) {
                 if rec.diverged.is_none() {
-                    assert!(sim.state.x.iter().all(|v| v.is_finite()));
+                    assert!(sim.state.pose.iter().all(|v| v.is_finite()));
                 }
             }
         }
@@ -45,7 +45,7 @@ fuzz_target!(|data: &[u8]| {
         "min_norm",
     ) {
         if run.diverged.is_none() {
-            assert!(run.pose.iter().all(|v| v.is_finite()));
+            assert!(run.pose().iter().all(|v| v.is_finite()));
         }
     }
 });
