@@ -1235,8 +1235,10 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     let coords = P::POSE_NAMES.len();
     // One reservation for every column (crate::record); growing columns by
     // doubling copied every recorded number about once more.
-    let mut rec = Recorder::new(periods, [1, coords, coords, M, M, M, N]);
-    let mut feasible = Vec::with_capacity(periods);
+    let no_room = || CdprError::invalid("duration", "not enough memory to record the run");
+    let mut rec = Recorder::new(periods, [1, coords, coords, M, M, M, N]).ok_or_else(no_room)?;
+    let mut feasible = Vec::new();
+    feasible.try_reserve_exact(periods).map_err(|_| no_room())?;
     // Room for either platform's coordinates (3 planar, 7 spatial); the
     // rows' widths stay constants, so their copies unroll.
     const { assert!(P::POSE_NAMES.len() <= 7) };

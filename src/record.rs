@@ -28,24 +28,25 @@ pub struct Recorder<const B: usize> {
 }
 
 impl<const B: usize> Recorder<B> {
-    /// Room for `capacity` rows of blocks `widths` wide, reserved at once.
-    pub fn new(capacity: usize, widths: [usize; B]) -> Self {
+    /// Room for `capacity` rows of blocks `widths` wide, reserved at once;
+    /// `None` where that much memory is not to be had (the caller says so
+    /// as an error, rather than the allocator aborting the process).
+    pub fn new(capacity: usize, widths: [usize; B]) -> Option<Self> {
         let mut starts = [0; B];
         let mut at = 0usize;
         for (s, w) in starts.iter_mut().zip(widths) {
             *s = at;
-            at = capacity
-                .checked_mul(w)
-                .and_then(|n| at.checked_add(n))
-                .expect("record size overflows usize");
+            at = at.checked_add(capacity.checked_mul(w)?)?;
         }
-        Self {
-            data: Vec::with_capacity(at),
+        let mut data = Vec::new();
+        data.try_reserve_exact(at).ok()?;
+        Some(Self {
+            data,
             widths,
             starts,
             capacity,
             rows: 0,
-        }
+        })
     }
 
     /// Record one row: `parts[b]`, exactly `widths[b]` numbers, to block
@@ -158,7 +159,7 @@ mod tests {
     #[test]
     fn blocks_hold_the_rows_pushed() {
         for (capacity, rows) in [(5, 5), (7, 3), (4, 0)] {
-            let mut r = Recorder::new(capacity, [1, 3, 2]);
+            let mut r = Recorder::new(capacity, [1, 3, 2]).unwrap();
             let mut cols = [Vec::new(), Vec::new(), Vec::new()];
             for k in 0..rows {
                 let t = k as f64;
@@ -185,16 +186,23 @@ mod tests {
     }
 
     #[test]
+    fn a_record_too_large_is_refused_not_aborted() {
+        assert!(Recorder::new(usize::MAX / 2, [1, 2]).is_none());
+        assert!(Recorder::new(1 << 60, [1]).is_none());
+        assert!(Recorder::new(0, [1, 2]).is_some());
+    }
+
+    #[test]
     #[should_panic(expected = "block 1's row")]
     fn a_short_part_is_refused() {
-        let mut r = Recorder::new(2, [1, 2]);
+        let mut r = Recorder::new(2, [1, 2]).unwrap();
         r.push([&[0.0], &[1.0]]);
     }
 
     #[test]
     #[should_panic(expected = "record full")]
     fn pushing_past_the_capacity_is_refused() {
-        let mut r = Recorder::new(1, [1]);
+        let mut r = Recorder::new(1, [1]).unwrap();
         r.push([&[0.0]]);
         r.push([&[1.0]]);
     }
