@@ -8,6 +8,7 @@ use nalgebra::SVector;
 use crate::error::{CdprError, Result};
 use crate::plant::{self, Plant, State};
 use crate::platform::Platform;
+use crate::record::{Record, Recorder};
 use crate::robot_file::RobotFile;
 use crate::sim::{AUTO_H_OMEGA, MAX_RECORDED_PERIODS, MAX_SUBSTEPS};
 
@@ -16,13 +17,9 @@ use crate::sim::{AUTO_H_OMEGA, MAX_RECORDED_PERIODS, MAX_SUBSTEPS};
 pub struct OpenLoopRun {
     pub pose_names: &'static [&'static str],
     pub cables: usize,
-    pub t: Vec<f64>,
-    /// `rows x pose_names.len()`.
-    pub pose: Vec<f64>,
-    /// Drum angles, `rows x cables` (rad).
-    pub q: Vec<f64>,
-    /// Tensions, `rows x cables` (N).
-    pub tension: Vec<f64>,
+    /// The recorded columns, blocks in the order of [`OpenLoopRun::BLOCKS`]
+    /// (one buffer, as [`crate::record`] says why).
+    pub record: Record<4>,
     /// The torques that hold the initial state (N m): what a schedule adds to.
     pub holding: Vec<f64>,
     /// RK4 steps per control period.
@@ -104,9 +101,27 @@ pub fn run(file: &RobotFile, torques: &[f64], control_dt: f64, dt: f64) -> Resul
     crate::with_robot!(file, run_robot(file, torques, rows, control_dt, fixed))
 }
 
-fn reserve(v: &mut Vec<f64>, n: usize) -> Result<()> {
-    v.try_reserve_exact(n)
-        .map_err(|_| CdprError::invalid("torques", "not enough memory to record the run"))
+impl OpenLoopRun {
+    /// The record's blocks: time (s), pose (`pose_names`), drum angles
+    /// (rad) and tensions (N), each row-major, `rows()` rows of its width.
+    pub const BLOCKS: [&'static str; 4] = ["t", "pose", "q", "tension"];
+
+    /// The samples recorded.
+    pub fn rows(&self) -> usize {
+        self.record.rows()
+    }
+    pub fn t(&self) -> &[f64] {
+        self.record.block(0)
+    }
+    pub fn pose(&self) -> &[f64] {
+        self.record.block(1)
+    }
+    pub fn q(&self) -> &[f64] {
+        self.record.block(2)
+    }
+    pub fn tension(&self) -> &[f64] {
+        self.record.block(3)
+    }
 }
 
 fn run_robot<P: Platform<N>, const N: usize, const M: usize>(
@@ -121,41 +136,38 @@ fn run_robot<P: Platform<N>, const N: usize, const M: usize>(
     let (mut s, hold) = plant.equilibrium(&P::pose_at(&truth.home), file.pretension())?;
     let n = substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
     let h = control_dt / n as f64;
-    let mut out = OpenLoopRun {
-        pose_names: P::POSE_NAMES,
-        cables: M,
-        holding: hold.as_slice().to_vec(),
-        substeps: n,
-        ..Default::default()
+    let coords = P::POSE_NAMES.len();
+    let mut rec = Recorder::new(rows + 1, [1, coords, M, M])
+        .ok_or_else(|| CdprError::invalid("torques", "not enough memory to record the run"))?;
+    // Room for either platform's coordinates (3 planar, 7 spatial).
+    const { assert!(P::POSE_NAMES.len() <= 7) };
+    let mut pose = [0.0; 7];
+    let pose = &mut pose[..coords];
+    let mut record = |t: f64, s: &State<P, N, M>| {
+        P::write_coords(&s.pose, pose);
+        rec.push([&[t], pose, s.q.as_slice(), plant.tensions(s).as_slice()]);
     };
-    for (v, w) in [
-        (&mut out.pose, P::POSE_NAMES.len()),
-        (&mut out.q, M),
-        (&mut out.tension, M),
-        (&mut out.t, 1),
-    ] {
-        reserve(v, (rows + 1) * w)?;
-    }
-    let record = |out: &mut OpenLoopRun, t: f64, s: &State<P, N, M>| {
-        out.t.push(t);
-        P::extend_coords(&s.pose, &mut out.pose);
-        out.q.extend_from_slice(s.q.as_slice());
-        out.tension.extend_from_slice(plant.tensions(s).as_slice());
-    };
-    record(&mut out, 0.0, &s);
+    record(0.0, &s);
+    let mut diverged = None;
     for (k, row) in torques.chunks_exact(M).enumerate() {
         let u = SVector::<f64, M>::from_column_slice(row);
         for j in 0..n {
             s = plant::rk4_step(&plant, k as f64 * control_dt + j as f64 * h, &s, &u, h);
         }
-        let reason = plant.divergence(&s);
-        if reason.is_some() {
-            out.diverged = reason;
+        diverged = plant.divergence(&s);
+        if diverged.is_some() {
             break;
         }
-        record(&mut out, (k + 1) as f64 * control_dt, &s);
+        record((k + 1) as f64 * control_dt, &s);
     }
-    Ok(out)
+    Ok(OpenLoopRun {
+        pose_names: P::POSE_NAMES,
+        cables: M,
+        record: rec.finish(),
+        holding: hold.as_slice().to_vec(),
+        substeps: n,
+        diverged,
+    })
 }
 
 #[cfg(test)]
@@ -170,12 +182,12 @@ mod tests {
             let probe = run(&f, &vec![0.0; m], 1e-3, 0.0).unwrap();
             let sched: Vec<f64> = (0..200).flat_map(|_| probe.holding.clone()).collect();
             let r = run(&f, &sched, 1e-3, 0.0).unwrap();
-            assert_eq!(r.t.len(), 201, "{name}");
+            assert_eq!(r.rows(), 201, "{name}");
             assert!(r.diverged.is_none());
             let w = r.pose_names.len();
-            let drift = r.pose[200 * w..]
+            let drift = r.pose()[200 * w..]
                 .iter()
-                .zip(&r.pose[..w])
+                .zip(&r.pose()[..w])
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f64::max);
             // The spatial home is unstable open loop: round-off grows at 1.4/s.
@@ -210,6 +222,6 @@ mod tests {
         let r = run(&f, &vec![0.0; 8 * 3000], 1e-3, 0.0).unwrap();
         // Zero torque: the drums spin free, the cables pay out, the platform drops.
         assert!(r.diverged.is_some(), "{:?}", r.diverged);
-        assert!(r.t.len() < 3001);
+        assert!(r.rows() < 3001);
     }
 }

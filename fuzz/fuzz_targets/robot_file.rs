@@ -17,7 +17,7 @@ fuzz_target!(|data: &[u8]| {
     let torques = vec![0.0; 20 * m];
     if let Ok(run) = _core::open_loop::run(&file, &torques, 1e-3, 0.0) {
         if run.diverged.is_none() {
-            assert!(run.pose.iter().all(|v| v.is_finite()));
+            assert!(run.pose().iter().all(|v| v.is_finite()));
         }
     }
     if file.kind == Kind::Spatial {

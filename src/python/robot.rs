@@ -8,6 +8,8 @@ use pyo3::types::{PyDict, PySlice};
 use super::{not_contiguous, to_py};
 use crate::error::CdprError;
 use crate::law::LawRun;
+use crate::open_loop::OpenLoopRun;
+use crate::record::Record;
 use crate::robot_file::{Body, Kind, RobotFile};
 
 /// A shipped robot's name, or the path of a robot file.
@@ -121,21 +123,41 @@ pub(crate) fn open_loop<'py>(
     let run = py
         .detach(|| crate::open_loop::run(&f, tq, control_dt, dt))
         .map_err(to_py)?;
-    let rows = run.t.len();
-    let w = run.pose_names.len();
     let d = PyDict::new(py);
     d.set_item("pose_names", run.pose_names.to_vec())?;
-    d.set_item("t", PyArray1::from_vec(py, run.t))?;
-    d.set_item("pose", PyArray1::from_vec(py, run.pose).reshape([rows, w])?)?;
-    d.set_item("q", PyArray1::from_vec(py, run.q).reshape([rows, m])?)?;
-    d.set_item(
-        "tension",
-        PyArray1::from_vec(py, run.tension).reshape([rows, m])?,
-    )?;
+    set_views(&d, &OpenLoopRun::BLOCKS, run.record)?;
     d.set_item("holding", PyArray1::from_vec(py, run.holding))?;
     d.set_item("substeps", run.substeps)?;
     d.set_item("diverged", run.diverged)?;
     Ok(d)
+}
+
+/// A record's blocks into `d` under `names`: one array owns the record and
+/// each block is a view into it (`t` one-dimensional, the others `rows x
+/// width`), so the buffer goes back to the allocator whole
+/// ([`crate::record`]).
+fn set_views<const B: usize>(
+    d: &Bound<'_, PyDict>,
+    names: &[&str; B],
+    record: Record<B>,
+) -> PyResult<()> {
+    let py = d.py();
+    let rows = record.rows();
+    let layout: [(usize, usize); B] = std::array::from_fn(|b| record.layout(b));
+    let all = PyArray1::from_vec(py, record.into_data());
+    for (name, (start, w)) in names.iter().zip(layout) {
+        let end = start + rows * w;
+        let view = all.get_item(PySlice::new(py, start as isize, end as isize, 1))?;
+        if *name == "t" {
+            d.set_item(*name, view)?;
+        } else {
+            d.set_item(
+                *name,
+                view.call_method1(intern!(py, "reshape"), ((rows, w),))?,
+            )?;
+        }
+    }
+    Ok(())
 }
 
 /// A closed-loop run of any robot file under `controller` (Case S on a
@@ -191,28 +213,10 @@ pub(crate) fn robot_simulate<'py>(
             )
         })
         .map_err(to_py)?;
-    let rows = run.rows();
     let d = PyDict::new(py);
     d.set_item("pose_names", run.pose_names.to_vec())?;
     d.set_item("axes", run.axes.to_vec())?;
-    // One array owns the record; the columns are views into it, so the
-    // buffer goes back to the allocator whole (crate::record).
-    let layout: Vec<(usize, usize)> = (0..LawRun::BLOCKS.len())
-        .map(|b| run.record.layout(b))
-        .collect();
-    let all = PyArray1::from_vec(py, std::mem::take(&mut run.record).into_data());
-    for (name, (start, w)) in LawRun::BLOCKS.into_iter().zip(layout) {
-        let end = start + rows * w;
-        let view = all.get_item(PySlice::new(py, start as isize, end as isize, 1))?;
-        if name == "t" {
-            d.set_item(name, view)?;
-        } else {
-            d.set_item(
-                name,
-                view.call_method1(intern!(py, "reshape"), ((rows, w),))?,
-            )?;
-        }
-    }
+    set_views(&d, &LawRun::BLOCKS, std::mem::take(&mut run.record))?;
     d.set_item("feasible", PyArray1::from_vec(py, run.feasible))?;
     d.set_item("substeps", run.substeps)?;
     d.set_item("diverged", run.diverged)?;
