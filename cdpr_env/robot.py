@@ -45,7 +45,10 @@ def robot_description(robot: str | os.PathLike) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class OpenLoopResult:
-    """One row per control period, the first at ``t = 0``."""
+    """One row per control period, the first at ``t = 0``. ``t``, ``pose``,
+    ``q`` and ``tension`` are C-contiguous views of one array (one allocation
+    for the whole record); a view kept alive keeps that whole buffer, so
+    ``.copy()`` a column to keep it alone."""
 
     pose_names: list[str]
     t: np.ndarray

@@ -1235,7 +1235,12 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     let coords = P::POSE_NAMES.len();
     // One reservation for every column (crate::record); growing columns by
     // doubling copied every recorded number about once more.
-    let no_room = || CdprError::invalid("duration", "not enough memory to record the run");
+    let no_room = || {
+        CdprError::invalid(
+            "duration",
+            format!("not enough memory to record {periods} control periods"),
+        )
+    };
     let mut rec = Recorder::new(periods, [1, coords, coords, M, M, M, N]).ok_or_else(no_room)?;
     let mut feasible = Vec::new();
     feasible.try_reserve_exact(periods).map_err(|_| no_room())?;

@@ -18,7 +18,7 @@ pub struct OpenLoopRun {
     pub pose_names: &'static [&'static str],
     pub cables: usize,
     /// The recorded columns, blocks in the order of [`OpenLoopRun::BLOCKS`]
-    /// (one buffer, as [`crate::record`] says why).
+    /// (one buffer; [`crate::record`] says why).
     pub record: Record<4>,
     /// The torques that hold the initial state (N m): what a schedule adds to.
     pub holding: Vec<f64>,
@@ -110,15 +110,19 @@ impl OpenLoopRun {
     pub fn rows(&self) -> usize {
         self.record.rows()
     }
+    /// Time (s), `rows()`.
     pub fn t(&self) -> &[f64] {
         self.record.block(0)
     }
+    /// `rows() x pose_names.len()`.
     pub fn pose(&self) -> &[f64] {
         self.record.block(1)
     }
+    /// Drum angles, `rows() x cables` (rad).
     pub fn q(&self) -> &[f64] {
         self.record.block(2)
     }
+    /// Tensions, `rows() x cables` (N).
     pub fn tension(&self) -> &[f64] {
         self.record.block(3)
     }
@@ -137,8 +141,12 @@ fn run_robot<P: Platform<N>, const N: usize, const M: usize>(
     let n = substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
     let h = control_dt / n as f64;
     let coords = P::POSE_NAMES.len();
-    let mut rec = Recorder::new(rows + 1, [1, coords, M, M])
-        .ok_or_else(|| CdprError::invalid("torques", "not enough memory to record the run"))?;
+    let mut rec = Recorder::new(rows + 1, [1, coords, M, M]).ok_or_else(|| {
+        CdprError::invalid(
+            "torques",
+            format!("not enough memory to record {} rows", rows + 1),
+        )
+    })?;
     // Room for either platform's coordinates (3 planar, 7 spatial).
     const { assert!(P::POSE_NAMES.len() <= 7) };
     let mut pose = [0.0; 7];
@@ -223,5 +231,18 @@ mod tests {
         // Zero torque: the drums spin free, the cables pay out, the platform drops.
         assert!(r.diverged.is_some(), "{:?}", r.diverged);
         assert!(r.rows() < 3001);
+        // Its record, moved together when it stopped, is the same as that of
+        // a run of the periods it completed (every block, every number).
+        let head = run(&f, &vec![0.0; 8 * (r.rows() - 1)], 1e-3, 0.0).unwrap();
+        assert_eq!(head.rows(), r.rows());
+        for (a, b) in [
+            (r.t(), head.t()),
+            (r.pose(), head.pose()),
+            (r.q(), head.q()),
+            (r.tension(), head.tension()),
+        ] {
+            assert_eq!(a, b);
+        }
+        assert_eq!(r.pose().len(), 7 * r.rows());
     }
 }

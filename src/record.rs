@@ -29,8 +29,10 @@ pub struct Recorder<const B: usize> {
 
 impl<const B: usize> Recorder<B> {
     /// Room for `capacity` rows of blocks `widths` wide, reserved at once;
-    /// `None` where that much memory is not to be had (the caller says so
-    /// as an error, rather than the allocator aborting the process).
+    /// `None` where the size overflows (`usize`, or `isize::MAX` bytes) or
+    /// the allocator refuses it (the caller says so as an error, rather
+    /// than the process aborting). Under overcommit a reservation can
+    /// succeed and the pages still fail when first written.
     pub fn new(capacity: usize, widths: [usize; B]) -> Option<Self> {
         let mut starts = [0; B];
         let mut at = 0usize;

@@ -61,6 +61,13 @@ def test_open_loop_run_agrees_with_the_reference():
     np.testing.assert_allclose(run.tension[-1], t_ref, rtol=1e-7, atol=1e-7)
     # The platform really moved (the test would pass trivially at rest).
     assert np.abs(run.pose[-1, :3] - ref.home).max() > 1e-4
+    # The record's columns: separate C-contiguous views of one buffer.
+    names = ("t", "pose", "q", "tension")
+    for n in names:
+        a = getattr(run, n)
+        assert a.dtype == np.float64 and a.flags.c_contiguous and len(a) == steps + 1, n
+        assert not any(np.shares_memory(a, getattr(run, o)) for o in names if o != n), n
+    np.testing.assert_array_equal(run.t, np.arange(steps + 1) * dt)
 
 
 def test_axial_stiffness_robot_agrees_with_the_reference(tmp_path):

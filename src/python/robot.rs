@@ -133,8 +133,8 @@ pub(crate) fn open_loop<'py>(
 }
 
 /// A record's blocks into `d` under `names`: one array owns the record and
-/// each block is a view into it (`t` one-dimensional, the others `rows x
-/// width`), so the buffer goes back to the allocator whole
+/// each block is a view into it (block 0, the time, one-dimensional, the
+/// others `rows x width`), so the buffer goes back to the allocator whole
 /// ([`crate::record`]).
 fn set_views<const B: usize>(
     d: &Bound<'_, PyDict>,
@@ -145,10 +145,10 @@ fn set_views<const B: usize>(
     let rows = record.rows();
     let layout: [(usize, usize); B] = std::array::from_fn(|b| record.layout(b));
     let all = PyArray1::from_vec(py, record.into_data());
-    for (name, (start, w)) in names.iter().zip(layout) {
+    for (b, (name, (start, w))) in names.iter().zip(layout).enumerate() {
         let end = start + rows * w;
         let view = all.get_item(PySlice::new(py, start as isize, end as isize, 1))?;
-        if *name == "t" {
+        if b == 0 {
             d.set_item(*name, view)?;
         } else {
             d.set_item(
