@@ -1074,36 +1074,27 @@ pub struct LawRun {
 }
 
 impl LawRun {
-    /// The record's blocks: time (s), pose, reference pose, drum angles
-    /// (rad), tensions (N), torques (N m) and the adaptive gains in force
-    /// (NaN for the laws without).
-    pub const BLOCKS: [&'static str; 7] = ["t", "pose", "pose_ref", "q", "tension", "u", "rho"];
+    crate::record::record_blocks! {
+        /// Time (s), `rows()`.
+        t,
+        /// `rows() x pose_names.len()`.
+        pose,
+        /// The reference pose, as `pose`.
+        pose_ref,
+        /// Drum angles, `rows() x cables` (rad).
+        q,
+        /// Tensions, `rows() x cables` (N).
+        tension,
+        /// Drum torques, `rows() x cables` (N m).
+        u,
+        /// The adaptive gains in force, `rows() x axes.len()` (NaN for the
+        /// laws without).
+        rho,
+    }
 
     /// The periods recorded.
     pub fn rows(&self) -> usize {
         self.record.rows()
-    }
-    // Each block row-major, `rows()` rows of its width.
-    pub fn t(&self) -> &[f64] {
-        self.record.block(0)
-    }
-    pub fn pose(&self) -> &[f64] {
-        self.record.block(1)
-    }
-    pub fn pose_ref(&self) -> &[f64] {
-        self.record.block(2)
-    }
-    pub fn q(&self) -> &[f64] {
-        self.record.block(3)
-    }
-    pub fn tension(&self) -> &[f64] {
-        self.record.block(4)
-    }
-    pub fn u(&self) -> &[f64] {
-        self.record.block(5)
-    }
-    pub fn rho(&self) -> &[f64] {
-        self.record.block(6)
     }
 }
 

@@ -102,29 +102,20 @@ pub fn run(file: &RobotFile, torques: &[f64], control_dt: f64, dt: f64) -> Resul
 }
 
 impl OpenLoopRun {
-    /// The record's blocks: time (s), pose (`pose_names`), drum angles
-    /// (rad) and tensions (N), each row-major, `rows()` rows of its width.
-    pub const BLOCKS: [&'static str; 4] = ["t", "pose", "q", "tension"];
+    crate::record::record_blocks! {
+        /// Time (s), `rows()`.
+        t,
+        /// `rows() x pose_names.len()`.
+        pose,
+        /// Drum angles, `rows() x cables` (rad).
+        q,
+        /// Tensions, `rows() x cables` (N).
+        tension,
+    }
 
     /// The samples recorded.
     pub fn rows(&self) -> usize {
         self.record.rows()
-    }
-    /// Time (s), `rows()`.
-    pub fn t(&self) -> &[f64] {
-        self.record.block(0)
-    }
-    /// `rows() x pose_names.len()`.
-    pub fn pose(&self) -> &[f64] {
-        self.record.block(1)
-    }
-    /// Drum angles, `rows() x cables` (rad).
-    pub fn q(&self) -> &[f64] {
-        self.record.block(2)
-    }
-    /// Tensions, `rows() x cables` (N).
-    pub fn tension(&self) -> &[f64] {
-        self.record.block(3)
     }
 }
 

@@ -152,6 +152,27 @@ impl<const B: usize> Default for Record<B> {
     }
 }
 
+/// A run's record blocks by name, from one list: `BLOCKS` (the names in
+/// order) and an accessor per block returning it (`self.record.block(i)`),
+/// so names and indices cannot drift apart. Used inside the `impl` of a
+/// type with a `record: Record<B>` field.
+macro_rules! record_blocks {
+    ($($(#[doc = $doc:literal])* $name:ident),+ $(,)?) => {
+        /// The record's blocks, in order.
+        pub const BLOCKS: [&'static str; [$(stringify!($name)),+].len()] =
+            [$(stringify!($name)),+];
+        $crate::record::record_blocks!(@at 0usize; $($(#[doc = $doc])* $name),+);
+    };
+    (@at $i:expr; $(#[doc = $doc:literal])* $name:ident $(, $($rest:tt)*)?) => {
+        $(#[doc = $doc])*
+        pub fn $name(&self) -> &[f64] {
+            self.record.block($i)
+        }
+        $($crate::record::record_blocks!(@at $i + 1; $($rest)*);)?
+    };
+}
+pub(crate) use record_blocks;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -185,6 +206,29 @@ mod tests {
             let all: Vec<f64> = cols.concat();
             assert_eq!(rec.into_data(), all);
         }
+    }
+
+    struct Two {
+        record: Record<2>,
+    }
+
+    impl Two {
+        record_blocks! {
+            /// The first.
+            a,
+            b,
+        }
+    }
+
+    #[test]
+    fn named_blocks_follow_their_list() {
+        let mut r = Recorder::new(2, [1, 2]).unwrap();
+        r.push([&[1.0], &[2.0, 3.0]]);
+        r.push([&[4.0], &[5.0, 6.0]]);
+        let two = Two { record: r.finish() };
+        assert_eq!(Two::BLOCKS, ["a", "b"]);
+        assert_eq!(two.a(), &[1.0, 4.0]);
+        assert_eq!(two.b(), &[2.0, 3.0, 5.0, 6.0]);
     }
 
     #[test]
