@@ -26,10 +26,13 @@ test-rust:
 test-python: $(STAMP)
 	$(PY) -m pytest -q
 
+# The fuzz targets are a crate of their own, which cargo test never builds:
+# checked here so that they keep compiling against the core.
 lint:
 	cargo fmt --check
 	cargo clippy --release --all-targets -- -D warnings
 	cargo clippy --release --features python -- -D warnings
+	cd fuzz && cargo check --bins
 
 bench: $(BASE_STAMP)
 	$(VENV)/bin/cdpr-sim bench
