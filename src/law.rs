@@ -36,7 +36,7 @@ use serde::{de::DeserializeOwned, Serialize};
 use crate::error::{CdprError, Result};
 use crate::params::Gains;
 use crate::plant::Robot;
-use crate::platform::{orientation_error, Planar, Platform, Spatial};
+use crate::platform::{orientation_error, Planar, Platform, Spatial, SpatialPose};
 use crate::record::{Record, Recorder};
 use crate::small;
 use crate::spatial_control::SpatialReference;
@@ -169,9 +169,8 @@ pub trait Tracking<const N: usize>: Platform<N> {
     fn tanh_each(x: &SVector<f64, N>) -> SVector<f64, N> {
         SVector::from_fn(|i, _| x[i].tanh())
     }
-    /// Write the reference pose's coordinates, in the order of
-    /// [`Platform::POSE_NAMES`], to `out` (exactly that many).
-    fn write_reference(r: &Self::Reference, out: &mut [f64]);
+    /// The reference's pose.
+    fn ref_pose(r: &Self::Reference) -> Self::Pose;
 }
 
 impl Tracking<3> for Planar {
@@ -230,8 +229,8 @@ impl Tracking<3> for Planar {
     }
 
     #[inline]
-    fn write_reference(r: &Reference, out: &mut [f64]) {
-        out.copy_from_slice(r.pos.as_slice());
+    fn ref_pose(r: &Reference) -> Vector3<f64> {
+        r.pos
     }
 }
 
@@ -254,7 +253,7 @@ impl Tracking<6> for Spatial {
     // (`crate::small`): a call of its own runs as baseline code.
     #[inline(always)]
     fn errors(
-        pose: &crate::platform::SpatialPose,
+        pose: &SpatialPose,
         twist: &SVector<f64, 6>,
         rot: &Matrix3<f64>,
         r: &SpatialReference,
@@ -338,9 +337,8 @@ impl Tracking<6> for Spatial {
     }
 
     #[inline]
-    fn write_reference(r: &SpatialReference, out: &mut [f64]) {
-        out[..3].copy_from_slice(r.pos.as_slice());
-        out[3..].copy_from_slice(r.quat.as_slice());
+    fn ref_pose(r: &SpatialReference) -> SpatialPose {
+        SpatialPose::new(r.pos, r.quat)
     }
 }
 
@@ -1056,7 +1054,7 @@ impl Follow<6> for Spatial {
 }
 
 /// A closed-loop run, one row per control period from `t = 0`.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct LawRun {
     pub cables: usize,
     /// The error axes: the columns of `rho` (planar `x, y, phi`, spatial
@@ -1090,11 +1088,6 @@ impl LawRun {
         /// The adaptive gains in force, `rows() x axes.len()` (NaN for the
         /// laws without).
         rho,
-    }
-
-    /// The periods recorded.
-    pub fn rows(&self) -> usize {
-        self.record.rows()
     }
 }
 
@@ -1226,20 +1219,10 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
     let coords = P::POSE_NAMES.len();
     // One reservation for every column (crate::record); growing columns by
     // doubling copied every recorded number about once more.
-    let no_room = || {
-        CdprError::invalid(
-            "duration",
-            format!("not enough memory to record {periods} control periods"),
-        )
-    };
+    let no_room = || crate::record::no_room("duration", format!("{periods} control periods"));
     let mut rec = Recorder::new(periods, [1, coords, coords, M, M, M, N]).ok_or_else(no_room)?;
     let mut feasible = Vec::new();
     feasible.try_reserve_exact(periods).map_err(|_| no_room())?;
-    // Room for either platform's coordinates (3 planar, 7 spatial); the
-    // rows' widths stay constants, so their copies unroll.
-    const { assert!(P::POSE_NAMES.len() <= 7) };
-    let (mut pose, mut pose_ref) = ([0.0; 7], [0.0; 7]);
-    let (pose, pose_ref) = (&mut pose[..coords], &mut pose_ref[..coords]);
     let mut diverged = None;
     let adaptive = matches!(spec.law, Law::Adaptive { .. });
     for k in 0..periods {
@@ -1251,15 +1234,13 @@ fn run_m<P: Follow<N>, const N: usize, const M: usize>(
             SVector::repeat(f64::NAN)
         };
         let o = ctrl.update(&s, &r, control_dt);
-        P::write_coords(&s.pose, pose);
-        P::write_reference(&r, pose_ref);
         feasible.push(o.feasible);
         // The row's tensions are the first stage's, `plant.tensions(&s)`.
         let (next, tension) = crate::plant::rk4_step_and_tensions(&plant, t, &s, &o.u, h);
         rec.push([
             &[t],
-            pose,
-            pose_ref,
+            &P::coords(&s.pose)[..coords],
+            &P::coords(&P::ref_pose(&r))[..coords],
             s.q.as_slice(),
             tension.as_slice(),
             o.u.as_slice(),

@@ -13,7 +13,7 @@ use crate::robot_file::RobotFile;
 use crate::sim::{AUTO_H_OMEGA, MAX_RECORDED_PERIODS, MAX_SUBSTEPS};
 
 /// One sample per control period, from `t = 0` (the initial state) to the end.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct OpenLoopRun {
     pub pose_names: &'static [&'static str],
     pub cables: usize,
@@ -112,11 +112,6 @@ impl OpenLoopRun {
         /// Tensions, `rows() x cables` (N).
         tension,
     }
-
-    /// The samples recorded.
-    pub fn rows(&self) -> usize {
-        self.record.rows()
-    }
 }
 
 fn run_robot<P: Platform<N>, const N: usize, const M: usize>(
@@ -132,19 +127,16 @@ fn run_robot<P: Platform<N>, const N: usize, const M: usize>(
     let n = substeps(fixed, plant.stiffest_mode(&s), control_dt)?;
     let h = control_dt / n as f64;
     let coords = P::POSE_NAMES.len();
-    let mut rec = Recorder::new(rows + 1, [1, coords, M, M]).ok_or_else(|| {
-        CdprError::invalid(
-            "torques",
-            format!("not enough memory to record {} rows", rows + 1),
-        )
-    })?;
-    // Room for either platform's coordinates (3 planar, 7 spatial).
-    const { assert!(P::POSE_NAMES.len() <= 7) };
-    let mut pose = [0.0; 7];
-    let pose = &mut pose[..coords];
+    let mut rec = Recorder::new(rows + 1, [1, coords, M, M])
+        .ok_or_else(|| crate::record::no_room("torques", format!("{} rows", rows + 1)))?;
     let mut record = |t: f64, s: &State<P, N, M>| {
-        P::write_coords(&s.pose, pose);
-        rec.push([&[t], pose, s.q.as_slice(), plant.tensions(s).as_slice()]);
+        let pose = P::coords(&s.pose);
+        rec.push([
+            &[t],
+            &pose[..coords],
+            s.q.as_slice(),
+            plant.tensions(s).as_slice(),
+        ]);
     };
     record(0.0, &s);
     let mut diverged = None;

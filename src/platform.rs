@@ -23,6 +23,9 @@ use serde::{de::DeserializeOwned, Serialize};
 /// Orientation quaternion `(w, x, y, z)`, scalar first.
 pub type Quat = Vector4<f64>;
 
+/// The most coordinates a pose has: a spatial position and quaternion.
+pub const MAX_COORDS: usize = 7;
+
 /// A rigid platform with `N` degrees of freedom.
 pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'static {
     /// A point or free vector: anchors (world) and attachment points
@@ -66,6 +69,16 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
     /// Write the pose's coordinates, in the order of [`Self::POSE_NAMES`],
     /// to `out` (exactly that many).
     fn write_coords(pose: &Self::Pose, out: &mut [f64]);
+    /// The pose's coordinates in a buffer wide enough for any platform, the
+    /// first `POSE_NAMES.len()` of it: rows recorded without a heap vector,
+    /// their width a constant, so the copies unroll.
+    #[inline(always)]
+    fn coords(pose: &Self::Pose) -> [f64; MAX_COORDS] {
+        const { assert!(Self::POSE_NAMES.len() <= MAX_COORDS) };
+        let mut c = [0.0; MAX_COORDS];
+        Self::write_coords(pose, &mut c[..Self::POSE_NAMES.len()]);
+        c
+    }
     /// Append the pose's coordinates, in the order of [`Self::POSE_NAMES`].
     fn extend_coords(pose: &Self::Pose, out: &mut Vec<f64>) {
         let at = out.len();
@@ -558,7 +571,7 @@ impl Platform<6> for Spatial {
     fn tilt(pose: &SpatialPose) -> f64 {
         // The rotation angle 2 atan2(|v|, |w|), the norm of the orientation
         // error from home, without normalising or forming the rotation
-        // vector: the divergence check takes it every period.
+        // vector; the divergence check uses `overturned`, tested against it.
         let q = &pose.quat;
         let v = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
         2.0 * v.atan2(q[0].abs())

@@ -16,6 +16,14 @@
 
 use std::mem::MaybeUninit;
 
+use crate::error::CdprError;
+
+/// The error of a run whose record does not fit in memory: `parameter` is
+/// the input that set its size, `what` the size in words.
+pub fn no_room(parameter: &str, what: impl std::fmt::Display) -> CdprError {
+    CdprError::invalid(parameter, format!("not enough memory to record {what}"))
+}
+
 /// Writes a run's rows: one row of every block per [`Recorder::push`].
 #[derive(Debug)]
 pub struct Recorder<const B: usize> {
@@ -142,25 +150,19 @@ impl<const B: usize> Record<B> {
     }
 }
 
-impl<const B: usize> Default for Record<B> {
-    fn default() -> Self {
-        Self {
-            data: Vec::new(),
-            widths: [0; B],
-            rows: 0,
-        }
-    }
-}
-
 /// A run's record blocks by name, from one list: `BLOCKS` (the names in
-/// order) and an accessor per block returning it (`self.record.block(i)`),
-/// so names and indices cannot drift apart. Used inside the `impl` of a
-/// type with a `record: Record<B>` field.
+/// order), an accessor per block returning it (`self.record.block(i)`), so
+/// names and indices cannot drift apart, and `rows()`. Used inside the
+/// `impl` of a type with a `record: Record<B>` field.
 macro_rules! record_blocks {
     ($($(#[doc = $doc:literal])* $name:ident),+ $(,)?) => {
         /// The record's blocks, in order.
         pub const BLOCKS: [&'static str; [$(stringify!($name)),+].len()] =
             [$(stringify!($name)),+];
+        /// The rows recorded.
+        pub fn rows(&self) -> usize {
+            self.record.rows()
+        }
         $crate::record::record_blocks!(@at 0usize; $($(#[doc = $doc])* $name),+);
     };
     (@at $i:expr; $(#[doc = $doc:literal])* $name:ident $(, $($rest:tt)*)?) => {
@@ -227,6 +229,7 @@ mod tests {
         r.push([&[4.0], &[5.0, 6.0]]);
         let two = Two { record: r.finish() };
         assert_eq!(Two::BLOCKS, ["a", "b"]);
+        assert_eq!(two.rows(), 2);
         assert_eq!(two.a(), &[1.0, 4.0]);
         assert_eq!(two.b(), &[2.0, 3.0, 5.0, 6.0]);
     }

@@ -183,8 +183,6 @@ pub trait EnvPlatform<const N: usize>: Follow<N> {
     /// draws `z` (in `[-1, 1]`) and azimuth `az` (rad), with moments `mo`
     /// (N m; planar: about `z` only).
     fn disturbance(d: f64, z: f64, az: f64, mo: &[f64; 3]) -> SVector<f64, N>;
-    /// The reference's pose.
-    fn ref_pose(r: &Self::Reference) -> Self::Pose;
     /// `f` plus the reference's translational inertial force `m a_d`.
     fn add_inertial(f: &mut SVector<f64, N>, m: f64, r: &Self::Reference);
     /// The reference's linear and angular speed.
@@ -324,10 +322,6 @@ impl EnvPlatform<6> for Spatial {
     fn disturbance(d: f64, z: f64, az: f64, mo: &[f64; 3]) -> Vector6<f64> {
         let xy = (1.0 - z * z).max(0.0).sqrt() * d;
         Vector6::new(xy * az.cos(), xy * az.sin(), z * d, mo[0], mo[1], mo[2])
-    }
-
-    fn ref_pose(r: &SpatialReference) -> SpatialPose {
-        SpatialPose::new(r.pos, r.quat)
     }
 
     fn add_inertial(f: &mut Vector6<f64>, m: f64, r: &SpatialReference) {
@@ -488,10 +482,6 @@ impl EnvPlatform<3> for Planar {
 
     fn disturbance(d: f64, _z: f64, az: f64, mo: &[f64; 3]) -> nalgebra::Vector3<f64> {
         nalgebra::Vector3::new(d * az.cos(), d * az.sin(), mo[2])
-    }
-
-    fn ref_pose(r: &PlanarReference) -> PlanarPose {
-        r.pos
     }
 
     fn add_inertial(f: &mut nalgebra::Vector3<f64>, m: f64, r: &PlanarReference) {

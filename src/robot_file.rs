@@ -275,16 +275,12 @@ impl RobotFile {
     pub fn shipped(name: &str) -> Result<Self> {
         // Parsed and checked once per process: parsing took about 0.2 ms, 1 %
         // of a whole 20 s spatial run.
-        static PARSED: [std::sync::OnceLock<RobotFile>; SHIPPED.len()] =
+        static PARSED: [std::sync::OnceLock<Result<RobotFile>>; SHIPPED.len()] =
             [const { std::sync::OnceLock::new() }; SHIPPED.len()];
         match SHIPPED.iter().position(|(n, _)| *n == name) {
             Some(i) => {
-                if let Some(f) = PARSED[i].get() {
-                    return Ok(f.clone());
-                }
                 let (n, text) = SHIPPED[i];
-                let f = Self::parse(text, n)?;
-                Ok(PARSED[i].get_or_init(|| f).clone())
+                PARSED[i].get_or_init(|| Self::parse(text, n)).clone()
             }
             None => Err(CdprError::UnknownChoice {
                 what: "robot".into(),

@@ -330,10 +330,7 @@ impl Simulation {
         }
         let mut samples = Vec::new();
         samples.try_reserve_exact(periods + 1).map_err(|_| {
-            CdprError::invalid(
-                "duration",
-                format!("not enough memory to record {periods} control periods"),
-            )
+            crate::record::no_room("duration", format!("{periods} control periods"))
         })?;
         let mut rec = Recording {
             samples,

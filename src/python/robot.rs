@@ -199,7 +199,7 @@ pub(crate) fn robot_simulate<'py>(
     };
     let controller = controller.to_string();
     let method = tension_method.to_string();
-    let mut run = py
+    let run = py
         .detach(|| {
             crate::law::run(
                 &f,
@@ -216,7 +216,7 @@ pub(crate) fn robot_simulate<'py>(
     let d = PyDict::new(py);
     d.set_item("pose_names", run.pose_names.to_vec())?;
     d.set_item("axes", run.axes.to_vec())?;
-    set_views(&d, &LawRun::BLOCKS, std::mem::take(&mut run.record))?;
+    set_views(&d, &LawRun::BLOCKS, run.record)?;
     d.set_item("feasible", PyArray1::from_vec(py, run.feasible))?;
     d.set_item("substeps", run.substeps)?;
     d.set_item("diverged", run.diverged)?;
