@@ -152,6 +152,26 @@ pub fn tr_mul_v<const R: usize, const C: usize>(
     vector_of(|j| dot::<R>(|i| a[(i, j)] * x[i]))
 }
 
+/// The Frobenius norm of `a` summed in four running sums over its entries
+/// in storage order: not nalgebra's order (its last bits may differ), but a
+/// chain of dependent additions a quarter as long, for a norm that only
+/// scales a tolerance.
+#[inline(always)]
+pub fn norm_quick<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -> f64 {
+    let x = a.as_slice();
+    let mut acc = [0.0; 4];
+    let whole = x.len() / 4 * 4;
+    for c in (0..whole).step_by(4) {
+        for l in 0..4 {
+            acc[l] += x[c + l] * x[c + l];
+        }
+    }
+    for (l, v) in x[whole..].iter().enumerate() {
+        acc[l] += v * v;
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])).sqrt()
+}
+
 /// `sum_i p(i)` for `i < L` in the order of nalgebra's `dot`: closed forms
 /// for 2, 3 and 4 terms, otherwise eight running sums per block of eight,
 /// folded in pairs, then the remainder one by one.
@@ -257,6 +277,34 @@ mod tests {
         bad[(1, 1)] = -1.0;
         assert!(Ldlt::new(&bad).is_none());
         assert!(Ldlt::new(&SMatrix::<f64, 3, 3>::identity()).is_some());
+    }
+
+    #[test]
+    fn the_quick_norm_is_nalgebras_to_round_off() {
+        let mut rng = Rng::new(9);
+        fn check<const R: usize, const C: usize>(rng: &mut Rng) {
+            for _ in 0..200 {
+                let a = random::<R, C>(rng);
+                let (got, want) = (norm_quick(&a), a.norm());
+                assert!(
+                    (got - want).abs() <= 4.0 * f64::EPSILON * want,
+                    "{got} {want}"
+                );
+            }
+        }
+        // The robots' wrench matrices, and sizes whose entries do not fill
+        // whole groups of four.
+        check::<6, 8>(&mut rng);
+        check::<3, 4>(&mut rng);
+        check::<3, 3>(&mut rng);
+        check::<6, 7>(&mut rng);
+        check::<1, 1>(&mut rng);
+        assert_eq!(norm_quick(&SMatrix::<f64, 6, 8>::zeros()), 0.0);
+        let mut a = SMatrix::<f64, 3, 3>::identity();
+        a[(2, 1)] = f64::NAN;
+        assert!(norm_quick(&a).is_nan());
+        a[(2, 1)] = f64::INFINITY;
+        assert_eq!(norm_quick(&a), f64::INFINITY);
     }
 
     #[test]

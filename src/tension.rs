@@ -164,13 +164,16 @@ fn no_solution<const M: usize>(
 }
 
 /// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
+/// `|W|` by [`small::norm_quick`]: it only scales the tolerance, and
+/// nalgebra's order summed its entries in one chain of dependent additions
+/// (48 in a spatial period) that held up the rest of the law.
 #[inline(always)]
 fn supplies<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
     t: &SVector<f64, M>,
     f: &SVector<f64, N>,
 ) -> bool {
-    let wn = w.norm();
+    let wn = small::norm_quick(w);
     (small::mul_mv(w, t) - f).norm() <= 1e-7 * (f.norm() + wn * t.norm()) + 1e-9 * wn
 }
 
