@@ -655,8 +655,7 @@ pub fn rk4_step_and_tensions<P: Platform<N>, const N: usize, const M: usize>(
         // SAFETY: the CPU has AVX2 and FMA (detected at run time).
         return unsafe { rk4_step_and_tensions_avx2(plant, t, s, u, h) };
     }
-    // The dispatch is decided: the stages call the baseline body directly.
-    rk4_with(|t, s| plant.derivative_and_tensions_of(t, s, u), t, s, h)
+    rk4_of(plant, t, s, u, h)
 }
 
 /// [`rk4_step_and_tensions`] compiled for AVX2 ([`crate::simd`]).
@@ -669,17 +668,19 @@ fn rk4_step_and_tensions_avx2<P: Platform<N>, const N: usize, const M: usize>(
     u: &SVector<f64, M>,
     h: f64,
 ) -> (State<P, N, M>, SVector<f64, M>) {
-    rk4_with(|t, s| plant.derivative_and_tensions_avx2(t, s, u), t, s, h)
+    rk4_of(plant, t, s, u, h)
 }
 
-/// The RK4 step on the derivative `f`, which also returns the tensions.
+/// The RK4 step, which also returns the tensions.
 #[inline(always)]
-fn rk4_with<P: Platform<N>, const N: usize, const M: usize>(
-    f: impl Fn(f64, &State<P, N, M>) -> (State<P, N, M>, SVector<f64, M>),
+fn rk4_of<P: Platform<N>, const N: usize, const M: usize>(
+    plant: &Plant<P, N, M>,
     t: f64,
     s: &State<P, N, M>,
+    u: &SVector<f64, M>,
     h: f64,
 ) -> (State<P, N, M>, SVector<f64, M>) {
+    let f = |t: f64, s: &State<P, N, M>| plant.derivative_and_tensions_of(t, s, u);
     let (k1, tension) = f(t, s);
     let k2 = f(t + 0.5 * h, &s.add_scaled(&k1, 0.5 * h)).0;
     let k3 = f(t + 0.5 * h, &s.add_scaled(&k2, 0.5 * h)).0;
