@@ -1,6 +1,7 @@
 //! Products of small fixed-size matrices, always inlined, in nalgebra's own
-//! order of operations, so that their results are nalgebra's to the bit;
-//! and an `L D L^T` factor of a small symmetric matrix ([`Ldlt`]).
+//! order of operations, so that their results are nalgebra's to the bit
+//! (all but [`norm_quick`], which says so); and an `L D L^T` factor of a
+//! small symmetric matrix ([`Ldlt`]).
 //!
 //! Why: where nalgebra's product is not inlined it is a call of its own,
 //! compiled for the baseline x86-64 even when its caller is one of the AVX2
@@ -152,10 +153,11 @@ pub fn tr_mul_v<const R: usize, const C: usize>(
     vector_of(|j| dot::<R>(|i| a[(i, j)] * x[i]))
 }
 
-/// The Frobenius norm of `a` summed in four running sums over its entries
-/// in storage order: not nalgebra's order (its last bits may differ), but a
-/// chain of dependent additions a quarter as long, for a norm that only
-/// scales a tolerance.
+/// The Frobenius norm of `a`, its squares summed in four running sums over
+/// the entries in storage order: not nalgebra's order, so its last bits may
+/// differ, for a norm that only scales a tolerance. It runs four entries at
+/// a time in an AVX2 copy, where nalgebra's order (each column summed on its
+/// own, then the columns in turn) adds one entry at a time.
 #[inline(always)]
 pub fn norm_quick<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>) -> f64 {
     let x = a.as_slice();
@@ -299,12 +301,17 @@ mod tests {
         check::<3, 3>(&mut rng);
         check::<6, 7>(&mut rng);
         check::<1, 1>(&mut rng);
+        check::<3, 5>(&mut rng);
         assert_eq!(norm_quick(&SMatrix::<f64, 6, 8>::zeros()), 0.0);
         let mut a = SMatrix::<f64, 3, 3>::identity();
         a[(2, 1)] = f64::NAN;
         assert!(norm_quick(&a).is_nan());
         a[(2, 1)] = f64::INFINITY;
         assert_eq!(norm_quick(&a), f64::INFINITY);
+        // In the entries after the last whole group of four too.
+        let mut a = SMatrix::<f64, 3, 5>::zeros();
+        a[(2, 4)] = f64::NAN;
+        assert!(norm_quick(&a).is_nan());
     }
 
     #[test]

@@ -165,8 +165,8 @@ fn no_solution<const M: usize>(
 
 /// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
 /// `|W|` by [`small::norm_quick`]: it only scales the tolerance, and
-/// nalgebra's order summed its entries in one chain of dependent additions
-/// (48 in a spatial period) that held up the rest of the law.
+/// nalgebra's norm was a call of its own, compiled for the baseline CPU,
+/// adding the squares one at a time (about 2 % of a Case S run).
 #[inline(always)]
 fn supplies<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
