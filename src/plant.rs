@@ -673,8 +673,8 @@ fn rk4_step_and_tensions_avx2<P: Platform<N>, const N: usize, const M: usize>(
 
 /// The RK4 step, which also returns the tensions: its four stages inlined
 /// into the one function that calls it, so that no stage's state passes
-/// through memory on a call (four calls of a closure cost about 4 % of a
-/// Case S run).
+/// through memory on a call (with four calls of a closure a Case S run took
+/// 21.6 to 22.1 against 20.5 to 20.9 ms, `cargo bench --bench micro`).
 #[inline(always)]
 fn rk4_of<P: Platform<N>, const N: usize, const M: usize>(
     plant: &Plant<P, N, M>,

@@ -164,9 +164,10 @@ fn no_solution<const M: usize>(
 }
 
 /// The wrench is met by `t` to round-off (relative to `|f| + |W| |t|`).
-/// `|W|` by [`small::norm_quick`]: it only scales the tolerance, and
-/// nalgebra's norm was a call of its own, compiled for the baseline CPU,
-/// adding the squares one at a time (about 2 % of a Case S run).
+/// `|W|` by [`small::norm_quick`], four entries at a time: it only scales
+/// the tolerance, and nalgebra's order adds the squares one at a time (as
+/// nalgebra's call, compiled for the baseline CPU, or written out inline,
+/// both measurably slower in a Case S run).
 #[inline(always)]
 fn supplies<const N: usize, const M: usize>(
     w: &SMatrix<f64, N, M>,
