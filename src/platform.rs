@@ -79,12 +79,6 @@ pub trait Platform<const N: usize>: Copy + Debug + PartialEq + Send + Sync + 'st
         Self::write_coords(pose, &mut c[..Self::POSE_NAMES.len()]);
         c
     }
-    /// Append the pose's coordinates, in the order of [`Self::POSE_NAMES`].
-    fn extend_coords(pose: &Self::Pose, out: &mut Vec<f64>) {
-        let at = out.len();
-        out.resize(at + Self::POSE_NAMES.len(), 0.0);
-        Self::write_coords(pose, &mut out[at..]);
-    }
     fn rotation(pose: &Self::Pose) -> Self::Rotation;
     /// Cable from `anchor` to the platform point `attach` at a pose: length
     /// (m), unit vector from the anchor, the rotated attachment vector and

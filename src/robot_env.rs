@@ -1895,7 +1895,7 @@ impl<P: EnvPlatform<N>, const N: usize, const M: usize> RobotEnv<P, N, M> {
     pub fn state_vec(&self) -> Vec<f64> {
         let s = &self.state;
         let mut v = Vec::with_capacity(13 + 2 * M);
-        P::extend_coords(&s.pose, &mut v);
+        v.extend_from_slice(&P::coords(&s.pose)[..P::POSE_NAMES.len()]);
         v.extend_from_slice(s.twist.as_slice());
         v.extend_from_slice(s.q.as_slice());
         v.extend_from_slice(s.qd.as_slice());
