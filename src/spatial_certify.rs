@@ -461,24 +461,40 @@ mod tests {
         let (g, rho) = scaled(&crate::law::LawGains::<3>::paper(), 1.0, 3.0, 0.25);
         let (hold, s0) = Hold::new(t, n, &g, &rho, f.t_min, f.t_max).unwrap();
         let j = hold.jacobian(&hold.to_vec(&s0));
-        assert!(
-            Schur::try_new(j.clone(), f64::EPSILON, 10_000).is_none(),
-            "the plain iteration stalls here: the retries are what is tested"
-        );
-        // The plain iteration does finish, given far more sweeps (between 1e6
-        // and 2e6 here; 1e5 before the Gram factor became L D L^T).
+        // Whether the plain iteration stalls on this Jacobian depends on its
+        // last bits (it did, needing between 1e6 and 2e6 sweeps, and 1e5
+        // before the Gram factor became L D L^T), so both outcomes are
+        // checked: the radius is at or above the converged one and within
+        // 1e-7 of it, and below 1. The stall itself is tested on an exact
+        // matrix below.
         let slow = Schur::try_new(j.clone(), f64::EPSILON, 5_000_000)
             .unwrap()
             .complex_eigenvalues()
             .iter()
             .map(|z| z.norm())
             .fold(0.0, f64::max);
-        // The fallback bound: at or above the radius, and within 1e-7 of it.
         let r = spectral_radius(j.clone());
         assert!(
             r >= slow - 1e-12 && r - slow < 1e-7 && r < 1.0,
             "{r} {slow}"
         );
+        // A cyclic shift of eight states scaled by 0.9 (eigenvalues 0.9
+        // times the eighth roots of unity): its entries are exact, the
+        // iteration's shifts leave it where it is, and it never finishes,
+        // with any number of sweeps. The bound is at or above 0.9 and
+        // within 1e-7 of it.
+        let shift =
+            nalgebra::DMatrix::<f64>::from_fn(
+                8,
+                8,
+                |i, k| if i == (k + 1) % 8 { 0.9 } else { 0.0 },
+            );
+        assert!(
+            Schur::try_new(shift.clone(), f64::EPSILON, 1_000_000).is_none(),
+            "the plain iteration stalls on the cyclic shift: the bound is what is tested"
+        );
+        let bound = spectral_radius(shift);
+        assert!((0.9..0.9 + 1e-7).contains(&bound), "{bound}");
         // On a matrix the iteration does finish, the bound (forced with too
         // few sweeps) agrees with the eigenvalues too.
         let mut m = nalgebra::DMatrix::<f64>::identity(5, 5) * 0.25;
