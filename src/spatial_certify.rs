@@ -429,7 +429,7 @@ mod tests {
     }
 
     #[test]
-    fn a_jacobian_the_schur_iteration_stalls_on_gets_a_bound_on_its_radius_never_a_hang() {
+    fn a_matrix_the_schur_iteration_stalls_on_gets_a_bound_on_its_radius_never_a_hang() {
         use crate::certify::{spectral_radius, spectral_radius_within};
         use crate::platform::Planar;
         use nalgebra::linalg::Schur;
@@ -461,18 +461,26 @@ mod tests {
         let (g, rho) = scaled(&crate::law::LawGains::<3>::paper(), 1.0, 3.0, 0.25);
         let (hold, s0) = Hold::new(t, n, &g, &rho, f.t_min, f.t_max).unwrap();
         let j = hold.jacobian(&hold.to_vec(&s0));
-        // Whether the plain iteration stalls on this Jacobian depends on its
-        // last bits (it did, needing between 1e6 and 2e6 sweeps, and 1e5
-        // before the Gram factor became L D L^T), so both outcomes are
-        // checked: the radius is at or above the converged one and within
-        // 1e-7 of it, and below 1. The stall itself is tested on an exact
-        // matrix below.
+        // Whether the plain iteration stalls on this Jacobian within the
+        // bounded sweeps depends on its last bits (it stalled at 10,000 and
+        // finished only after 1e6 to 2e6; after 1e5 before the Gram factor
+        // became L D L^T), so the bound is forced (one sweep) and checked
+        // against the converged radius: at or above it and within 1e-7, on
+        // a non-normal matrix whose six drum modes cluster near 1. The
+        // converged radius still needs the iteration to finish within 5e6
+        // sweeps, which the same last bits decide. The stall itself is
+        // tested on an exact matrix below.
         let slow = Schur::try_new(j.clone(), f64::EPSILON, 5_000_000)
             .unwrap()
             .complex_eigenvalues()
             .iter()
             .map(|z| z.norm())
             .fold(0.0, f64::max);
+        let forced = spectral_radius_within(j.clone(), 1);
+        assert!(
+            forced >= slow - 1e-12 && forced - slow < 1e-7,
+            "{forced} {slow}"
+        );
         let r = spectral_radius(j.clone());
         assert!(
             r >= slow - 1e-12 && r - slow < 1e-7 && r < 1.0,
@@ -481,8 +489,8 @@ mod tests {
         // A cyclic shift of eight states scaled by 0.9 (eigenvalues 0.9
         // times the eighth roots of unity): its entries are exact, the
         // iteration's shifts leave it where it is, and it never finishes,
-        // with any number of sweeps. The bound is at or above 0.9 and
-        // within 1e-7 of it.
+        // with any number of sweeps (checked here for 1e6, a hundred times
+        // the bound). Its bound is at or above 0.9 and within 1e-7 of it.
         let shift =
             nalgebra::DMatrix::<f64>::from_fn(
                 8,
