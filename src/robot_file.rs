@@ -298,13 +298,23 @@ impl RobotFile {
     /// Parse and check the text of a robot file; `source` names it in errors.
     pub fn parse(text: &str, source: &str) -> Result<Self> {
         let raw: RawFile = toml::from_str(text).map_err(|e| {
-            // toml's message names the key and the line; keep it on one line.
+            // toml's message names the key; keep it on one line, and add
+            // the table and line the error's span starts in (a missing
+            // field's span is its table's header).
             let msg = e.message().replace('\n', " ");
-            let at = e
-                .span()
-                .map(|s| format!(" (line {})", text[..s.start].lines().count().max(1)))
-                .unwrap_or_default();
-            CdprError::invalid(source, format!("{msg}{at}"))
+            match e.span() {
+                Some(s) => {
+                    let before = &text[..s.start.min(text.len())];
+                    let line = before.matches('\n').count() + 1;
+                    let table = text.lines().take(line).filter_map(table_header).last();
+                    let parameter = match table {
+                        Some(t) => format!("{source}: {t}"),
+                        None => source.to_string(),
+                    };
+                    CdprError::invalid(&parameter, format!("{msg} (line {line})"))
+                }
+                None => CdprError::invalid(source, msg),
+            }
         })?;
         let field = |f: &str| format!("{source}: {f}");
         let positive = |f: &str, v: f64| -> Result<f64> {
@@ -1430,9 +1440,84 @@ pub fn ipanema2() -> (SpatialRobot<8>, SpatialRobot<8>) {
         .expect("the shipped ipanema2 file is valid")
 }
 
+/// The table a TOML header line opens (`[name]` or `[[name]]`, a comment
+/// after it allowed), where `line` is one; not a line of an array's values
+/// (`[-4.0, 3.0, 5.0],`): a name starts with a letter or `_` and holds no
+/// comma.
+fn table_header(line: &str) -> Option<&str> {
+    let l = line.trim();
+    let inner = l.strip_prefix("[[").or_else(|| l.strip_prefix('['))?;
+    let (name, rest) = inner.split_once(']')?;
+    let rest = rest.strip_prefix(']').unwrap_or(rest).trim_start();
+    let name = name.trim();
+    let named = name.starts_with(|c: char| c.is_ascii_alphabetic() || c == '_')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-. ".contains(c));
+    (named && (rest.is_empty() || rest.starts_with('#'))).then_some(name)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_parse_error_names_its_table_and_the_line_it_starts_on() {
+        // The shipped file with a key removed, a key misspelt and values of
+        // the wrong type, each in a table of its own; the line expected is
+        // found in the text, not in the parser's answer.
+        let good = include_str!("../cdpr_env/robots/ipanema2.toml");
+        let line_of =
+            |text: &str, pat: &str| text.lines().position(|l| l.starts_with(pat)).unwrap() + 1;
+        assert_eq!(table_header("[[a.b]]  # c"), Some("a.b"));
+        assert_eq!(
+            table_header("  [-4.0,  3.0, 5.0], [ 4.0,  3.0, 5.0],"),
+            None
+        );
+        assert_eq!(table_header("[1.0]"), None);
+        for (from, to, table, header) in [
+            // After the true plant's anchors and attachment points, whose
+            // value lines start with `[`.
+            (
+                "\n\n# Ranges of a randomised",
+                "\ncolour = 7\n\n# Ranges of a randomised",
+                "true",
+                "colour = 7",
+            ),
+            (
+                "[nominal]\nmass = 10.0\n",
+                "[nominal]\n",
+                "nominal",
+                "[nominal]",
+            ),
+            (
+                "[true]\nmass = 12.0\n",
+                "[true]\nmass = \"heavy\"\n",
+                "true",
+                "mass = \"heavy\"",
+            ),
+            ("[limits]\n", "[limits]\nt_mn = 1.0\n", "limits", "t_mn"),
+        ] {
+            assert!(good.contains(from), "{from}");
+            let bad = good.replacen(from, to, 1);
+            let msg = RobotFile::parse(&bad, "bad.toml").unwrap_err().to_string();
+            let line = format!("(line {})", line_of(&bad, header));
+            assert!(msg.contains(&format!("'bad.toml: {table}'")), "{msg}");
+            assert!(
+                msg.contains(&line) && !msg.contains('\n'),
+                "{msg}, expected {line}"
+            );
+        }
+        // A key before any table: the file alone.
+        let msg = RobotFile::parse(
+            &good.replacen("gravity = 9.81", "gravity = \"g\"", 1),
+            "bad.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        let line = format!("(line {})", line_of(good, "gravity"));
+        assert!(msg.contains("'bad.toml'") && msg.contains(&line), "{msg}");
+    }
 
     #[test]
     fn every_setting_reads_back_the_value_that_setting_it_again_leaves_unchanged() {
