@@ -302,19 +302,15 @@ impl RobotFile {
             // the table and line the error's span starts in (a missing
             // field's span is its table's header).
             let msg = e.message().replace('\n', " ");
-            match e.span() {
-                Some(s) => {
-                    let before = &text[..s.start.min(text.len())];
-                    let line = before.matches('\n').count() + 1;
-                    let table = text.lines().take(line).filter_map(table_header).last();
-                    let parameter = match table {
-                        Some(t) => format!("{source}: {t}"),
-                        None => source.to_string(),
-                    };
-                    CdprError::invalid(&parameter, format!("{msg} (line {line})"))
-                }
-                None => CdprError::invalid(source, msg),
-            }
+            let Some(s) = e.span() else {
+                return CdprError::invalid(source, msg);
+            };
+            let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
+            let parameter = match text.lines().take(line).filter_map(table_header).last() {
+                Some(table) => format!("{source}: {table}"),
+                None => source.to_string(),
+            };
+            CdprError::invalid(&parameter, format!("{msg} (line {line})"))
         })?;
         let field = |f: &str| format!("{source}: {f}");
         let positive = |f: &str, v: f64| -> Result<f64> {
